@@ -1,0 +1,311 @@
+//! `rigtrace`: ground truth for 360-degree stereo camera rigs.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use rigtrace_renderer::{
+    bench,
+    bvh::Bvh,
+    capture::{self, RenderSettings},
+    metadata::RigMetadata,
+    rigs,
+    scene::Scene,
+};
+
+#[derive(Parser)]
+#[command(name = "rigtrace", version, about = "Ground-truth ray tracer for 360-degree stereo camera rigs")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render what every camera of a rig records, with per-pixel truth (distance, Z, normals,
+    /// object ids, valid mask) and the rig's metadata.
+    Capture(CaptureArgs),
+    /// Measure BVH build time and ray throughput.
+    Bench(BenchArgs),
+    /// List the built-in rigs and camera projection types.
+    Rigs,
+}
+
+#[derive(Args)]
+struct SceneRig {
+    /// Scene: a scene .toml file or a bare .obj/.gltf/.glb mesh [default: the built-in room]
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Rig: a built-in name (odyssey, halo) or a Jump metadata .json file
+    #[arg(long, default_value = rigs::DEFAULT_RIG)]
+    rig: String,
+}
+
+#[derive(Args)]
+struct CaptureArgs {
+    #[command(flatten)]
+    input: SceneRig,
+    /// Output directory (created if missing)
+    #[arg(long)]
+    out: PathBuf,
+    /// Colour samples per pixel
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..))]
+    spp: u32,
+    /// Indirect bounces (0 = direct lighting only)
+    #[arg(long, default_value_t = 1)]
+    bounces: u32,
+    /// Frame number (names the files, seeds the sampler)
+    #[arg(long, default_value_t = 0)]
+    frame: u32,
+    /// Only these cameras (comma-separated names)
+    #[arg(long, value_delimiter = ',')]
+    cameras: Option<Vec<String>>,
+    /// Worker threads [default: all cores]
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Measure this scene (.toml or a bare mesh) instead of the fixed suite
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Rig whose first camera is used for the fisheye case
+    #[arg(long, default_value = rigs::DEFAULT_RIG)]
+    rig: String,
+    /// Width of the mono equirect case (height = width / 2)
+    #[arg(long, default_value_t = 4096)]
+    width: u32,
+    /// Worker threads [default: all cores]
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Repetitions per measurement (best and median are reported)
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+    repeat: u32,
+    /// Print JSON instead of a table
+    #[arg(long)]
+    json: bool,
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Capture(a) => run_capture(a),
+        Command::Bench(a) => run_bench(a),
+        Command::Rigs => run_rigs(),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn set_threads(threads: Option<usize>) -> Result<()> {
+    if let Some(n) = threads {
+        if n == 0 {
+            bail!("--threads: expected at least 1");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("setting up the thread pool")?;
+    }
+    Ok(())
+}
+
+fn load_scene(path: Option<&Path>) -> Result<Scene> {
+    Ok(match path {
+        Some(p) => Scene::load(p)?,
+        None => Scene::default_scene()?,
+    })
+}
+
+fn run_capture(a: CaptureArgs) -> Result<()> {
+    set_threads(a.threads)?;
+    let mut rig: RigMetadata = rigs::load(&a.input.rig)?;
+    if let Some(names) = &a.cameras {
+        rig = rig.select_cameras(names)?;
+    }
+    let scene = load_scene(a.input.scene.as_deref())?;
+    let bvh = Bvh::build(&scene);
+    eprintln!(
+        "scene {}: {} triangles, {} objects; BVH built in {:.1} ms",
+        scene.source.display(),
+        scene.triangles.len(),
+        scene.objects.len(),
+        bvh.build_time().as_secs_f64() * 1e3
+    );
+    let settings = RenderSettings {
+        spp: a.spp,
+        bounces: a.bounces,
+        frame: a.frame,
+    };
+    let tiles_total: u64 = rig
+        .cameras()
+        .iter()
+        .map(|c| {
+            let (w, h) = c.size();
+            (w.div_ceil(capture::TILE) * h.div_ceil(capture::TILE)) as u64
+        })
+        .sum();
+    let bar = ProgressBar::new(tiles_total);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} tiles, {msg} (eta {eta})",
+        )
+        .expect("valid template"),
+    );
+    let names: Vec<String> = rig.cameras().iter().map(|c| c.name().to_owned()).collect();
+    let n_cams = names.len();
+    let stats = capture::capture(&scene, &bvh, &rig, &settings, &a.out, &|p| {
+        bar.set_position(p.tiles_done as u64);
+        bar.set_message(format!("camera {}/{} {}", p.camera + 1, n_cams, names[p.camera]));
+    })?;
+    bar.finish_and_clear();
+    let secs = stats.time.as_secs_f64();
+    eprintln!(
+        "captured {} cameras of rig {:?} ({:.1} Mpx, {} spp, {} bounces) into {} in {:.2} s: {:.2} M rays/s ({:.1} M primary, {:.1} M shadow, {:.1} M bounce)",
+        n_cams,
+        rig.rig_id(),
+        stats.pixels as f64 / 1e6,
+        a.spp,
+        a.bounces,
+        a.out.display(),
+        secs,
+        stats.rays.total() as f64 / secs / 1e6,
+        stats.rays.primary as f64 / 1e6,
+        stats.rays.shadow as f64 / 1e6,
+        stats.rays.bounce as f64 / 1e6,
+    );
+    Ok(())
+}
+
+fn run_rigs() -> Result<()> {
+    println!("built-in rigs (--rig NAME, or --rig FILE.json for any Jump metadata file):");
+    for (name, _) in rigs::BUILT_IN {
+        let rig = rigs::built_in(name).expect("listed");
+        let c = &rig.cameras()[0];
+        let (w, h) = c.size();
+        println!(
+            "  {name:<8} {:<8} {} cameras ({} {w}x{h}), IPD {} m, delta {:.4} m",
+            rig.rig_type(),
+            rig.cameras().len(),
+            c.projection().name(),
+            rig.ipd(),
+            rig.distortion_delta()
+        );
+    }
+    println!("camera projection types:");
+    for p in rigtrace_renderer::camera::PROJECTIONS {
+        println!("  {:<12} {}", p.name(), p.doc());
+    }
+    Ok(())
+}
+
+struct BenchRow {
+    case: String,
+    triangles: usize,
+    build_ms: f64,
+    bvh_bytes_per_triangle: f64,
+    rays: u64,
+    best_mrays: f64,
+    median_mrays: f64,
+}
+
+fn measure(repeat: u32, mut f: impl FnMut() -> (u64, Duration)) -> (u64, f64, f64) {
+    let mut rates: Vec<f64> = Vec::new();
+    let mut rays = 0;
+    for _ in 0..repeat {
+        let (r, t) = f();
+        rays = r;
+        rates.push(r as f64 / t.as_secs_f64() / 1e6);
+    }
+    rates.sort_by(|a, b| b.total_cmp(a));
+    (rays, rates[0], rates[rates.len() / 2])
+}
+
+fn run_bench(a: BenchArgs) -> Result<()> {
+    set_threads(a.threads)?;
+    let rig = rigs::load(&a.rig)?;
+    let cases: Vec<(String, Scene)> = match &a.scene {
+        Some(p) => vec![(p.display().to_string(), Scene::load(p)?)],
+        None => vec![
+            ("default scene".into(), Scene::default_scene()?),
+            ("room 1M".into(), bench::generated_room(1_000_000)),
+        ],
+    };
+    let mut rows = Vec::new();
+    for (name, scene) in &cases {
+        let mut builds = Vec::new();
+        let mut bvh = None;
+        for _ in 0..a.repeat {
+            let b = Bvh::build(scene);
+            builds.push(b.build_time().as_secs_f64() * 1e3);
+            bvh = Some(b);
+        }
+        let bvh = bvh.expect("repeat >= 1");
+        builds.sort_by(f64::total_cmp);
+        let build_ms = builds[0];
+        let bpt = bvh.memory_bytes() as f64 / scene.triangles.len().max(1) as f64;
+        let started = Instant::now();
+        let (rays, best, median) = measure(a.repeat, || {
+            let (r, _, t) = bench::equirect_primary_rays(&bvh, a.width);
+            (r, t)
+        });
+        rows.push(BenchRow {
+            case: format!("{name}: mono equirect {}x{}", a.width, a.width / 2),
+            triangles: scene.triangles.len(),
+            build_ms,
+            bvh_bytes_per_triangle: bpt,
+            rays,
+            best_mrays: best,
+            median_mrays: median,
+        });
+        let cam = &rig.cameras()[0];
+        let (rays, best, median) = measure(a.repeat, || {
+            let (r, _, t) = bench::camera_primary_rays(&bvh, cam);
+            (r, t)
+        });
+        let (w, h) = cam.size();
+        rows.push(BenchRow {
+            case: format!("{name}: {} {} {w}x{h}", cam.projection().name(), cam.name()),
+            triangles: scene.triangles.len(),
+            build_ms,
+            bvh_bytes_per_triangle: bpt,
+            rays,
+            best_mrays: best,
+            median_mrays: median,
+        });
+        let _ = started;
+    }
+    let threads = rayon::current_num_threads();
+    if a.json {
+        let v: Vec<_> = rows
+            .iter()
+            .map(|r| {
+                serde_json::json!({
+                    "case": r.case, "triangles": r.triangles, "bvh_build_ms": r.build_ms,
+                    "bvh_bytes_per_triangle": r.bvh_bytes_per_triangle, "rays": r.rays,
+                    "primary_mrays_per_s_best": r.best_mrays, "primary_mrays_per_s_median": r.median_mrays,
+                    "threads": threads,
+                })
+            })
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!("closest-hit primary rays, traversal only, {threads} threads, best/median of {}", a.repeat);
+        println!(
+            "{:<44} {:>10} {:>10} {:>8} {:>10} {:>9} {:>9}",
+            "case", "triangles", "build ms", "B/tri", "rays", "best M/s", "med M/s"
+        );
+        for r in &rows {
+            println!(
+                "{:<44} {:>10} {:>10.1} {:>8.1} {:>10} {:>9.2} {:>9.2}",
+                r.case, r.triangles, r.build_ms, r.bvh_bytes_per_triangle, r.rays, r.best_mrays, r.median_mrays
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,250 @@
+//! The exact camera models of the Jump stitch-metadata format (spec sections 2 and 3).
+//!
+//! A [`Camera`] is one validated camera entry of a rig: extrinsics (position and angle-axis
+//! orientation, world to camera) and intrinsics (a [`Projection`], focal length, principal
+//! point and two-term radial distortion). It maps world points to pixels ([`Camera::project`])
+//! and pixels to world rays ([`Camera::ray`]) in f64, with the pixel-centre convention of the
+//! crate docs: pixel (i, j) is centred at (i + 0.5, j + 0.5).
+//!
+//! Adding a radially symmetric model touches one file (a unit struct implementing
+//! [`Projection`]) and one line of [`PROJECTIONS`].
+
+mod fisheye;
+mod perspective;
+pub mod radial;
+
+pub use fisheye::Fisheye;
+pub use perspective::Perspective;
+use radial::Radial;
+
+use glam::{DMat3, DVec2, DVec3};
+
+/// A radially symmetric projection: how the angle of a camera-space direction to the optical
+/// axis becomes the *undistorted radius* `s` that the distortion polynomial acts on.
+pub trait Projection: Send + Sync + std::fmt::Debug {
+    /// The `projection_type` string of the metadata.
+    fn name(&self) -> &'static str;
+    /// One line for `rigtrace` listings.
+    fn doc(&self) -> &'static str;
+    /// Upper limit of `s` imposed by the projection itself (pi for fisheye, +inf for perspective).
+    fn radius_cap(&self) -> f64;
+    /// Undistorted radius of a camera-space direction with `r_xy = |(x, y)|` and depth `z`,
+    /// `None` if the projection cannot image it (behind a perspective camera).
+    fn radius_of(&self, r_xy: f64, z: f64) -> Option<f64>;
+    /// Inverse of `radius_of` for a unit direction: `(|(x, y)|, z)` of the direction with radius `s`.
+    fn direction_of(&self, s: f64) -> (f64, f64);
+}
+
+/// Every known projection type. Add a model here.
+pub const PROJECTIONS: &[&dyn Projection] = &[&Fisheye, &Perspective];
+
+/// Looks a projection up by its metadata name.
+pub fn projection_by_name(name: &str) -> Option<&'static dyn Projection> {
+    PROJECTIONS.iter().copied().find(|p| p.name() == name)
+}
+
+/// Rotation matrix of an angle-axis vector (spec section 2): angle `|a|` about `a / |a|`,
+/// Rodrigues' formula; the identity for `a = 0`.
+pub fn rotation_from_angle_axis(a: DVec3) -> DMat3 {
+    let theta = a.length();
+    if theta == 0.0 {
+        return DMat3::IDENTITY;
+    }
+    let n = a / theta;
+    let (s, c) = theta.sin_cos();
+    let k = DMat3::from_cols(
+        DVec3::new(0.0, n.z, -n.y),
+        DVec3::new(-n.z, 0.0, n.x),
+        DVec3::new(n.y, -n.x, 0.0),
+    );
+    let nnt = DMat3::from_cols(n * n.x, n * n.y, n * n.z);
+    DMat3::IDENTITY * c + nnt * (1.0 - c) + k * s
+}
+
+/// A ray in world space, f64: `origin + t * direction`, `direction` of unit length.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ray64 {
+    /// Origin, metres, world frame.
+    pub origin: DVec3,
+    /// Unit direction, world frame.
+    pub direction: DVec3,
+}
+
+impl Ray64 {
+    /// The point at distance `t` (metres) along the ray.
+    pub fn at(&self, t: f64) -> DVec3 {
+        self.origin + self.direction * t
+    }
+}
+
+/// Intrinsics as stored in the metadata (pixels).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Intrinsics {
+    /// Image size `[width, height]` in pixels, both > 0.
+    pub image_size: [u32; 2],
+    /// Focal length in pixels, > 0.
+    pub focal_length: f64,
+    /// Principal point `(u0, v0)` in pixels (corner convention).
+    pub principal_point: [f64; 2],
+    /// Radial distortion `[r0, r1]`.
+    pub radial_distortion: [f64; 2],
+}
+
+/// One validated camera of a rig. Construct it with [`Camera::new`].
+#[derive(Clone, Debug)]
+pub struct Camera {
+    name: String,
+    projection: &'static dyn Projection,
+    position: DVec3,
+    orientation: DVec3,
+    intrinsics: Intrinsics,
+    camera_from_world: DMat3,
+    radial: Radial,
+}
+
+impl Camera {
+    /// A camera from its metadata values. Fails (with the offending field's name and what was
+    /// expected) on a non-finite number or a non-positive focal length or image size.
+    pub fn new(
+        name: impl Into<String>,
+        projection: &'static dyn Projection,
+        position: DVec3,
+        orientation: DVec3,
+        intrinsics: Intrinsics,
+    ) -> Result<Self, (&'static str, String)> {
+        let finite = |field, vals: &[f64]| {
+            if vals.iter().all(|v| v.is_finite()) {
+                Ok(())
+            } else {
+                Err((field, format!("expected finite numbers, found {vals:?}")))
+            }
+        };
+        finite("position", &position.to_array())?;
+        finite("orientation", &orientation.to_array())?;
+        finite("principal_point", &intrinsics.principal_point)?;
+        finite("radial_distortion", &intrinsics.radial_distortion)?;
+        if !(intrinsics.focal_length.is_finite() && intrinsics.focal_length > 0.0) {
+            return Err((
+                "focal_length",
+                format!(
+                    "expected a positive number of pixels, found {}",
+                    intrinsics.focal_length
+                ),
+            ));
+        }
+        if intrinsics.image_size.contains(&0) {
+            return Err((
+                "image_size",
+                format!(
+                    "expected two positive integers, found {:?}",
+                    intrinsics.image_size
+                ),
+            ));
+        }
+        let [r0, r1] = intrinsics.radial_distortion;
+        Ok(Camera {
+            name: name.into(),
+            projection,
+            position,
+            orientation,
+            intrinsics,
+            camera_from_world: rotation_from_angle_axis(orientation),
+            radial: Radial::new(r0, r1, projection.radius_cap()),
+        })
+    }
+
+    /// Camera name from the metadata.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// The projection model.
+    pub fn projection(&self) -> &'static dyn Projection {
+        self.projection
+    }
+    /// Optical centre `c`, metres, world frame.
+    pub fn position(&self) -> DVec3 {
+        self.position
+    }
+    /// Angle-axis orientation as in the metadata (world to camera).
+    pub fn orientation(&self) -> DVec3 {
+        self.orientation
+    }
+    /// Intrinsics as in the metadata.
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.intrinsics
+    }
+    /// Image width and height in pixels.
+    pub fn size(&self) -> (u32, u32) {
+        (self.intrinsics.image_size[0], self.intrinsics.image_size[1])
+    }
+    /// `R`, mapping world directions to camera directions.
+    pub fn camera_from_world(&self) -> DMat3 {
+        self.camera_from_world
+    }
+    /// The distortion polynomial with its valid domain.
+    pub fn radial(&self) -> &Radial {
+        &self.radial
+    }
+
+    /// Camera-space coordinates of a world point: `R (p - c)`.
+    pub fn to_camera(&self, world: DVec3) -> DVec3 {
+        self.camera_from_world * (world - self.position)
+    }
+
+    /// Projects a world point to continuous pixel coordinates (corner convention). `None` when
+    /// the model cannot image the point (behind a perspective camera, at the centre, or beyond
+    /// the valid domain of the distortion). The result may lie outside the image.
+    pub fn project(&self, world: DVec3) -> Option<DVec2> {
+        self.project_camera(self.to_camera(world))
+    }
+
+    /// [`Camera::project`] for a point already in camera space.
+    pub fn project_camera(&self, p: DVec3) -> Option<DVec2> {
+        let r = p.x.hypot(p.y);
+        if r == 0.0 && p.z <= 0.0 {
+            return None;
+        }
+        let s = self.projection.radius_of(r, p.z)?;
+        if !(s <= self.radial.s_max()) {
+            return None;
+        }
+        let m = self.radial.distort(s);
+        let f = self.intrinsics.focal_length;
+        let [u0, v0] = self.intrinsics.principal_point;
+        if r == 0.0 {
+            return Some(DVec2::new(u0, v0));
+        }
+        let scale = f * m / r;
+        Some(DVec2::new(scale * p.x + u0, scale * p.y + v0))
+    }
+
+    /// Unit camera-space direction seen at continuous pixel coordinates `pixel`, `None` where
+    /// the distortion polynomial is not invertible (the pixel sees nothing).
+    pub fn direction_camera(&self, pixel: DVec2) -> Option<DVec3> {
+        let f = self.intrinsics.focal_length;
+        let [u0, v0] = self.intrinsics.principal_point;
+        let (mx, my) = ((pixel.x - u0) / f, (pixel.y - v0) / f);
+        let m = mx.hypot(my);
+        let s = self.radial.undistort(m)?;
+        if m == 0.0 {
+            return Some(DVec3::Z);
+        }
+        let (rxy, z) = self.projection.direction_of(s);
+        Some(DVec3::new(rxy * mx / m, rxy * my / m, z))
+    }
+
+    /// World ray through continuous pixel coordinates `pixel`: origin `c`, unit direction
+    /// `R^T d_cam`. `None` where the pixel sees nothing.
+    pub fn ray(&self, pixel: DVec2) -> Option<Ray64> {
+        let d = self.direction_camera(pixel)?;
+        Some(Ray64 {
+            origin: self.position,
+            direction: (self.camera_from_world.transpose() * d).normalize(),
+        })
+    }
+
+    /// The ray through the centre of pixel `(i, j)`, i.e. at `(i + 0.5, j + 0.5)`.
+    pub fn pixel_center_ray(&self, i: u32, j: u32) -> Option<Ray64> {
+        self.ray(DVec2::new(i as f64 + 0.5, j as f64 + 0.5))
+    }
+}

@@ -1,0 +1,165 @@
+//! File output that never leaves a half-written file: every writer here writes to a temporary
+//! file beside the target and renames it into place. Also image readers for textures and
+//! environment maps.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// A temporary path beside `path` (same directory, so the rename is atomic).
+fn temp_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".{}.tmp", std::process::id()));
+    path.with_file_name(name)
+}
+
+/// Runs `write` on a temporary file beside `path`, then renames it to `path`. On failure the
+/// temporary file is removed and `path` is untouched.
+pub fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    let tmp = temp_path(path);
+    let result = write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Writes `bytes` to `path` atomically.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_with(path, |tmp| std::fs::write(tmp, bytes).map_err(|e| Error::io(tmp, e)))
+}
+
+/// Writes a JSON value, pretty-printed, atomically.
+pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
+    let mut s = serde_json::to_string_pretty(value).expect("JSON of plain values");
+    s.push('\n');
+    write_atomic(path, s.as_bytes())
+}
+
+/// Linear to sRGB-encoded value in [0, 1].
+#[inline]
+pub fn linear_to_srgb(x: f32) -> f32 {
+    let x = x.clamp(0.0, 1.0);
+    if x <= 0.003_130_8 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// sRGB-encoded value in [0, 1] to linear.
+#[inline]
+pub fn srgb_to_linear(x: f32) -> f32 {
+    if x <= 0.040_45 {
+        x / 12.92
+    } else {
+        ((x + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Writes linear RGB (row-major, top row first) as an 8-bit sRGB PNG, clamping to [0, 1].
+pub fn write_png_srgb(path: &Path, width: u32, height: u32, rgb: &[[f32; 3]]) -> Result<()> {
+    let bytes: Vec<u8> = rgb
+        .iter()
+        .flat_map(|p| p.map(|c| (linear_to_srgb(c) * 255.0 + 0.5) as u8))
+        .collect();
+    let img = image::RgbImage::from_raw(width, height, bytes).expect("buffer matches size");
+    write_atomic_with(path, |tmp| {
+        img.save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(|e| crate::error::Error::parse(tmp, e))
+    })
+}
+
+/// Writes a 16-bit greyscale PNG.
+pub fn write_png_gray16(path: &Path, width: u32, height: u32, values: Vec<u16>) -> Result<()> {
+    let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(width, height, values)
+        .expect("buffer matches size");
+    write_atomic_with(path, |tmp| {
+        img.save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(|e| crate::error::Error::parse(tmp, e))
+    })
+}
+
+/// One channel of an EXR file.
+pub enum ExrChannel {
+    /// 32-bit float samples.
+    F32(String, Vec<f32>),
+    /// 32-bit unsigned integer samples.
+    U32(String, Vec<u32>),
+}
+
+/// Writes one EXR layer with the given channels (each `width * height` samples, row-major,
+/// top row first), ZIP-compressed, atomically.
+pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<ExrChannel>) -> Result<()> {
+    use exr::prelude::*;
+    let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = channels
+        .into_iter()
+        .map(|c| match c {
+            ExrChannel::F32(name, v) => AnyChannel::new(name.as_str(), FlatSamples::F32(v)),
+            ExrChannel::U32(name, v) => AnyChannel::new(name.as_str(), FlatSamples::U32(v)),
+        })
+        .collect();
+    let layer = Layer::new(
+        (width as usize, height as usize),
+        LayerAttributes::default(),
+        Encoding::SMALL_LOSSLESS,
+        AnyChannels::sort(list),
+    );
+    let image = Image::from_layer(layer);
+    write_atomic_with(path, |tmp| {
+        image.write().to_file(tmp).map_err(|e| crate::error::Error::parse(tmp, e))
+    })
+}
+
+/// An RGB float image, linear, row-major, top row first.
+#[derive(Clone, Debug)]
+pub struct RgbImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `width * height` linear RGB values.
+    pub pixels: Vec<[f32; 3]>,
+}
+
+/// Reads the RGB channels of an EXR file (linear).
+pub fn read_exr_rgb(path: &Path) -> Result<RgbImage> {
+    use exr::prelude::*;
+    let image = read_first_rgba_layer_from_file(
+        path,
+        |res, _| RgbImage {
+            width: res.width() as u32,
+            height: res.height() as u32,
+            pixels: vec![[0.0; 3]; res.width() * res.height()],
+        },
+        |img: &mut RgbImage, pos, (r, g, b, _a): (f32, f32, f32, f32)| {
+            img.pixels[pos.y() * img.width as usize + pos.x()] = [r, g, b];
+        },
+    )
+    .map_err(|e| crate::error::Error::parse(path, e))?;
+    Ok(image.layer_data.channel_data.pixels)
+}
+
+/// Reads an 8- or 16-bit image file (PNG, JPEG) as linear RGB, decoding sRGB.
+pub fn read_ldr_as_linear(path: &Path) -> Result<RgbImage> {
+    let img = image::open(path).map_err(|e| Error::parse(path, e))?;
+    Ok(ldr_to_linear(img))
+}
+
+/// Converts a decoded image (sRGB encoded) to linear RGB.
+pub fn ldr_to_linear(img: image::DynamicImage) -> RgbImage {
+    let rgb = img.to_rgb32f();
+    let (width, height) = rgb.dimensions();
+    let pixels = rgb
+        .pixels()
+        .map(|p| [srgb_to_linear(p[0]), srgb_to_linear(p[1]), srgb_to_linear(p[2])])
+        .collect();
+    RgbImage {
+        width,
+        height,
+        pixels,
+    }
+}

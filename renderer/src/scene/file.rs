@@ -1,0 +1,381 @@
+//! The scene TOML format (documented for users in `scenes/README.md`). Unknown keys are errors,
+//! so a typo stops the load with the file, line and key. Paths resolve relative to the scene
+//! file's directory. Coordinates are world coordinates: metres, +y down.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use glam::{EulerRot, Mat4, Quat, Vec3};
+use serde::Deserialize;
+
+use super::{ColorSource, Environment, Glossy, Light, Material, Rgb, Scene, shapes, world_from_y_up};
+use crate::error::{Error, Result};
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneFile {
+    environment: Option<EnvSpec>,
+    #[serde(default, rename = "material")]
+    materials: Vec<MaterialSpec>,
+    #[serde(default, rename = "object")]
+    objects: Vec<ObjectSpec>,
+    #[serde(default, rename = "light")]
+    lights: Vec<LightSpec>,
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
+enum EnvSpec {
+    Constant {
+        color: Rgb,
+    },
+    Sky {
+        zenith: Rgb,
+        horizon: Rgb,
+        ground: Rgb,
+    },
+    Map {
+        path: String,
+        #[serde(default = "one")]
+        intensity: f32,
+        #[serde(default)]
+        rotation_deg: f32,
+    },
+}
+
+fn one() -> f32 {
+    1.0
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PatternSpec {
+    color2: Rgb,
+    scale: f32,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MaterialSpec {
+    name: String,
+    #[serde(rename = "type")]
+    kind: String,
+    color: Option<Rgb>,
+    texture: Option<String>,
+    checker: Option<PatternSpec>,
+    noise: Option<PatternSpec>,
+    emission: Option<Rgb>,
+    #[serde(default = "one")]
+    strength: f32,
+    roughness: Option<f32>,
+    specular: Option<f32>,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum Scale {
+    Uniform(f32),
+    PerAxis([f32; 3]),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObjectSpec {
+    name: String,
+    shape: String,
+    size: Option<Vec<f32>>,
+    radius: Option<f32>,
+    segments: Option<u32>,
+    file: Option<String>,
+    y_up: Option<bool>,
+    material: Option<String>,
+    #[serde(default)]
+    position: [f32; 3],
+    #[serde(default)]
+    rotation_deg: [f32; 3],
+    scale: Option<Scale>,
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
+enum LightSpec {
+    Point { position: [f32; 3], intensity: Rgb },
+    Directional { direction: [f32; 3], irradiance: Rgb },
+}
+
+/// Loads a scene TOML file; relative paths in it resolve against its directory.
+pub fn load(path: &Path) -> Result<Scene> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    load_str(&text, path, Some(&dir))
+}
+
+/// Parses scene TOML text. `path` names the source in errors; `base_dir` resolves relative
+/// asset paths (`None`: the scene may not reference files, as for the embedded default).
+pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scene> {
+    let spec: SceneFile = toml::from_str(text).map_err(|e| Error::parse(path, e))?;
+    let mut scene = Scene::empty(path);
+    let resolve = |field: &str, rel: &str| -> Result<PathBuf> {
+        let dir = base_dir.ok_or_else(|| {
+            Error::field(path, field, "an embedded scene cannot reference files")
+        })?;
+        let p = dir.join(rel);
+        if !p.exists() {
+            return Err(Error::field(
+                path,
+                field,
+                format!("expected an existing file, {} does not exist", p.display()),
+            ));
+        }
+        Ok(p)
+    };
+    let finite = |field: String, vals: &[f32]| -> Result<()> {
+        if vals.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(Error::field(path, field, format!("expected finite numbers, found {vals:?}")))
+        }
+    };
+    let non_negative = |field: String, c: &Rgb| -> Result<()> {
+        if c.iter().all(|v| v.is_finite() && *v >= 0.0) {
+            Ok(())
+        } else {
+            Err(Error::field(path, field, format!("expected non-negative colour values, found {c:?}")))
+        }
+    };
+
+    if let Some(env) = spec.environment {
+        scene.environment = match env {
+            EnvSpec::Constant { color } => {
+                non_negative("environment.color".into(), &color)?;
+                Environment::Constant(color)
+            }
+            EnvSpec::Sky {
+                zenith,
+                horizon,
+                ground,
+            } => {
+                for (n, c) in [("zenith", &zenith), ("horizon", &horizon), ("ground", &ground)] {
+                    non_negative(format!("environment.{n}"), c)?;
+                }
+                Environment::Sky {
+                    zenith,
+                    horizon,
+                    ground,
+                }
+            }
+            EnvSpec::Map {
+                path: rel,
+                intensity,
+                rotation_deg,
+            } => {
+                let p = resolve("environment.path", &rel)?;
+                let image = crate::io::read_exr_rgb(&p)?;
+                finite("environment.intensity".into(), &[intensity, rotation_deg])?;
+                Environment::Map {
+                    image,
+                    intensity,
+                    rotation: rotation_deg.to_radians(),
+                }
+            }
+        };
+    }
+
+    let mut by_name: HashMap<String, u32> = HashMap::new();
+    for (i, m) in spec.materials.iter().enumerate() {
+        let loc = |f: &str| format!("material {i} (\"{}\"): field `{f}`", m.name);
+        if by_name.contains_key(&m.name) {
+            return Err(Error::field(path, loc("name"), "expected a unique material name"));
+        }
+        let color = m.color.unwrap_or(if m.kind == "emissive" { [0.0; 3] } else { [0.8; 3] });
+        non_negative(loc("color"), &color)?;
+        let patterns = [m.texture.is_some(), m.checker.is_some(), m.noise.is_some()];
+        if patterns.iter().filter(|b| **b).count() > 1 {
+            return Err(Error::field(
+                path,
+                loc("texture"),
+                "expected at most one of `texture`, `checker` and `noise`",
+            ));
+        }
+        let base = if let Some(tex) = &m.texture {
+            let p = resolve(&loc("texture"), tex)?;
+            scene.textures.push(crate::io::read_ldr_as_linear(&p)?);
+            ColorSource::Texture {
+                texture: (scene.textures.len() - 1) as u32,
+                tint: m.color.unwrap_or([1.0; 3]),
+            }
+        } else if let Some(pat) = m.checker.as_ref().or(m.noise.as_ref()) {
+            non_negative(loc("color2"), &pat.color2)?;
+            if !(pat.scale > 0.0 && pat.scale.is_finite()) {
+                return Err(Error::field(path, loc("scale"), format!("expected a positive size in metres, found {}", pat.scale)));
+            }
+            if m.checker.is_some() {
+                ColorSource::Checker { a: color, b: pat.color2, scale: pat.scale }
+            } else {
+                ColorSource::Noise { a: color, b: pat.color2, scale: pat.scale }
+            }
+        } else {
+            ColorSource::Constant(color)
+        };
+        let mut material = Material {
+            name: m.name.clone(),
+            base,
+            emission: [0.0; 3],
+            glossy: None,
+        };
+        match m.kind.as_str() {
+            "diffuse" => {}
+            "glossy" => {
+                let roughness = m.roughness.unwrap_or(0.2);
+                let specular = m.specular.unwrap_or(0.04);
+                if !(roughness > 0.0 && roughness <= 1.0) {
+                    return Err(Error::field(path, loc("roughness"), format!("expected a number in (0, 1], found {roughness}")));
+                }
+                if !(0.0..=1.0).contains(&specular) {
+                    return Err(Error::field(path, loc("specular"), format!("expected a number in [0, 1], found {specular}")));
+                }
+                material.glossy = Some(Glossy { roughness, specular });
+            }
+            "emissive" => {
+                let e = m.emission.ok_or_else(|| {
+                    Error::field(path, loc("emission"), "missing: an emissive material needs `emission = [r, g, b]`")
+                })?;
+                non_negative(loc("emission"), &e)?;
+                if !(m.strength >= 0.0 && m.strength.is_finite()) {
+                    return Err(Error::field(path, loc("strength"), format!("expected a non-negative number, found {}", m.strength)));
+                }
+                material.emission = e.map(|x| x * m.strength);
+            }
+            other => {
+                return Err(Error::field(
+                    path,
+                    loc("type"),
+                    format!("expected \"diffuse\", \"glossy\" or \"emissive\", found {other:?}"),
+                ));
+            }
+        }
+        if m.kind != "glossy" && (m.roughness.is_some() || m.specular.is_some()) {
+            return Err(Error::field(path, loc("roughness"), "only a \"glossy\" material takes `roughness` and `specular`"));
+        }
+        if m.kind != "emissive" && m.emission.is_some() {
+            return Err(Error::field(path, loc("emission"), "only an \"emissive\" material takes `emission`"));
+        }
+        let id = scene.add_material(material);
+        by_name.insert(m.name.clone(), id);
+    }
+
+    let mut default_material = None;
+    for (i, o) in spec.objects.iter().enumerate() {
+        let loc = |f: &str| format!("object {i} (\"{}\"): field `{f}`", o.name);
+        finite(loc("position"), &o.position)?;
+        finite(loc("rotation_deg"), &o.rotation_deg)?;
+        let scale = match o.scale {
+            None => Vec3::ONE,
+            Some(Scale::Uniform(s)) => Vec3::splat(s),
+            Some(Scale::PerAxis(s)) => Vec3::from_array(s),
+        };
+        if !scale.is_finite() || scale.min_element() <= 0.0 {
+            return Err(Error::field(path, loc("scale"), format!("expected positive scale factors, found {scale}")));
+        }
+        let r = o.rotation_deg.map(f32::to_radians);
+        let world_from_local = Mat4::from_scale_rotation_translation(
+            scale,
+            Quat::from_euler(EulerRot::ZYX, r[2], r[1], r[0]),
+            Vec3::from_array(o.position),
+        );
+        let material = match &o.material {
+            Some(name) => Some(*by_name.get(name).ok_or_else(|| {
+                let mut known: Vec<_> = by_name.keys().cloned().collect();
+                known.sort();
+                Error::field(
+                    path,
+                    loc("material"),
+                    format!("expected the name of a [[material]] ({}), found {name:?}", known.join(", ")),
+                )
+            })?),
+            None => None,
+        };
+        let mut material_or_default = |scene: &mut Scene| {
+            material.unwrap_or_else(|| {
+                *default_material
+                    .get_or_insert_with(|| scene.add_material(Material::diffuse("default", [0.7; 3])))
+            })
+        };
+        let size = |n: usize| -> Result<Vec<f32>> {
+            let s = o.size.clone().ok_or_else(|| {
+                Error::field(path, loc("size"), format!("missing: a {} needs `size` with {n} numbers (metres)", o.shape))
+            })?;
+            if s.len() != n || s.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(Error::field(path, loc("size"), format!("expected {n} positive numbers (metres), found {s:?}")));
+            }
+            Ok(s)
+        };
+        let unexpected = |fields: &[(&str, bool)]| -> Result<()> {
+            for (f, present) in fields {
+                if *present {
+                    return Err(Error::field(path, loc(f), format!("a {} takes no `{f}`", o.shape)));
+                }
+            }
+            Ok(())
+        };
+        match o.shape.as_str() {
+            "plane" | "box" => {
+                unexpected(&[("radius", o.radius.is_some()), ("segments", o.segments.is_some()), ("file", o.file.is_some()), ("y_up", o.y_up.is_some())])?;
+                let id = scene.add_object(&o.name);
+                let m = material_or_default(&mut scene);
+                let tris = if o.shape == "plane" {
+                    let s = size(2)?;
+                    shapes::plane([s[0], s[1]], m, id)
+                } else {
+                    let s = size(3)?;
+                    shapes::cuboid([s[0], s[1], s[2]], m, id)
+                };
+                scene.add_local_triangles(tris, world_from_local);
+            }
+            "sphere" => {
+                unexpected(&[("size", o.size.is_some()), ("file", o.file.is_some()), ("y_up", o.y_up.is_some())])?;
+                let radius = o.radius.ok_or_else(|| Error::field(path, loc("radius"), "missing: a sphere needs `radius` (metres)"))?;
+                if !(radius > 0.0 && radius.is_finite()) {
+                    return Err(Error::field(path, loc("radius"), format!("expected a positive radius, found {radius}")));
+                }
+                let id = scene.add_object(&o.name);
+                let m = material_or_default(&mut scene);
+                scene.add_local_triangles(shapes::sphere(radius, o.segments.unwrap_or(96), m, id), world_from_local);
+            }
+            "mesh" => {
+                unexpected(&[("size", o.size.is_some()), ("radius", o.radius.is_some()), ("segments", o.segments.is_some())])?;
+                let rel = o.file.as_ref().ok_or_else(|| Error::field(path, loc("file"), "missing: a mesh needs `file` (an .obj, .gltf or .glb path)"))?;
+                let p = resolve(&loc("file"), rel)?;
+                let asset = if o.y_up.unwrap_or(true) { world_from_y_up() } else { Mat4::IDENTITY };
+                scene.add_mesh_file(&p, &o.name, world_from_local * asset, material)?;
+            }
+            other => {
+                return Err(Error::field(
+                    path,
+                    loc("shape"),
+                    format!("expected \"plane\", \"box\", \"sphere\" or \"mesh\", found {other:?}"),
+                ));
+            }
+        }
+    }
+
+    for (i, l) in spec.lights.iter().enumerate() {
+        let light = match l {
+            LightSpec::Point { position, intensity } => {
+                finite(format!("light {i}: field `position`"), position)?;
+                non_negative(format!("light {i}: field `intensity`"), intensity)?;
+                Light::Point { position: Vec3::from_array(*position), intensity: *intensity }
+            }
+            LightSpec::Directional { direction, irradiance } => {
+                let d = Vec3::from_array(*direction);
+                if !(d.is_finite() && d.length() > 0.0) {
+                    return Err(Error::field(path, format!("light {i}: field `direction`"), format!("expected a non-zero direction, found {direction:?}")));
+                }
+                non_negative(format!("light {i}: field `irradiance`"), irradiance)?;
+                Light::Directional { direction: d.normalize(), irradiance: *irradiance }
+            }
+        };
+        scene.lights.push(light);
+    }
+    Ok(scene)
+}

@@ -1,0 +1,195 @@
+//! glTF 2.0 (`.gltf` with its buffers, or `.glb`) through the `gltf` crate: the default scene's
+//! node hierarchy with its transforms, triangle primitives, base colour factor and texture,
+//! emissive factor (times `KHR_materials_emissive_strength`), and a glossy coat for smooth or
+//! metallic materials (roughness^2 as GGX alpha, specular 0.04 blended to 1 by metalness).
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use glam::{Mat4, Vec2, Vec3};
+
+use super::{ColorSource, Glossy, Material, Scene, Triangle};
+use crate::error::{Error, Result};
+use crate::io::{RgbImage, srgb_to_linear};
+
+pub(super) fn load(
+    scene: &mut Scene,
+    path: &Path,
+    object: u32,
+    world_from_asset: Mat4,
+    material_override: Option<u32>,
+) -> Result<()> {
+    let (doc, buffers, images) = gltf::import(path).map_err(|e| Error::parse(path, e))?;
+    let gscene = doc
+        .default_scene()
+        .or_else(|| doc.scenes().next())
+        .ok_or_else(|| Error::parse(path, "the file has no scene"))?;
+    let mut ctx = Ctx {
+        scene,
+        path,
+        object,
+        images: &images,
+        buffers: &buffers,
+        materials: HashMap::new(),
+        textures: HashMap::new(),
+        material_override,
+    };
+    for node in gscene.nodes() {
+        ctx.node(&node, world_from_asset)?;
+    }
+    Ok(())
+}
+
+struct Ctx<'a> {
+    scene: &'a mut Scene,
+    path: &'a Path,
+    object: u32,
+    images: &'a [gltf::image::Data],
+    buffers: &'a [gltf::buffer::Data],
+    materials: HashMap<Option<usize>, u32>,
+    textures: HashMap<usize, u32>,
+    material_override: Option<u32>,
+}
+
+impl Ctx<'_> {
+    fn node(&mut self, node: &gltf::Node, parent: Mat4) -> Result<()> {
+        let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
+        if let Some(mesh) = node.mesh() {
+            for prim in mesh.primitives() {
+                if prim.mode() != gltf::mesh::Mode::Triangles {
+                    continue;
+                }
+                self.primitive(&prim, world)?;
+            }
+        }
+        for child in node.children() {
+            self.node(&child, world)?;
+        }
+        Ok(())
+    }
+
+    fn primitive(&mut self, prim: &gltf::Primitive, world: Mat4) -> Result<()> {
+        let reader = prim.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
+        let Some(positions) = reader.read_positions() else {
+            return Ok(());
+        };
+        let positions: Vec<Vec3> = positions.map(Vec3::from_array).collect();
+        let normals: Option<Vec<Vec3>> = reader
+            .read_normals()
+            .map(|n| n.map(Vec3::from_array).collect());
+        let uvs: Option<Vec<Vec2>> = reader
+            .read_tex_coords(0)
+            .map(|t| t.into_f32().map(Vec2::from_array).collect());
+        let indices: Vec<u32> = match reader.read_indices() {
+            Some(i) => i.into_u32().collect(),
+            None => (0..positions.len() as u32).collect(),
+        };
+        if indices.iter().any(|&i| i as usize >= positions.len()) {
+            return Err(Error::parse(self.path, "a primitive's index is out of range"));
+        }
+        let material = match self.material_override {
+            Some(m) => m,
+            None => self.material(&prim.material())?,
+        };
+        let object = self.object;
+        let tris: Vec<Triangle> = indices
+            .chunks_exact(3)
+            .map(|f| {
+                let p = [0, 1, 2].map(|k| positions[f[k] as usize]);
+                let ng = (p[1] - p[0]).cross(p[2] - p[0]).normalize_or_zero();
+                let n = match &normals {
+                    Some(n) => [0, 1, 2].map(|k| n[f[k] as usize]),
+                    None => [ng; 3],
+                };
+                let uv = match &uvs {
+                    Some(t) => [0, 1, 2].map(|k| t[f[k] as usize]),
+                    None => [Vec2::ZERO; 3],
+                };
+                Triangle {
+                    p,
+                    n,
+                    uv,
+                    material,
+                    object,
+                }
+            })
+            .collect();
+        self.scene.add_local_triangles(tris, world);
+        Ok(())
+    }
+
+    fn material(&mut self, m: &gltf::Material) -> Result<u32> {
+        if let Some(&id) = self.materials.get(&m.index()) {
+            return Ok(id);
+        }
+        let pbr = m.pbr_metallic_roughness();
+        let f = pbr.base_color_factor();
+        let tint = [f[0], f[1], f[2]];
+        let base = match pbr.base_color_texture() {
+            Some(info) => {
+                let img = info.texture().source().index();
+                let texture = match self.textures.get(&img) {
+                    Some(&t) => t,
+                    None => {
+                        let data = self.images.get(img).ok_or_else(|| {
+                            Error::parse(self.path, format!("texture image {img} is missing"))
+                        })?;
+                        self.scene.textures.push(convert_image(data));
+                        let t = (self.scene.textures.len() - 1) as u32;
+                        self.textures.insert(img, t);
+                        t
+                    }
+                };
+                ColorSource::Texture { texture, tint }
+            }
+            None => ColorSource::Constant(tint),
+        };
+        let strength = m.emissive_strength().unwrap_or(1.0);
+        let emission = m.emissive_factor().map(|e| e * strength);
+        let (metal, rough) = (pbr.metallic_factor(), pbr.roughness_factor());
+        let glossy = (rough < 0.6 || metal > 0.5).then(|| Glossy {
+            roughness: (rough * rough).clamp(0.02, 1.0),
+            specular: (0.04 + 0.96 * metal).clamp(0.0, 1.0),
+        });
+        let id = self.scene.add_material(Material {
+            name: m.name().unwrap_or("gltf-material").to_owned(),
+            base,
+            emission,
+            glossy,
+        });
+        self.materials.insert(m.index(), id);
+        Ok(id)
+    }
+}
+
+/// A decoded glTF image (8/16-bit sRGB or float linear) as linear RGB.
+fn convert_image(d: &gltf::image::Data) -> RgbImage {
+    use gltf::image::Format::*;
+    let n = (d.width * d.height) as usize;
+    let (channels, bytes_per) = match d.format {
+        R8 => (1, 1),
+        R8G8 => (2, 1),
+        R8G8B8 => (3, 1),
+        R8G8B8A8 => (4, 1),
+        R16 => (1, 2),
+        R16G16 => (2, 2),
+        R16G16B16 => (3, 2),
+        R16G16B16A16 => (4, 2),
+        R32G32B32FLOAT => (3, 4),
+        R32G32B32A32FLOAT => (4, 4),
+    };
+    let sample = |i: usize, c: usize| -> f32 {
+        let c = if channels < 3 { 0 } else { c };
+        let o = (i * channels + c) * bytes_per;
+        match bytes_per {
+            1 => srgb_to_linear(d.pixels[o] as f32 / 255.0),
+            2 => srgb_to_linear(u16::from_le_bytes([d.pixels[o], d.pixels[o + 1]]) as f32 / 65535.0),
+            _ => f32::from_le_bytes([d.pixels[o], d.pixels[o + 1], d.pixels[o + 2], d.pixels[o + 3]]),
+        }
+    };
+    RgbImage {
+        width: d.width,
+        height: d.height,
+        pixels: (0..n).map(|i| [sample(i, 0), sample(i, 1), sample(i, 2)]).collect(),
+    }
+}

@@ -1,0 +1,430 @@
+//! Scenes: triangles in world space (metres, +y down) with materials, lights and an
+//! environment. Loaded from a scene TOML file ([`file`], documented in `scenes/README.md`) or a
+//! bare OBJ/glTF/GLB mesh, which gets the default setup of [`Scene::load`].
+//!
+//! Objects are numbered from 1 in the order they are added; object id 0 means "nothing".
+
+pub mod file;
+mod gltf_load;
+mod obj_load;
+pub mod shapes;
+
+use std::path::{Path, PathBuf};
+
+use glam::{Mat3, Mat4, Vec2, Vec3};
+
+use crate::error::{Error, Result};
+use crate::io::RgbImage;
+
+/// Linear RGB.
+pub type Rgb = [f32; 3];
+
+/// One triangle with its shading attributes, world space.
+#[derive(Clone, Copy, Debug)]
+pub struct Triangle {
+    /// Vertex positions, metres.
+    pub p: [Vec3; 3],
+    /// Unit shading normals at the vertices (the geometric normal where the asset has none).
+    pub n: [Vec3; 3],
+    /// Texture coordinates, (0, 0) at the top-left of a texture image.
+    pub uv: [Vec2; 3],
+    /// Index into [`Scene::materials`].
+    pub material: u32,
+    /// Object id (1-based index into [`Scene::objects`]).
+    pub object: u32,
+}
+
+/// Where a material's base colour comes from.
+#[derive(Clone, Debug)]
+pub enum ColorSource {
+    /// One colour.
+    Constant(Rgb),
+    /// An image texture (index into [`Scene::textures`]) looked up by UV, times a tint.
+    Texture {
+        /// Texture index.
+        texture: u32,
+        /// Multiplies the texture.
+        tint: Rgb,
+    },
+    /// A 3D checkerboard in world space with cubes of `scale` metres.
+    Checker {
+        /// Colour of even cells.
+        a: Rgb,
+        /// Colour of odd cells.
+        b: Rgb,
+        /// Cell size, metres.
+        scale: f32,
+    },
+    /// 3D value noise in world space (features about `scale` metres), blending two colours:
+    /// texture everywhere, for stereo matching.
+    Noise {
+        /// First colour.
+        a: Rgb,
+        /// Second colour.
+        b: Rgb,
+        /// Feature size, metres.
+        scale: f32,
+    },
+}
+
+/// A surface material: a Lambertian base, optionally a glossy coat, optionally emission.
+#[derive(Clone, Debug)]
+pub struct Material {
+    /// Name (from the scene file or asset).
+    pub name: String,
+    /// Diffuse albedo.
+    pub base: ColorSource,
+    /// Emitted radiance (W / (sr m^2), linear RGB). Zero for non-emitters.
+    pub emission: Rgb,
+    /// Glossy coat, if any.
+    pub glossy: Option<Glossy>,
+}
+
+/// A glossy (microfacet GGX) coat over the diffuse base.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Glossy {
+    /// GGX roughness (alpha), in (0, 1].
+    pub roughness: f32,
+    /// Specular reflectance at normal incidence, in [0, 1].
+    pub specular: f32,
+}
+
+impl Material {
+    /// A plain Lambertian material.
+    pub fn diffuse(name: impl Into<String>, color: Rgb) -> Self {
+        Material {
+            name: name.into(),
+            base: ColorSource::Constant(color),
+            emission: [0.0; 3],
+            glossy: None,
+        }
+    }
+
+    /// Whether it emits light.
+    pub fn is_emissive(&self) -> bool {
+        self.emission.iter().any(|&e| e > 0.0)
+    }
+}
+
+/// A light that is not geometry.
+#[derive(Clone, Copy, Debug)]
+pub enum Light {
+    /// An isotropic point light.
+    Point {
+        /// Position, metres, world.
+        position: Vec3,
+        /// Radiant intensity, W/sr per channel.
+        intensity: Rgb,
+    },
+    /// A distant light such as the sun.
+    Directional {
+        /// Unit direction the light travels in (world).
+        direction: Vec3,
+        /// Irradiance on a surface facing the light, W/m^2 per channel.
+        irradiance: Rgb,
+    },
+}
+
+/// What rays that leave the scene see.
+#[derive(Clone, Debug)]
+pub enum Environment {
+    /// The same radiance in every direction.
+    Constant(Rgb),
+    /// A simple sky: `zenith` straight up (-y), `horizon` at the horizon, `ground` below.
+    Sky {
+        /// Radiance straight up.
+        zenith: Rgb,
+        /// Radiance at the horizon.
+        horizon: Rgb,
+        /// Radiance below the horizon.
+        ground: Rgb,
+    },
+    /// An equirectangular map in the panorama convention (spec 4): column u = theta / 2 pi
+    /// with theta = atan2(x, z) in [0, 2 pi), row v = 1 - phi / pi with phi = 0 looking down (+y).
+    Map {
+        /// The map, linear RGB.
+        image: RgbImage,
+        /// Multiplies the map.
+        intensity: f32,
+        /// Turns the map about the vertical axis, radians (added to theta).
+        rotation: f32,
+    },
+}
+
+impl Environment {
+    /// Radiance arriving along `-dir`, i.e. seen looking in unit direction `dir`.
+    pub fn radiance(&self, dir: Vec3) -> Rgb {
+        match self {
+            Environment::Constant(c) => *c,
+            Environment::Sky {
+                zenith,
+                horizon,
+                ground,
+            } => {
+                let up = -dir.y;
+                if up < 0.0 {
+                    let t = (-up).min(1.0).powf(0.5);
+                    lerp3(*horizon, *ground, t.max(0.6))
+                } else {
+                    lerp3(*horizon, *zenith, up.powf(0.6))
+                }
+            }
+            Environment::Map {
+                image,
+                intensity,
+                rotation,
+            } => {
+                let theta = (dir.x.atan2(dir.z) + rotation).rem_euclid(std::f32::consts::TAU);
+                let phi = dir.y.clamp(-1.0, 1.0).acos(); // 0 looking down (+y)
+                let u = theta / std::f32::consts::TAU;
+                let v = 1.0 - phi / std::f32::consts::PI;
+                let c = sample_bilinear(image, u, v, true, false);
+                c.map(|x| x * intensity)
+            }
+        }
+    }
+}
+
+fn lerp3(a: Rgb, b: Rgb, t: f32) -> Rgb {
+    [0, 1, 2].map(|i| a[i] + (b[i] - a[i]) * t)
+}
+
+/// Bilinear lookup in an image at (u, v) in [0, 1] (pixel centres at (i + 0.5) / w), with the
+/// u and v axes wrapping (repeat) or clamped.
+pub fn sample_bilinear(img: &RgbImage, u: f32, v: f32, wrap_u: bool, wrap_v: bool) -> Rgb {
+    let (w, h) = (img.width as i64, img.height as i64);
+    let x = u * w as f32 - 0.5;
+    let y = v * h as f32 - 0.5;
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let idx = |i: i64, n: i64, wrap: bool| {
+        if wrap {
+            i.rem_euclid(n)
+        } else {
+            i.clamp(0, n - 1)
+        }
+    };
+    let px = |i: i64, j: i64| img.pixels[(idx(j, h, wrap_v) * w + idx(i, w, wrap_u)) as usize];
+    let (x0, y0) = (x0 as i64, y0 as i64);
+    let (a, b, c, d) = (px(x0, y0), px(x0 + 1, y0), px(x0, y0 + 1), px(x0 + 1, y0 + 1));
+    [0, 1, 2].map(|k| {
+        let top = a[k] + (b[k] - a[k]) * fx;
+        let bot = c[k] + (d[k] - c[k]) * fx;
+        top + (bot - top) * fy
+    })
+}
+
+/// A loaded scene.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// All triangles, world space.
+    pub triangles: Vec<Triangle>,
+    /// Materials referenced by the triangles.
+    pub materials: Vec<Material>,
+    /// Image textures referenced by materials.
+    pub textures: Vec<RgbImage>,
+    /// Object names; object id `i + 1` is `objects[i]`.
+    pub objects: Vec<String>,
+    /// Point and directional lights.
+    pub lights: Vec<Light>,
+    /// The environment.
+    pub environment: Environment,
+    /// The file the scene came from (`<built-in default>` for the embedded default).
+    pub source: PathBuf,
+}
+
+/// The rotation that brings y-up assets into the y-down world (spec section 1):
+/// 180 degrees about x, `(x, y, z) -> (x, -y, -z)`.
+pub fn world_from_y_up() -> Mat4 {
+    Mat4::from_rotation_x(std::f32::consts::PI)
+}
+
+impl Scene {
+    /// An empty scene with a black environment.
+    pub fn empty(source: impl Into<PathBuf>) -> Self {
+        Scene {
+            triangles: Vec::new(),
+            materials: Vec::new(),
+            textures: Vec::new(),
+            objects: Vec::new(),
+            lights: Vec::new(),
+            environment: Environment::Constant([0.0; 3]),
+            source: source.into(),
+        }
+    }
+
+    /// The embedded default scene (`scenes/default.toml`).
+    pub fn default_scene() -> Result<Self> {
+        file::load_str(
+            include_str!("../../../scenes/default.toml"),
+            Path::new("<built-in default scene>"),
+            None,
+        )
+    }
+
+    /// Loads a scene TOML file, or a bare `.obj`, `.gltf` or `.glb` mesh. A bare mesh keeps its
+    /// own materials (a grey Lambertian where it has none) and gets the default setup: a
+    /// sky-like environment and one sun from high in the south-east
+    /// ([`Scene::add_default_lighting`]).
+    pub fn load(path: &Path) -> Result<Self> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .unwrap_or_default();
+        match ext.as_str() {
+            "toml" => file::load(path),
+            "obj" | "gltf" | "glb" => {
+                if !path.exists() {
+                    return Err(Error::io(
+                        path,
+                        std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+                    ));
+                }
+                let mut scene = Scene::empty(path);
+                let name = path
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "mesh".into());
+                scene.add_mesh_file(path, &name, world_from_y_up(), None)?;
+                scene.add_default_lighting();
+                Ok(scene)
+            }
+            _ => Err(Error::Invalid(format!(
+                "--scene {}: expected a scene .toml file or an .obj, .gltf or .glb mesh",
+                path.display()
+            ))),
+        }
+    }
+
+    /// The setup a bare mesh gets: a sky (zenith 0.35/0.5/0.9, horizon 0.9/0.95/1.0, ground
+    /// 0.25/0.22/0.2) and a sun of irradiance 3 travelling along normalize(-0.4, 1, -0.3)
+    /// (from above, in front-left).
+    pub fn add_default_lighting(&mut self) {
+        self.environment = Environment::Sky {
+            zenith: [0.35, 0.5, 0.9],
+            horizon: [0.9, 0.95, 1.0],
+            ground: [0.25, 0.22, 0.2],
+        };
+        self.lights.push(Light::Directional {
+            direction: Vec3::new(-0.4, 1.0, -0.3).normalize(),
+            irradiance: [3.0, 2.9, 2.7],
+        });
+    }
+
+    /// Registers an object name and returns its id (1-based).
+    pub fn add_object(&mut self, name: &str) -> u32 {
+        self.objects.push(name.to_owned());
+        self.objects.len() as u32
+    }
+
+    /// Adds a material and returns its index.
+    pub fn add_material(&mut self, m: Material) -> u32 {
+        self.materials.push(m);
+        (self.materials.len() - 1) as u32
+    }
+
+    /// Adds the triangles of a mesh given in local coordinates, transformed by
+    /// `world_from_local`. Triangles with zero area are dropped. Normals are transformed by the
+    /// inverse transpose; missing normals become the geometric normal.
+    pub fn add_local_triangles(
+        &mut self,
+        local: impl IntoIterator<Item = Triangle>,
+        world_from_local: Mat4,
+    ) {
+        let normal_m = Mat3::from_mat4(world_from_local).inverse().transpose();
+        for t in local {
+            let p = t.p.map(|v| world_from_local.transform_point3(v));
+            let ng = (p[1] - p[0]).cross(p[2] - p[0]);
+            if !(ng.length_squared() > 0.0) {
+                continue;
+            }
+            let ng = ng.normalize();
+            let n = t.n.map(|n| {
+                let m = (normal_m * n).normalize_or_zero();
+                if m == Vec3::ZERO { ng } else { m }
+            });
+            self.triangles.push(Triangle { p, n, ..t });
+        }
+    }
+
+    /// Loads an OBJ, glTF or GLB file as one object named `name`. `world_from_asset` places
+    /// the asset's coordinates in the world (include [`world_from_y_up`] for y-up assets).
+    /// `material` overrides the asset's own materials.
+    pub fn add_mesh_file(
+        &mut self,
+        path: &Path,
+        name: &str,
+        world_from_asset: Mat4,
+        material: Option<u32>,
+    ) -> Result<()> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .unwrap_or_default();
+        let object = self.add_object(name);
+        match ext.as_str() {
+            "obj" => obj_load::load(self, path, object, world_from_asset, material),
+            "gltf" | "glb" => gltf_load::load(self, path, object, world_from_asset, material),
+            _ => Err(Error::Invalid(format!(
+                "{}: expected an .obj, .gltf or .glb mesh",
+                path.display()
+            ))),
+        }
+    }
+
+    /// The emissive triangles (indices into `triangles`).
+    pub fn emissive_triangles(&self) -> Vec<u32> {
+        (0..self.triangles.len() as u32)
+            .filter(|&i| self.materials[self.triangles[i as usize].material as usize].is_emissive())
+            .collect()
+    }
+
+    /// Base colour of material `m` at world point `p` with texture coordinates `uv`.
+    pub fn base_color(&self, m: &Material, p: Vec3, uv: Vec2) -> Rgb {
+        match &m.base {
+            ColorSource::Constant(c) => *c,
+            ColorSource::Texture { texture, tint } => {
+                let c = sample_bilinear(&self.textures[*texture as usize], uv.x, uv.y, true, true);
+                [0, 1, 2].map(|i| c[i] * tint[i])
+            }
+            ColorSource::Checker { a, b, scale } => {
+                let q = (p / *scale).floor();
+                if (q.x as i64 + q.y as i64 + q.z as i64).rem_euclid(2) == 0 {
+                    *a
+                } else {
+                    *b
+                }
+            }
+            ColorSource::Noise { a, b, scale } => {
+                let q = p / *scale;
+                let t = 0.5 * value_noise(q) + 0.3 * value_noise(q * 2.03 + 7.1)
+                    + 0.2 * value_noise(q * 4.1 + 3.3);
+                lerp3(*a, *b, t.clamp(0.0, 1.0))
+            }
+        }
+    }
+}
+
+/// Smooth 3D value noise in [0, 1] from a lattice hash.
+fn value_noise(p: Vec3) -> f32 {
+    let i = p.floor();
+    let f = p - i;
+    let s = f * f * (Vec3::splat(3.0) - 2.0 * f);
+    let h = |dx: i32, dy: i32, dz: i32| {
+        let mut x = (i.x as i32 + dx) as u32;
+        x = x.wrapping_mul(0x9E37_79B1) ^ ((i.y as i32 + dy) as u32).wrapping_mul(0x85EB_CA77);
+        x ^= ((i.z as i32 + dz) as u32).wrapping_mul(0xC2B2_AE3D);
+        x ^= x >> 15;
+        x = x.wrapping_mul(0x2C1B_3C6D);
+        x ^= x >> 12;
+        (x & 0xFFFF) as f32 / 65535.0
+    };
+    let l = |a: f32, b: f32, t: f32| a + (b - a) * t;
+    let x00 = l(h(0, 0, 0), h(1, 0, 0), s.x);
+    let x10 = l(h(0, 1, 0), h(1, 1, 0), s.x);
+    let x01 = l(h(0, 0, 1), h(1, 0, 1), s.x);
+    let x11 = l(h(0, 1, 1), h(1, 1, 1), s.x);
+    l(l(x00, x10, s.y), l(x01, x11, s.y), s.z)
+}

@@ -1,0 +1,106 @@
+//! Wavefront OBJ (with MTL) through `tobj`. MTL `Kd` and `map_Kd` give the diffuse base, `Ke`
+//! emission, `Ks`/`Ns` a glossy coat (roughness sqrt(2 / (Ns + 2))). OBJ texture coordinates
+//! have v up; they are flipped to the crate's top-left convention.
+
+use std::path::Path;
+
+use glam::{Mat4, Vec2, Vec3};
+
+use super::{ColorSource, Glossy, Material, Scene, Triangle};
+use crate::error::{Error, Result};
+
+pub(super) fn load(
+    scene: &mut Scene,
+    path: &Path,
+    object: u32,
+    world_from_asset: Mat4,
+    material_override: Option<u32>,
+) -> Result<()> {
+    let opts = tobj::LoadOptions {
+        single_index: true,
+        triangulate: true,
+        ..Default::default()
+    };
+    let (models, materials) = tobj::load_obj(path, &opts).map_err(|e| Error::parse(path, e))?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    // A missing or broken MTL file is not fatal: the mesh renders with the default material.
+    let materials = materials.unwrap_or_default();
+    let mut mat_ids = Vec::with_capacity(materials.len());
+    for m in &materials {
+        let diffuse = m.diffuse.unwrap_or([0.7; 3]);
+        let base = match &m.diffuse_texture {
+            Some(tex) => {
+                let p = dir.join(tex.replace('\\', "/"));
+                scene.textures.push(crate::io::read_ldr_as_linear(&p)?);
+                ColorSource::Texture {
+                    texture: (scene.textures.len() - 1) as u32,
+                    tint: [1.0; 3],
+                }
+            }
+            None => ColorSource::Constant(diffuse),
+        };
+        let ks = m.specular.unwrap_or([0.0; 3]);
+        let spec = (ks[0] + ks[1] + ks[2]) / 3.0;
+        let glossy = (spec > 0.0).then(|| Glossy {
+            roughness: (2.0 / (m.shininess.unwrap_or(10.0).max(0.0) + 2.0))
+                .sqrt()
+                .clamp(0.02, 1.0),
+            specular: spec.clamp(0.0, 1.0),
+        });
+        mat_ids.push(scene.add_material(Material {
+            name: m.name.clone(),
+            base,
+            emission: m.emissive.unwrap_or([0.0; 3]),
+            glossy,
+        }));
+    }
+    let mut default = None;
+    for model in &models {
+        let mesh = &model.mesh;
+        let material = match material_override {
+            Some(m) => m,
+            None => match mesh.material_id.and_then(|i| mat_ids.get(i)) {
+                Some(&m) => m,
+                None => *default.get_or_insert_with(|| {
+                    scene.add_material(Material::diffuse("default", [0.7; 3]))
+                }),
+            },
+        };
+        let pos = |i: u32| {
+            let i = i as usize * 3;
+            Vec3::new(mesh.positions[i], mesh.positions[i + 1], mesh.positions[i + 2])
+        };
+        let has_n = mesh.normals.len() == mesh.positions.len();
+        let has_uv = mesh.texcoords.len() / 2 == mesh.positions.len() / 3;
+        let tris = mesh.indices.chunks_exact(3).map(|f| {
+            let p = [pos(f[0]), pos(f[1]), pos(f[2])];
+            let ng = (p[1] - p[0]).cross(p[2] - p[0]).normalize_or_zero();
+            let n = if has_n {
+                [f[0], f[1], f[2]].map(|i| {
+                    let i = i as usize * 3;
+                    Vec3::new(mesh.normals[i], mesh.normals[i + 1], mesh.normals[i + 2])
+                })
+            } else {
+                [ng; 3]
+            };
+            let uv = if has_uv {
+                [f[0], f[1], f[2]].map(|i| {
+                    let i = i as usize * 2;
+                    Vec2::new(mesh.texcoords[i], 1.0 - mesh.texcoords[i + 1])
+                })
+            } else {
+                [Vec2::ZERO; 3]
+            };
+            Triangle {
+                p,
+                n,
+                uv,
+                material,
+                object,
+            }
+        });
+        let tris: Vec<_> = tris.collect();
+        scene.add_local_triangles(tris, world_from_asset);
+    }
+    Ok(())
+}
