@@ -92,7 +92,7 @@ pub enum ExrChannel {
 }
 
 /// Writes one EXR layer with the given channels (each `width * height` samples, row-major,
-/// top row first), ZIP-compressed, atomically.
+/// top row first), PIZ-compressed (lossless), atomically.
 pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<ExrChannel>) -> Result<()> {
     use exr::prelude::*;
     let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = channels
@@ -105,7 +105,7 @@ pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<ExrChannel>
     let layer = Layer::new(
         (width as usize, height as usize),
         LayerAttributes::default(),
-        Encoding::SMALL_LOSSLESS,
+        Encoding::SMALL_FAST_LOSSLESS,
         AnyChannels::sort(list),
     );
     let image = Image::from_layer(layer);

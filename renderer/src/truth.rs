@@ -71,7 +71,7 @@ pub fn write_capture_truth(
         "files": {
             "rig.json": "the Jump stitch metadata (v1.1) of the rig that was rendered",
             "<camera>/<frame>.png": "colour, 8-bit sRGB, frame number as six digits",
-            "<camera>/<frame>.exr": "every pass below, 32-bit float channels (objectId: 32-bit unsigned), ZIP compressed",
+            "<camera>/<frame>.exr": "every pass below, 32-bit float channels (objectId: 32-bit unsigned), PIZ compressed (lossless)",
         },
         "passes": passes(),
         "objects": objects(scene),
