@@ -16,7 +16,11 @@ use rigtrace_renderer::{
 };
 
 #[derive(Parser)]
-#[command(name = "rigtrace", version, about = "Ground-truth ray tracer for 360-degree stereo camera rigs")]
+#[command(
+    name = "rigtrace",
+    version,
+    about = "Ground-truth ray tracer for 360-degree stereo camera rigs"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -161,7 +165,12 @@ fn run_capture(a: CaptureArgs) -> Result<()> {
     let n_cams = names.len();
     let stats = capture::capture(&scene, &bvh, &rig, &settings, &a.out, &|p| {
         bar.set_position(p.tiles_done as u64);
-        bar.set_message(format!("camera {}/{} {}", p.camera + 1, n_cams, names[p.camera]));
+        bar.set_message(format!(
+            "camera {}/{} {}",
+            p.camera + 1,
+            n_cams,
+            names[p.camera]
+        ));
     })?;
     bar.finish_and_clear();
     let secs = stats.time.as_secs_f64();
@@ -295,7 +304,10 @@ fn run_bench(a: BenchArgs) -> Result<()> {
             .collect();
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!("closest-hit primary rays, traversal only, {threads} threads, best/median of {}", a.repeat);
+        println!(
+            "closest-hit primary rays, traversal only, {threads} threads, best/median of {}",
+            a.repeat
+        );
         println!(
             "{:<44} {:>10} {:>10} {:>8} {:>10} {:>9} {:>9}",
             "case", "triangles", "build ms", "B/tri", "rays", "best M/s", "med M/s"
@@ -303,7 +315,13 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         for r in &rows {
             println!(
                 "{:<44} {:>10} {:>10.1} {:>8.1} {:>10} {:>9.2} {:>9.2}",
-                r.case, r.triangles, r.build_ms, r.bvh_bytes_per_triangle, r.rays, r.best_mrays, r.median_mrays
+                r.case,
+                r.triangles,
+                r.build_ms,
+                r.bvh_bytes_per_triangle,
+                r.rays,
+                r.best_mrays,
+                r.median_mrays
             );
         }
     }

@@ -1,1 +1,6 @@
-mod x{}
+//! End-to-end tests of the `rigtrace` binary (one test binary; modules by topic).
+
+mod common;
+
+mod capture;
+mod inputs;

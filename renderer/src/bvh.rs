@@ -58,7 +58,11 @@ impl Bvh {
                 v2: t.p[2].into(),
             })
             .collect();
-        let bvh = build_cwbvh_from_tris(&tris, BvhBuildParams::medium_build(), &mut Duration::default());
+        let bvh = build_cwbvh_from_tris(
+            &tris,
+            BvhBuildParams::medium_build(),
+            &mut Duration::default(),
+        );
         let ordered = bvh
             .primitive_indices
             .iter()
@@ -102,8 +106,12 @@ impl Bvh {
     /// Closest hit of a world ray beyond `tmin` metres, refined in f64 against the scene's
     /// triangle.
     pub fn closest(&self, scene: &Scene, ray: &Ray64, tmin: f32) -> Option<Hit> {
-        let (tri, t32) =
-            self.closest_f32(ray.origin.as_vec3(), ray.direction.as_vec3(), tmin, f32::INFINITY)?;
+        let (tri, t32) = self.closest_f32(
+            ray.origin.as_vec3(),
+            ray.direction.as_vec3(),
+            tmin,
+            f32::INFINITY,
+        )?;
         let p = scene.triangles[tri as usize].p.map(|v| v.as_dvec3());
         Some(match refine(ray, p) {
             Some((t, u, v)) => Hit {
@@ -130,7 +138,9 @@ impl Bvh {
     pub fn occluded(&self, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> bool {
         !self
             .bvh
-            .ray_traverse_miss(to_ray(origin, dir, tmin, tmax), |r, id| self.tris[id].intersect(r))
+            .ray_traverse_miss(to_ray(origin, dir, tmin, tmax), |r, id| {
+                self.tris[id].intersect(r)
+            })
     }
 }
 

@@ -81,7 +81,15 @@ pub fn render_camera(
             let mut px = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize);
             for j in y0..y1 {
                 for i in x0..x1 {
-                    px.push(render_pixel(integrator, camera, camera_index, settings, i, j, &mut count));
+                    px.push(render_pixel(
+                        integrator,
+                        camera,
+                        camera_index,
+                        settings,
+                        i,
+                        j,
+                        &mut count,
+                    ));
                 }
             }
             on_tile();

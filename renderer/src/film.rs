@@ -21,7 +21,8 @@ pub struct PassDoc {
     pub sampling: &'static str,
 }
 
-const POINT: &str = "point-sampled with the single ray through the pixel centre (i + 0.5, j + 0.5); never filtered";
+const POINT: &str =
+    "point-sampled with the single ray through the pixel centre (i + 0.5, j + 0.5); never filtered";
 
 /// The passes of a capture EXR.
 pub const PASSES: &[PassDoc] = &[

@@ -283,7 +283,13 @@ impl<'a> Integrator<'a> {
 
     /// Radiance arriving along `ray` (from the scene towards the ray origin), estimated with
     /// the random stream `rng`. `first` is the ray's first hit if already known.
-    pub fn radiance(&self, ray: &Ray64, first: Option<Option<Hit>>, rng: &mut Rng, count: &mut RayCount) -> Rgb {
+    pub fn radiance(
+        &self,
+        ray: &Ray64,
+        first: Option<Option<Hit>>,
+        rng: &mut Rng,
+        count: &mut RayCount,
+    ) -> Rgb {
         let mut hit = match first {
             Some(h) => h,
             None => {
@@ -380,7 +386,14 @@ impl<'a> Integrator<'a> {
 
     /// Direct light at surface `s` towards `wo`. `mis`: whether a BSDF continuation will also
     /// be traced (then emitter and environment samples are MIS-weighted against it).
-    fn direct(&self, s: &Surface, wo: Vec3, rng: &mut Rng, count: &mut RayCount, mis: bool) -> Vec3 {
+    fn direct(
+        &self,
+        s: &Surface,
+        wo: Vec3,
+        rng: &mut Rng,
+        count: &mut RayCount,
+        mis: bool,
+    ) -> Vec3 {
         let mut sum = Vec3::ZERO;
         for light in &self.scene.lights {
             let (wi, dist, li) = match *light {
@@ -393,7 +406,11 @@ impl<'a> Integrator<'a> {
                     if dist <= 0.0 {
                         continue;
                     }
-                    (d / dist, dist * (1.0 - 1e-4), to_v(intensity) / (dist * dist))
+                    (
+                        d / dist,
+                        dist * (1.0 - 1e-4),
+                        to_v(intensity) / (dist * dist),
+                    )
                 }
                 Light::Directional {
                     direction,
@@ -413,7 +430,11 @@ impl<'a> Integrator<'a> {
         // One sample on the emissive triangles.
         if self.emitters.total > 0.0 {
             let u = rng.next_f32() * self.emitters.total;
-            let k = self.emitters.cdf.partition_point(|&c| c <= u).min(self.emitters.cdf.len() - 1);
+            let k = self
+                .emitters
+                .cdf
+                .partition_point(|&c| c <= u)
+                .min(self.emitters.cdf.len() - 1);
             let tri = &self.scene.triangles[self.emitters.triangles[k] as usize];
             let (mut b1, mut b2) = (rng.next_f32(), rng.next_f32());
             if b1 + b2 > 1.0 {
@@ -433,7 +454,11 @@ impl<'a> Integrator<'a> {
                     let pdf_l = luminance(e.to_array()) / self.emitters.total * dist * dist / cos_l;
                     let f = s.bsdf.eval(wo, wi);
                     if f != Vec3::ZERO && !self.shadow(s, wi, dist * (1.0 - 1e-4), count) {
-                        let w = if mis { power_heuristic(pdf_l, s.bsdf.pdf(wo, wi)) } else { 1.0 };
+                        let w = if mis {
+                            power_heuristic(pdf_l, s.bsdf.pdf(wo, wi))
+                        } else {
+                            1.0
+                        };
                         sum += f * e * cos * w / pdf_l;
                     }
                 }
@@ -447,7 +472,11 @@ impl<'a> Integrator<'a> {
                 let pdf_l = cos * std::f32::consts::FRAC_1_PI;
                 let f = s.bsdf.eval(wo, wi);
                 if f != Vec3::ZERO && !self.shadow(s, wi, f32::INFINITY, count) {
-                    let w = if mis { power_heuristic(pdf_l, s.bsdf.pdf(wo, wi)) } else { 1.0 };
+                    let w = if mis {
+                        power_heuristic(pdf_l, s.bsdf.pdf(wo, wi))
+                    } else {
+                        1.0
+                    };
                     sum += f * to_v(self.scene.environment.radiance(wi)) * cos * w / pdf_l;
                 }
             }

@@ -20,7 +20,8 @@ pub fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
     let tmp = temp_path(path);
-    let result = write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
+    let result =
+        write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -29,7 +30,9 @@ pub fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -
 
 /// Writes `bytes` to `path` atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    write_atomic_with(path, |tmp| std::fs::write(tmp, bytes).map_err(|e| Error::io(tmp, e)))
+    write_atomic_with(path, |tmp| {
+        std::fs::write(tmp, bytes).map_err(|e| Error::io(tmp, e))
+    })
 }
 
 /// Writes a JSON value, pretty-printed, atomically.
@@ -110,7 +113,10 @@ pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<ExrChannel>
     );
     let image = Image::from_layer(layer);
     write_atomic_with(path, |tmp| {
-        image.write().to_file(tmp).map_err(|e| crate::error::Error::parse(tmp, e))
+        image
+            .write()
+            .to_file(tmp)
+            .map_err(|e| crate::error::Error::parse(tmp, e))
     })
 }
 
@@ -155,7 +161,13 @@ pub fn ldr_to_linear(img: image::DynamicImage) -> RgbImage {
     let (width, height) = rgb.dimensions();
     let pixels = rgb
         .pixels()
-        .map(|p| [srgb_to_linear(p[0]), srgb_to_linear(p[1]), srgb_to_linear(p[2])])
+        .map(|p| {
+            [
+                srgb_to_linear(p[0]),
+                srgb_to_linear(p[1]),
+                srgb_to_linear(p[2]),
+            ]
+        })
         .collect();
     RgbImage {
         width,

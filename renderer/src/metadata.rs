@@ -150,24 +150,18 @@ impl Loc<'_> {
         match v.as_f64() {
             Some(x) if x.is_finite() => Ok(x),
             Some(x) => Err(self.err(field, format!("expected a finite number, found {x}"))),
-            None => Err(self.err(
-                field,
-                format!("expected a number, found {}", type_name(v)),
-            )),
+            None => Err(self.err(field, format!("expected a number, found {}", type_name(v)))),
         }
     }
 
     fn array<const N: usize>(&self, obj: &Map<String, Value>, field: &str) -> Result<[f64; N]> {
         let v = self.get(obj, field)?;
-        let items = v
-            .as_array()
-            .filter(|a| a.len() == N)
-            .ok_or_else(|| {
-                self.err(
-                    field,
-                    format!("expected an array of {N} numbers, found {}", type_name(v)),
-                )
-            })?;
+        let items = v.as_array().filter(|a| a.len() == N).ok_or_else(|| {
+            self.err(
+                field,
+                format!("expected an array of {N} numbers, found {}", type_name(v)),
+            )
+        })?;
         let mut out = [0.0; N];
         for (o, item) in out.iter_mut().zip(items) {
             *o = self.as_number(item, field)?;
@@ -242,14 +236,20 @@ impl RigMetadata {
         let obj = value
             .as_object()
             .ok_or_else(|| Error::parse(path, "expected a JSON object at the top level"))?;
-        let major = top.integer(top.get(obj, "major_version_number")?, "major_version_number")?;
+        let major = top.integer(
+            top.get(obj, "major_version_number")?,
+            "major_version_number",
+        )?;
         if major != 1 {
             return Err(top.err(
                 "major_version_number",
                 format!("expected 1 (this reader knows v1.x), found {major}"),
             ));
         }
-        let minor = top.integer(top.get(obj, "minor_version_number")?, "minor_version_number")?;
+        let minor = top.integer(
+            top.get(obj, "minor_version_number")?,
+            "minor_version_number",
+        )?;
         let ipd = top.number(obj, "interpupillary_distance_in_meters")?;
         if ipd < 0.0 {
             return Err(top.err(
@@ -290,7 +290,10 @@ impl RigMetadata {
         let cams = cams_value.as_array().ok_or_else(|| {
             top.err(
                 "cameras",
-                format!("expected an array of cameras, found {}", type_name(cams_value)),
+                format!(
+                    "expected an array of cameras, found {}",
+                    type_name(cams_value)
+                ),
             )
         })?;
         if cams.is_empty() {
@@ -308,7 +311,10 @@ impl RigMetadata {
                     path,
                     camera: Some((i, Some(camera.name().to_owned()))),
                 }
-                .err("name", format!("expected a unique name, but camera {j} has it too")));
+                .err(
+                    "name",
+                    format!("expected a unique name, but camera {j} has it too"),
+                ));
             }
             cameras.push(camera);
             camera_extra.push(extra);
@@ -477,7 +483,10 @@ fn parse_camera(v: &Value, index: usize, path: &Path) -> Result<(Camera, Map<Str
     let orientation = loc.array::<3>(obj, "orientation")?;
     let ptype = loc.string(obj, "projection_type")?;
     let projection = projection_by_name(&ptype).ok_or_else(|| {
-        let known: Vec<_> = crate::camera::PROJECTIONS.iter().map(|p| p.name()).collect();
+        let known: Vec<_> = crate::camera::PROJECTIONS
+            .iter()
+            .map(|p| p.name())
+            .collect();
         loc.err(
             "projection_type",
             format!("expected one of {}, found {ptype:?}", known.join(", ")),
@@ -517,4 +526,3 @@ fn parse_camera(v: &Value, index: usize, path: &Path) -> Result<(Camera, Map<Str
         .collect();
     Ok((camera, extra))
 }
-

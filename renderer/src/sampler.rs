@@ -54,8 +54,14 @@ mod tests {
     fn streams_depend_only_on_their_key() {
         let a: Vec<u64> = (0..4).map(|_| Rng::new(1, 2, 3, 4).next_u64()).collect();
         assert!(a.windows(2).all(|w| w[0] == w[1]));
-        assert_ne!(Rng::new(1, 2, 3, 4).next_u64(), Rng::new(1, 2, 3, 5).next_u64());
-        assert_ne!(Rng::new(1, 2, 3, 4).next_u64(), Rng::new(0, 2, 3, 4).next_u64());
+        assert_ne!(
+            Rng::new(1, 2, 3, 4).next_u64(),
+            Rng::new(1, 2, 3, 5).next_u64()
+        );
+        assert_ne!(
+            Rng::new(1, 2, 3, 4).next_u64(),
+            Rng::new(0, 2, 3, 4).next_u64()
+        );
         let mut r = Rng::new(0, 0, 0, 0);
         let mean = (0..100_000).map(|_| r.next_f32() as f64).sum::<f64>() / 100_000.0;
         assert!((mean - 0.5).abs() < 0.01);

@@ -89,7 +89,8 @@ impl Radial {
             if !(next > lo && next < hi) || !next.is_finite() {
                 next = 0.5 * (lo + hi);
             }
-            if (next - s).abs() <= 4.0 * f64::EPSILON * s.max(1e-300) || hi - lo <= f64::EPSILON * hi
+            if (next - s).abs() <= 4.0 * f64::EPSILON * s.max(1e-300)
+                || hi - lo <= f64::EPSILON * hi
             {
                 return Some(next);
             }

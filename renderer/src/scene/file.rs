@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 use glam::{EulerRot, Mat4, Quat, Vec3};
 use serde::Deserialize;
 
-use super::{ColorSource, Environment, Glossy, Light, Material, Rgb, Scene, shapes, world_from_y_up};
+use super::{
+    ColorSource, Environment, Glossy, Light, Material, Rgb, Scene, shapes, world_from_y_up,
+};
 use crate::error::{Error, Result};
 
 #[derive(Deserialize)]
@@ -99,8 +101,14 @@ struct ObjectSpec {
 #[derive(Deserialize)]
 #[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
 enum LightSpec {
-    Point { position: [f32; 3], intensity: Rgb },
-    Directional { direction: [f32; 3], irradiance: Rgb },
+    Point {
+        position: [f32; 3],
+        intensity: Rgb,
+    },
+    Directional {
+        direction: [f32; 3],
+        irradiance: Rgb,
+    },
 }
 
 /// Loads a scene TOML file; relative paths in it resolve against its directory.
@@ -116,9 +124,8 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
     let spec: SceneFile = toml::from_str(text).map_err(|e| Error::parse(path, e))?;
     let mut scene = Scene::empty(path);
     let resolve = |field: &str, rel: &str| -> Result<PathBuf> {
-        let dir = base_dir.ok_or_else(|| {
-            Error::field(path, field, "an embedded scene cannot reference files")
-        })?;
+        let dir = base_dir
+            .ok_or_else(|| Error::field(path, field, "an embedded scene cannot reference files"))?;
         let p = dir.join(rel);
         if !p.exists() {
             return Err(Error::field(
@@ -133,14 +140,22 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
         if vals.iter().all(|v| v.is_finite()) {
             Ok(())
         } else {
-            Err(Error::field(path, field, format!("expected finite numbers, found {vals:?}")))
+            Err(Error::field(
+                path,
+                field,
+                format!("expected finite numbers, found {vals:?}"),
+            ))
         }
     };
     let non_negative = |field: String, c: &Rgb| -> Result<()> {
         if c.iter().all(|v| v.is_finite() && *v >= 0.0) {
             Ok(())
         } else {
-            Err(Error::field(path, field, format!("expected non-negative colour values, found {c:?}")))
+            Err(Error::field(
+                path,
+                field,
+                format!("expected non-negative colour values, found {c:?}"),
+            ))
         }
     };
 
@@ -155,7 +170,11 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 horizon,
                 ground,
             } => {
-                for (n, c) in [("zenith", &zenith), ("horizon", &horizon), ("ground", &ground)] {
+                for (n, c) in [
+                    ("zenith", &zenith),
+                    ("horizon", &horizon),
+                    ("ground", &ground),
+                ] {
                     non_negative(format!("environment.{n}"), c)?;
                 }
                 Environment::Sky {
@@ -185,9 +204,17 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
     for (i, m) in spec.materials.iter().enumerate() {
         let loc = |f: &str| format!("material {i} (\"{}\"): field `{f}`", m.name);
         if by_name.contains_key(&m.name) {
-            return Err(Error::field(path, loc("name"), "expected a unique material name"));
+            return Err(Error::field(
+                path,
+                loc("name"),
+                "expected a unique material name",
+            ));
         }
-        let color = m.color.unwrap_or(if m.kind == "emissive" { [0.0; 3] } else { [0.8; 3] });
+        let color = m.color.unwrap_or(if m.kind == "emissive" {
+            [0.0; 3]
+        } else {
+            [0.8; 3]
+        });
         non_negative(loc("color"), &color)?;
         let patterns = [m.texture.is_some(), m.checker.is_some(), m.noise.is_some()];
         if patterns.iter().filter(|b| **b).count() > 1 {
@@ -207,12 +234,24 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
         } else if let Some(pat) = m.checker.as_ref().or(m.noise.as_ref()) {
             non_negative(loc("color2"), &pat.color2)?;
             if !(pat.scale > 0.0 && pat.scale.is_finite()) {
-                return Err(Error::field(path, loc("scale"), format!("expected a positive size in metres, found {}", pat.scale)));
+                return Err(Error::field(
+                    path,
+                    loc("scale"),
+                    format!("expected a positive size in metres, found {}", pat.scale),
+                ));
             }
             if m.checker.is_some() {
-                ColorSource::Checker { a: color, b: pat.color2, scale: pat.scale }
+                ColorSource::Checker {
+                    a: color,
+                    b: pat.color2,
+                    scale: pat.scale,
+                }
             } else {
-                ColorSource::Noise { a: color, b: pat.color2, scale: pat.scale }
+                ColorSource::Noise {
+                    a: color,
+                    b: pat.color2,
+                    scale: pat.scale,
+                }
             }
         } else {
             ColorSource::Constant(color)
@@ -229,20 +268,39 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 let roughness = m.roughness.unwrap_or(0.2);
                 let specular = m.specular.unwrap_or(0.04);
                 if !(roughness > 0.0 && roughness <= 1.0) {
-                    return Err(Error::field(path, loc("roughness"), format!("expected a number in (0, 1], found {roughness}")));
+                    return Err(Error::field(
+                        path,
+                        loc("roughness"),
+                        format!("expected a number in (0, 1], found {roughness}"),
+                    ));
                 }
                 if !(0.0..=1.0).contains(&specular) {
-                    return Err(Error::field(path, loc("specular"), format!("expected a number in [0, 1], found {specular}")));
+                    return Err(Error::field(
+                        path,
+                        loc("specular"),
+                        format!("expected a number in [0, 1], found {specular}"),
+                    ));
                 }
-                material.glossy = Some(Glossy { roughness, specular });
+                material.glossy = Some(Glossy {
+                    roughness,
+                    specular,
+                });
             }
             "emissive" => {
                 let e = m.emission.ok_or_else(|| {
-                    Error::field(path, loc("emission"), "missing: an emissive material needs `emission = [r, g, b]`")
+                    Error::field(
+                        path,
+                        loc("emission"),
+                        "missing: an emissive material needs `emission = [r, g, b]`",
+                    )
                 })?;
                 non_negative(loc("emission"), &e)?;
                 if !(m.strength >= 0.0 && m.strength.is_finite()) {
-                    return Err(Error::field(path, loc("strength"), format!("expected a non-negative number, found {}", m.strength)));
+                    return Err(Error::field(
+                        path,
+                        loc("strength"),
+                        format!("expected a non-negative number, found {}", m.strength),
+                    ));
                 }
                 material.emission = e.map(|x| x * m.strength);
             }
@@ -255,10 +313,18 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             }
         }
         if m.kind != "glossy" && (m.roughness.is_some() || m.specular.is_some()) {
-            return Err(Error::field(path, loc("roughness"), "only a \"glossy\" material takes `roughness` and `specular`"));
+            return Err(Error::field(
+                path,
+                loc("roughness"),
+                "only a \"glossy\" material takes `roughness` and `specular`",
+            ));
         }
         if m.kind != "emissive" && m.emission.is_some() {
-            return Err(Error::field(path, loc("emission"), "only an \"emissive\" material takes `emission`"));
+            return Err(Error::field(
+                path,
+                loc("emission"),
+                "only an \"emissive\" material takes `emission`",
+            ));
         }
         let id = scene.add_material(material);
         by_name.insert(m.name.clone(), id);
@@ -275,7 +341,11 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             Some(Scale::PerAxis(s)) => Vec3::from_array(s),
         };
         if !scale.is_finite() || scale.min_element() <= 0.0 {
-            return Err(Error::field(path, loc("scale"), format!("expected positive scale factors, found {scale}")));
+            return Err(Error::field(
+                path,
+                loc("scale"),
+                format!("expected positive scale factors, found {scale}"),
+            ));
         }
         let r = o.rotation_deg.map(f32::to_radians);
         let world_from_local = Mat4::from_scale_rotation_translation(
@@ -290,37 +360,61 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 Error::field(
                     path,
                     loc("material"),
-                    format!("expected the name of a [[material]] ({}), found {name:?}", known.join(", ")),
+                    format!(
+                        "expected the name of a [[material]] ({}), found {name:?}",
+                        known.join(", ")
+                    ),
                 )
             })?),
             None => None,
         };
         let mut material_or_default = |scene: &mut Scene| {
             material.unwrap_or_else(|| {
-                *default_material
-                    .get_or_insert_with(|| scene.add_material(Material::diffuse("default", [0.7; 3])))
+                *default_material.get_or_insert_with(|| {
+                    scene.add_material(Material::diffuse("default", [0.7; 3]))
+                })
             })
         };
         let size = |n: usize| -> Result<Vec<f32>> {
             let s = o.size.clone().ok_or_else(|| {
-                Error::field(path, loc("size"), format!("missing: a {} needs `size` with {n} numbers (metres)", o.shape))
+                Error::field(
+                    path,
+                    loc("size"),
+                    format!(
+                        "missing: a {} needs `size` with {n} numbers (metres)",
+                        o.shape
+                    ),
+                )
             })?;
             if s.len() != n || s.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
-                return Err(Error::field(path, loc("size"), format!("expected {n} positive numbers (metres), found {s:?}")));
+                return Err(Error::field(
+                    path,
+                    loc("size"),
+                    format!("expected {n} positive numbers (metres), found {s:?}"),
+                ));
             }
             Ok(s)
         };
         let unexpected = |fields: &[(&str, bool)]| -> Result<()> {
             for (f, present) in fields {
                 if *present {
-                    return Err(Error::field(path, loc(f), format!("a {} takes no `{f}`", o.shape)));
+                    return Err(Error::field(
+                        path,
+                        loc(f),
+                        format!("a {} takes no `{f}`", o.shape),
+                    ));
                 }
             }
             Ok(())
         };
         match o.shape.as_str() {
             "plane" | "box" => {
-                unexpected(&[("radius", o.radius.is_some()), ("segments", o.segments.is_some()), ("file", o.file.is_some()), ("y_up", o.y_up.is_some())])?;
+                unexpected(&[
+                    ("radius", o.radius.is_some()),
+                    ("segments", o.segments.is_some()),
+                    ("file", o.file.is_some()),
+                    ("y_up", o.y_up.is_some()),
+                ])?;
                 let id = scene.add_object(&o.name);
                 let m = material_or_default(&mut scene);
                 let tris = if o.shape == "plane" {
@@ -333,20 +427,51 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 scene.add_local_triangles(tris, world_from_local);
             }
             "sphere" => {
-                unexpected(&[("size", o.size.is_some()), ("file", o.file.is_some()), ("y_up", o.y_up.is_some())])?;
-                let radius = o.radius.ok_or_else(|| Error::field(path, loc("radius"), "missing: a sphere needs `radius` (metres)"))?;
+                unexpected(&[
+                    ("size", o.size.is_some()),
+                    ("file", o.file.is_some()),
+                    ("y_up", o.y_up.is_some()),
+                ])?;
+                let radius = o.radius.ok_or_else(|| {
+                    Error::field(
+                        path,
+                        loc("radius"),
+                        "missing: a sphere needs `radius` (metres)",
+                    )
+                })?;
                 if !(radius > 0.0 && radius.is_finite()) {
-                    return Err(Error::field(path, loc("radius"), format!("expected a positive radius, found {radius}")));
+                    return Err(Error::field(
+                        path,
+                        loc("radius"),
+                        format!("expected a positive radius, found {radius}"),
+                    ));
                 }
                 let id = scene.add_object(&o.name);
                 let m = material_or_default(&mut scene);
-                scene.add_local_triangles(shapes::sphere(radius, o.segments.unwrap_or(96), m, id), world_from_local);
+                scene.add_local_triangles(
+                    shapes::sphere(radius, o.segments.unwrap_or(96), m, id),
+                    world_from_local,
+                );
             }
             "mesh" => {
-                unexpected(&[("size", o.size.is_some()), ("radius", o.radius.is_some()), ("segments", o.segments.is_some())])?;
-                let rel = o.file.as_ref().ok_or_else(|| Error::field(path, loc("file"), "missing: a mesh needs `file` (an .obj, .gltf or .glb path)"))?;
+                unexpected(&[
+                    ("size", o.size.is_some()),
+                    ("radius", o.radius.is_some()),
+                    ("segments", o.segments.is_some()),
+                ])?;
+                let rel = o.file.as_ref().ok_or_else(|| {
+                    Error::field(
+                        path,
+                        loc("file"),
+                        "missing: a mesh needs `file` (an .obj, .gltf or .glb path)",
+                    )
+                })?;
                 let p = resolve(&loc("file"), rel)?;
-                let asset = if o.y_up.unwrap_or(true) { world_from_y_up() } else { Mat4::IDENTITY };
+                let asset = if o.y_up.unwrap_or(true) {
+                    world_from_y_up()
+                } else {
+                    Mat4::IDENTITY
+                };
                 scene.add_mesh_file(&p, &o.name, world_from_local * asset, material)?;
             }
             other => {
@@ -361,18 +486,34 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
 
     for (i, l) in spec.lights.iter().enumerate() {
         let light = match l {
-            LightSpec::Point { position, intensity } => {
+            LightSpec::Point {
+                position,
+                intensity,
+            } => {
                 finite(format!("light {i}: field `position`"), position)?;
                 non_negative(format!("light {i}: field `intensity`"), intensity)?;
-                Light::Point { position: Vec3::from_array(*position), intensity: *intensity }
+                Light::Point {
+                    position: Vec3::from_array(*position),
+                    intensity: *intensity,
+                }
             }
-            LightSpec::Directional { direction, irradiance } => {
+            LightSpec::Directional {
+                direction,
+                irradiance,
+            } => {
                 let d = Vec3::from_array(*direction);
                 if !(d.is_finite() && d.length() > 0.0) {
-                    return Err(Error::field(path, format!("light {i}: field `direction`"), format!("expected a non-zero direction, found {direction:?}")));
+                    return Err(Error::field(
+                        path,
+                        format!("light {i}: field `direction`"),
+                        format!("expected a non-zero direction, found {direction:?}"),
+                    ));
                 }
                 non_negative(format!("light {i}: field `irradiance`"), irradiance)?;
-                Light::Directional { direction: d.normalize(), irradiance: *irradiance }
+                Light::Directional {
+                    direction: d.normalize(),
+                    irradiance: *irradiance,
+                }
             }
         };
         scene.lights.push(light);

@@ -85,7 +85,10 @@ impl Ctx<'_> {
             None => (0..positions.len() as u32).collect(),
         };
         if indices.iter().any(|&i| i as usize >= positions.len()) {
-            return Err(Error::parse(self.path, "a primitive's index is out of range"));
+            return Err(Error::parse(
+                self.path,
+                "a primitive's index is out of range",
+            ));
         }
         let material = match self.material_override {
             Some(m) => m,
@@ -183,13 +186,22 @@ fn convert_image(d: &gltf::image::Data) -> RgbImage {
         let o = (i * channels + c) * bytes_per;
         match bytes_per {
             1 => srgb_to_linear(d.pixels[o] as f32 / 255.0),
-            2 => srgb_to_linear(u16::from_le_bytes([d.pixels[o], d.pixels[o + 1]]) as f32 / 65535.0),
-            _ => f32::from_le_bytes([d.pixels[o], d.pixels[o + 1], d.pixels[o + 2], d.pixels[o + 3]]),
+            2 => {
+                srgb_to_linear(u16::from_le_bytes([d.pixels[o], d.pixels[o + 1]]) as f32 / 65535.0)
+            }
+            _ => f32::from_le_bytes([
+                d.pixels[o],
+                d.pixels[o + 1],
+                d.pixels[o + 2],
+                d.pixels[o + 3],
+            ]),
         }
     };
     RgbImage {
         width: d.width,
         height: d.height,
-        pixels: (0..n).map(|i| [sample(i, 0), sample(i, 1), sample(i, 2)]).collect(),
+        pixels: (0..n)
+            .map(|i| [sample(i, 0), sample(i, 1), sample(i, 2)])
+            .collect(),
     }
 }

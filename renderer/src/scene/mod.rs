@@ -206,7 +206,12 @@ pub fn sample_bilinear(img: &RgbImage, u: f32, v: f32, wrap_u: bool, wrap_v: boo
     };
     let px = |i: i64, j: i64| img.pixels[(idx(j, h, wrap_v) * w + idx(i, w, wrap_u)) as usize];
     let (x0, y0) = (x0 as i64, y0 as i64);
-    let (a, b, c, d) = (px(x0, y0), px(x0 + 1, y0), px(x0, y0 + 1), px(x0 + 1, y0 + 1));
+    let (a, b, c, d) = (
+        px(x0, y0),
+        px(x0 + 1, y0),
+        px(x0, y0 + 1),
+        px(x0 + 1, y0 + 1),
+    );
     [0, 1, 2].map(|k| {
         let top = a[k] + (b[k] - a[k]) * fx;
         let bot = c[k] + (d[k] - c[k]) * fx;
@@ -399,7 +404,8 @@ impl Scene {
             }
             ColorSource::Noise { a, b, scale } => {
                 let q = p / *scale;
-                let t = 0.5 * value_noise(q) + 0.3 * value_noise(q * 2.03 + 7.1)
+                let t = 0.5 * value_noise(q)
+                    + 0.3 * value_noise(q * 2.03 + 7.1)
                     + 0.2 * value_noise(q * 4.1 + 3.3);
                 lerp3(*a, *b, t.clamp(0.0, 1.0))
             }

@@ -68,7 +68,11 @@ pub(super) fn load(
         };
         let pos = |i: u32| {
             let i = i as usize * 3;
-            Vec3::new(mesh.positions[i], mesh.positions[i + 1], mesh.positions[i + 2])
+            Vec3::new(
+                mesh.positions[i],
+                mesh.positions[i + 1],
+                mesh.positions[i + 2],
+            )
         };
         let has_n = mesh.normals.len() == mesh.positions.len();
         let has_uv = mesh.texcoords.len() / 2 == mesh.positions.len() / 3;

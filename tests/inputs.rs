@@ -1,0 +1,319 @@
+//! Scene and rig inputs: bare meshes, and clear errors for bad files that write nothing.
+
+use crate::common::{Exr, data, rigtrace, rigtrace_ok, temp_dir};
+
+fn stderr_of(args: &[&str]) -> String {
+    let out = rigtrace(args);
+    assert!(
+        !out.status.success(),
+        "rigtrace {args:?} should have failed"
+    );
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn bad_rig_files_name_the_field_and_write_nothing() {
+    let dir = temp_dir("badrig");
+    let good: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(data("small_rig.json")).unwrap()).unwrap();
+    let cases: Vec<(Box<dyn Fn(&mut serde_json::Value)>, Vec<&str>)> = vec![
+        (
+            Box::new(|v| v["cameras"][1]["focal_length"] = (-3.0).into()),
+            vec!["camera 1", "fish1", "focal_length"],
+        ),
+        (
+            Box::new(|v| {
+                v["cameras"][2]
+                    .as_object_mut()
+                    .unwrap()
+                    .remove("principal_point");
+            }),
+            vec!["camera 2", "principal_point", "missing"],
+        ),
+        (
+            Box::new(|v| v["cameras"][0]["projection_type"] = "equirect".into()),
+            vec!["projection_type", "equirect", "fisheye"],
+        ),
+        (
+            Box::new(|v| v["major_version_number"] = 2.into()),
+            vec!["major_version_number"],
+        ),
+        (
+            Box::new(|v| v["interpupillary_distance_in_meters"] = "6.4cm".into()),
+            vec!["interpupillary_distance_in_meters", "number"],
+        ),
+        (
+            Box::new(|v| v["mono_top_coverage_in_degrees"] = 120.0.into()),
+            vec!["overlap"],
+        ),
+    ];
+    for (k, (mutate, needles)) in cases.iter().enumerate() {
+        let mut v = good.clone();
+        mutate(&mut v);
+        let rig = dir.join(format!("rig{k}.json"));
+        std::fs::write(&rig, serde_json::to_string(&v).unwrap()).unwrap();
+        let out = dir.join(format!("out{k}"));
+        let err = stderr_of(&[
+            "capture",
+            "--scene",
+            &data("box_room.toml"),
+            "--rig",
+            rig.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(
+            err.contains(rig.to_str().unwrap()),
+            "case {k}: error does not name the file: {err}"
+        );
+        for n in needles {
+            assert!(err.contains(n), "case {k}: error lacks {n:?}: {err}");
+        }
+        assert!(
+            !out.exists(),
+            "case {k}: a failed run wrote {}",
+            out.display()
+        );
+    }
+}
+
+#[test]
+fn bad_scene_files_name_the_problem() {
+    let dir = temp_dir("badscene");
+    let cases = [
+        (
+            "[[object]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1.0\ncolour = [1, 0, 0]\n",
+            vec!["colour"],
+        ),
+        (
+            "[[object]]\nname = \"a\"\nshape = \"cone\"\n",
+            vec!["object 0", "shape", "cone"],
+        ),
+        (
+            "[[object]]\nname = \"a\"\nshape = \"box\"\nsize = [1.0, 2.0]\n",
+            vec!["size", "3 positive numbers"],
+        ),
+        (
+            "[[object]]\nname = \"a\"\nshape = \"mesh\"\nfile = \"missing.obj\"\n",
+            vec!["file", "missing.obj"],
+        ),
+        (
+            "[[object]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1.0\nmaterial = \"nope\"\n",
+            vec!["material", "nope"],
+        ),
+        (
+            "[[material]]\nname = \"m\"\ntype = \"emissive\"\n",
+            vec!["emission", "missing"],
+        ),
+    ];
+    for (k, (text, needles)) in cases.iter().enumerate() {
+        let scene = dir.join(format!("s{k}.toml"));
+        std::fs::write(&scene, text).unwrap();
+        let out = dir.join(format!("out{k}"));
+        let err = stderr_of(&[
+            "capture",
+            "--scene",
+            scene.to_str().unwrap(),
+            "--rig",
+            &data("small_rig.json"),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(
+            err.contains(&format!("s{k}.toml")),
+            "case {k}: error does not name the file: {err}"
+        );
+        for n in needles {
+            assert!(err.contains(n), "case {k}: error lacks {n:?}: {err}");
+        }
+        assert!(!out.exists(), "case {k}: a failed run wrote output");
+    }
+    let err = stderr_of(&[
+        "capture",
+        "--rig",
+        "nonexistent-rig",
+        "--out",
+        dir.join("x").to_str().unwrap(),
+    ]);
+    assert!(
+        err.contains("odyssey") && err.contains("nonexistent-rig"),
+        "{err}"
+    );
+    let err = stderr_of(&[
+        "capture",
+        "--cameras",
+        "cam99",
+        "--out",
+        dir.join("y").to_str().unwrap(),
+    ]);
+    assert!(err.contains("cam99") && err.contains("cam00"), "{err}");
+}
+
+/// A quad in a y-up asset: above the origin (y in [0, 1]) at z = -2. After the y-up -> y-down
+/// rotation of spec section 1 it lies at world z = +2 and y in [-1, 0]: in front of an
+/// unrotated camera at the origin, in the upper half of its image.
+const QUAD: [[f32; 3]; 4] = [
+    [-1.0, 0.0, -2.0],
+    [1.0, 0.0, -2.0],
+    [1.0, 1.0, -2.0],
+    [-1.0, 1.0, -2.0],
+];
+
+fn centre_camera_rig(dir: &std::path::Path) -> String {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(data("small_rig.json")).unwrap()).unwrap();
+    let cam = &mut v["cameras"][2];
+    cam["position"] = serde_json::json!([0.0, 0.0, 0.0]);
+    cam["orientation"] = serde_json::json!([0.0, 0.0, 0.0]);
+    let cams = vec![cam.clone()];
+    v["cameras"] = serde_json::Value::Array(cams);
+    let p = dir.join("centre.json");
+    std::fs::write(&p, v.to_string()).unwrap();
+    p.to_str().unwrap().to_owned()
+}
+
+fn check_quad_render(out: &std::path::Path, expect_red: bool) {
+    let exr = Exr::read(&out.join("persp").join("000000.exr"));
+    let (w, h) = (exr.width, exr.height);
+    // Upper half: the quad, at camera z = 2; lower half: nothing (the sky).
+    let (ci, cj) = (w / 2, h / 4);
+    assert!(
+        (exr.at("Z", ci, cj) - 2.0).abs() < 1e-4,
+        "Z {}",
+        exr.at("Z", ci, cj)
+    );
+    assert_eq!(exr.at("objectId", ci, cj), 1.0);
+    assert_eq!(
+        exr.at("objectId", ci, 3 * h / 4),
+        0.0,
+        "the quad is mirrored into the lower half"
+    );
+    assert_eq!(exr.at("distance", ci, 3 * h / 4), f64::INFINITY);
+    let (r, g) = (exr.at("R", ci, cj), exr.at("G", ci, cj));
+    assert!(r > 0.0, "the quad is lit");
+    if expect_red {
+        assert!(r > 3.0 * g, "MTL/base colour red expected, got r={r} g={g}");
+    }
+}
+
+#[test]
+fn bare_obj_renders_with_its_mtl_and_the_default_lighting() {
+    let dir = temp_dir("obj");
+    let mut obj = String::from("mtllib quad.mtl\no quad\n");
+    for p in QUAD {
+        obj += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+    }
+    obj += "vn 0 0 1\nusemtl red\nf 1//1 2//1 3//1 4//1\n";
+    std::fs::write(dir.join("quad.obj"), obj).unwrap();
+    std::fs::write(dir.join("quad.mtl"), "newmtl red\nKd 0.8 0.1 0.05\n").unwrap();
+    let rig = centre_camera_rig(&dir);
+    let out = dir.join("out");
+    rigtrace_ok(&[
+        "capture",
+        "--scene",
+        dir.join("quad.obj").to_str().unwrap(),
+        "--rig",
+        &rig,
+        "--out",
+        out.to_str().unwrap(),
+        "--spp",
+        "2",
+    ]);
+    check_quad_render(&out, true);
+}
+
+fn base64(bytes: &[u8]) -> String {
+    const A: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut s = String::new();
+    for c in bytes.chunks(3) {
+        let n = (c[0] as u32) << 16
+            | (*c.get(1).unwrap_or(&0) as u32) << 8
+            | *c.get(2).unwrap_or(&0) as u32;
+        for k in 0..4 {
+            if k <= c.len() {
+                s.push(A[(n >> (18 - 6 * k) & 63) as usize] as char);
+            } else {
+                s.push('=');
+            }
+        }
+    }
+    s
+}
+
+#[test]
+fn bare_gltf_renders_with_node_transforms_and_base_colour() {
+    let dir = temp_dir("gltf");
+    // The quad's vertices, shifted by -1 in z; a node translation of +1 z puts it back.
+    let mut buf = Vec::new();
+    for p in QUAD {
+        for (k, c) in p.iter().enumerate() {
+            buf.extend_from_slice(&(if k == 2 { c - 1.0 } else { *c }).to_le_bytes());
+        }
+    }
+    for i in [0u16, 1, 2, 0, 2, 3] {
+        buf.extend_from_slice(&i.to_le_bytes());
+    }
+    let gltf = serde_json::json!({
+        "asset": {"version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"children": [1], "translation": [0.0, 0.0, 0.5]}, {"mesh": 0, "translation": [0.0, 0.0, 0.5]}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "material": 0}]}],
+        "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [0.9, 0.1, 0.05, 1.0], "metallicFactor": 0.0, "roughnessFactor": 1.0}}],
+        "buffers": [{"byteLength": buf.len(), "uri": format!("data:application/octet-stream;base64,{}", base64(&buf))}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": 48},
+            {"buffer": 0, "byteOffset": 48, "byteLength": 12}
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-1.0, 0.0, -3.0], "max": [1.0, 1.0, -3.0]},
+            {"bufferView": 1, "componentType": 5123, "count": 6, "type": "SCALAR"}
+        ]
+    });
+    std::fs::write(dir.join("quad.gltf"), gltf.to_string()).unwrap();
+    let rig = centre_camera_rig(&dir);
+    let out = dir.join("out");
+    rigtrace_ok(&[
+        "capture",
+        "--scene",
+        dir.join("quad.gltf").to_str().unwrap(),
+        "--rig",
+        &rig,
+        "--out",
+        out.to_str().unwrap(),
+        "--spp",
+        "2",
+    ]);
+    check_quad_render(&out, true);
+}
+
+#[test]
+fn default_scene_and_rig_render() {
+    let out = temp_dir("default");
+    let o = rigtrace_ok(&[
+        "capture",
+        "--out",
+        out.to_str().unwrap(),
+        "--cameras",
+        "cam03",
+        "--spp",
+        "1",
+        "--bounces",
+        "0",
+    ]);
+    let msg = String::from_utf8_lossy(&o.stderr);
+    assert!(msg.contains("rays/s"), "no summary line: {msg}");
+    let exr = Exr::read(&out.join("cam03").join("000000.exr"));
+    assert_eq!((exr.width, exr.height), (1920, 1440));
+    // Inside the closed room every valid pixel hits something within 10 m.
+    let d = exr.channel("distance");
+    let valid = exr.channel("valid");
+    let hits = d
+        .iter()
+        .zip(valid)
+        .filter(|(d, v)| **v == 1.0 && d.is_finite() && **d < 10.0)
+        .count();
+    let n_valid = valid.iter().filter(|v| **v == 1.0).count();
+    assert!(n_valid > 1920 * 1440 * 9 / 10);
+    assert_eq!(hits, n_valid);
+}
