@@ -1,0 +1,235 @@
+//! Shading against analytic answers: a Lambertian plane under a sun and a point light, the
+//! furnace (a closed emissive box), an environment map's orientation and image textures.
+
+use crate::common::{Exr, data, rigtrace_ok, temp_dir};
+
+/// A rig of the test rig's perspective camera at the origin, looking along `theta` (radians
+/// about the vertical axis, 0 = +z, pi/2 = +x, as the panorama's theta).
+fn centre_rig(dir: &std::path::Path, theta: f64) -> String {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(data("small_rig.json")).unwrap()).unwrap();
+    let mut cam = v["cameras"][2].clone();
+    cam["position"] = serde_json::json!([0.0, 0.0, 0.0]);
+    cam["orientation"] = serde_json::json!([0.0, -theta, 0.0]);
+    v["cameras"] = serde_json::Value::Array(vec![cam]);
+    let p = dir.join("rig.json");
+    std::fs::write(&p, v.to_string()).unwrap();
+    p.to_str().unwrap().to_owned()
+}
+
+fn render(dir: &std::path::Path, scene_text: &str, theta: f64, extra: &[&str]) -> Exr {
+    let scene = dir.join("scene.toml");
+    std::fs::write(&scene, scene_text).unwrap();
+    let rig = centre_rig(dir, theta);
+    let out = dir.join("out");
+    let mut args = vec![
+        "capture",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--rig",
+        &rig,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    rigtrace_ok(&args);
+    Exr::read(&out.join("persp").join("000000.exr"))
+}
+
+const WALL: &str = r#"
+[[material]]
+name = "grey"
+type = "diffuse"
+color = [0.5, 0.25, 0.125]
+
+[[object]]
+name = "wall"
+shape = "plane"
+size = [20.0, 20.0]
+position = [0.0, 0.0, 2.0]
+rotation_deg = [-90.0, 0.0, 0.0]
+material = "grey"
+"#;
+
+#[test]
+fn lambertian_plane_under_a_sun_has_radiance_albedo_times_irradiance_over_pi() {
+    let dir = temp_dir("sun");
+    let pi = std::f64::consts::PI;
+    // Irradiance pi at normal incidence: radiance = albedo exactly.
+    let text = format!(
+        "{WALL}\n[[light]]\ntype = \"directional\"\ndirection = [0.0, 0.0, 1.0]\nirradiance = [{pi}, {pi}, {pi}]\n"
+    );
+    let exr = render(&dir, &text, 0.0, &["--spp", "4", "--bounces", "0"]);
+    for (i, j) in [(10, 10), (64, 48), (120, 90)] {
+        for (c, albedo) in [("R", 0.5), ("G", 0.25), ("B", 0.125)] {
+            let v = exr.at(c, i, j);
+            assert!(
+                (v - albedo).abs() < 1e-5,
+                "{c} at ({i},{j}) = {v}, expected {albedo}"
+            );
+        }
+    }
+}
+
+#[test]
+fn lambertian_plane_under_a_point_light_falls_off_with_cosine_over_distance_squared() {
+    let dir = temp_dir("point");
+    // Light 1 m in front of the wall (z = 1), on the axis; intensity 4 W/sr.
+    let text = format!(
+        "{WALL}\n[[light]]\ntype = \"point\"\nposition = [0.0, 0.0, 1.0]\nintensity = [4.0, 4.0, 4.0]\n"
+    );
+    // 64 jittered rays average the falloff over the pixel to well under 1 %.
+    let exr = render(&dir, &text, 0.0, &["--spp", "64", "--bounces", "0"]);
+    let mut checked = 0;
+    for j in (0..exr.height).step_by(7) {
+        for i in (0..exr.width).step_by(7) {
+            // The surface point from the truth passes (point-sampled at the pixel centre).
+            let d = exr.at("distance", i, j);
+            let z = exr.at("Z", i, j);
+            if !d.is_finite() {
+                continue;
+            }
+            // Camera at the origin looking down +z: the point is z = 2 on the wall.
+            let s = d / z; // 1 / cos of the ray angle
+            let r2 = (2.0 * s).powi(2) - 4.0; // x^2 + y^2 on the wall
+            let dist2 = r2 + 1.0;
+            let cos = 1.0 / dist2.sqrt();
+            let expected = 0.5 / std::f64::consts::PI * 4.0 * cos / dist2;
+            let v = exr.at("R", i, j);
+            assert!(
+                (v - expected).abs() < 1e-2 * expected,
+                "({i},{j}): {v} vs {expected}"
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked > 150);
+}
+
+#[test]
+fn furnace_box_sums_the_bounces() {
+    // Inside a closed box whose walls emit 1 and reflect 0.5: with B bounces the radiance is
+    // 1 + 0.5 + ... + 0.5^(B+1) (emission, then B + 1 orders of reflection).
+    let dir = temp_dir("furnace");
+    let text = r#"
+[[material]]
+name = "glow"
+type = "emissive"
+color = [0.5, 0.5, 0.5]
+emission = [1.0, 1.0, 1.0]
+
+[[object]]
+name = "box"
+shape = "box"
+size = [4.0, 3.0, 5.0]
+position = [0.3, -0.2, 0.4]
+material = "glow"
+"#;
+    for (bounces, expected) in [("0", 1.5), ("2", 1.875)] {
+        let exr = render(&dir, text, 0.7, &["--spp", "16", "--bounces", bounces]);
+        let r = exr.channel("R");
+        let mean = r.iter().sum::<f64>() / r.len() as f64;
+        assert!(
+            (mean - expected).abs() < 0.01 * expected,
+            "bounces {bounces}: mean {mean}, expected {expected}"
+        );
+    }
+}
+
+#[test]
+fn environment_map_is_in_the_panorama_convention() {
+    // A 64 x 32 map: four columns bands in u (red, green, blue, white); the top half bright,
+    // the bottom half a tenth as bright. theta = 2 pi u, theta = 0 looking down +z.
+    let dir = temp_dir("envmap");
+    let (w, h) = (64usize, 32usize);
+    let colors = [
+        [1.0f32, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0],
+        [1.0, 1.0, 1.0],
+    ];
+    let px = |x: usize, y: usize| {
+        let c = colors[x * 4 / w];
+        let k = if y < h / 2 { 1.0 } else { 0.1 };
+        c.map(|v| v * k)
+    };
+    exr::prelude::write_rgb_file(dir.join("env.exr"), w, h, |x, y| {
+        let c = px(x, y);
+        (c[0], c[1], c[2])
+    })
+    .unwrap();
+    let text = "[environment]\ntype = \"map\"\npath = \"env.exr\"\n";
+    // Look along u = 0.1875 (inside the red band) and u = 0.6875 (inside the blue band).
+    for (theta, band) in [
+        (0.1875 * std::f64::consts::TAU, 0usize),
+        (0.6875 * std::f64::consts::TAU, 2),
+    ] {
+        let exr = render(&dir, text, theta, &["--spp", "1", "--bounces", "0"]);
+        let (i, top, bottom) = (exr.width / 2, 5, exr.height - 5);
+        let c = |j: usize| [exr.at("R", i, j), exr.at("G", i, j), exr.at("B", i, j)];
+        let want = colors[band].map(|v| v as f64);
+        for (j, k) in [(top, 1.0), (bottom, 0.1)] {
+            let got = c(j);
+            for ch in 0..3 {
+                assert!(
+                    (got[ch] - want[ch] * k).abs() < 1e-3,
+                    "theta {theta}: row {j} {got:?}, expected {want:?} x {k}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn obj_textures_are_looked_up_with_the_right_orientation() {
+    // A 2 x 2 texture (top-left red, top-right green, bottom-left blue, bottom-right white) on
+    // a y-up quad whose OBJ UVs have v up: the rendered quad shows red at its top left.
+    let dir = temp_dir("texture");
+    let tex = image::RgbImage::from_fn(2, 2, |x, y| match (x, y) {
+        (0, 0) => image::Rgb([255, 0, 0]),
+        (1, 0) => image::Rgb([0, 255, 0]),
+        (0, 1) => image::Rgb([0, 0, 255]),
+        _ => image::Rgb([255, 255, 255]),
+    });
+    tex.save(dir.join("tex.png")).unwrap();
+    std::fs::write(dir.join("quad.mtl"), "newmtl t\nKd 1 1 1\nmap_Kd tex.png\n").unwrap();
+    // In asset space (y up) the quad is at z = -2 facing +z, spanning x, y in [-1, 1].
+    std::fs::write(
+        dir.join("quad.obj"),
+        "mtllib quad.mtl\nv -1 -1 -2\nv 1 -1 -2\nv 1 1 -2\nv -1 1 -2\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nusemtl t\nf 1/1 2/2 3/3 4/4\n",
+    )
+    .unwrap();
+    let text = "[[object]]\nname = \"quad\"\nshape = \"mesh\"\nfile = \"quad.obj\"\n\n[environment]\ntype = \"constant\"\ncolor = [1.0, 1.0, 1.0]\n";
+    let exr = render(&dir, text, 0.0, &["--spp", "4", "--bounces", "0"]);
+    // Pixels a quarter in from each corner of the image look at the quad's quadrants.
+    let (w, h) = (exr.width, exr.height);
+    let c = |i: usize, j: usize| [exr.at("R", i, j), exr.at("G", i, j), exr.at("B", i, j)];
+    let dominant = |p: [f64; 3]| {
+        if p.iter().all(|&v| v > 0.3) {
+            3
+        } else {
+            (0..3).max_by(|&a, &b| p[a].total_cmp(&p[b])).unwrap()
+        }
+    };
+    assert_eq!(
+        dominant(c(w / 2 - 15, h / 2 - 15)),
+        0,
+        "top left should be red: {:?}",
+        c(w / 2 - 15, h / 2 - 15)
+    );
+    assert_eq!(
+        dominant(c(w / 2 + 15, h / 2 - 15)),
+        1,
+        "top right should be green"
+    );
+    assert_eq!(
+        dominant(c(w / 2 - 15, h / 2 + 15)),
+        2,
+        "bottom left should be blue"
+    );
+    assert_eq!(
+        dominant(c(w / 2 + 15, h / 2 + 15)),
+        3,
+        "bottom right should be white"
+    );
+}
