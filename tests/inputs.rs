@@ -16,7 +16,8 @@ fn bad_rig_files_name_the_field_and_write_nothing() {
     let dir = temp_dir("badrig");
     let good: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(data("small_rig.json")).unwrap()).unwrap();
-    let cases: Vec<(Box<dyn Fn(&mut serde_json::Value)>, Vec<&str>)> = vec![
+    type Mutation = Box<dyn Fn(&mut serde_json::Value)>;
+    let cases: Vec<(Mutation, Vec<&str>)> = vec![
         (
             Box::new(|v| v["cameras"][1]["focal_length"] = (-3.0).into()),
             vec!["camera 1", "fish1", "focal_length"],

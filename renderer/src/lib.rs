@@ -15,6 +15,9 @@
 //!   (`camera_from_world`).
 //! - Projection math is f64 throughout; pixel values are f32.
 
+// `!(x > 0.0)` is how this crate rejects NaN along with the out-of-range values; keep it.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod bench;
 pub mod bvh;
 pub mod camera;

@@ -83,7 +83,7 @@ impl Coverage {
         let top = self.missing_top + self.mono_top + self.partial_stereo_top;
         if bottom + top > 180.0 {
             return Err((
-                "coverage",
+                "coverage bands (the six missing_/mono_/partial_stereo_ top and bottom *_coverage_in_degrees)",
                 format!(
                     "bands overlap: bottom bands (missing + mono + partial stereo = {bottom}) and top bands ({top}) add up to more than 180 degrees"
                 ),
@@ -226,6 +226,8 @@ impl RigMetadata {
 
     /// Parses and validates metadata JSON; `path` is only used in error messages.
     pub fn from_json_str(text: &str, path: &Path) -> Result<Self> {
+        // serde_json is built with `arbitrary_precision`, so a number too large for f64
+        // (1e400) parses and reaches the finite check below, which names its field.
         let value: Value = serde_json::from_str(text).map_err(|e| Error::parse(path, e))?;
         Self::from_json(&value, path)
     }

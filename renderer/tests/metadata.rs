@@ -730,9 +730,12 @@ fn missing_fields_are_named() {
     );
 }
 
+/// A change to the valid test file.
+type Mutation = Box<dyn Fn(&mut Value)>;
+
 #[test]
 fn wrong_types_are_named() {
-    let cases: Vec<(Box<dyn Fn(&mut Value)>, Vec<&str>)> = vec![
+    let cases: Vec<(Mutation, Vec<&str>)> = vec![
         (
             Box::new(|v| v["interpupillary_distance_in_meters"] = json!("0.064")),
             vec!["interpupillary_distance_in_meters"],
@@ -844,8 +847,6 @@ fn non_finite_numbers_are_rejected() {
 /// camera, by index and name)". serde_json refuses 1e400 while parsing ("number out of range")
 /// and the reader passes that message on, which names only the line and column.
 #[test]
-#[ignore = "BUG: an out-of-range number (1e400) gives serde_json's 'number out of range at line \
-            L column C' without the field or camera name (spec 6); run with --include-ignored"]
 fn non_finite_numbers_are_rejected_naming_the_field() {
     let text = with_raw(0.987654321, "1e400", |v, x| {
         v["interpupillary_distance_in_meters"] = x

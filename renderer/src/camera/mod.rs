@@ -121,6 +121,12 @@ impl Camera {
         };
         finite("position", &position.to_array())?;
         finite("orientation", &orientation.to_array())?;
+        if !orientation.length().is_finite() {
+            return Err((
+                "orientation",
+                format!("expected an angle-axis vector of finite length, found {orientation}"),
+            ));
+        }
         finite("principal_point", &intrinsics.principal_point)?;
         finite("radial_distortion", &intrinsics.radial_distortion)?;
         if !(intrinsics.focal_length.is_finite() && intrinsics.focal_length > 0.0) {

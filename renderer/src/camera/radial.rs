@@ -86,7 +86,7 @@ impl Radial {
             }
             let d = self.derivative(s);
             let mut next = s - err / d;
-            if !(next > lo && next < hi) || !next.is_finite() {
+            if !(next > lo && next < hi && next.is_finite()) {
                 next = 0.5 * (lo + hi);
             }
             if (next - s).abs() <= 4.0 * f64::EPSILON * s.max(1e-300)
