@@ -206,7 +206,7 @@ impl Camera {
 
     /// [`Camera::project`] for a point already in camera space.
     pub fn project_camera(&self, p: DVec3) -> Option<DVec2> {
-        let r = p.x.hypot(p.y);
+        let r = (p.x * p.x + p.y * p.y).sqrt(); // not hypot: libm's is slow, and no overflow here
         if r == 0.0 && p.z <= 0.0 {
             return None;
         }
@@ -230,7 +230,7 @@ impl Camera {
         let f = self.intrinsics.focal_length;
         let [u0, v0] = self.intrinsics.principal_point;
         let (mx, my) = ((pixel.x - u0) / f, (pixel.y - v0) / f);
-        let m = mx.hypot(my);
+        let m = (mx * mx + my * my).sqrt();
         let s = self.radial.undistort(m)?;
         if m == 0.0 {
             return Some(DVec3::Z);

@@ -26,7 +26,7 @@ impl Projection for Perspective {
     }
 
     fn direction_of(&self, s: f64) -> (f64, f64) {
-        let n = s.hypot(1.0);
+        let n = (s * s + 1.0).sqrt();
         (s / n, 1.0 / n)
     }
 }
