@@ -9,8 +9,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rigtrace_renderer::{
     bench,
     bvh::Bvh,
-    capture::{self, RenderSettings},
+    capture::{self, Progress, Stats},
     metadata::RigMetadata,
+    ods,
+    panorama::{Panorama, PanoramaKind},
+    render::{RenderSettings, tile_count},
     rigs,
     scene::Scene,
 };
@@ -31,6 +34,9 @@ enum Command {
     /// Render what every camera of a rig records, with per-pixel truth (distance, Z, normals,
     /// object ids, valid mask) and the rig's metadata.
     Capture(CaptureArgs),
+    /// Render the ground-truth panorama a perfect stitcher would make: distorted ODS
+    /// over-under (left eye on top) or mono equirect, with depth, disparity and k.
+    Ods(OdsArgs),
     /// Measure BVH build time and ray throughput.
     Bench(BenchArgs),
     /// List the built-in rigs and camera projection types.
@@ -48,9 +54,7 @@ struct SceneRig {
 }
 
 #[derive(Args)]
-struct CaptureArgs {
-    #[command(flatten)]
-    input: SceneRig,
+struct RenderArgs {
     /// Output directory (created if missing)
     #[arg(long)]
     out: PathBuf,
@@ -60,15 +64,76 @@ struct CaptureArgs {
     /// Indirect bounces (0 = direct lighting only)
     #[arg(long, default_value_t = 1)]
     bounces: u32,
-    /// Frame number (names the files, seeds the sampler)
-    #[arg(long, default_value_t = 0)]
-    frame: u32,
-    /// Only these cameras (comma-separated names)
-    #[arg(long, value_delimiter = ',')]
-    cameras: Option<Vec<String>>,
+    /// Frame number: time = frame / frames_per_second (names the files, seeds the sampler)
+    #[arg(long, conflicts_with = "frames")]
+    frame: Option<u32>,
+    /// A frame range A..B (both included)
+    #[arg(long)]
+    frames: Option<String>,
     /// Worker threads [default: all cores]
     #[arg(long)]
     threads: Option<usize>,
+}
+
+impl RenderArgs {
+    fn settings(&self) -> RenderSettings {
+        RenderSettings {
+            spp: self.spp,
+            bounces: self.bounces,
+        }
+    }
+
+    fn frame_list(&self) -> Result<Vec<u32>> {
+        match (&self.frames, self.frame) {
+            (Some(r), _) => {
+                let (a, b) = r
+                    .split_once("..")
+                    .with_context(|| format!("--frames {r:?}: expected A..B, e.g. 0..47"))?;
+                let parse = |s: &str| -> Result<u32> {
+                    s.trim()
+                        .parse()
+                        .with_context(|| format!("--frames {r:?}: {s:?} is not a frame number"))
+                };
+                let (a, b) = (parse(a)?, parse(b.trim_start_matches('='))?);
+                if b < a {
+                    bail!("--frames {r:?}: the last frame comes before the first");
+                }
+                Ok((a..=b).collect())
+            }
+            (None, f) => Ok(vec![f.unwrap_or(0)]),
+        }
+    }
+}
+
+#[derive(Args)]
+struct CaptureArgs {
+    #[command(flatten)]
+    input: SceneRig,
+    #[command(flatten)]
+    render: RenderArgs,
+    /// Only these cameras (comma-separated names)
+    #[arg(long, value_delimiter = ',')]
+    cameras: Option<Vec<String>>,
+}
+
+#[derive(Args)]
+struct OdsArgs {
+    #[command(flatten)]
+    input: SceneRig,
+    #[command(flatten)]
+    render: RenderArgs,
+    /// Eye width W: each eye is W x W/2, the over-under file W x W
+    #[arg(long, default_value_t = 2048)]
+    width: u32,
+    /// ods (distorted omnidirectional stereo) or mono (one equirect from the rig centre)
+    #[arg(long, default_value = "ods", value_parser = ["ods", "mono"])]
+    projection: String,
+    /// Interpupillary distance in metres [default: the rig's]
+    #[arg(long)]
+    ipd: Option<f64>,
+    /// Distortion delta in metres, 0 for ideal ODS [default: the rig's]
+    #[arg(long)]
+    delta: Option<f64>,
 }
 
 #[derive(Args)]
@@ -97,6 +162,7 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Capture(a) => run_capture(a),
+        Command::Ods(a) => run_ods(a),
         Command::Bench(a) => run_bench(a),
         Command::Rigs => run_rigs(),
     };
@@ -126,68 +192,137 @@ fn load_scene(path: Option<&Path>) -> Result<Scene> {
     })
 }
 
-fn run_capture(a: CaptureArgs) -> Result<()> {
-    set_threads(a.threads)?;
-    let mut rig: RigMetadata = rigs::load(&a.input.rig)?;
-    if let Some(names) = &a.cameras {
-        rig = rig.select_cameras(names)?;
-    }
-    let scene = load_scene(a.input.scene.as_deref())?;
-    let bvh = Bvh::build(&scene);
-    eprintln!(
-        "scene {}: {} triangles, {} objects; BVH built in {:.1} ms",
-        scene.source.display(),
-        scene.triangles.len(),
-        scene.objects.len(),
-        bvh.build_time().as_secs_f64() * 1e3
-    );
-    let settings = RenderSettings {
-        spp: a.spp,
-        bounces: a.bounces,
-        frame: a.frame,
-    };
-    let tiles_total: u64 = rig
-        .cameras()
-        .iter()
-        .map(|c| {
-            let (w, h) = c.size();
-            (w.div_ceil(capture::TILE) * h.div_ceil(capture::TILE)) as u64
-        })
-        .sum();
-    let bar = ProgressBar::new(tiles_total);
+fn progress_bar(total: usize) -> ProgressBar {
+    let bar = ProgressBar::new(total as u64);
     bar.set_style(
         ProgressStyle::with_template(
             "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} tiles, {msg} (eta {eta})",
         )
         .expect("valid template"),
     );
-    let names: Vec<String> = rig.cameras().iter().map(|c| c.name().to_owned()).collect();
-    let n_cams = names.len();
-    let stats = capture::capture(&scene, &bvh, &rig, &settings, &a.out, &|p| {
-        bar.set_position(p.tiles_done as u64);
-        bar.set_message(format!(
-            "camera {}/{} {}",
-            p.camera + 1,
-            n_cams,
-            names[p.camera]
-        ));
-    })?;
-    bar.finish_and_clear();
+    bar
+}
+
+fn summary(what: &str, out: &Path, r: &RenderArgs, stats: &Stats) {
     let secs = stats.time.as_secs_f64();
     eprintln!(
-        "captured {} cameras of rig {:?} ({:.1} Mpx, {} spp, {} bounces) into {} in {:.2} s: {:.2} M rays/s ({:.1} M primary, {:.1} M shadow, {:.1} M bounce)",
-        n_cams,
-        rig.rig_id(),
+        "{what} ({:.1} Mpx, {} spp, {} bounces) into {} in {:.2} s (BVH {:.2} s): {:.2} M rays/s ({:.1} M primary, {:.1} M shadow, {:.1} M bounce)",
         stats.pixels as f64 / 1e6,
-        a.spp,
-        a.bounces,
-        a.out.display(),
+        r.spp,
+        r.bounces,
+        out.display(),
         secs,
+        stats.bvh_time.as_secs_f64(),
         stats.rays.total() as f64 / secs / 1e6,
         stats.rays.primary as f64 / 1e6,
         stats.rays.shadow as f64 / 1e6,
         stats.rays.bounce as f64 / 1e6,
     );
+}
+
+fn describe_scene(scene: &Scene) {
+    eprintln!(
+        "scene {}: {} triangles, {} objects{}",
+        scene.source.display(),
+        scene.triangles.len(),
+        scene.objects.len(),
+        if scene.is_animated() {
+            ", animated"
+        } else {
+            ""
+        }
+    );
+}
+
+fn run_capture(a: CaptureArgs) -> Result<()> {
+    set_threads(a.render.threads)?;
+    let frames = a.render.frame_list()?;
+    let mut rig: RigMetadata = rigs::load(&a.input.rig)?;
+    if let Some(names) = &a.cameras {
+        rig = rig.select_cameras(names)?;
+    }
+    let mut scene = load_scene(a.input.scene.as_deref())?;
+    describe_scene(&scene);
+    let per_frame: usize = rig
+        .cameras()
+        .iter()
+        .map(|c| tile_count(c.size().0, c.size().1))
+        .sum();
+    let bar = progress_bar(per_frame * frames.len());
+    let names: Vec<String> = rig.cameras().iter().map(|c| c.name().to_owned()).collect();
+    let n = names.len();
+    let stats = capture::capture(
+        &mut scene,
+        &rig,
+        &a.render.settings(),
+        &frames,
+        &a.render.out,
+        &|p: Progress| {
+            bar.set_position(p.tiles_done as u64);
+            bar.set_message(format!(
+                "frame {} camera {}/{n} {}",
+                p.frame,
+                p.image + 1,
+                names[p.image]
+            ));
+        },
+    )?;
+    bar.finish_and_clear();
+    let what = format!(
+        "captured {} frame(s) of {n} cameras of rig {:?}",
+        frames.len(),
+        rig.rig_id()
+    );
+    summary(&what, &a.render.out, &a.render, &stats);
+    Ok(())
+}
+
+fn run_ods(a: OdsArgs) -> Result<()> {
+    set_threads(a.render.threads)?;
+    let frames = a.render.frame_list()?;
+    let rig = rigs::load(&a.input.rig)?;
+    let rig = rig.with_stereo(
+        a.ipd.unwrap_or(rig.ipd()),
+        a.delta.unwrap_or(rig.distortion_delta()),
+    )?;
+    let kind = if a.projection == "mono" {
+        PanoramaKind::Mono
+    } else {
+        PanoramaKind::Ods
+    };
+    let panorama = Panorama::new(
+        kind,
+        a.width,
+        rig.ipd(),
+        rig.distortion_delta(),
+        rig.coverage(),
+    )
+    .map_err(anyhow::Error::msg)?;
+    let mut scene = load_scene(a.input.scene.as_deref())?;
+    describe_scene(&scene);
+    let (w, h) = panorama.image_size();
+    let bar = progress_bar(tile_count(w, h) * frames.len());
+    let stats = ods::render_panorama(
+        &mut scene,
+        &rig,
+        &panorama,
+        &a.render.settings(),
+        &frames,
+        &a.render.out,
+        &|p: Progress| {
+            bar.set_position(p.tiles_done as u64);
+            bar.set_message(format!("frame {}", p.frame));
+        },
+    )?;
+    bar.finish_and_clear();
+    let what = format!(
+        "rendered {} frame(s) of a {}x{} {} panorama",
+        frames.len(),
+        w,
+        h,
+        a.projection
+    );
+    summary(&what, &a.render.out, &a.render, &stats);
     Ok(())
 }
 

@@ -351,7 +351,7 @@ fn capture_writes_metadata_truth_and_documented_channels() {
     assert_eq!(names, ["persp", "fish1"]);
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("truth.json")).unwrap()).unwrap();
-    assert_eq!(truth["render"]["frame"], 7);
+    assert_eq!(truth["render"]["frames"], serde_json::json!([7]));
     assert!(
         truth["conventions"]["pixel_convention"]
             .as_str()

@@ -1,6 +1,6 @@
-//! Per-camera image buffers (colour and truth passes) and their files: an 8-bit sRGB PNG of the
-//! colour and one EXR with every pass. The channel names and their meaning are defined once,
-//! in [`PASSES`], which also feeds `truth.json`.
+//! Image buffers (colour and the truth every sensor shares) and their files: an 8-bit sRGB
+//! PNG of the colour and one EXR with every pass. The channel names and their meaning are
+//! defined once, in [`CAPTURE_PASSES`] and [`PANORAMA_PASSES`], which also feed `truth.json`.
 
 use std::path::Path;
 
@@ -24,15 +24,31 @@ pub struct PassDoc {
 const POINT: &str =
     "point-sampled with the single ray through the pixel centre (i + 0.5, j + 0.5); never filtered";
 
-/// The passes of a capture EXR.
-pub const PASSES: &[PassDoc] = &[
-    PassDoc {
-        channels: &["R", "G", "B"],
-        meaning: "linear RGB radiance (the PNG holds the same, sRGB-encoded and clamped to [0, 1])",
-        unit: "W / (sr m^2), linear",
-        frame: "-",
-        sampling: "antialiased: mean of spp rays jittered uniformly over the pixel area; rays a pixel cannot see contribute black",
-    },
+const COLOR: PassDoc = PassDoc {
+    channels: &["R", "G", "B"],
+    meaning: "linear RGB radiance (the PNG holds the same, sRGB-encoded and clamped to [0, 1])",
+    unit: "W / (sr m^2), linear",
+    frame: "-",
+    sampling: "antialiased: mean of spp rays jittered uniformly over the pixel area; rays a pixel cannot see contribute black",
+};
+const NORMAL: PassDoc = PassDoc {
+    channels: &["N.X", "N.Y", "N.Z"],
+    meaning: "unit geometric normal of the triangle hit, flipped to face the ray; 0 for no hit",
+    unit: "unitless",
+    frame: "world (right-handed, +y down)",
+    sampling: POINT,
+};
+const OBJECT: PassDoc = PassDoc {
+    channels: &["objectId"],
+    meaning: "id of the object hit, as listed under `objects`; 0 for no hit (32-bit unsigned integer channel)",
+    unit: "id",
+    frame: "-",
+    sampling: POINT,
+};
+
+/// The passes of a capture EXR (one per camera and frame).
+pub const CAPTURE_PASSES: &[PassDoc] = &[
+    COLOR,
     PassDoc {
         channels: &["distance"],
         meaning: "distance from the camera centre (the metadata's position) to the first surface along the pixel-centre ray; +inf where the ray hits nothing, NaN where valid = 0",
@@ -47,26 +63,56 @@ pub const PASSES: &[PassDoc] = &[
         frame: "camera (x right, y down, z along the optical axis)",
         sampling: POINT,
     },
-    PassDoc {
-        channels: &["N.X", "N.Y", "N.Z"],
-        meaning: "unit geometric normal of the triangle hit, flipped to face the camera; 0 for no hit",
-        unit: "unitless",
-        frame: "world (right-handed, +y down)",
-        sampling: POINT,
-    },
-    PassDoc {
-        channels: &["objectId"],
-        meaning: "id of the object hit, as listed under `objects`; 0 for no hit or valid = 0 (32-bit unsigned integer channel)",
-        unit: "id",
-        frame: "-",
-        sampling: POINT,
-    },
+    NORMAL,
+    OBJECT,
     PassDoc {
         channels: &["valid"],
         meaning: "1 where the pixel centre lies inside the camera model's valid domain (the distortion polynomial is invertible there), else 0",
         unit: "0 or 1",
         frame: "-",
         sampling: POINT,
+    },
+];
+
+/// The passes of a panorama EXR (over-under for ODS: left eye on top).
+pub const PANORAMA_PASSES: &[PassDoc] = &[
+    COLOR,
+    PassDoc {
+        channels: &["depth"],
+        meaning: "distance along the pixel-centre ray from its origin (on the viewing circle for ODS, the rig centre for mono) to the first surface; +inf for no hit",
+        unit: "metres",
+        frame: "world (a length)",
+        sampling: POINT,
+    },
+    PassDoc {
+        channels: &["disparity"],
+        meaning: "ODS disparity of that surface point, spec 4.3: (W / pi) atan(k r / (k delta + depth sin phi)) = theta_left - theta_right in pixels (a point sits further right in the left eye); 0 where k = 0, for no hit, and for mono",
+        unit: "pixels of the eye image width W",
+        frame: "-",
+        sampling: POINT,
+    },
+    PassDoc {
+        channels: &["k"],
+        meaning: "pole factor k(phi) of the pixel row (spec 4.1): 0, smoothstep ramp, 1, ramp, 0 from bottom to top; 0 everywhere for mono",
+        unit: "0 to 1",
+        frame: "-",
+        sampling: "exact, per row",
+    },
+    NORMAL,
+    OBJECT,
+    PassDoc {
+        channels: &["coverage"],
+        meaning: "0 in the missing colour bands of the metadata (missing_bottom / missing_top_coverage_in_degrees), 1 elsewhere; those bands are rendered anyway",
+        unit: "0 or 1",
+        frame: "-",
+        sampling: "exact, per row",
+    },
+    PassDoc {
+        channels: &["depthCoverage"],
+        meaning: "0 in the missing depth bands (missing_*_depth_coverage_in_degrees), 1 elsewhere",
+        unit: "0 or 1",
+        frame: "-",
+        sampling: "exact, per row",
     },
 ];
 
@@ -80,10 +126,9 @@ pub struct Film {
     pub height: u32,
     /// Linear RGB.
     pub color: Vec<[f32; 3]>,
-    /// Distance along the pixel-centre ray, metres.
+    /// Distance from the ray origin along the pixel-centre ray, metres (+inf: no hit; NaN:
+    /// the pixel sees nothing).
     pub distance: Vec<f32>,
-    /// Camera-space z, metres.
-    pub z: Vec<f32>,
     /// World normal.
     pub normal: Vec<[f32; 3]>,
     /// Object id.
@@ -101,7 +146,6 @@ impl Film {
             height,
             color: vec![[0.0; 3]; n],
             distance: vec![f32::NAN; n],
-            z: vec![f32::NAN; n],
             normal: vec![[0.0; 3]; n],
             object: vec![0; n],
             valid: vec![0.0; n],
@@ -113,26 +157,26 @@ impl Film {
         write_png_srgb(path, self.width, self.height, &self.color)
     }
 
-    /// Writes every pass to one EXR (channels as in [`PASSES`]).
-    pub fn write_exr(&self, path: &Path) -> Result<()> {
+    /// The colour and the shared truth channels (R, G, B, N.X, N.Y, N.Z, objectId) for
+    /// [`write_exr`]; each output adds its own.
+    pub fn common_channels(&self) -> Vec<ExrChannel> {
         let ch = |i: usize| -> Vec<f32> { self.color.iter().map(|c| c[i]).collect() };
         let nr = |i: usize| -> Vec<f32> { self.normal.iter().map(|c| c[i]).collect() };
-        write_exr(
-            path,
-            self.width,
-            self.height,
-            vec![
-                ExrChannel::F32("R".into(), ch(0)),
-                ExrChannel::F32("G".into(), ch(1)),
-                ExrChannel::F32("B".into(), ch(2)),
-                ExrChannel::F32("distance".into(), self.distance.clone()),
-                ExrChannel::F32("Z".into(), self.z.clone()),
-                ExrChannel::F32("N.X".into(), nr(0)),
-                ExrChannel::F32("N.Y".into(), nr(1)),
-                ExrChannel::F32("N.Z".into(), nr(2)),
-                ExrChannel::U32("objectId".into(), self.object.clone()),
-                ExrChannel::F32("valid".into(), self.valid.clone()),
-            ],
-        )
+        vec![
+            ExrChannel::F32("R".into(), ch(0)),
+            ExrChannel::F32("G".into(), ch(1)),
+            ExrChannel::F32("B".into(), ch(2)),
+            ExrChannel::F32("N.X".into(), nr(0)),
+            ExrChannel::F32("N.Y".into(), nr(1)),
+            ExrChannel::F32("N.Z".into(), nr(2)),
+            ExrChannel::U32("objectId".into(), self.object.clone()),
+        ]
+    }
+
+    /// Writes the common channels plus `extra` to one EXR.
+    pub fn write_exr(&self, path: &Path, extra: Vec<ExrChannel>) -> Result<()> {
+        let mut channels = self.common_channels();
+        channels.extend(extra);
+        write_exr(path, self.width, self.height, channels)
     }
 }

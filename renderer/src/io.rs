@@ -175,3 +175,43 @@ pub fn ldr_to_linear(img: image::DynamicImage) -> RgbImage {
         pixels,
     }
 }
+
+/// A job for [`BackgroundWriter`].
+pub type WriteJob<'a> = Box<dyn FnOnce() -> Result<()> + Send + 'a>;
+
+/// Writes files on a second thread while rendering goes on; at most one job waits.
+pub struct BackgroundWriter<'a> {
+    tx: std::sync::mpsc::SyncSender<WriteJob<'a>>,
+}
+
+impl<'a> BackgroundWriter<'a> {
+    /// Runs `body` with a writer; returns the first error of `body` or of any job, after
+    /// every submitted job has finished.
+    pub fn run<T>(body: impl FnOnce(&BackgroundWriter<'a>) -> Result<T>) -> Result<T> {
+        std::thread::scope(|scope| {
+            let (tx, rx) = std::sync::mpsc::sync_channel::<WriteJob<'a>>(1);
+            let worker = scope.spawn(move || -> Result<()> {
+                for job in rx {
+                    job()?;
+                }
+                Ok(())
+            });
+            let writer = BackgroundWriter { tx };
+            let result = body(&writer);
+            drop(writer);
+            match (result, worker.join().expect("writer thread panicked")) {
+                // A failed job is the root cause of a failed submit: report it.
+                (_, Err(e)) => Err(e),
+                (r, Ok(())) => r,
+            }
+        })
+    }
+
+    /// Queues a job (blocks while another one waits). Fails if the writer has stopped on an
+    /// error, which [`BackgroundWriter::run`] then reports.
+    pub fn submit(&self, job: WriteJob<'a>) -> Result<()> {
+        self.tx
+            .send(job)
+            .map_err(|_| Error::Invalid("a file could not be written (see the next error)".into()))
+    }
+}

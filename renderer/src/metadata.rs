@@ -442,6 +442,25 @@ impl RigMetadata {
         &self.extra
     }
 
+    /// A copy with another interpupillary distance and distortion delta (metres, >= 0), as
+    /// `--ipd` and `--delta` set them.
+    pub fn with_stereo(&self, ipd: f64, delta: f64) -> Result<Self> {
+        if !(ipd.is_finite() && ipd >= 0.0) {
+            return Err(Error::Invalid(format!(
+                "--ipd: expected a non-negative distance in metres, found {ipd}"
+            )));
+        }
+        if !(delta.is_finite() && delta >= 0.0) {
+            return Err(Error::Invalid(format!(
+                "--delta: expected a non-negative distance in metres, found {delta}"
+            )));
+        }
+        let mut out = self.clone();
+        out.ipd = ipd;
+        out.distortion_delta = delta;
+        Ok(out)
+    }
+
     /// A copy restricted to the named cameras (in the order given). Errors name the first
     /// unknown camera and list the known ones.
     pub fn select_cameras(&self, names: &[String]) -> Result<Self> {

@@ -5,10 +5,12 @@ use std::path::Path;
 
 use serde_json::{Value, json};
 
-use crate::capture::RenderSettings;
+use glam::{DMat3, DQuat};
+
 use crate::error::Result;
-use crate::film::PASSES;
+use crate::film::PassDoc;
 use crate::metadata::RigMetadata;
+use crate::render::RenderSettings;
 use crate::scene::Scene;
 
 /// The conventions every rigtrace output follows.
@@ -25,11 +27,10 @@ pub fn conventions() -> Value {
     })
 }
 
-/// The pass descriptions of [`PASSES`] as JSON.
-pub fn passes() -> Value {
+/// Pass descriptions as JSON.
+pub fn passes(list: &[PassDoc]) -> Value {
     Value::Array(
-        PASSES
-            .iter()
+        list.iter()
             .map(|p| {
                 json!({
                     "channels": p.channels,
@@ -56,34 +57,73 @@ pub fn objects(scene: &Scene) -> Value {
     Value::Array(v)
 }
 
-/// Writes the truth sidecar of a capture.
-pub fn write_capture_truth(
+/// Writes a truth sidecar: `format` names the output kind, `files` describes its files.
+#[allow(clippy::too_many_arguments)]
+pub fn write_truth(
     path: &Path,
+    format: &str,
+    files: Value,
+    pass_list: &[PassDoc],
     scene: &Scene,
     rig: &RigMetadata,
     settings: &RenderSettings,
+    frames: &[u32],
 ) -> Result<()> {
     let doc = json!({
-        "format": "rigtrace capture truth",
+        "format": format,
         "version": 1,
         "generator": concat!("rigtrace ", env!("CARGO_PKG_VERSION")),
         "conventions": conventions(),
-        "files": {
-            "rig.json": "the Jump stitch metadata (v1.1) of the rig that was rendered",
-            "<camera>/<frame>.png": "colour, 8-bit sRGB, frame number as six digits",
-            "<camera>/<frame>.exr": "every pass below, 32-bit float channels (objectId: 32-bit unsigned), PIZ compressed (lossless)",
-        },
-        "passes": passes(),
+        "files": files,
+        "passes": passes(pass_list),
         "objects": objects(scene),
         "render": {
             "scene": scene.source.display().to_string(),
-            "frame": settings.frame,
-            "time_seconds": settings.frame as f64 / rig.frames_per_second(),
+            "frames": frames,
+            "frames_per_second": rig.frames_per_second(),
+            "time_of_frame": "frame / frames_per_second seconds",
             "spp": settings.spp,
             "bounces": settings.bounces,
-            "random_numbers": "SplitMix64 streams keyed by (frame, camera index, pixel index, sample): identical output for any thread count",
+            "random_numbers": "SplitMix64 streams keyed by (frame, image, pixel index, sample): identical output for any thread count",
         },
         "cameras": rig.cameras().iter().map(|c| c.name()).collect::<Vec<_>>(),
+    });
+    crate::io::write_json(path, &doc)
+}
+
+/// Writes `trajectory.json`: the rig pose (world from rig) of every frame. The metadata's
+/// camera positions and orientations are in the rig frame; a camera's world pose at a frame
+/// is this pose composed with its metadata pose.
+pub fn write_trajectory(
+    path: &Path,
+    scene: &Scene,
+    rig: &RigMetadata,
+    frames: &[u32],
+) -> Result<()> {
+    let poses: Vec<Value> = frames
+        .iter()
+        .map(|&f| {
+            let t = f as f64 / rig.frames_per_second();
+            let m = scene.world_from_rig(t);
+            let rot = DMat3::from(m.matrix3);
+            let q = DQuat::from_mat3(&rot);
+            let (axis, angle) = q.to_axis_angle();
+            json!({
+                "frame": f,
+                "time_seconds": t,
+                "position": m.translation.to_array(),
+                "rotation_angle_axis": (axis * angle).to_array(),
+                "rotation_quaternion_xyzw": q.to_array(),
+                "rotation_matrix_rows": [rot.row(0).to_array(), rot.row(1).to_array(), rot.row(2).to_array()],
+            })
+        })
+        .collect();
+    let doc = json!({
+        "format": "rigtrace rig trajectory",
+        "version": 1,
+        "meaning": "world_from_rig per frame: p_world = rotation * p_rig + position (metres, right-handed, +y down); rig.json holds the cameras in the rig frame",
+        "rig_moves": scene.rig_track.is_some(),
+        "frames": poses,
     });
     crate::io::write_json(path, &doc)
 }

@@ -17,7 +17,7 @@ pub use fisheye::Fisheye;
 pub use perspective::Perspective;
 use radial::Radial;
 
-use glam::{DMat3, DVec2, DVec3};
+use glam::{DAffine3, DMat3, DVec2, DVec3};
 
 /// A radially symmetric projection: how the angle of a camera-space direction to the optical
 /// axis becomes the *undistorted radius* `s` that the distortion polynomial acts on.
@@ -159,6 +159,15 @@ impl Camera {
         })
     }
 
+    /// This camera carried by a rig at pose `world_from_rig`: its metadata values are taken
+    /// to be in the rig frame. [`Camera::orientation`] still reports the rig-frame value.
+    pub fn posed(&self, world_from_rig: DAffine3) -> Camera {
+        let mut c = self.clone();
+        c.position = world_from_rig.transform_point3(self.position);
+        c.camera_from_world = self.camera_from_world * world_from_rig.matrix3.transpose();
+        c
+    }
+
     /// Camera name from the metadata.
     pub fn name(&self) -> &str {
         &self.name
@@ -252,5 +261,14 @@ impl Camera {
     /// The ray through the centre of pixel `(i, j)`, i.e. at `(i + 0.5, j + 0.5)`.
     pub fn pixel_center_ray(&self, i: u32, j: u32) -> Option<Ray64> {
         self.ray(DVec2::new(i as f64 + 0.5, j as f64 + 0.5))
+    }
+}
+
+impl crate::render::Sensor for Camera {
+    fn size(&self) -> (u32, u32) {
+        Camera::size(self)
+    }
+    fn ray(&self, x: f64, y: f64) -> Option<Ray64> {
+        Camera::ray(self, DVec2::new(x, y))
     }
 }

@@ -9,7 +9,8 @@ use glam::{EulerRot, Mat4, Quat, Vec3};
 use serde::Deserialize;
 
 use super::{
-    ColorSource, Environment, Glossy, Light, Material, Rgb, Scene, shapes, world_from_y_up,
+    Animated, ColorSource, Environment, Glossy, Key, Light, Material, Rgb, Scene, Track, shapes,
+    world_from_y_up,
 };
 use crate::error::{Error, Result};
 
@@ -23,6 +24,60 @@ struct SceneFile {
     objects: Vec<ObjectSpec>,
     #[serde(default, rename = "light")]
     lights: Vec<LightSpec>,
+    rig: Option<RigSpec>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RigSpec {
+    keyframes: Vec<KeySpec>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct KeySpec {
+    time: f64,
+    #[serde(default)]
+    position: [f64; 3],
+    #[serde(default)]
+    rotation_deg: [f64; 3],
+}
+
+/// Rotation of `rotation_deg = [rx, ry, rz]`: about x, then y, then z (R = Rz Ry Rx).
+fn euler_deg(r: [f64; 3]) -> glam::DQuat {
+    let r = r.map(f64::to_radians);
+    glam::DQuat::from_euler(EulerRot::ZYX, r[2], r[1], r[0])
+}
+
+fn track(path: &Path, loc: &str, keys: &[KeySpec]) -> Result<Track> {
+    for (i, k) in keys.iter().enumerate() {
+        let vals = [
+            k.time,
+            k.position[0],
+            k.position[1],
+            k.position[2],
+            k.rotation_deg[0],
+            k.rotation_deg[1],
+            k.rotation_deg[2],
+        ];
+        if vals.iter().any(|v| !v.is_finite()) {
+            return Err(Error::field(
+                path,
+                format!("{loc} keyframe {i}"),
+                format!("expected finite numbers, found {vals:?}"),
+            ));
+        }
+    }
+    Track::new(
+        keys.iter()
+            .map(|k| Key {
+                time: k.time,
+                position: glam::DVec3::from_array(k.position),
+                rotation: euler_deg(k.rotation_deg),
+            })
+            .collect(),
+    )
+    .map_err(|m| Error::field(path, format!("{loc}: field `keyframes`"), m))
 }
 
 #[derive(Deserialize)]
@@ -96,6 +151,7 @@ struct ObjectSpec {
     #[serde(default)]
     rotation_deg: [f32; 3],
     scale: Option<Scale>,
+    keyframes: Option<Vec<KeySpec>>,
 }
 
 #[derive(Deserialize)]
@@ -348,11 +404,25 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             ));
         }
         let r = o.rotation_deg.map(f32::to_radians);
+        let moving = match &o.keyframes {
+            Some(keys) => {
+                if o.position != [0.0; 3] || o.rotation_deg != [0.0; 3] {
+                    return Err(Error::field(
+                        path,
+                        loc("keyframes"),
+                        "expected either keyframes or position/rotation_deg, not both",
+                    ));
+                }
+                Some(track(path, &format!("object {i} (\"{}\")", o.name), keys)?)
+            }
+            None => None,
+        };
         let world_from_local = Mat4::from_scale_rotation_translation(
             scale,
             Quat::from_euler(EulerRot::ZYX, r[2], r[1], r[0]),
             Vec3::from_array(o.position),
         );
+        let first_triangle = scene.triangles.len();
         let material = match &o.material {
             Some(name) => Some(*by_name.get(name).ok_or_else(|| {
                 let mut known: Vec<_> = by_name.keys().cloned().collect();
@@ -482,6 +552,18 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 ));
             }
         }
+        if let Some(track) = moving {
+            let range = first_triangle..scene.triangles.len();
+            let local = scene.triangles[range.clone()].to_vec();
+            scene.animated.push(Animated {
+                range,
+                local,
+                track,
+            });
+        }
+    }
+    if let Some(rig) = &spec.rig {
+        scene.rig_track = Some(track(path, "rig", &rig.keyframes)?);
     }
 
     for (i, l) in spec.lights.iter().enumerate() {
@@ -518,5 +600,6 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
         };
         scene.lights.push(light);
     }
+    scene.set_time(0.0);
     Ok(scene)
 }

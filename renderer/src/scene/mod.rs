@@ -11,7 +11,9 @@ pub mod shapes;
 
 use std::path::{Path, PathBuf};
 
-use glam::{Mat3, Mat4, Vec2, Vec3};
+use std::ops::Range;
+
+use glam::{DAffine3, DQuat, DVec3, Mat3, Mat4, Vec2, Vec3};
 
 use crate::error::{Error, Result};
 use crate::io::RgbImage;
@@ -219,6 +221,77 @@ pub fn sample_bilinear(img: &RgbImage, u: f32, v: f32, wrap_u: bool, wrap_v: boo
     })
 }
 
+/// One keyframe of a rigid motion.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Key {
+    /// Seconds (frame / frames_per_second).
+    pub time: f64,
+    /// Position, metres, world.
+    pub position: DVec3,
+    /// Rotation (unit quaternion), world from local.
+    pub rotation: DQuat,
+}
+
+/// A keyframed rigid motion: positions interpolated linearly, rotations by slerp, held
+/// constant before the first and after the last key.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Track {
+    keys: Vec<Key>,
+}
+
+impl Track {
+    /// A track from keys in strictly increasing time order (at least one).
+    pub fn new(keys: Vec<Key>) -> Result<Self, String> {
+        if keys.is_empty() {
+            return Err("expected at least one keyframe".into());
+        }
+        for w in keys.windows(2) {
+            if !(w[1].time > w[0].time) {
+                return Err(format!(
+                    "expected keyframe times in increasing order, found {} after {}",
+                    w[1].time, w[0].time
+                ));
+            }
+        }
+        Ok(Track { keys })
+    }
+
+    /// The keys.
+    pub fn keys(&self) -> &[Key] {
+        &self.keys
+    }
+
+    /// The pose at time `t` seconds: world from local.
+    pub fn at(&self, t: f64) -> DAffine3 {
+        let k = &self.keys;
+        let (p, q) = if t <= k[0].time {
+            (k[0].position, k[0].rotation)
+        } else if t >= k[k.len() - 1].time {
+            (k[k.len() - 1].position, k[k.len() - 1].rotation)
+        } else {
+            let i = k.partition_point(|key| key.time <= t) - 1;
+            let (a, b) = (&k[i], &k[i + 1]);
+            let f = (t - a.time) / (b.time - a.time);
+            (
+                a.position.lerp(b.position, f),
+                a.rotation.slerp(b.rotation, f),
+            )
+        };
+        DAffine3::from_rotation_translation(q, p)
+    }
+}
+
+/// An object that moves: its triangles in its own frame and its track.
+#[derive(Clone, Debug)]
+pub struct Animated {
+    /// The object's triangles in `Scene::triangles`.
+    pub range: Range<usize>,
+    /// The same triangles before the track's motion (scale and asset rotation applied).
+    pub local: Vec<Triangle>,
+    /// The motion.
+    pub track: Track,
+}
+
 /// A loaded scene.
 #[derive(Clone, Debug)]
 pub struct Scene {
@@ -234,6 +307,10 @@ pub struct Scene {
     pub lights: Vec<Light>,
     /// The environment.
     pub environment: Environment,
+    /// Moving objects (posed by [`Scene::set_time`]).
+    pub animated: Vec<Animated>,
+    /// The rig's motion (world from rig); `None`: the rig stays at the origin.
+    pub rig_track: Option<Track>,
     /// The file the scene came from (`<built-in default>` for the embedded default).
     pub source: PathBuf,
 }
@@ -254,6 +331,8 @@ impl Scene {
             objects: Vec::new(),
             lights: Vec::new(),
             environment: Environment::Constant([0.0; 3]),
+            animated: Vec::new(),
+            rig_track: None,
             source: source.into(),
         }
     }
@@ -315,6 +394,31 @@ impl Scene {
             direction: Vec3::new(-0.4, 1.0, -0.3).normalize(),
             irradiance: [3.0, 2.9, 2.7],
         });
+    }
+
+    /// Poses every moving object at time `t` seconds.
+    pub fn set_time(&mut self, t: f64) {
+        for a in &self.animated {
+            let m = a.track.at(t);
+            let m = Mat4::from_cols_array(&glam::DMat4::from(m).to_cols_array().map(|v| v as f32));
+            let normal_m = Mat3::from_mat4(m);
+            for (dst, src) in self.triangles[a.range.clone()].iter_mut().zip(&a.local) {
+                dst.p = src.p.map(|v| m.transform_point3(v));
+                dst.n = src.n.map(|n| (normal_m * n).normalize_or_zero());
+            }
+        }
+    }
+
+    /// World from rig at time `t` seconds (identity without a rig track).
+    pub fn world_from_rig(&self, t: f64) -> DAffine3 {
+        self.rig_track
+            .as_ref()
+            .map_or(DAffine3::IDENTITY, |tr| tr.at(t))
+    }
+
+    /// Whether anything moves (objects or the rig).
+    pub fn is_animated(&self) -> bool {
+        !self.animated.is_empty() || self.rig_track.is_some()
     }
 
     /// Registers an object name and returns its id (1-based).

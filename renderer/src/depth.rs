@@ -1,0 +1,123 @@
+//! Jump depth maps (spec section 5): greyscale images of inverse depth,
+//! `value = minimum_encodable_depth / depth` clamped to [0, 1] (0 = infinitely far), over-under
+//! like the colour stitches. 16-bit PNGs hold `round(value * 65535)`, 8-bit ones
+//! `round(value * 255)`.
+
+use std::path::Path;
+
+use crate::error::{Error, Result};
+
+/// Encodes a depth (metres; +inf allowed) as a 16-bit value.
+pub fn encode16(depth: f32, minimum_encodable_depth: f64) -> u16 {
+    let v = if depth.is_nan() || depth <= 0.0 {
+        if depth.is_nan() { 0.0 } else { 1.0 }
+    } else {
+        (minimum_encodable_depth / depth as f64).clamp(0.0, 1.0)
+    };
+    (v * 65535.0).round() as u16
+}
+
+/// Decodes an encoded value in [0, 1] to metres (+inf for 0).
+pub fn decode(value: f64, minimum_encodable_depth: f64) -> f64 {
+    if value <= 0.0 {
+        f64::INFINITY
+    } else {
+        minimum_encodable_depth / value
+    }
+}
+
+/// The largest depth error of 16-bit quantisation at `depth` metres: half a code step,
+/// `d^2 / (2 * 65535 * min)` to first order (exact bound below).
+pub fn quantisation_error16(depth: f64, minimum_encodable_depth: f64) -> f64 {
+    let v = minimum_encodable_depth / depth;
+    let step = 0.5 / 65535.0;
+    if v <= step {
+        return f64::INFINITY;
+    }
+    (minimum_encodable_depth / (v - step) - depth).max(depth - minimum_encodable_depth / (v + step))
+}
+
+/// Writes depths (metres, row-major, top row first) as a 16-bit Jump inverse-depth PNG.
+pub fn write_png16(
+    path: &Path,
+    width: u32,
+    height: u32,
+    depth: &[f32],
+    minimum_encodable_depth: f64,
+) -> Result<()> {
+    let values = depth
+        .iter()
+        .map(|&d| encode16(d, minimum_encodable_depth))
+        .collect();
+    crate::io::write_png_gray16(path, width, height, values)
+}
+
+/// A decoded depth map.
+#[derive(Clone, Debug)]
+pub struct DepthMap {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Bits per sample of the file (8 or 16).
+    pub bits: u8,
+    /// Depth in metres (+inf where the value is 0), row-major, top row first.
+    pub depth: Vec<f64>,
+}
+
+/// Reads an 8- or 16-bit greyscale Jump depth PNG and decodes it to metres. Colour images and
+/// other formats are errors that say what was found.
+pub fn read_png(path: &Path, minimum_encodable_depth: f64) -> Result<DepthMap> {
+    let img = image::open(path).map_err(|e| Error::parse(path, e))?;
+    let (width, height) = (img.width(), img.height());
+    let (bits, values): (u8, Vec<f64>) = match img {
+        image::DynamicImage::ImageLuma8(b) => (
+            8,
+            b.into_raw().into_iter().map(|v| v as f64 / 255.0).collect(),
+        ),
+        image::DynamicImage::ImageLuma16(b) => (
+            16,
+            b.into_raw()
+                .into_iter()
+                .map(|v| v as f64 / 65535.0)
+                .collect(),
+        ),
+        other => {
+            return Err(Error::parse(
+                path,
+                format!(
+                    "expected an 8- or 16-bit greyscale depth image, found {:?}",
+                    other.color()
+                ),
+            ));
+        }
+    };
+    Ok(DepthMap {
+        width,
+        height,
+        bits,
+        depth: values
+            .into_iter()
+            .map(|v| decode(v, minimum_encodable_depth))
+            .collect(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn encoding_follows_spec_section_5() {
+        // min / depth, clamped, times 65535, rounded.
+        assert_eq!(encode16(0.3, 0.3), 65535);
+        assert_eq!(encode16(0.1, 0.3), 65535);
+        assert_eq!(encode16(0.75, 0.375), 32768); // 0.5 * 65535 = 32767.5 -> 32768
+        assert_eq!(encode16(f32::INFINITY, 0.3), 0);
+        assert_eq!(decode(0.0, 0.3), f64::INFINITY);
+        assert!((decode(0.5, 0.3) - 0.6).abs() < 1e-15);
+        let e = quantisation_error16(5.0, 0.3);
+        let approx = 25.0 / (2.0 * 65535.0 * 0.3);
+        assert!((e - approx).abs() < 0.01 * approx);
+    }
+}

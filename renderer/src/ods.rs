@@ -1,0 +1,180 @@
+//! Ground-truth panoramas: the distorted ODS pair (or a mono equirect) that a perfect stitcher
+//! would produce from the rig, in the layout and encoding of a Jump stitch, with depth,
+//! disparity, k and coverage for both eyes.
+
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use glam::DAffine3;
+
+use crate::bvh::Bvh;
+use crate::camera::Ray64;
+use crate::capture::{Progress, Stats};
+use crate::error::Result;
+use crate::film::PANORAMA_PASSES;
+use crate::integrate::Integrator;
+use crate::io::{BackgroundWriter, ExrChannel};
+use crate::metadata::RigMetadata;
+use crate::panorama::{Panorama, PanoramaKind};
+use crate::render::{RenderSettings, Sensor, render, tile_count};
+use crate::scene::Scene;
+
+/// A panorama carried by the rig at a pose: the sensor of `render`.
+pub struct PanoramaSensor<'a> {
+    /// The projection, in the rig frame.
+    pub panorama: &'a Panorama,
+    /// Where the rig is.
+    pub world_from_rig: DAffine3,
+}
+
+impl Sensor for PanoramaSensor<'_> {
+    fn size(&self) -> (u32, u32) {
+        self.panorama.image_size()
+    }
+    fn ray(&self, x: f64, y: f64) -> Option<Ray64> {
+        let r = self.panorama.ray(x, y);
+        Some(Ray64 {
+            origin: self.world_from_rig.transform_point3(r.origin),
+            direction: self.world_from_rig.transform_vector3(r.direction),
+        })
+    }
+}
+
+/// The random-number stream of panoramas (cameras use their index).
+const PANORAMA_STREAM: u32 = 0x0D5_0000;
+
+/// Renders the panorama for every frame of `frames` and writes, in `out`: `rig.json` (the
+/// metadata with the IPD, delta and coverage used), `truth.json`, `trajectory.json`, and per
+/// frame `color_<frame>.png` (8-bit sRGB), `<frame>.exr` (every pass) and `depth_<frame>.png`
+/// (16-bit Jump inverse depth), frames as six digits.
+pub fn render_panorama(
+    scene: &mut Scene,
+    rig: &RigMetadata,
+    panorama: &Panorama,
+    settings: &RenderSettings,
+    frames: &[u32],
+    out: &Path,
+    on_progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Stats> {
+    let start = Instant::now();
+    rig.write(&out.join("rig.json"))?;
+    let layout = match panorama.kind() {
+        PanoramaKind::Ods => {
+            "distorted ODS, over-under: W x W, the left eye (W x W/2) on top, the right eye below"
+        }
+        PanoramaKind::Mono => "mono equirect from the rig centre: W x W/2",
+    };
+    crate::truth::write_truth(
+        &out.join("truth.json"),
+        "rigtrace panorama truth",
+        serde_json::json!({
+            "layout": layout,
+            "projection": "shared/spec/jump-ods-math.md section 4: theta = 2 pi (i + 0.5) / W from +z towards +x, phi = pi (1 - (j + 0.5) / H) from straight down; ray origins on the viewing circle shifted by k delta",
+            "ipd_m": 2.0 * panorama.r(),
+            "delta_m": panorama.delta(),
+            "pole_ramp": format!("{:?}", crate::panorama::RAMP_SHAPE),
+            "rig.json": "the Jump stitch metadata with the IPD, delta and coverage used",
+            "trajectory.json": "the rig pose (world from rig) of every frame; the panorama is centred on the rig",
+            "color_<frame>.png": "colour, 8-bit sRGB",
+            "<frame>.exr": "every pass below, 32-bit float (objectId: 32-bit unsigned), PIZ compressed (lossless)",
+            "depth_<frame>.png": "Jump inverse depth (spec 5), 16-bit greyscale: round(65535 * min(1, minimum_encodable_depth_in_meters / depth)), 0 = infinitely far",
+        }),
+        PANORAMA_PASSES,
+        scene,
+        rig,
+        settings,
+        frames,
+    )?;
+    crate::truth::write_trajectory(&out.join("trajectory.json"), scene, rig, frames)?;
+    let (w, h) = panorama.image_size();
+    let tiles_total = tile_count(w, h) * frames.len();
+    let done = AtomicUsize::new(0);
+    let mut stats = Stats::default();
+    // Per-row quantities: k, coverage, depth coverage (rows of the whole image).
+    let rows: Vec<(f64, f64, f32, f32)> = (0..h)
+        .map(|j| {
+            let (_, ey) = panorama.split(j as f64 + 0.5);
+            let (_, phi) = panorama.angles(0.0, ey);
+            let b = panorama.bands();
+            (
+                phi,
+                panorama.k(phi),
+                b.covered(phi) as u8 as f32,
+                b.depth_covered(phi) as u8 as f32,
+            )
+        })
+        .collect();
+    let min_depth = rig.minimum_encodable_depth();
+    BackgroundWriter::run(|writer| {
+        let mut bvh: Option<Bvh> = None;
+        for &frame in frames {
+            let t = frame as f64 / rig.frames_per_second();
+            scene.set_time(t);
+            if bvh.is_none() || !scene.animated.is_empty() {
+                let b = Bvh::build(scene);
+                stats.bvh_time += b.build_time();
+                bvh = Some(b);
+            }
+            let bvh = bvh.as_ref().expect("built above");
+            let integrator = Integrator::new(scene, bvh, settings.bounces);
+            let sensor = PanoramaSensor {
+                panorama,
+                world_from_rig: scene.world_from_rig(t),
+            };
+            let on_tile = || {
+                let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                on_progress(Progress {
+                    tiles_done: d,
+                    tiles_total,
+                    frame,
+                    image: 0,
+                });
+            };
+            let (film, count) = render(
+                &integrator,
+                &sensor,
+                frame,
+                PANORAMA_STREAM,
+                settings,
+                &on_tile,
+            );
+            stats.rays.add(count);
+            stats.pixels += film.color.len() as u64;
+            let rows = rows.clone();
+            let panorama = panorama.clone();
+            writer.submit(Box::new(move || {
+                let wu = w as usize;
+                let per_row = |f: &dyn Fn(usize, usize) -> f32| -> Vec<f32> {
+                    (0..film.color.len()).map(|k| f(k / wu, k)).collect()
+                };
+                let disparity =
+                    per_row(&|j, k| panorama.disparity(rows[j].0, film.distance[k] as f64) as f32);
+                let kpass = per_row(&|j, _| rows[j].1 as f32);
+                let coverage = per_row(&|j, _| rows[j].2);
+                let depth_coverage = per_row(&|j, _| rows[j].3);
+                film.write_png(&out.join(format!("color_{frame:06}.png")))?;
+                crate::depth::write_png16(
+                    &out.join(format!("depth_{frame:06}.png")),
+                    w,
+                    h,
+                    &film.distance,
+                    min_depth,
+                )?;
+                film.write_exr(
+                    &out.join(format!("{frame:06}.exr")),
+                    vec![
+                        ExrChannel::F32("depth".into(), film.distance.clone()),
+                        ExrChannel::F32("disparity".into(), disparity),
+                        ExrChannel::F32("k".into(), kpass),
+                        ExrChannel::F32("coverage".into(), coverage),
+                        ExrChannel::F32("depthCoverage".into(), depth_coverage),
+                    ],
+                )
+            }))?;
+        }
+        Ok(())
+    })?;
+    stats.time = start.elapsed();
+    Ok(stats)
+}

@@ -1,0 +1,375 @@
+//! The distorted omnidirectional-stereo (ODS) panorama of spec section 4, and the plain mono
+//! equirect panorama.
+//!
+//! Each eye is an equirectangular image of `W x H`, `H = W / 2`; the file layout is over-under,
+//! `W x 2H`, **left eye on top**. Continuous eye-image coordinates `(x, y)` (pixel (i, j) has
+//! its centre at (i + 0.5, j + 0.5)) map to
+//!
+//! ```text
+//! theta = 2 pi x / W        theta = 0 at the left edge, looking down +z
+//! phi   = pi (1 - y / H)    phi = 0 at the bottom row, looking down (+y)
+//! d     = (sin theta sin phi, cos phi, cos theta sin phi)
+//! o_L   = k (delta sin theta - r cos theta, 0, delta cos theta + r sin theta)
+//! o_R   = k (delta sin theta + r cos theta, 0, delta cos theta - r sin theta)
+//! ```
+//!
+//! with `r = IPD / 2`, `delta` the distortion delta and `k(phi)` the pole factor (4.1). All in
+//! the rig frame (metres, +y down), f64.
+
+use glam::{DVec2, DVec3};
+
+use crate::camera::Ray64;
+use crate::metadata::Coverage;
+
+/// One eye of a stereo panorama.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Eye {
+    /// The left eye: the top half of an over-under image.
+    Left,
+    /// The right eye: the bottom half.
+    Right,
+}
+
+impl Eye {
+    /// +1 for the left eye, -1 for the right (the sign of `asin(k r / rho)` in theta).
+    fn sign(self) -> f64 {
+        match self {
+            Eye::Left => 1.0,
+            Eye::Right => -1.0,
+        }
+    }
+}
+
+/// The shape of the pole ramps of k(phi). **[choice]** (spec 4.1 leaves it open): smoothstep.
+/// This is the one place the shape is named; another shape is another variant here.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RampShape {
+    /// `s(t) = 3 t^2 - 2 t^3`.
+    Smoothstep,
+    /// `s(t) = t`.
+    Linear,
+}
+
+/// The ramp shape rigtrace uses.
+pub const RAMP_SHAPE: RampShape = RampShape::Smoothstep;
+
+impl RampShape {
+    /// The ramp at fraction `t` in [0, 1] of the way through it: 0 at t = 0, 1 at t = 1,
+    /// monotonic.
+    pub fn eval(self, t: f64) -> f64 {
+        let t = t.clamp(0.0, 1.0);
+        match self {
+            RampShape::Smoothstep => t * t * (3.0 - 2.0 * t),
+            RampShape::Linear => t,
+        }
+    }
+}
+
+/// The band edges of spec 4.1, degrees of elevation from the bottom (phi_d).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoleBands {
+    /// Below: k = 0 (missing or mono). `missing_bottom + mono_bottom`.
+    pub a: f64,
+    /// Ramp up between a and b. `a + partial_stereo_bottom`.
+    pub b: f64,
+    /// Full stereo between b and c. `180 - (missing_top + mono_top + partial_stereo_top)`.
+    pub c: f64,
+    /// Ramp down between c and d; above, k = 0. `180 - (missing_top + mono_top)`.
+    pub d: f64,
+    /// Colour is missing below this elevation (`missing_bottom`).
+    pub missing_bottom: f64,
+    /// Colour is missing above this elevation (`180 - missing_top`).
+    pub missing_top_from: f64,
+    /// Depth is missing below this elevation.
+    pub missing_bottom_depth: f64,
+    /// Depth is missing above this elevation.
+    pub missing_top_depth_from: f64,
+}
+
+impl PoleBands {
+    /// The bands of a (validated) coverage.
+    pub fn new(c: &Coverage) -> Self {
+        let a = c.missing_bottom + c.mono_bottom;
+        PoleBands {
+            a,
+            b: a + c.partial_stereo_bottom,
+            c: 180.0 - (c.missing_top + c.mono_top + c.partial_stereo_top),
+            d: 180.0 - (c.missing_top + c.mono_top),
+            missing_bottom: c.missing_bottom,
+            missing_top_from: 180.0 - c.missing_top,
+            missing_bottom_depth: c.missing_bottom_depth,
+            missing_top_depth_from: 180.0 - c.missing_top_depth,
+        }
+    }
+
+    /// The pole factor k at elevation `phi` (radians from the bottom): 0, ramp up, 1, ramp
+    /// down, 0. Zero-width ramps are steps.
+    pub fn k(&self, phi: f64) -> f64 {
+        let p = phi.to_degrees();
+        if p < self.a {
+            0.0
+        } else if p < self.b {
+            RAMP_SHAPE.eval((p - self.a) / (self.b - self.a))
+        } else if p < self.c {
+            1.0
+        } else if p < self.d {
+            1.0 - RAMP_SHAPE.eval((p - self.c) / (self.d - self.c))
+        } else {
+            0.0
+        }
+    }
+
+    /// Whether colour is covered at elevation `phi` (outside the missing bands).
+    pub fn covered(&self, phi: f64) -> bool {
+        let p = phi.to_degrees();
+        p >= self.missing_bottom && p <= self.missing_top_from
+    }
+
+    /// Whether depth is covered at elevation `phi`.
+    pub fn depth_covered(&self, phi: f64) -> bool {
+        let p = phi.to_degrees();
+        p >= self.missing_bottom_depth && p <= self.missing_top_depth_from
+    }
+}
+
+/// Which panorama.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PanoramaKind {
+    /// Distorted ODS, both eyes, over-under.
+    Ods,
+    /// One equirect from the rig centre (every ray starts at the origin).
+    Mono,
+}
+
+/// A panorama projection with its parameters.
+#[derive(Clone, Debug)]
+pub struct Panorama {
+    kind: PanoramaKind,
+    width: u32,
+    r: f64,
+    delta: f64,
+    bands: PoleBands,
+}
+
+impl Panorama {
+    /// A panorama with eye images of `width x width / 2` (width even, >= 2), interpupillary
+    /// distance `ipd` and distortion delta `delta` (metres, both >= 0), and the pole bands of
+    /// `coverage`.
+    pub fn new(
+        kind: PanoramaKind,
+        width: u32,
+        ipd: f64,
+        delta: f64,
+        coverage: &Coverage,
+    ) -> Result<Self, String> {
+        if width < 2 || width % 2 != 0 {
+            return Err(format!(
+                "--width: expected an even number >= 2, found {width}"
+            ));
+        }
+        if !(ipd.is_finite() && ipd >= 0.0) {
+            return Err(format!(
+                "--ipd: expected a non-negative distance in metres, found {ipd}"
+            ));
+        }
+        if !(delta.is_finite() && delta >= 0.0) {
+            return Err(format!(
+                "--delta: expected a non-negative distance in metres, found {delta}"
+            ));
+        }
+        Ok(Panorama {
+            kind,
+            width,
+            r: ipd / 2.0,
+            delta,
+            bands: PoleBands::new(coverage),
+        })
+    }
+
+    /// Mono or ODS.
+    pub fn kind(&self) -> PanoramaKind {
+        self.kind
+    }
+    /// Eye image width W.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+    /// Eye image height H = W / 2.
+    pub fn eye_height(&self) -> u32 {
+        self.width / 2
+    }
+    /// The whole file's size: W x 2H over-under for ODS, W x H for mono.
+    pub fn image_size(&self) -> (u32, u32) {
+        match self.kind {
+            PanoramaKind::Ods => (self.width, self.width),
+            PanoramaKind::Mono => (self.width, self.width / 2),
+        }
+    }
+    /// Half the interpupillary distance, metres.
+    pub fn r(&self) -> f64 {
+        self.r
+    }
+    /// The distortion delta, metres.
+    pub fn delta(&self) -> f64 {
+        self.delta
+    }
+    /// The pole bands.
+    pub fn bands(&self) -> &PoleBands {
+        &self.bands
+    }
+
+    /// The pole factor at elevation `phi`: `k(phi)` for ODS, 0 for mono.
+    pub fn k(&self, phi: f64) -> f64 {
+        match self.kind {
+            PanoramaKind::Ods => self.bands.k(phi),
+            PanoramaKind::Mono => 0.0,
+        }
+    }
+
+    /// (theta, phi) of continuous eye-image coordinates.
+    pub fn angles(&self, x: f64, y: f64) -> (f64, f64) {
+        let w = self.width as f64;
+        let h = self.eye_height() as f64;
+        (
+            std::f64::consts::TAU * x / w,
+            std::f64::consts::PI * (1.0 - y / h),
+        )
+    }
+
+    /// The ray of `eye` at continuous eye-image coordinates (x, y), rig frame.
+    pub fn eye_ray(&self, eye: Eye, x: f64, y: f64) -> Ray64 {
+        let (theta, phi) = self.angles(x, y);
+        let (st, ct) = theta.sin_cos();
+        let (sp, cp) = phi.sin_cos();
+        let k = self.k(phi);
+        let s = eye.sign();
+        let (r, dl) = (self.r, self.delta);
+        Ray64 {
+            origin: DVec3::new(k * (dl * st - s * r * ct), 0.0, k * (dl * ct + s * r * st)),
+            direction: DVec3::new(st * sp, cp, ct * sp),
+        }
+    }
+
+    /// The eye and eye-image coordinates of whole-image coordinates (x, y) (over-under for
+    /// ODS: the left eye on top).
+    pub fn split(&self, y: f64) -> (Eye, f64) {
+        let h = self.eye_height() as f64;
+        match self.kind {
+            PanoramaKind::Ods if y >= h => (Eye::Right, y - h),
+            _ => (Eye::Left, y),
+        }
+    }
+
+    /// The ray at whole-image coordinates (x, y), rig frame.
+    pub fn ray(&self, x: f64, y: f64) -> Ray64 {
+        let (eye, ey) = self.split(y);
+        self.eye_ray(eye, x, ey)
+    }
+
+    /// Projects a rig-frame point into `eye`: (theta in [0, 2 pi), phi, k), solving k and phi
+    /// together (spec 4.2). `None` where the point cannot be seen: inside the viewing circle
+    /// (rho <= k r) or behind the ray origins (h <= 0).
+    pub fn project_angles(&self, eye: Eye, p: DVec3) -> Option<(f64, f64, f64)> {
+        if !p.is_finite() {
+            return None;
+        }
+        let rho = (p.x * p.x + p.z * p.z).sqrt();
+        let (r, dl) = (self.r, self.delta);
+        // h(k): horizontal distance of the point beyond the ray origin, continuous in k.
+        let h_of = |k: f64| (rho * rho - k * k * r * r).max(0.0).sqrt() - k * dl;
+        let phi_of = |k: f64| std::f64::consts::FRAC_PI_2 - p.y.atan2(h_of(k));
+        let (mut lo, mut hi) = (0.0f64, std::f64::consts::PI);
+        let mut phi = 0.5 * (lo + hi);
+        for _ in 0..200 {
+            phi = 0.5 * (lo + hi);
+            if phi == lo || phi == hi {
+                break;
+            }
+            if phi - phi_of(self.k(phi)) < 0.0 {
+                lo = phi;
+            } else {
+                hi = phi;
+            }
+        }
+        let k = self.k(phi);
+        if rho <= k * r || h_of(k) <= 0.0 {
+            return None;
+        }
+        // Use the closed form at the solved k for the final phi (exact where k is flat).
+        let phi = phi_of(k);
+        let base = p.x.atan2(p.z);
+        let theta = (base + eye.sign() * (k * r / rho).asin()).rem_euclid(std::f64::consts::TAU);
+        // rem_euclid can return exactly TAU for tiny negative inputs.
+        let theta = if theta >= std::f64::consts::TAU {
+            0.0
+        } else {
+            theta
+        };
+        Some((theta, phi, k))
+    }
+
+    /// Projects a rig-frame point into `eye`: continuous eye-image coordinates (x in [0, W)).
+    pub fn project(&self, eye: Eye, p: DVec3) -> Option<DVec2> {
+        let (theta, phi, _) = self.project_angles(eye, p)?;
+        let w = self.width as f64;
+        let h = self.eye_height() as f64;
+        Some(DVec2::new(
+            w * theta / std::f64::consts::TAU,
+            h * (1.0 - phi / std::f64::consts::PI),
+        ))
+    }
+
+    /// Disparity in pixels (spec 4.3) of a point at depth `t` metres along the ray at elevation
+    /// `phi`: `(W / pi) atan(k r / (k delta + t sin phi))`, theta_left - theta_right in pixels.
+    /// 0 where k = 0 and for mono; +inf depth gives 0.
+    pub fn disparity(&self, phi: f64, t: f64) -> f64 {
+        let k = self.k(phi);
+        if k == 0.0 || self.r == 0.0 {
+            return 0.0;
+        }
+        (self.width as f64 / std::f64::consts::PI)
+            * (k * self.r / (k * self.delta + t * phi.sin())).atan()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn coverage() -> Coverage {
+        Coverage {
+            missing_bottom: 20.0,
+            missing_top: 20.0,
+            missing_bottom_depth: 40.0,
+            missing_top_depth: 40.0,
+            mono_top: 10.0,
+            mono_bottom: 10.0,
+            partial_stereo_top: 15.0,
+            partial_stereo_bottom: 15.0,
+        }
+    }
+
+    #[test]
+    fn ramp_shapes_are_monotonic_from_0_to_1() {
+        for shape in [RampShape::Smoothstep, RampShape::Linear] {
+            assert_eq!(shape.eval(0.0), 0.0);
+            assert_eq!(shape.eval(1.0), 1.0);
+            let mut prev = 0.0;
+            for i in 1..=100 {
+                let v = shape.eval(i as f64 / 100.0);
+                assert!(v >= prev);
+                prev = v;
+            }
+        }
+    }
+
+    #[test]
+    fn bands_follow_the_corrected_order() {
+        let b = PoleBands::new(&coverage());
+        assert_eq!((b.a, b.b, b.c, b.d), (30.0, 45.0, 135.0, 150.0));
+        assert_eq!(b.k(29.9f64.to_radians()), 0.0);
+        assert_eq!(b.k(90f64.to_radians()), 1.0);
+        assert!((b.k(37.5f64.to_radians()) - 0.5).abs() < 1e-12);
+        assert_eq!(b.k(150.1f64.to_radians()), 0.0);
+    }
+}

@@ -1,0 +1,149 @@
+//! The image loop shared by every output: anything that maps continuous image coordinates to
+//! world rays (a [`Sensor`]: a rig camera, a panorama) is rendered over 32 x 32 tiles with
+//! rayon. Each pixel gets its colour (antialiased over the pixel with `spp` jittered rays) and
+//! its point-sampled truth (the exact ray through its centre). Random numbers depend only on
+//! (frame, stream, pixel, sample), so output is bit-identical whatever the thread count.
+
+use glam::DVec2;
+use rayon::prelude::*;
+
+use crate::camera::Ray64;
+use crate::film::Film;
+use crate::integrate::{Integrator, RayCount};
+use crate::sampler::Rng;
+
+/// Tile edge in pixels.
+pub const TILE: u32 = 32;
+
+/// How to render.
+#[derive(Clone, Copy, Debug)]
+pub struct RenderSettings {
+    /// Colour samples per pixel (>= 1).
+    pub spp: u32,
+    /// Indirect bounces after the first hit (0 = direct lighting only).
+    pub bounces: u32,
+}
+
+/// Something that sees the world through an image.
+pub trait Sensor: Sync {
+    /// Image width and height in pixels.
+    fn size(&self) -> (u32, u32);
+    /// The world ray at continuous image coordinates (pixel (i, j) is centred at
+    /// (i + 0.5, j + 0.5)), `None` where the sensor sees nothing.
+    fn ray(&self, x: f64, y: f64) -> Option<Ray64>;
+}
+
+/// Number of tiles of an image.
+pub fn tile_count(width: u32, height: u32) -> usize {
+    (width.div_ceil(TILE) * height.div_ceil(TILE)) as usize
+}
+
+fn tiles(width: u32, height: u32) -> Vec<(u32, u32, u32, u32)> {
+    let mut out = Vec::with_capacity(tile_count(width, height));
+    for y in (0..height).step_by(TILE as usize) {
+        for x in (0..width).step_by(TILE as usize) {
+            out.push((x, y, (x + TILE).min(width), (y + TILE).min(height)));
+        }
+    }
+    out
+}
+
+struct Pixel {
+    color: [f32; 3],
+    distance: f32,
+    normal: [f32; 3],
+    object: u32,
+    valid: f32,
+}
+
+/// Renders `sensor`. `frame` and `stream` (a camera index, or a panorama's own number) key the
+/// random numbers; `on_tile` is called after each tile.
+pub fn render(
+    integrator: &Integrator,
+    sensor: &dyn Sensor,
+    frame: u32,
+    stream: u32,
+    settings: &RenderSettings,
+    on_tile: &(dyn Fn() + Sync),
+) -> (Film, RayCount) {
+    let (w, h) = sensor.size();
+    let rendered: Vec<_> = tiles(w, h)
+        .into_par_iter()
+        .map(|(x0, y0, x1, y1)| {
+            let mut count = RayCount::default();
+            let mut px = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize);
+            for j in y0..y1 {
+                for i in x0..x1 {
+                    let index = j as u64 * w as u64 + i as u64;
+                    px.push(render_pixel(
+                        integrator,
+                        sensor,
+                        (frame, stream, index),
+                        settings,
+                        i,
+                        j,
+                        &mut count,
+                    ));
+                }
+            }
+            on_tile();
+            ((x0, y0, x1), px, count)
+        })
+        .collect();
+    let mut film = Film::new(w, h);
+    let mut total = RayCount::default();
+    for ((x0, y0, x1), px, count) in rendered {
+        total.add(count);
+        let tw = (x1 - x0) as usize;
+        for (k, p) in px.into_iter().enumerate() {
+            let (i, j) = (x0 as usize + k % tw, y0 as usize + k / tw);
+            let idx = j * w as usize + i;
+            film.color[idx] = p.color;
+            film.distance[idx] = p.distance;
+            film.normal[idx] = p.normal;
+            film.object[idx] = p.object;
+            film.valid[idx] = p.valid;
+        }
+    }
+    (film, total)
+}
+
+fn render_pixel(
+    integrator: &Integrator,
+    sensor: &dyn Sensor,
+    (frame, stream, index): (u32, u32, u64),
+    settings: &RenderSettings,
+    i: u32,
+    j: u32,
+    count: &mut RayCount,
+) -> Pixel {
+    let mut out = Pixel {
+        color: [0.0; 3],
+        distance: f32::NAN,
+        normal: [0.0; 3],
+        object: 0,
+        valid: 0.0,
+    };
+    if let Some(ray) = sensor.ray(i as f64 + 0.5, j as f64 + 0.5) {
+        count.primary += 1;
+        let (_, truth) = integrator.truth(&ray);
+        out.valid = 1.0;
+        out.distance = truth.distance as f32;
+        out.normal = truth.normal.to_array();
+        out.object = truth.object;
+    }
+    let mut sum = [0.0f64; 3];
+    for s in 0..settings.spp {
+        let mut rng = Rng::new(frame, stream, index, s);
+        let jitter = DVec2::new(rng.next_f64(), rng.next_f64());
+        let Some(ray) = sensor.ray(i as f64 + jitter.x, j as f64 + jitter.y) else {
+            continue;
+        };
+        let c = integrator.radiance(&ray, None, &mut rng, count);
+        for k in 0..3 {
+            sum[k] += c[k] as f64;
+        }
+    }
+    out.color = sum.map(|v| (v / settings.spp as f64) as f32);
+    out
+}
