@@ -4,4 +4,5 @@ mod common;
 
 mod capture;
 mod inputs;
+mod ods;
 mod shading;

@@ -249,3 +249,79 @@ impl SpecCamera {
         Some(self.r.transpose() * dir_cam)
     }
 }
+
+/// The distorted ODS projection of spec section 4, written from the spec: pole factor with
+/// smoothstep ramps, ray origins and directions per eye.
+pub struct SpecOds {
+    pub w: f64,
+    pub r: f64,
+    pub delta: f64,
+    /// Band edges a, b, c, d in degrees from the bottom.
+    pub bands: [f64; 4],
+}
+
+impl SpecOds {
+    /// From a metadata file's values, eye width `w`.
+    pub fn from_rig(rig_json: &Path, w: u32) -> Self {
+        let v: Value = serde_json::from_str(&std::fs::read_to_string(rig_json).unwrap()).unwrap();
+        let f = |k: &str| v[k].as_f64().unwrap();
+        let a = f("missing_bottom_coverage_in_degrees") + f("mono_bottom_coverage_in_degrees");
+        let b = a + f("partial_stereo_bottom_coverage_in_degrees");
+        let c = 180.0
+            - (f("missing_top_coverage_in_degrees")
+                + f("mono_top_coverage_in_degrees")
+                + f("partial_stereo_top_coverage_in_degrees"));
+        let d = 180.0 - (f("missing_top_coverage_in_degrees") + f("mono_top_coverage_in_degrees"));
+        SpecOds {
+            w: w as f64,
+            r: f("interpupillary_distance_in_meters") / 2.0,
+            delta: f("distortion_delta_in_meters"),
+            bands: [a, b, c, d],
+        }
+    }
+
+    pub fn k(&self, phi: f64) -> f64 {
+        let p = phi.to_degrees();
+        let [a, b, c, d] = self.bands;
+        let s = |t: f64| 3.0 * t * t - 2.0 * t * t * t;
+        if p < a || p >= d {
+            0.0
+        } else if p < b {
+            s((p - a) / (b - a))
+        } else if p < c {
+            1.0
+        } else {
+            1.0 - s((p - c) / (d - c))
+        }
+    }
+
+    /// (theta, phi) at continuous eye-image coordinates.
+    pub fn angles(&self, x: f64, y: f64) -> (f64, f64) {
+        (
+            2.0 * std::f64::consts::PI * x / self.w,
+            std::f64::consts::PI * (1.0 - y / (self.w / 2.0)),
+        )
+    }
+
+    /// Ray (origin, direction) of the left (`left = true`) or right eye at eye-image (x, y).
+    pub fn ray(&self, left: bool, x: f64, y: f64) -> (DVec3, DVec3) {
+        let (t, p) = self.angles(x, y);
+        let k = self.k(p);
+        let s = if left { 1.0 } else { -1.0 };
+        let o = DVec3::new(
+            k * (self.delta * t.sin() - s * self.r * t.cos()),
+            0.0,
+            k * (self.delta * t.cos() + s * self.r * t.sin()),
+        );
+        (o, DVec3::new(t.sin() * p.sin(), p.cos(), t.cos() * p.sin()))
+    }
+
+    /// Disparity in pixels, spec 4.3.
+    pub fn disparity(&self, phi: f64, t: f64) -> f64 {
+        let k = self.k(phi);
+        if k == 0.0 {
+            return 0.0;
+        }
+        self.w / std::f64::consts::PI * (k * self.r / (k * self.delta + t * phi.sin())).atan()
+    }
+}

@@ -1,0 +1,379 @@
+//! `rigtrace ods`: the panorama's truth against the spec's projection, written independently.
+
+use glam::DVec3;
+
+use crate::common::{Exr, SpecOds, data, rigtrace_ok, temp_dir};
+
+fn ods(name: &str, scene: &str, extra: &[&str]) -> std::path::PathBuf {
+    let out = temp_dir(name);
+    let rig = data("small_rig.json");
+    let mut args = vec![
+        "ods",
+        "--scene",
+        scene,
+        "--rig",
+        &rig,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    rigtrace_ok(&args);
+    out
+}
+
+/// Analytic coverage of a sphere in one eye: per pixel, the fraction of n x n sub-pixel rays
+/// that hit it, and the depth of the hit of the pixel-centre ray.
+fn sphere_coverage(s: &SpecOds, left: bool, centre: DVec3, radius: f64, n: usize) -> Vec<f64> {
+    let (w, h) = (s.w as usize, s.w as usize / 2);
+    let mut cov = vec![0.0; w * h];
+    for j in 0..h {
+        for i in 0..w {
+            let mut hits = 0;
+            for sj in 0..n {
+                for si in 0..n {
+                    let x = i as f64 + (si as f64 + 0.5) / n as f64;
+                    let y = j as f64 + (sj as f64 + 0.5) / n as f64;
+                    let (o, d) = s.ray(left, x, y);
+                    let oc = o - centre;
+                    let b = oc.dot(d);
+                    let disc = b * b - (oc.length_squared() - radius * radius);
+                    if disc >= 0.0 && -b - disc.sqrt() > 0.0 {
+                        hits += 1;
+                    }
+                }
+            }
+            cov[j * w + i] = hits as f64 / (n * n) as f64;
+        }
+    }
+    cov
+}
+
+/// Weighted centroid (x, y) of an eye image; x is unwrapped around `x_hint`.
+fn centroid(w: usize, weights: &[f64], x_hint: f64) -> (f64, f64, f64) {
+    let (mut sx, mut sy, mut s) = (0.0, 0.0, 0.0);
+    for (k, &wt) in weights.iter().enumerate() {
+        if wt == 0.0 {
+            continue;
+        }
+        let (i, j) = (k % w, k / w);
+        let mut x = i as f64 + 0.5;
+        while x - x_hint > w as f64 / 2.0 {
+            x -= w as f64;
+        }
+        while x_hint - x > w as f64 / 2.0 {
+            x += w as f64;
+        }
+        sx += wt * x;
+        sy += wt * (j as f64 + 0.5);
+        s += wt;
+    }
+    (sx / s, sy / s, s)
+}
+
+#[test]
+fn emissive_spheres_appear_where_the_spec_puts_them_with_the_disparity_of_the_pass() {
+    let dir = temp_dir("ods-spheres");
+    // Small spheres around the rig, in full stereo (k = 1), one straddling theta = 0.
+    let spheres = [
+        (DVec3::new(0.0, -0.1, 2.0), 0.03),
+        (DVec3::new(1.5, 0.2, 0.4), 0.03),
+        (DVec3::new(-1.0, 0.1, -1.6), 0.035),
+    ];
+    let mut text = String::from(
+        "[[material]]\nname = \"glow\"\ntype = \"emissive\"\nemission = [1.0, 1.0, 1.0]\n",
+    );
+    for (k, (c, r)) in spheres.iter().enumerate() {
+        text += &format!(
+            "\n[[object]]\nname = \"ball{k}\"\nshape = \"sphere\"\nradius = {r}\nsegments = 128\nposition = [{}, {}, {}]\nmaterial = \"glow\"\n",
+            c.x, c.y, c.z
+        );
+    }
+    let scene = dir.join("balls.toml");
+    std::fs::write(&scene, text).unwrap();
+    let w = 1024usize;
+    let out = ods(
+        "ods-spheres-out",
+        scene.to_str().unwrap(),
+        &["--width", "1024", "--spp", "64", "--bounces", "0"],
+    );
+    let s = SpecOds::from_rig(&out.join("rig.json"), w as u32);
+    let exr = Exr::read(&out.join("000000.exr"));
+    assert_eq!((exr.width, exr.height), (w, w));
+    let h = w / 2;
+    let eye = |channel: &str, left: bool| -> Vec<f64> {
+        let c = exr.channel(channel);
+        let off = if left { 0 } else { h * w };
+        c[off..off + h * w].to_vec()
+    };
+    for (k, (c, r)) in spheres.iter().enumerate() {
+        let id = (k + 1) as f64;
+        let mut measured = Vec::new();
+        for left in [true, false] {
+            let ids: Vec<f64> = eye("objectId", left)
+                .iter()
+                .map(|&v| (v == id) as u8 as f64)
+                .collect();
+            let lum = eye("R", left);
+            let expected = sphere_coverage(&s, left, *c, *r, 8);
+            let hint = centroid(w, &ids, 0.0).0;
+            let hint = if hint.is_finite() { hint } else { 0.0 };
+            let (ex, ey, area) = centroid(w, &expected, hint);
+            assert!(area > 10.0, "ball{k}: too small ({area} px)");
+            // Restrict the measured colour to a window around the expected image.
+            let windowed: Vec<f64> = lum
+                .iter()
+                .enumerate()
+                .map(|(p, &v)| {
+                    let (i, j) = ((p % w) as f64 + 0.5, (p / w) as f64 + 0.5);
+                    let dx = ((i - ex + w as f64 * 1.5).rem_euclid(w as f64)) - w as f64 / 2.0;
+                    if dx.abs() < 12.0 && (j - ey).abs() < 12.0 {
+                        v
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            let (mx, my, _) = centroid(w, &windowed, ex);
+            let err = ((mx - ex).powi(2) + (my - ey).powi(2)).sqrt();
+            assert!(
+                err < 0.2,
+                "ball{k} {}: centroid ({mx:.3},{my:.3}) vs spec ({ex:.3},{ey:.3}): {err} px",
+                if left { "left" } else { "right" }
+            );
+            measured.push((mx, my));
+        }
+        // Horizontal offset between the eyes, against the disparity pass at the left-eye
+        // centroid's pixel (and against the spec's formula there).
+        let mut offset = measured[0].0 - measured[1].0;
+        if offset > w as f64 / 2.0 {
+            offset -= w as f64;
+        }
+        if offset < -(w as f64) / 2.0 {
+            offset += w as f64;
+        }
+        let (pi, pj) = (
+            measured[0].0.rem_euclid(w as f64) as usize,
+            measured[0].1 as usize,
+        );
+        let pass = exr.at("disparity", pi, pj);
+        assert!(
+            (offset - pass).abs() < 0.2,
+            "ball{k}: offset {offset} px vs disparity pass {pass}"
+        );
+        let (_, phi) = s.angles(pi as f64 + 0.5, pj as f64 + 0.5);
+        let formula = s.disparity(phi, exr.at("depth", pi, pj));
+        assert!(
+            (pass - formula).abs() < 1e-3,
+            "ball{k}: pass {pass} vs spec formula {formula}"
+        );
+        assert!(
+            offset > 1.0,
+            "ball{k}: the left eye must see it further right ({offset})"
+        );
+    }
+}
+
+/// The analytic room of tests/data/box_room.toml.
+const ROOM_PLANES: [(DVec3, f64); 6] = [
+    (DVec3::Y, 1.0),
+    (DVec3::Y, -1.0),
+    (DVec3::X, 2.0),
+    (DVec3::X, -2.0),
+    (DVec3::Z, 3.0),
+    (DVec3::Z, -2.5),
+];
+
+#[test]
+fn depth_lands_on_the_room_and_the_depth_png_decodes_to_it() {
+    let w = 256usize;
+    for (projection, delta) in [("ods", None), ("ods", Some("0")), ("mono", None)] {
+        let mut extra = vec![
+            "--width",
+            "256",
+            "--spp",
+            "1",
+            "--bounces",
+            "0",
+            "--projection",
+            projection,
+        ];
+        if let Some(d) = delta {
+            extra.extend_from_slice(&["--delta", d]);
+        }
+        let out = ods(
+            &format!("ods-depth-{projection}-{delta:?}"),
+            &data("box_room.toml"),
+            &extra,
+        );
+        let rig: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("rig.json")).unwrap()).unwrap();
+        if delta.is_some() {
+            assert_eq!(
+                rig["distortion_delta_in_meters"], 0.0,
+                "rig.json records the delta used"
+            );
+        }
+        let mut s = SpecOds::from_rig(&out.join("rig.json"), w as u32);
+        if projection == "mono" {
+            s.bands = [181.0, 181.0, 181.0, 181.0]; // k = 0 everywhere: one centre
+        }
+        let exr = Exr::read(&out.join("000000.exr"));
+        let rows = if projection == "mono" { w / 2 } else { w };
+        assert_eq!((exr.width, exr.height), (w, rows));
+        let min_depth = rig["minimum_encodable_depth_in_meters"].as_f64().unwrap();
+        let png = image::open(out.join("depth_000000.png"))
+            .unwrap()
+            .into_luma16();
+        assert_eq!(png.dimensions(), (w as u32, rows as u32));
+        let mut worst: f64 = 0.0;
+        for j in 0..rows {
+            for i in 0..w {
+                let left = j < w / 2;
+                let ey = if left { j } else { j - w / 2 };
+                let (o, d) = s.ray(left, i as f64 + 0.5, ey as f64 + 0.5);
+                let t = exr.at("depth", i, j);
+                let p = o + d * t;
+                let off = ROOM_PLANES
+                    .iter()
+                    .map(|(n, c)| (n.dot(p) - c).abs())
+                    .fold(f64::INFINITY, f64::min);
+                worst = worst.max(off);
+                // The PNG: value = min / depth, 16-bit; decoding is within half a step.
+                let v = png.get_pixel(i as u32, j as u32)[0] as f64 / 65535.0;
+                let decoded = min_depth / v;
+                let step = t * t / (min_depth * 65535.0);
+                assert!(
+                    (decoded - t).abs() <= 0.5 * step * 1.001 + 1e-12,
+                    "({i},{j}): PNG {decoded} vs depth {t}"
+                );
+            }
+        }
+        assert!(
+            worst < 1e-6,
+            "{projection} {delta:?}: a depth point is {worst} m off the room"
+        );
+    }
+}
+
+#[test]
+fn k_pass_ramps_over_exactly_the_metadata_bands() {
+    let w = 512usize;
+    let out = ods(
+        "ods-k",
+        &data("box_room.toml"),
+        &["--width", "512", "--spp", "1", "--bounces", "0"],
+    );
+    let s = SpecOds::from_rig(&out.join("rig.json"), w as u32);
+    let exr = Exr::read(&out.join("000000.exr"));
+    let (mut zero, mut ramp, mut one) = (0, 0, 0);
+    for j in 0..w {
+        let ey = j % (w / 2);
+        let (_, phi) = s.angles(0.5, ey as f64 + 0.5);
+        let expected = s.k(phi);
+        let deg = phi.to_degrees();
+        for i in [0, w / 3, w - 1] {
+            let k = exr.at("k", i, j);
+            assert!(
+                (k - expected).abs() < 1e-6,
+                "row {j} ({deg:.2} deg): k {k}, expected {expected}"
+            );
+        }
+        let [a, b, c, d] = s.bands;
+        if deg < a || deg >= d {
+            assert_eq!(exr.at("k", 0, j), 0.0);
+            zero += 1;
+        } else if deg >= b && deg < c {
+            assert_eq!(exr.at("k", 0, j), 1.0);
+            one += 1;
+        } else {
+            let k = exr.at("k", 0, j);
+            assert!(
+                k > 0.0 && k < 1.0,
+                "row {j} ({deg:.2} deg) is in a ramp, k = {k}"
+            );
+            ramp += 1;
+        }
+        // Coverage: 0 in the missing bands (20 degrees at each pole in the test rig).
+        let covered = exr.at("coverage", 0, j);
+        assert_eq!(
+            covered,
+            if (20.0..=160.0).contains(&deg) {
+                1.0
+            } else {
+                0.0
+            },
+            "row {j} ({deg:.2} deg)"
+        );
+    }
+    assert!(zero > 0 && ramp > 0 && one > 0);
+    // Disparity is 0 exactly where k is.
+    for j in 0..w {
+        if exr.at("k", 0, j) == 0.0 {
+            assert_eq!(exr.at("disparity", 5, j), 0.0);
+        }
+    }
+}
+
+#[test]
+fn a_moving_rig_and_object_follow_their_keyframes() {
+    let dir = temp_dir("ods-motion");
+    let base = std::fs::read_to_string(data("box_room.toml")).unwrap();
+    // The rig moves 0.5 m along +x per frame (fps 30: times 0, 1/30, 2/30); a ball moves along
+    // +z from (0, 0.5, -1) to (0, 0.5, 0.2) between t = 0 and t = 2/30 s.
+    let text = format!(
+        "{base}\n[rig]\nkeyframes = [{{ time = 0.0, position = [0.0, 0.0, 0.0] }}, {{ time = 0.0666666666666667, position = [1.0, 0.0, 0.0] }}]\n\n[[object]]\nname = \"ball\"\nshape = \"sphere\"\nradius = 0.2\nmaterial = \"grey\"\nkeyframes = [{{ time = 0.0, position = [0.0, 0.5, -1.0] }}, {{ time = 0.0666666666666667, position = [0.0, 0.5, 0.2] }}]\n"
+    );
+    let scene = dir.join("moving.toml");
+    std::fs::write(&scene, text).unwrap();
+    let out = ods(
+        "ods-motion-out",
+        scene.to_str().unwrap(),
+        &[
+            "--width",
+            "128",
+            "--spp",
+            "1",
+            "--bounces",
+            "0",
+            "--frames",
+            "0..2",
+            "--projection",
+            "mono",
+        ],
+    );
+    let traj: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("trajectory.json")).unwrap())
+            .unwrap();
+    let frames = traj["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 3);
+    for (f, x) in [(0, 0.0), (1, 0.5), (2, 1.0)] {
+        let p = frames[f]["position"][0].as_f64().unwrap();
+        assert!((p - x).abs() < 1e-9, "frame {f}: rig x {p}, expected {x}");
+        let exr = Exr::read(&out.join(format!("{f:06}.exr")));
+        // Looking along +x (theta = pi / 2, column W / 4) at the horizon: the wall x = 2.
+        let (i, j) = (128 / 4, 32);
+        let d = exr.at("depth", i, j);
+        let theta = 2.0 * std::f64::consts::PI * (i as f64 + 0.5) / 128.0;
+        let phi = std::f64::consts::PI * (1.0 - (j as f64 + 0.5) / 64.0);
+        let expected = (2.0 - x) / (theta.sin() * phi.sin());
+        assert!(
+            (d - expected).abs() < 1e-5,
+            "frame {f}: depth {d}, expected {expected}"
+        );
+        // The ball: straight below-ahead of the rig centre at frame 0 is at z = -1 (behind):
+        // its id appears where the spec projects its interpolated position.
+        let t = f as f64 / 30.0;
+        let z = -1.0 + 1.2 * t / (2.0 / 30.0);
+        let rel = DVec3::new(0.0, 0.5, z) - DVec3::new(x, 0.0, 0.0);
+        let theta_b = rel.x.atan2(rel.z).rem_euclid(2.0 * std::f64::consts::PI);
+        let phi_b =
+            std::f64::consts::FRAC_PI_2 - rel.y.atan2((rel.x * rel.x + rel.z * rel.z).sqrt());
+        let bi = (theta_b / (2.0 * std::f64::consts::PI) * 128.0) as usize;
+        let bj = ((1.0 - phi_b / std::f64::consts::PI) * 64.0) as usize;
+        assert_eq!(
+            exr.at("objectId", bi % 128, bj),
+            7.0,
+            "frame {f}: the ball is not at ({bi},{bj})"
+        );
+    }
+}
