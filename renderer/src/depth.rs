@@ -120,4 +120,37 @@ mod tests {
         let approx = 25.0 / (2.0 * 65535.0 * 0.3);
         assert!((e - approx).abs() < 0.01 * approx);
     }
+
+    #[test]
+    fn reads_8_and_16_bit_depth_pngs_and_rejects_colour() {
+        let dir = std::env::temp_dir().join(format!("rigtrace-depth-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p16 = dir.join("d16.png");
+        // 0.5 m, 1 m, 2 m and infinity with a minimum encodable depth of 0.5 m.
+        write_png16(&p16, 2, 2, &[0.5, 1.0, 2.0, f32::INFINITY], 0.5).unwrap();
+        let m = read_png(&p16, 0.5).unwrap();
+        assert_eq!((m.width, m.height, m.bits), (2, 2, 16));
+        for (got, want) in m.depth.iter().zip([0.5, 1.0, 2.0]) {
+            assert!(
+                (got - want).abs() <= quantisation_error16(want, 0.5) + 1e-12,
+                "{got} vs {want}"
+            );
+        }
+        assert_eq!(m.depth[3], f64::INFINITY);
+        let p8 = dir.join("d8.png");
+        image::GrayImage::from_raw(2, 1, vec![255, 51])
+            .unwrap()
+            .save(&p8)
+            .unwrap();
+        let m = read_png(&p8, 0.3).unwrap();
+        assert_eq!(m.bits, 8);
+        assert!((m.depth[0] - 0.3).abs() < 1e-12 && (m.depth[1] - 0.3 * 5.0).abs() < 1e-12);
+        let rgb = dir.join("rgb.png");
+        image::RgbImage::new(2, 2).save(&rgb).unwrap();
+        let err = read_png(&rgb, 0.3).unwrap_err().to_string();
+        assert!(
+            err.contains("rgb.png") && err.contains("greyscale"),
+            "{err}"
+        );
+    }
 }
