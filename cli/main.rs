@@ -9,11 +9,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rigtrace_renderer::{
     bench,
     bvh::Bvh,
-    capture::{self, Progress, Stats},
+    capture,
     metadata::RigMetadata,
     ods,
     panorama::{Panorama, PanoramaKind},
-    render::{RenderSettings, tile_count},
+    render::{Progress, RenderSettings, Stats, tile_count},
     rigs,
     scene::Scene,
 };

@@ -2,45 +2,18 @@
 //! per-pixel truth, and the files that hold it.
 
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use glam::DVec2;
 
-use crate::bvh::Bvh;
 use crate::error::Result;
 use crate::film::CAPTURE_PASSES;
-use crate::integrate::{Integrator, RayCount};
 use crate::io::{BackgroundWriter, ExrChannel};
 use crate::metadata::RigMetadata;
-use crate::render::{RenderSettings, render, tile_count};
+use crate::render::{
+    Progress, RenderSettings, Stats, TileCounter, for_each_frame, render, tile_count,
+};
 use crate::scene::Scene;
-
-/// Progress of a long render, reported after every tile.
-#[derive(Clone, Copy, Debug)]
-pub struct Progress {
-    /// Tiles finished so far, over all frames and images.
-    pub tiles_done: usize,
-    /// Tiles in all.
-    pub tiles_total: usize,
-    /// The frame being rendered.
-    pub frame: u32,
-    /// Index of the image (camera) being rendered.
-    pub image: usize,
-}
-
-/// What a render did.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct Stats {
-    /// Pixels rendered.
-    pub pixels: u64,
-    /// Rays traced.
-    pub rays: RayCount,
-    /// Wall time of the whole command, files included.
-    pub time: Duration,
-    /// Time spent building BVHs.
-    pub bvh_time: Duration,
-}
 
 /// Renders every camera of `rig` for every frame of `frames` and writes `out/rig.json`,
 /// `out/truth.json`, `out/trajectory.json` and per camera `out/<camera>/<frame>.png` and
@@ -78,67 +51,59 @@ pub fn capture(
         .iter()
         .map(|c| tile_count(c.size().0, c.size().1))
         .sum();
-    let tiles_total = per_frame * frames.len();
-    let done = AtomicUsize::new(0);
+    let counter = TileCounter::new(per_frame * frames.len(), on_progress);
     let mut stats = Stats::default();
+    let fps = rig.frames_per_second();
     BackgroundWriter::run(|writer| {
-        let mut bvh: Option<Bvh> = None;
-        for &frame in frames {
-            let t = frame as f64 / rig.frames_per_second();
-            scene.set_time(t);
-            if bvh.is_none() || !scene.animated.is_empty() {
-                let b = Bvh::build(scene);
-                stats.bvh_time += b.build_time();
-                bvh = Some(b);
-            }
-            let bvh = bvh.as_ref().expect("built above");
-            let integrator = Integrator::new(scene, bvh, settings.bounces);
-            let world_from_rig = scene.world_from_rig(t);
-            for (ci, rig_camera) in rig.cameras().iter().enumerate() {
-                let camera = rig_camera.posed(world_from_rig);
-                let on_tile = || {
-                    let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                    on_progress(Progress {
-                        tiles_done: d,
-                        tiles_total,
-                        frame,
-                        image: ci,
-                    });
-                };
-                let (film, count) =
-                    render(&integrator, &camera, frame, ci as u32, settings, &on_tile);
-                stats.rays.add(count);
-                stats.pixels += film.color.len() as u64;
-                let dir = out.join(camera.name());
-                writer.submit(Box::new(move || {
-                    // Z = distance times the camera-space direction's z at the pixel centre.
-                    let (w, _) = camera.size();
-                    let z: Vec<f32> = film
-                        .distance
-                        .iter()
-                        .enumerate()
-                        .map(|(k, &d)| {
-                            let (i, j) = (k as u32 % w, k as u32 / w);
-                            let centre = DVec2::new(i as f64 + 0.5, j as f64 + 0.5);
-                            match camera.direction_camera(centre) {
-                                Some(dc) if d.is_finite() => (d as f64 * dc.z) as f32,
-                                Some(_) => f32::INFINITY,
-                                None => f32::NAN,
-                            }
-                        })
-                        .collect();
-                    film.write_png(&dir.join(format!("{frame:06}.png")))?;
-                    film.write_exr(
-                        &dir.join(format!("{frame:06}.exr")),
-                        vec![
-                            ExrChannel::F32("distance".into(), film.distance.clone()),
-                            ExrChannel::F32("Z".into(), z),
-                            ExrChannel::F32("valid".into(), film.valid.clone()),
-                        ],
-                    )
-                }))?;
-            }
-        }
+        let mut rendered = Stats::default();
+        for_each_frame(
+            scene,
+            frames,
+            fps,
+            settings,
+            &mut stats,
+            |frame, integrator, world_from_rig| {
+                for (ci, rig_camera) in rig.cameras().iter().enumerate() {
+                    let camera = rig_camera.posed(world_from_rig);
+                    let on_tile = || counter.tick(frame, ci);
+                    let (film, count) =
+                        render(integrator, &camera, frame, ci as u32, settings, &on_tile);
+                    rendered.rays.add(count);
+                    rendered.pixels += film.color.len() as u64;
+                    let dir = out.join(camera.name());
+                    writer.submit(Box::new(move || {
+                        // Z = distance times the camera-space direction's z at the pixel centre.
+                        let (w, _) = camera.size();
+                        let z: Vec<f32> = film
+                            .distance
+                            .iter()
+                            .enumerate()
+                            .map(|(k, &d)| {
+                                let (i, j) = (k as u32 % w, k as u32 / w);
+                                let centre = DVec2::new(i as f64 + 0.5, j as f64 + 0.5);
+                                match camera.direction_camera(centre) {
+                                    Some(dc) if d.is_finite() => (d as f64 * dc.z) as f32,
+                                    Some(_) => f32::INFINITY,
+                                    None => f32::NAN,
+                                }
+                            })
+                            .collect();
+                        film.write_png(&dir.join(format!("{frame:06}.png")))?;
+                        film.write_exr(
+                            &dir.join(format!("{frame:06}.exr")),
+                            vec![
+                                ExrChannel::F32("distance".into(), film.distance.clone()),
+                                ExrChannel::F32("Z".into(), z),
+                                ExrChannel::F32("valid".into(), film.valid.clone()),
+                            ],
+                        )
+                    }))?;
+                }
+                Ok(())
+            },
+        )?;
+        stats.rays = rendered.rays;
+        stats.pixels = rendered.pixels;
         Ok(())
     })?;
     stats.time = start.elapsed();

@@ -3,21 +3,19 @@
 //! disparity, k and coverage for both eyes.
 
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use glam::DAffine3;
 
-use crate::bvh::Bvh;
 use crate::camera::Ray64;
-use crate::capture::{Progress, Stats};
 use crate::error::Result;
 use crate::film::PANORAMA_PASSES;
-use crate::integrate::Integrator;
 use crate::io::{BackgroundWriter, ExrChannel};
 use crate::metadata::RigMetadata;
 use crate::panorama::{Panorama, PanoramaKind};
-use crate::render::{RenderSettings, Sensor, render, tile_count};
+use crate::render::{
+    Progress, RenderSettings, Sensor, Stats, TileCounter, for_each_frame, render, tile_count,
+};
 use crate::scene::Scene;
 
 /// A panorama carried by the rig at a pose: the sensor of `render`.
@@ -88,8 +86,7 @@ pub fn render_panorama(
     )?;
     crate::truth::write_trajectory(&out.join("trajectory.json"), scene, rig, frames)?;
     let (w, h) = panorama.image_size();
-    let tiles_total = tile_count(w, h) * frames.len();
-    let done = AtomicUsize::new(0);
+    let counter = TileCounter::new(tile_count(w, h) * frames.len(), on_progress);
     let mut stats = Stats::default();
     // Per-row quantities: k, coverage, depth coverage (rows of the whole image).
     let rows: Vec<(f64, f64, f32, f32)> = (0..h)
@@ -107,72 +104,66 @@ pub fn render_panorama(
         .collect();
     let min_depth = rig.minimum_encodable_depth();
     BackgroundWriter::run(|writer| {
-        let mut bvh: Option<Bvh> = None;
-        for &frame in frames {
-            let t = frame as f64 / rig.frames_per_second();
-            scene.set_time(t);
-            if bvh.is_none() || !scene.animated.is_empty() {
-                let b = Bvh::build(scene);
-                stats.bvh_time += b.build_time();
-                bvh = Some(b);
-            }
-            let bvh = bvh.as_ref().expect("built above");
-            let integrator = Integrator::new(scene, bvh, settings.bounces);
-            let sensor = PanoramaSensor {
-                panorama,
-                world_from_rig: scene.world_from_rig(t),
-            };
-            let on_tile = || {
-                let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                on_progress(Progress {
-                    tiles_done: d,
-                    tiles_total,
-                    frame,
-                    image: 0,
-                });
-            };
-            let (film, count) = render(
-                &integrator,
-                &sensor,
-                frame,
-                PANORAMA_STREAM,
-                settings,
-                &on_tile,
-            );
-            stats.rays.add(count);
-            stats.pixels += film.color.len() as u64;
-            let rows = rows.clone();
-            let panorama = panorama.clone();
-            writer.submit(Box::new(move || {
-                let wu = w as usize;
-                let per_row = |f: &dyn Fn(usize, usize) -> f32| -> Vec<f32> {
-                    (0..film.color.len()).map(|k| f(k / wu, k)).collect()
+        let mut rendered = Stats::default();
+        let fps = rig.frames_per_second();
+        for_each_frame(
+            scene,
+            frames,
+            fps,
+            settings,
+            &mut stats,
+            |frame, integrator, world_from_rig| {
+                let sensor = PanoramaSensor {
+                    panorama,
+                    world_from_rig,
                 };
-                let disparity =
-                    per_row(&|j, k| panorama.disparity(rows[j].0, film.distance[k] as f64) as f32);
-                let kpass = per_row(&|j, _| rows[j].1 as f32);
-                let coverage = per_row(&|j, _| rows[j].2);
-                let depth_coverage = per_row(&|j, _| rows[j].3);
-                film.write_png(&out.join(format!("color_{frame:06}.png")))?;
-                crate::depth::write_png16(
-                    &out.join(format!("depth_{frame:06}.png")),
-                    w,
-                    h,
-                    &film.distance,
-                    min_depth,
-                )?;
-                film.write_exr(
-                    &out.join(format!("{frame:06}.exr")),
-                    vec![
-                        ExrChannel::F32("depth".into(), film.distance.clone()),
-                        ExrChannel::F32("disparity".into(), disparity),
-                        ExrChannel::F32("k".into(), kpass),
-                        ExrChannel::F32("coverage".into(), coverage),
-                        ExrChannel::F32("depthCoverage".into(), depth_coverage),
-                    ],
-                )
-            }))?;
-        }
+                let on_tile = || counter.tick(frame, 0);
+                let (film, count) = render(
+                    integrator,
+                    &sensor,
+                    frame,
+                    PANORAMA_STREAM,
+                    settings,
+                    &on_tile,
+                );
+                rendered.rays.add(count);
+                rendered.pixels += film.color.len() as u64;
+                let rows = rows.clone();
+                let panorama = panorama.clone();
+                writer.submit(Box::new(move || {
+                    let wu = w as usize;
+                    let per_row = |f: &dyn Fn(usize, usize) -> f32| -> Vec<f32> {
+                        (0..film.color.len()).map(|k| f(k / wu, k)).collect()
+                    };
+                    let disparity = per_row(&|j, k| {
+                        panorama.disparity(rows[j].0, film.distance[k] as f64) as f32
+                    });
+                    let kpass = per_row(&|j, _| rows[j].1 as f32);
+                    let coverage = per_row(&|j, _| rows[j].2);
+                    let depth_coverage = per_row(&|j, _| rows[j].3);
+                    film.write_png(&out.join(format!("color_{frame:06}.png")))?;
+                    crate::depth::write_png16(
+                        &out.join(format!("depth_{frame:06}.png")),
+                        w,
+                        h,
+                        &film.distance,
+                        min_depth,
+                    )?;
+                    film.write_exr(
+                        &out.join(format!("{frame:06}.exr")),
+                        vec![
+                            ExrChannel::F32("depth".into(), film.distance.clone()),
+                            ExrChannel::F32("disparity".into(), disparity),
+                            ExrChannel::F32("k".into(), kpass),
+                            ExrChannel::F32("coverage".into(), coverage),
+                            ExrChannel::F32("depthCoverage".into(), depth_coverage),
+                        ],
+                    )
+                }))
+            },
+        )?;
+        stats.rays = rendered.rays;
+        stats.pixels = rendered.pixels;
         Ok(())
     })?;
     stats.time = start.elapsed();

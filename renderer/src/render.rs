@@ -4,13 +4,101 @@
 //! its point-sampled truth (the exact ray through its centre). Random numbers depend only on
 //! (frame, stream, pixel, sample), so output is bit-identical whatever the thread count.
 
-use glam::DVec2;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
+
+use glam::{DAffine3, DVec2};
 use rayon::prelude::*;
 
+use crate::bvh::Bvh;
 use crate::camera::Ray64;
+use crate::error::Result;
 use crate::film::Film;
 use crate::integrate::{Integrator, RayCount};
 use crate::sampler::Rng;
+use crate::scene::Scene;
+
+/// Progress of a long render, reported after every tile.
+#[derive(Clone, Copy, Debug)]
+pub struct Progress {
+    /// Tiles finished so far, over all frames and images.
+    pub tiles_done: usize,
+    /// Tiles in all.
+    pub tiles_total: usize,
+    /// The frame being rendered.
+    pub frame: u32,
+    /// Index of the image (camera) being rendered.
+    pub image: usize,
+}
+
+/// Counts finished tiles and reports [`Progress`].
+pub struct TileCounter<'a> {
+    done: AtomicUsize,
+    total: usize,
+    report: &'a (dyn Fn(Progress) + Sync),
+}
+
+impl<'a> TileCounter<'a> {
+    /// A counter of `total` tiles that reports to `report`.
+    pub fn new(total: usize, report: &'a (dyn Fn(Progress) + Sync)) -> Self {
+        TileCounter {
+            done: AtomicUsize::new(0),
+            total,
+            report,
+        }
+    }
+
+    /// One more tile of image `image` of `frame` is done.
+    pub fn tick(&self, frame: u32, image: usize) {
+        let tiles_done = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        (self.report)(Progress {
+            tiles_done,
+            tiles_total: self.total,
+            frame,
+            image,
+        });
+    }
+}
+
+/// What a render did.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Stats {
+    /// Pixels rendered.
+    pub pixels: u64,
+    /// Rays traced.
+    pub rays: RayCount,
+    /// Wall time of the whole command, files included.
+    pub time: Duration,
+    /// Time spent building BVHs.
+    pub bvh_time: Duration,
+}
+
+/// Calls `each(frame, integrator, world_from_rig)` for every frame, with the scene posed at
+/// time `frame / frames_per_second`: moving objects moved (and the BVH rebuilt), the rig
+/// placed along its track. Without moving objects the BVH is built once.
+pub fn for_each_frame(
+    scene: &mut Scene,
+    frames: &[u32],
+    frames_per_second: f64,
+    settings: &RenderSettings,
+    stats: &mut Stats,
+    mut each: impl FnMut(u32, &Integrator, DAffine3) -> Result<()>,
+) -> Result<()> {
+    let mut bvh: Option<Bvh> = None;
+    for &frame in frames {
+        let t = frame as f64 / frames_per_second;
+        scene.set_time(t);
+        if bvh.is_none() || !scene.animated.is_empty() {
+            let b = Bvh::build(scene);
+            stats.bvh_time += b.build_time();
+            bvh = Some(b);
+        }
+        let bvh = bvh.as_ref().expect("built above");
+        let integrator = Integrator::new(scene, bvh, settings.bounces);
+        each(frame, &integrator, scene.world_from_rig(t))?;
+    }
+    Ok(())
+}
 
 /// Tile edge in pixels.
 pub const TILE: u32 = 32;
