@@ -239,9 +239,13 @@ impl Panorama {
     /// The ray of `eye` at continuous eye-image coordinates (x, y), rig frame.
     pub fn eye_ray(&self, eye: Eye, x: f64, y: f64) -> Ray64 {
         let (theta, phi) = self.angles(x, y);
+        self.eye_ray_at(eye, theta, phi, self.k(phi))
+    }
+
+    /// The ray of `eye` at angles (theta, phi) with pole factor `k`, rig frame.
+    fn eye_ray_at(&self, eye: Eye, theta: f64, phi: f64, k: f64) -> Ray64 {
         let (st, ct) = theta.sin_cos();
         let (sp, cp) = phi.sin_cos();
-        let k = self.k(phi);
         let s = eye.sign();
         let (r, dl) = (self.r, self.delta);
         Ray64 {
@@ -273,10 +277,14 @@ impl Panorama {
         if !p.is_finite() {
             return None;
         }
-        let rho = (p.x * p.x + p.z * p.z).sqrt();
-        let (r, dl) = (self.r, self.delta);
+        // The projection is homogeneous in length: work at the point's scale so that huge
+        // coordinates (1e200) neither overflow nor lose the radii.
+        let scale = p.abs().max_element().max(1.0);
+        let p = p / scale;
+        let rho = p.x.hypot(p.z); // hypot: no underflow for 1e-300
+        let (r, dl) = (self.r / scale, self.delta / scale);
         // h(k): horizontal distance of the point beyond the ray origin, continuous in k.
-        let h_of = |k: f64| (rho * rho - k * k * r * r).max(0.0).sqrt() - k * dl;
+        let h_of = |k: f64| (rho - k * r).max(0.0).sqrt() * (rho + k * r).sqrt() - k * dl;
         let phi_of = |k: f64| std::f64::consts::FRAC_PI_2 - p.y.atan2(h_of(k));
         let (mut lo, mut hi) = (0.0f64, std::f64::consts::PI);
         let mut phi = 0.5 * (lo + hi);
@@ -295,8 +303,10 @@ impl Panorama {
         if rho <= k * r || h_of(k) <= 0.0 {
             return None;
         }
-        // Use the closed form at the solved k for the final phi (exact where k is flat).
-        let phi = phi_of(k);
+        // The closed form at the solved k is exact where k is flat; keep the bisection's phi
+        // where the closed form would leave k's band (at a band edge).
+        let solved = phi_of(k);
+        let phi = if self.k(solved) == k { solved } else { phi };
         let base = p.x.atan2(p.z);
         let theta = (base + eye.sign() * (k * r / rho).asin()).rem_euclid(std::f64::consts::TAU);
         // rem_euclid can return exactly TAU for tiny negative inputs.
@@ -305,6 +315,17 @@ impl Panorama {
         } else {
             theta
         };
+        // Where g jumps instead of crossing zero (a step in k, or h changing sign at y = 0) the
+        // bisection ends on the jump and no ray of the panorama passes through the point:
+        // check that the ray found does.
+        // (At the point's scale; a point on a ray's origin has no depth and is not seen.)
+        let ray = self.eye_ray_at(eye, theta, phi, k);
+        let v = p - ray.origin / scale;
+        let t = v.dot(ray.direction);
+        let miss = (v - ray.direction * t).length();
+        if t <= 1e-9 || miss > 1e-9 {
+            return None;
+        }
         Some((theta, phi, k))
     }
 
