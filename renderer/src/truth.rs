@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde_json::{Value, json};
 
-use glam::{DMat3, DQuat};
+use glam::DQuat;
 
 use crate::error::Result;
 use crate::film::PassDoc;
@@ -105,7 +105,7 @@ pub fn write_trajectory(
         .map(|&f| {
             let t = f as f64 / rig.frames_per_second();
             let m = scene.world_from_rig(t);
-            let rot = DMat3::from(m.matrix3);
+            let rot = m.matrix3;
             let q = DQuat::from_mat3(&rot);
             let (axis, angle) = q.to_axis_angle();
             json!({
