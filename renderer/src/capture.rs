@@ -88,15 +88,20 @@ pub fn capture(
                                 }
                             })
                             .collect();
-                        film.write_png(&dir.join(format!("{frame:06}.png")))?;
-                        film.write_exr(
-                            &dir.join(format!("{frame:06}.exr")),
-                            vec![
-                                ExrChannel::F32("distance".into(), film.distance.clone()),
-                                ExrChannel::F32("Z".into(), z),
-                                ExrChannel::F32("valid".into(), film.valid.clone()),
-                            ],
-                        )
+                        let (film, dir) = (&film, &dir);
+                        crate::io::write_in_parallel(vec![
+                            Box::new(|| film.write_png(&dir.join(format!("{frame:06}.png")))),
+                            Box::new(move || {
+                                film.write_exr(
+                                    &dir.join(format!("{frame:06}.exr")),
+                                    vec![
+                                        ExrChannel::F32("distance".into(), film.distance.clone()),
+                                        ExrChannel::F32("Z".into(), z),
+                                        ExrChannel::F32("valid".into(), film.valid.clone()),
+                                    ],
+                                )
+                            }),
+                        ])
                     }))?;
                 }
                 Ok(())

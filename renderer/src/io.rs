@@ -215,3 +215,15 @@ impl<'a> BackgroundWriter<'a> {
             .map_err(|_| Error::Invalid("a file could not be written (see the next error)".into()))
     }
 }
+
+/// Runs independent file writers at the same time (one thread each); returns the first error.
+pub fn write_in_parallel(jobs: Vec<WriteJob<'_>>) -> Result<()> {
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = jobs.into_iter().map(|job| scope.spawn(job)).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("writer thread panicked"))
+            .collect::<Result<Vec<()>>>()
+            .map(|_| ())
+    })
+}

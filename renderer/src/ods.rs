@@ -141,24 +141,26 @@ pub fn render_panorama(
                     let kpass = per_row(&|j, _| rows[j].1 as f32);
                     let coverage = per_row(&|j, _| rows[j].2);
                     let depth_coverage = per_row(&|j, _| rows[j].3);
-                    film.write_png(&out.join(format!("color_{frame:06}.png")))?;
-                    crate::depth::write_png16(
-                        &out.join(format!("depth_{frame:06}.png")),
-                        w,
-                        h,
-                        &film.distance,
-                        min_depth,
-                    )?;
-                    film.write_exr(
-                        &out.join(format!("{frame:06}.exr")),
-                        vec![
-                            ExrChannel::F32("depth".into(), film.distance.clone()),
-                            ExrChannel::F32("disparity".into(), disparity),
-                            ExrChannel::F32("k".into(), kpass),
-                            ExrChannel::F32("coverage".into(), coverage),
-                            ExrChannel::F32("depthCoverage".into(), depth_coverage),
-                        ],
-                    )
+                    let film = &film;
+                    crate::io::write_in_parallel(vec![
+                        Box::new(|| film.write_png(&out.join(format!("color_{frame:06}.png")))),
+                        Box::new(|| {
+                            let path = out.join(format!("depth_{frame:06}.png"));
+                            crate::depth::write_png16(&path, w, h, &film.distance, min_depth)
+                        }),
+                        Box::new(move || {
+                            film.write_exr(
+                                &out.join(format!("{frame:06}.exr")),
+                                vec![
+                                    ExrChannel::F32("depth".into(), film.distance.clone()),
+                                    ExrChannel::F32("disparity".into(), disparity),
+                                    ExrChannel::F32("k".into(), kpass),
+                                    ExrChannel::F32("coverage".into(), coverage),
+                                    ExrChannel::F32("depthCoverage".into(), depth_coverage),
+                                ],
+                            )
+                        }),
+                    ])
                 }))
             },
         )?;
