@@ -1,5 +1,8 @@
 //! `rigtrace`: ground truth for 360-degree stereo camera rigs.
 
+mod plugins;
+mod stitch;
+
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -37,6 +40,11 @@ enum Command {
     /// Render the ground-truth panorama a perfect stitcher would make: distorted ODS
     /// over-under (left eye on top) or mono equirect, with depth, disparity and k.
     Ods(OdsArgs),
+    /// Stitch a rig capture into a panorama with a stitcher plugin; writes the same files as
+    /// `rigtrace ods`.
+    Stitch(stitch::StitchArgs),
+    /// List the plugins (stitchers, stereo matchers) and their parameters.
+    Plugins,
     /// Measure BVH build time and ray throughput.
     Bench(BenchArgs),
     /// List the built-in rigs and camera projection types.
@@ -163,6 +171,11 @@ fn main() {
     let result = match cli.command {
         Command::Capture(a) => run_capture(a),
         Command::Ods(a) => run_ods(a),
+        Command::Stitch(a) => stitch::run(a),
+        Command::Plugins => {
+            plugins::list();
+            Ok(())
+        }
         Command::Bench(a) => run_bench(a),
         Command::Rigs => run_rigs(),
     };

@@ -6,3 +6,4 @@ mod capture;
 mod inputs;
 mod ods;
 mod shading;
+mod stitch;

@@ -114,3 +114,48 @@ pub fn capture(
     stats.time = start.elapsed();
     Ok(stats)
 }
+
+/// Reads frame `frame` of a capture directory written by [`capture`]: the metadata and, per
+/// camera, its colour PNG (decoded to linear RGB) and, with `with_depth`, the `distance` pass
+/// of its EXR. Errors name the missing or mismatched file.
+pub fn read_capture(
+    dir: &Path,
+    frame: u32,
+    with_depth: bool,
+) -> Result<(RigMetadata, Vec<crate::plugin::CaptureView>)> {
+    let rig = RigMetadata::read(&dir.join("rig.json"))?;
+    let mut views = Vec::with_capacity(rig.cameras().len());
+    for camera in rig.cameras() {
+        let png = dir.join(camera.name()).join(format!("{frame:06}.png"));
+        let color = crate::io::read_ldr_as_linear(&png)?;
+        let (w, h) = camera.size();
+        if (color.width, color.height) != (w, h) {
+            return Err(crate::Error::parse(
+                &png,
+                format!(
+                    "expected {w}x{h} as the metadata says, found {}x{}",
+                    color.width, color.height
+                ),
+            ));
+        }
+        let distance = if with_depth {
+            let exr = dir.join(camera.name()).join(format!("{frame:06}.exr"));
+            let (ew, eh, d) = crate::io::read_exr_channel(&exr, "distance")?;
+            if (ew, eh) != (w, h) {
+                return Err(crate::Error::parse(
+                    &exr,
+                    format!("expected {w}x{h}, found {ew}x{eh}"),
+                ));
+            }
+            Some(d)
+        } else {
+            None
+        };
+        views.push(crate::plugin::CaptureView {
+            camera: camera.clone(),
+            color,
+            distance,
+        });
+    }
+    Ok((rig, views))
+}

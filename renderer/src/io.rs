@@ -227,3 +227,27 @@ pub fn write_in_parallel(jobs: Vec<WriteJob<'_>>) -> Result<()> {
             .map(|_| ())
     })
 }
+
+/// Reads one float channel of an EXR file by name: (width, height, samples row-major).
+pub fn read_exr_channel(path: &Path, name: &str) -> Result<(u32, u32, Vec<f32>)> {
+    use exr::prelude::*;
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .from_file(path)
+        .map_err(|e| crate::error::Error::parse(path, e))?;
+    let layer = image.layer_data;
+    let (w, h) = (layer.size.width() as u32, layer.size.height() as u32);
+    let channel = layer
+        .channel_data
+        .list
+        .iter()
+        .find(|c| c.name.to_string() == name)
+        .ok_or_else(|| {
+            crate::error::Error::parse(path, format!("expected a channel named {name:?}"))
+        })?;
+    Ok((w, h, channel.sample_data.values_as_f32().collect()))
+}

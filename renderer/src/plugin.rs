@@ -289,3 +289,139 @@ mod tests {
         );
     }
 }
+
+/// One camera of a capture as a stitcher sees it.
+#[derive(Clone, Debug)]
+pub struct CaptureView {
+    /// The camera, as in the capture's metadata (rig frame).
+    pub camera: crate::camera::Camera,
+    /// What it recorded: linear RGB decoded from its 8-bit sRGB PNG.
+    pub color: RgbImage,
+    /// Its distance truth (metres from the camera centre along each pixel-centre ray; +inf for
+    /// no hit, NaN where the pixel sees nothing), if the stitcher may use it.
+    pub distance: Option<Vec<f32>>,
+}
+
+/// What a stitcher is given.
+pub struct StitchInput<'a> {
+    /// Every camera of the frame.
+    pub views: &'a [CaptureView],
+    /// The panorama requested: kind, width, IPD, delta, coverage (rig frame).
+    pub panorama: &'a crate::panorama::Panorama,
+}
+
+/// What a stitcher returns: the panorama's colour, and its depth if it estimates one.
+pub struct StitchOutput {
+    /// Linear RGB of the whole panorama image ([`crate::panorama::Panorama::image_size`]).
+    pub color: RgbImage,
+    /// Depth along each panorama ray from its origin (metres, +inf where unknown), same size.
+    pub depth: Option<Vec<f32>>,
+}
+
+/// Stitches a rig capture into a panorama.
+pub trait Stitcher: Send + Sync {
+    /// Name, description and parameters.
+    fn info(&self) -> &'static PluginInfo;
+    /// Whether it needs per-camera depth (`CaptureView::distance`).
+    fn needs_depth(&self) -> bool {
+        false
+    }
+    /// Stitches one frame with validated `params`.
+    fn stitch(&self, input: &StitchInput, params: &Params) -> Result<StitchOutput, String>;
+}
+
+/// Helpers for stitchers: sampling and blending camera images.
+pub mod sampling {
+    use glam::{DVec2, DVec3};
+
+    use super::CaptureView;
+    use crate::io::RgbImage;
+
+    /// Bilinear lookup of `img` at continuous pixel coordinates (corner convention), `None`
+    /// outside the image.
+    pub fn bilinear(img: &RgbImage, p: DVec2) -> Option<[f32; 3]> {
+        let (w, h) = (img.width as f64, img.height as f64);
+        if !(p.x >= 0.0 && p.y >= 0.0 && p.x < w && p.y < h) {
+            return None;
+        }
+        let (x, y) = (
+            (p.x - 0.5).clamp(0.0, w - 1.0),
+            (p.y - 0.5).clamp(0.0, h - 1.0),
+        );
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (x1, y1) = (
+            (x0 + 1).min(img.width as usize - 1),
+            (y0 + 1).min(img.height as usize - 1),
+        );
+        let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+        let px = |i: usize, j: usize| img.pixels[j * img.width as usize + i];
+        let (a, b, c, d) = (px(x0, y0), px(x1, y0), px(x0, y1), px(x1, y1));
+        Some([0, 1, 2].map(|k| {
+            let top = a[k] + (b[k] - a[k]) * fx;
+            let bot = c[k] + (d[k] - c[k]) * fx;
+            top + (bot - top) * fy
+        }))
+    }
+
+    /// Nearest-pixel lookup of a per-pixel value at continuous pixel coordinates.
+    pub fn nearest(values: &[f32], width: u32, height: u32, p: DVec2) -> Option<f32> {
+        if !(p.x >= 0.0 && p.y >= 0.0 && p.x < width as f64 && p.y < height as f64) {
+            return None;
+        }
+        Some(values[p.y as usize * width as usize + p.x as usize])
+    }
+
+    /// Blend weight of a pixel position: 1 inside, falling smoothly to 0 over the outer
+    /// `margin` (a fraction of the smaller image side) towards the image edge.
+    pub fn edge_weight(view: &CaptureView, p: DVec2, margin: f64) -> f64 {
+        let (w, h) = (view.color.width as f64, view.color.height as f64);
+        let d = p.x.min(w - p.x).min(p.y).min(h - p.y);
+        let m = margin * w.min(h);
+        let t = (d / m).clamp(0.0, 1.0);
+        t * t * (3.0 - 2.0 * t)
+    }
+
+    /// Weighted blend of what `views` see at rig-frame point `p` (each camera that images it
+    /// in its valid domain and passes `visible`, weighted by [`edge_weight`] with `margin`):
+    /// (linear colour, total weight); black and 0 where none does.
+    pub fn blend(
+        views: &[CaptureView],
+        p: DVec3,
+        margin: f64,
+        visible: impl Fn(&CaptureView, DVec2) -> bool,
+    ) -> ([f32; 3], f64) {
+        let mut sum = [0.0f64; 3];
+        let mut total = 0.0;
+        for v in views {
+            let Some(q) = project_into(v, p) else {
+                continue;
+            };
+            if v.camera.direction_camera(q).is_none() || !visible(v, q) {
+                continue;
+            }
+            let w = edge_weight(v, q, margin);
+            if w <= 0.0 {
+                continue;
+            }
+            if let Some(c) = bilinear(&v.color, q) {
+                for k in 0..3 {
+                    sum[k] += w * c[k] as f64;
+                }
+                total += w;
+            }
+        }
+        if total > 0.0 {
+            (sum.map(|s| (s / total) as f32), total)
+        } else {
+            ([0.0; 3], 0.0)
+        }
+    }
+
+    /// Where `view` sees the rig-frame point `p`: continuous pixel coordinates inside its
+    /// image and valid domain, or `None`.
+    pub fn project_into(view: &CaptureView, p: DVec3) -> Option<DVec2> {
+        let q = view.camera.project(p)?;
+        let (w, h) = view.camera.size();
+        (q.x >= 0.0 && q.y >= 0.0 && q.x < w as f64 && q.y < h as f64).then_some(q)
+    }
+}

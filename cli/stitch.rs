@@ -1,0 +1,138 @@
+//! `rigtrace stitch`: run a stitcher on a `rigtrace capture` directory and write the same files
+//! as `rigtrace ods`, so that a stitch and a truth render compare directory to directory.
+
+use std::path::PathBuf;
+
+use anyhow::{Result, bail};
+use clap::Args;
+use rigtrace_renderer::{
+    capture::read_capture,
+    depth,
+    io::{ExrChannel, write_exr, write_png_srgb},
+    panorama::{Panorama, PanoramaKind},
+    plugin::{Params, StitchInput},
+};
+
+#[derive(Args)]
+pub struct StitchArgs {
+    /// The stitcher (`rigtrace plugins` lists them)
+    #[arg(long)]
+    plugin: String,
+    /// A directory written by `rigtrace capture`
+    #[arg(long)]
+    capture: PathBuf,
+    /// Output directory
+    #[arg(long)]
+    out: PathBuf,
+    /// Eye width W of the panorama (over-under W x W)
+    #[arg(long, default_value_t = 2048)]
+    width: u32,
+    /// Frame of the capture to stitch
+    #[arg(long, default_value_t = 0)]
+    frame: u32,
+    /// ods or mono
+    #[arg(long, default_value = "ods", value_parser = ["ods", "mono"])]
+    projection: String,
+    /// Interpupillary distance in metres [default: the capture's metadata]
+    #[arg(long)]
+    ipd: Option<f64>,
+    /// Distortion delta in metres [default: the capture's metadata]
+    #[arg(long)]
+    delta: Option<f64>,
+    /// Plugin parameters, key=value (repeatable)
+    #[arg(long = "param")]
+    params: Vec<String>,
+}
+
+pub fn run(a: StitchArgs) -> Result<()> {
+    let plugin = crate::plugins::stitcher(&a.plugin)?;
+    let params = Params::parse(plugin.info(), &a.params).map_err(anyhow::Error::msg)?;
+    let (rig, views) = read_capture(&a.capture, a.frame, plugin.needs_depth())?;
+    let rig = rig.with_stereo(
+        a.ipd.unwrap_or(rig.ipd()),
+        a.delta.unwrap_or(rig.distortion_delta()),
+    )?;
+    let kind = if a.projection == "mono" {
+        PanoramaKind::Mono
+    } else {
+        PanoramaKind::Ods
+    };
+    let pano = Panorama::new(
+        kind,
+        a.width,
+        rig.ipd(),
+        rig.distortion_delta(),
+        rig.coverage(),
+    )
+    .map_err(anyhow::Error::msg)?;
+    let start = std::time::Instant::now();
+    let result = plugin
+        .stitch(
+            &StitchInput {
+                views: &views,
+                panorama: &pano,
+            },
+            &params,
+        )
+        .map_err(|e| anyhow::anyhow!("plugin {}: {e}", plugin.info().name))?;
+    let secs = start.elapsed().as_secs_f64();
+    let (w, h) = pano.image_size();
+    if (result.color.width, result.color.height) != (w, h)
+        || result.color.pixels.len() != (w * h) as usize
+    {
+        bail!(
+            "plugin {} returned a {}x{} panorama, {w}x{h} was requested",
+            plugin.info().name,
+            result.color.width,
+            result.color.height
+        );
+    }
+    if result
+        .depth
+        .as_ref()
+        .is_some_and(|d| d.len() != (w * h) as usize)
+    {
+        bail!(
+            "plugin {} returned a depth panorama of the wrong size",
+            plugin.info().name
+        );
+    }
+    let f = a.frame;
+    rig.write(&a.out.join("rig.json"))?;
+    write_png_srgb(
+        &a.out.join(format!("color_{f:06}.png")),
+        w,
+        h,
+        &result.color.pixels,
+    )?;
+    let ch = |i: usize| -> Vec<f32> { result.color.pixels.iter().map(|c| c[i]).collect() };
+    let mut channels = vec![
+        ExrChannel::F32("R".into(), ch(0)),
+        ExrChannel::F32("G".into(), ch(1)),
+        ExrChannel::F32("B".into(), ch(2)),
+    ];
+    if let Some(d) = &result.depth {
+        depth::write_png16(
+            &a.out.join(format!("depth_{f:06}.png")),
+            w,
+            h,
+            d,
+            rig.minimum_encodable_depth(),
+        )?;
+        channels.push(ExrChannel::F32("depth".into(), d.clone()));
+    }
+    write_exr(&a.out.join(format!("{f:06}.exr")), w, h, channels)?;
+    eprintln!(
+        "{}: stitched {} cameras into a {w}x{h} {} panorama in {secs:.2} s{}; wrote {}",
+        plugin.info().name,
+        views.len(),
+        a.projection,
+        if result.depth.is_some() {
+            " with depth"
+        } else {
+            ""
+        },
+        a.out.display()
+    );
+    Ok(())
+}
