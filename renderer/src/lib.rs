@@ -29,6 +29,7 @@ pub mod film;
 pub mod integrate;
 pub mod io;
 pub mod metadata;
+pub mod metrics;
 pub mod ods;
 pub mod panorama;
 pub mod plugin;
