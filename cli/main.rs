@@ -1,6 +1,7 @@
 //! `rigtrace`: ground truth for 360-degree stereo camera rigs.
 
 mod plugins;
+mod stereo;
 mod stitch;
 
 use std::path::{Path, PathBuf};
@@ -43,6 +44,9 @@ enum Command {
     /// Stitch a rig capture into a panorama with a stitcher plugin; writes the same files as
     /// `rigtrace ods`.
     Stitch(stitch::StitchArgs),
+    /// Estimate disparity with a stereo plugin: a rectified pair, or the two eyes of an ODS
+    /// panorama (then also depth).
+    Stereo(stereo::StereoArgs),
     /// List the plugins (stitchers, stereo matchers) and their parameters.
     Plugins,
     /// Measure BVH build time and ray throughput.
@@ -172,6 +176,7 @@ fn main() {
         Command::Capture(a) => run_capture(a),
         Command::Ods(a) => run_ods(a),
         Command::Stitch(a) => stitch::run(a),
+        Command::Stereo(a) => stereo::run(a),
         Command::Plugins => {
             plugins::list();
             Ok(())

@@ -1,12 +1,15 @@
 //! The plugin registry: every built-in plugin, one line each.
 
-use rigtrace_renderer::plugin::{PluginInfo, Stitcher};
+use rigtrace_renderer::plugin::{PluginInfo, StereoMatcher, Stitcher};
 
 /// Stitchers, by `--plugin` name.
 pub const STITCHERS: &[&dyn Stitcher] = &[
     &rigtrace_fixed_depth::FixedDepth,
     &rigtrace_depth_reproject::DepthReproject,
 ];
+
+/// Stereo matchers, by `--plugin` name.
+pub const STEREO: &[&dyn StereoMatcher] = &[&rigtrace_block_match::BlockMatch, &rigtrace_sgm::Sgm];
 
 fn find<T: ?Sized>(
     kind: &str,
@@ -31,6 +34,11 @@ pub fn stitcher(name: &str) -> anyhow::Result<&'static dyn Stitcher> {
     find("stitcher", STITCHERS, |p| p.info(), name)
 }
 
+/// The stereo matcher called `name`, or an error listing the known ones.
+pub fn stereo(name: &str) -> anyhow::Result<&'static dyn StereoMatcher> {
+    find("stereo matcher", STEREO, |p| p.info(), name)
+}
+
 fn print(info: &PluginInfo) {
     println!("  {:<16} {}", info.name, info.description);
     for s in info.params {
@@ -48,6 +56,10 @@ fn print(info: &PluginInfo) {
 pub fn list() {
     println!("stitchers (rigtrace stitch --plugin NAME [--param key=value ...]):");
     for p in STITCHERS {
+        print(p.info());
+    }
+    println!("stereo matchers (rigtrace stereo --plugin NAME [--param key=value ...]):");
+    for p in STEREO {
         print(p.info());
     }
 }

@@ -6,4 +6,5 @@ mod capture;
 mod inputs;
 mod ods;
 mod shading;
+mod stereo;
 mod stitch;

@@ -57,7 +57,7 @@ impl Stitcher for FixedDepth {
     fn stitch(&self, input: &StitchInput, params: &Params) -> Result<StitchOutput, String> {
         let depth = params.float("depth");
         let margin = params.float("margin");
-        if !(depth > 0.0) {
+        if !(depth.is_finite() && depth > 0.0) {
             return Err(format!(
                 "depth: expected a positive distance in metres, found {depth}"
             ));
