@@ -1,5 +1,6 @@
 //! `rigtrace`: ground truth for 360-degree stereo camera rigs.
 
+mod eval;
 mod plugins;
 mod stereo;
 mod stitch;
@@ -47,6 +48,9 @@ enum Command {
     /// Estimate disparity with a stereo plugin: a rectified pair, or the two eyes of an ODS
     /// panorama (then also depth).
     Stereo(stereo::StereoArgs),
+    /// Score a result against the truth: PSNR, SSIM, WS-PSNR, depth and disparity errors,
+    /// heatmaps and a self-contained report.html.
+    Eval(eval::EvalArgs),
     /// List the plugins (stitchers, stereo matchers) and their parameters.
     Plugins,
     /// Measure BVH build time and ray throughput.
@@ -177,6 +181,7 @@ fn main() {
         Command::Ods(a) => run_ods(a),
         Command::Stitch(a) => stitch::run(a),
         Command::Stereo(a) => stereo::run(a),
+        Command::Eval(a) => eval::run(a),
         Command::Plugins => {
             plugins::list();
             Ok(())

@@ -3,6 +3,7 @@
 mod common;
 
 mod capture;
+mod eval;
 mod inputs;
 mod ods;
 mod shading;

@@ -1,0 +1,98 @@
+//! `rigtrace eval` on inputs whose answer is known: a truth render against itself, and a
+//! disparity map with a constant offset.
+
+use crate::common::{data, rigtrace_ok, temp_dir};
+
+fn json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn a_truth_render_scored_against_itself_is_perfect() {
+    let dir = temp_dir("eval-self");
+    let truth = dir.join("truth");
+    rigtrace_ok(&[
+        "ods",
+        "--scene",
+        &data("box_room.toml"),
+        "--rig",
+        &data("small_rig.json"),
+        "--out",
+        truth.to_str().unwrap(),
+        "--width",
+        "128",
+        "--spp",
+        "1",
+        "--bounces",
+        "0",
+    ]);
+    let out = dir.join("eval");
+    rigtrace_ok(&[
+        "eval",
+        "--truth",
+        truth.to_str().unwrap(),
+        "--result",
+        truth.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let m = json(&out.join("metrics.json"));
+    for eye in ["left", "right"] {
+        let e = &m["eyes"][eye];
+        // serde_json writes +inf as null: PSNR of identical images.
+        assert!(e["psnr_db"].is_null(), "{eye}: {}", e["psnr_db"]);
+        assert!((e["ssim"].as_f64().unwrap() - 1.0).abs() < 1e-9);
+        assert_eq!(e["depth_m"]["mae"].as_f64().unwrap(), 0.0);
+        assert_eq!(e["disparity_px"]["bad"]["0.5"].as_f64().unwrap(), 0.0);
+        assert_eq!(e["depth_m"]["density"].as_f64().unwrap(), 1.0);
+    }
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    // Self-contained: plots inline, images as data URIs, nothing fetched.
+    assert!(html.contains("<svg") && html.contains("data:image/png;base64,"));
+    assert!(!html.contains("src='http") && !html.contains("href=") && !html.contains("<script"));
+    assert!(out.join("color_error.png").exists() && out.join("depth_error.png").exists());
+}
+
+#[test]
+fn a_constant_disparity_offset_is_measured_exactly() {
+    let dir = temp_dir("eval-pair");
+    let (w, h) = (40u32, 20u32);
+    let write = |name: &str, f: &dyn Fn(u32, u32) -> f32| {
+        let mut bytes = format!("Pf\n{w} {h}\n-1.0\n").into_bytes();
+        for j in (0..h).rev() {
+            for i in 0..w {
+                bytes.extend_from_slice(&f(i, j).to_le_bytes());
+            }
+        }
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        p
+    };
+    let truth = write("truth.pfm", &|i, j| 5.0 + 0.1 * i as f32 + 0.05 * j as f32);
+    // 1.5 px too far everywhere, and invalid in the first column.
+    let result = write("result.pfm", &|i, j| {
+        if i == 0 {
+            f32::INFINITY
+        } else {
+            6.5 + 0.1 * i as f32 + 0.05 * j as f32
+        }
+    });
+    let out = dir.join("eval");
+    rigtrace_ok(&[
+        "eval",
+        "--truth-disparity",
+        truth.to_str().unwrap(),
+        "--result",
+        result.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let d = &json(&out.join("metrics.json"))["disparity_px"];
+    assert!(
+        (d["mae"].as_f64().unwrap() - 1.5).abs() < 1e-5
+            && (d["rmse"].as_f64().unwrap() - 1.5).abs() < 1e-5
+    );
+    assert!((d["density"].as_f64().unwrap() - 39.0 / 40.0).abs() < 1e-12);
+    assert_eq!(d["bad"]["1"].as_f64().unwrap(), 1.0);
+    assert_eq!(d["bad"]["2"].as_f64().unwrap(), 0.0);
+}
