@@ -1,4 +1,11 @@
-//! The plugin registry: every built-in plugin, one line each.
+//! The plugin registry: every built-in plugin, one line each, and external plugins by their
+//! manifest (`--plugin path/to/plugin.json`, see plugins/PROTOCOL.md).
+
+use std::ops::Deref;
+use std::path::Path;
+use std::time::Duration;
+
+use rigtrace_external::{ExternalStereo, ExternalStitcher, Kind, RunOptions, load_manifest};
 
 use rigtrace_renderer::plugin::{PluginInfo, StereoMatcher, Stitcher};
 
@@ -29,14 +36,92 @@ fn find<T: ?Sized>(
         })
 }
 
-/// The stitcher called `name`, or an error listing the known ones.
-pub fn stitcher(name: &str) -> anyhow::Result<&'static dyn Stitcher> {
-    find("stitcher", STITCHERS, |p| p.info(), name)
+/// The stitcher called `name` (or described by the manifest `name`), or an error listing the
+/// known ones. External plugins keep their files in `run_dir`.
+pub fn stitcher(
+    name: &str,
+    run_dir: &Path,
+    timeout: Duration,
+) -> anyhow::Result<Found<dyn Stitcher>> {
+    if is_manifest(name) {
+        let (manifest, options) = external(name, Kind::Stitcher, run_dir, timeout)?;
+        return Ok(Found::External(Box::new(ExternalStitcher {
+            manifest,
+            options,
+        })));
+    }
+    find("stitcher", STITCHERS, |p| p.info(), name).map(Found::BuiltIn)
 }
 
-/// The stereo matcher called `name`, or an error listing the known ones.
-pub fn stereo(name: &str) -> anyhow::Result<&'static dyn StereoMatcher> {
-    find("stereo matcher", STEREO, |p| p.info(), name)
+/// A plugin found by name: built in, or run out of process.
+pub enum Found<T: ?Sized + 'static> {
+    /// One of the registry's.
+    BuiltIn(&'static T),
+    /// An external plugin's adapter.
+    External(Box<T>),
+}
+
+impl<T: ?Sized> Deref for Found<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        match self {
+            Found::BuiltIn(p) => p,
+            Found::External(p) => p,
+        }
+    }
+}
+
+/// The `--timeout` argument as a duration (a positive, finite number of seconds).
+pub fn timeout(secs: f64) -> anyhow::Result<Duration> {
+    if !(secs.is_finite() && secs > 0.0) {
+        anyhow::bail!("--timeout {secs}: expected a positive number of seconds");
+    }
+    Ok(Duration::from_secs_f64(secs))
+}
+
+/// Whether a `--plugin` value names an external plugin's manifest.
+fn is_manifest(name: &str) -> bool {
+    name.ends_with(".json")
+}
+
+fn external(
+    name: &str,
+    want: Kind,
+    run_dir: &Path,
+    timeout: Duration,
+) -> anyhow::Result<(rigtrace_external::Manifest, RunOptions)> {
+    let m = load_manifest(Path::new(name)).map_err(anyhow::Error::msg)?;
+    if m.kind != want {
+        anyhow::bail!(
+            "--plugin {name}: the manifest describes a {:?} plugin, this command runs a {want:?}",
+            m.kind
+        );
+    }
+    std::fs::create_dir_all(run_dir).map_err(|e| anyhow::anyhow!("{}: {e}", run_dir.display()))?;
+    Ok((
+        m,
+        RunOptions {
+            dir: run_dir.to_path_buf(),
+            timeout,
+        },
+    ))
+}
+
+/// The stereo matcher called `name` (or described by the manifest `name`), or an error listing
+/// the known ones. External plugins keep their files in `run_dir`.
+pub fn stereo(
+    name: &str,
+    run_dir: &Path,
+    timeout: Duration,
+) -> anyhow::Result<Found<dyn StereoMatcher>> {
+    if is_manifest(name) {
+        let (manifest, options) = external(name, Kind::Stereo, run_dir, timeout)?;
+        return Ok(Found::External(Box::new(ExternalStereo {
+            manifest,
+            options,
+        })));
+    }
+    find("stereo matcher", STEREO, |p| p.info(), name).map(Found::BuiltIn)
 }
 
 fn print(info: &PluginInfo) {

@@ -44,6 +44,9 @@ pub struct StereoArgs {
     /// Plugin parameters, key=value (repeatable)
     #[arg(long = "param")]
     params: Vec<String>,
+    /// Seconds an external plugin may run before it is killed
+    #[arg(long, default_value_t = 600.0)]
+    timeout: f64,
 }
 
 fn read_image(path: &Path) -> Result<RgbImage> {
@@ -69,7 +72,11 @@ fn rows(img: &RgbImage, from: u32, count: u32) -> RgbImage {
 }
 
 pub fn run(a: StereoArgs) -> Result<()> {
-    let plugin = crate::plugins::stereo(&a.plugin)?;
+    let plugin = crate::plugins::stereo(
+        &a.plugin,
+        &a.out.join("plugin-run"),
+        crate::plugins::timeout(a.timeout)?,
+    )?;
     let params = Params::parse(plugin.info(), &a.params).map_err(anyhow::Error::msg)?;
     let (pair, panorama) = match (&a.left, &a.right, &a.ods) {
         (Some(l), Some(r), None) => {

@@ -42,10 +42,17 @@ pub struct StitchArgs {
     /// Plugin parameters, key=value (repeatable)
     #[arg(long = "param")]
     params: Vec<String>,
+    /// Seconds an external plugin may run before it is killed
+    #[arg(long, default_value_t = 600.0)]
+    timeout: f64,
 }
 
 pub fn run(a: StitchArgs) -> Result<()> {
-    let plugin = crate::plugins::stitcher(&a.plugin)?;
+    let plugin = crate::plugins::stitcher(
+        &a.plugin,
+        &a.out.join("plugin-run"),
+        crate::plugins::timeout(a.timeout)?,
+    )?;
     let params = Params::parse(plugin.info(), &a.params).map_err(anyhow::Error::msg)?;
     let (rig, views) = read_capture(&a.capture, a.frame, plugin.needs_depth())?;
     let rig = rig.with_stereo(

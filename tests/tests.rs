@@ -4,6 +4,7 @@ mod common;
 
 mod capture;
 mod eval;
+mod external;
 mod inputs;
 mod ods;
 mod shading;

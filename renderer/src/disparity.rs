@@ -1,88 +1,39 @@
 //! Disparity maps on disk and in ODS terms: PFM (the Middlebury convention), EXR, a
 //! colour-mapped PNG to look at, and the inverse of spec 4.3 (ODS disparity to depth).
 
-use std::io::Write;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::io::{ExrChannel, write_atomic_with, write_exr, write_png_srgb};
+use crate::io::{ExrChannel, write_exr, write_png_srgb};
 use crate::panorama::Panorama;
 use crate::plugin::DisparityMap;
 
-/// Writes a single-channel little-endian PFM (`Pf`, scale -1), rows bottom to top as the
-/// format requires; invalid pixels are +inf (Middlebury).
+/// Writes a disparity map as a single-channel PFM (Middlebury: +inf where invalid).
 pub fn write_pfm(path: &Path, map: &DisparityMap) -> Result<()> {
-    let mut bytes = format!("Pf\n{} {}\n-1.0\n", map.width, map.height).into_bytes();
-    for row in map.disparity.chunks(map.width as usize).rev() {
-        for v in row {
-            bytes.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    write_atomic_with(path, |tmp| {
-        let mut f = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
-        f.write_all(&bytes).map_err(|e| Error::io(tmp, e))
-    })
+    crate::pfm::write(
+        path,
+        &crate::pfm::Pfm {
+            width: map.width,
+            height: map.height,
+            channels: 1,
+            data: map.disparity.clone(),
+        },
+    )
 }
 
-/// Reads a single-channel PFM (either byte order) into top-to-bottom rows.
+/// Reads a single-channel PFM as a disparity map.
 pub fn read_pfm(path: &Path) -> Result<DisparityMap> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let bad = |m: &str| Error::parse(path, format!("not a single-channel PFM: {m}"));
-    // Three whitespace-terminated header tokens after the magic.
-    let mut tokens = Vec::new();
-    let mut pos = 0;
-    while tokens.len() < 4 {
-        while pos < bytes.len() && bytes[pos].is_ascii_whitespace() {
-            pos += 1;
-        }
-        let start = pos;
-        while pos < bytes.len() && !bytes[pos].is_ascii_whitespace() {
-            pos += 1;
-        }
-        if start == pos {
-            return Err(bad("truncated header"));
-        }
-        tokens.push(String::from_utf8_lossy(&bytes[start..pos]).into_owned());
-    }
-    pos += 1; // the single whitespace byte after the scale
-    if tokens[0] != "Pf" {
-        return Err(bad(&format!(
-            "magic {:?} (colour PFMs are `PF`)",
-            tokens[0]
-        )));
-    }
-    let width: u32 = tokens[1].parse().map_err(|_| bad("bad width"))?;
-    let height: u32 = tokens[2].parse().map_err(|_| bad("bad height"))?;
-    let scale: f32 = tokens[3].parse().map_err(|_| bad("bad scale"))?;
-    let n = (width * height) as usize;
-    if bytes.len() < pos + 4 * n {
-        return Err(bad("fewer samples than width x height"));
-    }
-    let sample = |k: usize| {
-        let b = [
-            bytes[pos + 4 * k],
-            bytes[pos + 4 * k + 1],
-            bytes[pos + 4 * k + 2],
-            bytes[pos + 4 * k + 3],
-        ];
-        if scale < 0.0 {
-            f32::from_le_bytes(b)
-        } else {
-            f32::from_be_bytes(b)
-        }
-    };
-    let w = width as usize;
-    let mut disparity = vec![0.0; n];
-    for j in 0..height as usize {
-        let src = height as usize - 1 - j;
-        for i in 0..w {
-            disparity[j * w + i] = sample(src * w + i);
-        }
+    let p = crate::pfm::read(path)?;
+    if p.channels != 1 {
+        return Err(Error::parse(
+            path,
+            "expected a single-channel (Pf) disparity map, found three channels (PF)",
+        ));
     }
     Ok(DisparityMap {
-        width,
-        height,
-        disparity,
+        width: p.width,
+        height: p.height,
+        disparity: p.data,
     })
 }
 

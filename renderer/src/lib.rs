@@ -32,6 +32,7 @@ pub mod metadata;
 pub mod metrics;
 pub mod ods;
 pub mod panorama;
+pub mod pfm;
 pub mod plugin;
 pub mod render;
 pub mod rigs;

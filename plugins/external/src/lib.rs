@@ -1,0 +1,418 @@
+//! # Out-of-process plugins
+//!
+//! Runs a stitcher or stereo matcher written in any language, following
+//! `plugins/PROTOCOL.md`: rigtrace writes the inputs (PFM images) and a `request.json` into a
+//! run directory, runs the command named in the plugin's manifest with the request's path as
+//! its one argument, waits (killing it past the timeout), keeps its stdout and stderr in the
+//! run directory, and checks the outputs it was asked for (present, PFM, right size and
+//! channel count). [`ExternalStereo`] and [`ExternalStitcher`] implement the same traits as the
+//! built-in plugins, so the rest of rigtrace cannot tell them apart.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use rigtrace_renderer::io::RgbImage;
+use rigtrace_renderer::panorama::PanoramaKind;
+use rigtrace_renderer::pfm::{self, Pfm};
+use rigtrace_renderer::plugin::{
+    DisparityMap, ParamKind, ParamSpec, Params, PluginInfo, StereoMatcher, StitchInput,
+    StitchOutput, Stitcher,
+};
+use serde_json::{Value, json};
+
+/// The protocol version this host speaks.
+pub const PROTOCOL: &str = "rigtrace-plugin/1";
+
+/// What kind of plugin a manifest describes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// A stitcher.
+    Stitcher,
+    /// A stereo matcher.
+    Stereo,
+}
+
+/// A parsed plugin manifest.
+#[derive(Clone, Debug)]
+pub struct Manifest {
+    /// Where the manifest is (the command runs in this directory).
+    pub dir: PathBuf,
+    /// The command and its leading arguments; the request path is appended.
+    pub command: Vec<String>,
+    /// Stitcher or stereo matcher.
+    pub kind: Kind,
+    /// Whether a stitcher wants per-camera depth.
+    pub needs_depth: bool,
+    /// Name, description and parameters (leaked: they live as long as the process).
+    pub info: &'static PluginInfo,
+}
+
+fn leak(s: &str) -> &'static str {
+    Box::leak(s.to_owned().into_boxed_str())
+}
+
+/// Reads a manifest (`plugin.json`, see PROTOCOL.md). Errors name the file and the field.
+pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let v: Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let field = |name: &str| -> Result<&Value, String> {
+        v.get(name)
+            .ok_or_else(|| format!("{}: field `{name}`: missing", path.display()))
+    };
+    let string = |name: &str| -> Result<String, String> {
+        field(name)?
+            .as_str()
+            .map(str::to_owned)
+            .ok_or_else(|| format!("{}: field `{name}`: expected a string", path.display()))
+    };
+    let protocol = string("protocol")?;
+    if protocol.split('/').next() != PROTOCOL.split('/').next()
+        || !protocol.starts_with("rigtrace-plugin/1")
+    {
+        return Err(format!(
+            "{}: field `protocol`: expected {PROTOCOL:?}, found {protocol:?}",
+            path.display()
+        ));
+    }
+    let kind = match string("kind")?.as_str() {
+        "stitcher" => Kind::Stitcher,
+        "stereo" => Kind::Stereo,
+        k => {
+            return Err(format!(
+                "{}: field `kind`: expected \"stitcher\" or \"stereo\", found {k:?}",
+                path.display()
+            ));
+        }
+    };
+    let command: Vec<String> = field("command")?
+        .as_array()
+        .filter(|a| !a.is_empty())
+        .and_then(|a| a.iter().map(|s| s.as_str().map(str::to_owned)).collect())
+        .ok_or_else(|| {
+            format!(
+                "{}: field `command`: expected a non-empty array of strings",
+                path.display()
+            )
+        })?;
+    let mut params = Vec::new();
+    if let Some(list) = v.get("params") {
+        let list = list
+            .as_array()
+            .ok_or_else(|| format!("{}: field `params`: expected an array", path.display()))?;
+        for (i, p) in list.iter().enumerate() {
+            let get = |k: &str| {
+                p.get(k).and_then(|x| x.as_str()).ok_or_else(|| {
+                    format!(
+                        "{}: params[{i}]: field `{k}`: expected a string",
+                        path.display()
+                    )
+                })
+            };
+            let kind = match get("type")? {
+                "float" => ParamKind::Float,
+                "int" => ParamKind::Int,
+                "bool" => ParamKind::Bool,
+                "text" => ParamKind::Text,
+                t => {
+                    return Err(format!(
+                        "{}: params[{i}]: field `type`: expected float, int, bool or text, found {t:?}",
+                        path.display()
+                    ));
+                }
+            };
+            params.push(ParamSpec {
+                name: leak(get("name")?),
+                kind,
+                default: leak(get("default")?),
+                doc: leak(get("doc")?),
+            });
+        }
+    }
+    let info = Box::leak(Box::new(PluginInfo {
+        name: leak(&string("name")?),
+        description: leak(&string("description")?),
+        params: Box::leak(params.into_boxed_slice()),
+    }));
+    // The defaults must parse as their declared types.
+    Params::parse(info, &[])
+        .map_err(|e| format!("{}: a default does not parse: {e}", path.display()))?;
+    Ok(Manifest {
+        dir: path.parent().map(Path::to_path_buf).unwrap_or_default(),
+        command,
+        kind,
+        needs_depth: v
+            .get("needs_depth")
+            .and_then(Value::as_bool)
+            .unwrap_or(false),
+        info,
+    })
+}
+
+/// How to run a plugin: where its files go and how long it may take.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// The run directory: request, inputs, outputs, stdout and stderr are kept here.
+    pub dir: PathBuf,
+    /// The plugin is killed past this.
+    pub timeout: Duration,
+}
+
+fn params_json(params: &Params) -> Value {
+    Value::Object(
+        params
+            .iter()
+            .map(|(k, v)| {
+                let j = match v {
+                    rigtrace_renderer::plugin::ParamValue::Float(x) => json!(x),
+                    rigtrace_renderer::plugin::ParamValue::Int(x) => json!(x),
+                    rigtrace_renderer::plugin::ParamValue::Bool(x) => json!(x),
+                    rigtrace_renderer::plugin::ParamValue::Text(x) => json!(x),
+                };
+                (k.to_owned(), j)
+            })
+            .collect(),
+    )
+}
+
+fn tail(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(10)..].join("\n")
+}
+
+/// Writes `request`, runs the plugin on it and waits; errors say how it failed and where its
+/// stderr is.
+fn run(manifest: &Manifest, opts: &RunOptions, request: &Value) -> Result<(), String> {
+    let name = manifest.info.name;
+    let req_path = opts.dir.join("request.json");
+    let text = serde_json::to_string_pretty(request).expect("plain JSON");
+    rigtrace_renderer::io::write_atomic(&req_path, text.as_bytes()).map_err(|e| e.to_string())?;
+    let (out_path, err_path) = (opts.dir.join("stdout.txt"), opts.dir.join("stderr.txt"));
+    let open = |p: &Path| std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()));
+    let mut child = Command::new(&manifest.command[0])
+        .args(&manifest.command[1..])
+        .arg(&req_path)
+        .current_dir(&manifest.dir)
+        .stdin(Stdio::null())
+        .stdout(open(&out_path)?)
+        .stderr(open(&err_path)?)
+        .spawn()
+        .map_err(|e| {
+            format!(
+                "plugin {name}: cannot run {:?} (in {}): {e}",
+                manifest.command,
+                manifest.dir.display()
+            )
+        })?;
+    let deadline = Instant::now() + opts.timeout;
+    let status = loop {
+        if let Some(s) = child
+            .try_wait()
+            .map_err(|e| format!("plugin {name}: {e}"))?
+        {
+            break s;
+        }
+        if Instant::now() >= deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(format!(
+                "plugin {name}: killed after the timeout of {:.1} s; its stderr is kept in {}",
+                opts.timeout.as_secs_f64(),
+                err_path.display()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    if !status.success() {
+        return Err(format!(
+            "plugin {name}: exited with {status}; its stderr is kept in {}:\n{}",
+            err_path.display(),
+            tail(&err_path)
+        ));
+    }
+    Ok(())
+}
+
+/// Reads an output the plugin was asked to write and checks its size and channels.
+fn read_output(
+    name: &str,
+    what: &str,
+    path: &Path,
+    w: u32,
+    h: u32,
+    channels: u32,
+) -> Result<Pfm, String> {
+    if !path.exists() {
+        return Err(format!(
+            "plugin {name}: exited 0 but did not write its {what} ({})",
+            path.display()
+        ));
+    }
+    let img = pfm::read(path).map_err(|e| format!("plugin {name}: its {what}: {e}"))?;
+    if (img.width, img.height, img.channels) != (w, h, channels) {
+        return Err(format!(
+            "plugin {name}: its {what} {} is {}x{} with {} channel(s), expected {w}x{h} with {channels}",
+            path.display(),
+            img.width,
+            img.height,
+            img.channels
+        ));
+    }
+    Ok(img)
+}
+
+fn rgb_pfm(img: &RgbImage) -> Pfm {
+    Pfm {
+        width: img.width,
+        height: img.height,
+        channels: 3,
+        data: img.pixels.iter().flatten().copied().collect(),
+    }
+}
+
+/// An external stereo matcher.
+pub struct ExternalStereo {
+    /// Its manifest.
+    pub manifest: Manifest,
+    /// How to run it.
+    pub options: RunOptions,
+}
+
+impl StereoMatcher for ExternalStereo {
+    fn info(&self) -> &'static PluginInfo {
+        self.manifest.info
+    }
+
+    fn match_pair(
+        &self,
+        pair: &rigtrace_renderer::plugin::StereoPair,
+        params: &Params,
+    ) -> Result<DisparityMap, String> {
+        let d = &self.options.dir;
+        let (left, right, out) = (
+            d.join("left.pfm"),
+            d.join("right.pfm"),
+            d.join("disparity.pfm"),
+        );
+        let _ = std::fs::remove_file(&out);
+        pfm::write(&left, &rgb_pfm(&pair.left)).map_err(|e| e.to_string())?;
+        pfm::write(&right, &rgb_pfm(&pair.right)).map_err(|e| e.to_string())?;
+        let (w, h) = (pair.left.width, pair.left.height);
+        let request = json!({
+            "protocol": PROTOCOL,
+            "kind": "stereo",
+            "params": params_json(params),
+            "left": left, "right": right,
+            "width": w, "height": h,
+            "min_disparity": pair.min_disparity, "max_disparity": pair.max_disparity,
+            "wrap": pair.wrap,
+            "outputs": {"disparity": out},
+        });
+        run(&self.manifest, &self.options, &request)?;
+        let img = read_output(self.manifest.info.name, "disparity", &out, w, h, 1)?;
+        Ok(DisparityMap {
+            width: w,
+            height: h,
+            disparity: img.data,
+        })
+    }
+}
+
+/// An external stitcher.
+pub struct ExternalStitcher {
+    /// Its manifest.
+    pub manifest: Manifest,
+    /// How to run it.
+    pub options: RunOptions,
+}
+
+impl Stitcher for ExternalStitcher {
+    fn info(&self) -> &'static PluginInfo {
+        self.manifest.info
+    }
+
+    fn needs_depth(&self) -> bool {
+        self.manifest.needs_depth
+    }
+
+    fn stitch(&self, input: &StitchInput, params: &Params) -> Result<StitchOutput, String> {
+        let d = &self.options.dir;
+        let mut cameras = Vec::new();
+        for v in input.views {
+            let c = v.camera.intrinsics();
+            let color = d.join(format!("{}.pfm", v.camera.name()));
+            pfm::write(&color, &rgb_pfm(&v.color)).map_err(|e| e.to_string())?;
+            let distance = match &v.distance {
+                Some(dist) => {
+                    let p = d.join(format!("{}_distance.pfm", v.camera.name()));
+                    pfm::write(
+                        &p,
+                        &Pfm {
+                            width: v.color.width,
+                            height: v.color.height,
+                            channels: 1,
+                            data: dist.clone(),
+                        },
+                    )
+                    .map_err(|e| e.to_string())?;
+                    json!(p)
+                }
+                None => Value::Null,
+            };
+            cameras.push(json!({
+                "name": v.camera.name(),
+                "position": v.camera.position().to_array(),
+                "orientation": v.camera.orientation().to_array(),
+                "projection_type": v.camera.projection().name(),
+                "image_size": c.image_size,
+                "principal_point": c.principal_point,
+                "radial_distortion": c.radial_distortion,
+                "focal_length": c.focal_length,
+                "color": color,
+                "distance": distance,
+            }));
+        }
+        let p = input.panorama;
+        let (w, h) = p.image_size();
+        let b = p.bands();
+        let (color_out, depth_out) = (d.join("color.pfm"), d.join("depth.pfm"));
+        let _ = std::fs::remove_file(&color_out);
+        let _ = std::fs::remove_file(&depth_out);
+        let request = json!({
+            "protocol": PROTOCOL,
+            "kind": "stitcher",
+            "params": params_json(params),
+            "cameras": cameras,
+            "panorama": {
+                "projection": if p.kind() == PanoramaKind::Ods { "ods" } else { "mono" },
+                "width": w, "height": h, "eye_width": p.width(), "eye_height": p.eye_height(),
+                "ipd_m": 2.0 * p.r(), "delta_m": p.delta(),
+                "pole_bands_deg": {"a": b.a, "b": b.b, "c": b.c, "d": b.d},
+                "pole_ramp": format!("{:?}", rigtrace_renderer::panorama::RAMP_SHAPE).to_lowercase(),
+            },
+            "outputs": {"color": color_out, "depth": depth_out},
+        });
+        run(&self.manifest, &self.options, &request)?;
+        let name = self.manifest.info.name;
+        let color = read_output(name, "colour panorama", &color_out, w, h, 3)?;
+        let depth = if depth_out.exists() {
+            Some(read_output(name, "depth panorama", &depth_out, w, h, 1)?.data)
+        } else {
+            None
+        };
+        let pixels = color
+            .data
+            .chunks_exact(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect();
+        Ok(StitchOutput {
+            color: RgbImage {
+                width: w,
+                height: h,
+                pixels,
+            },
+            depth,
+        })
+    }
+}

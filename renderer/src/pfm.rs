@@ -1,0 +1,112 @@
+//! Portable float maps (PFM): the image format of the out-of-process plugin protocol and of
+//! disparity maps (Middlebury). `Pf` holds one channel, `PF` three; the header is
+//! `magic\nwidth height\nscale\n`, a negative scale meaning little-endian, and rows are stored
+//! **bottom to top**. Here data is always row-major, top row first.
+
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::io::write_atomic;
+
+/// A float image of 1 or 3 channels, row-major, top row first, channels interleaved.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pfm {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// 1 (`Pf`) or 3 (`PF`).
+    pub channels: u32,
+    /// `width * height * channels` samples.
+    pub data: Vec<f32>,
+}
+
+/// Writes a little-endian PFM atomically.
+pub fn write(path: &Path, img: &Pfm) -> Result<()> {
+    assert!(
+        img.channels == 1 || img.channels == 3,
+        "PFM holds 1 or 3 channels"
+    );
+    assert_eq!(
+        img.data.len(),
+        (img.width * img.height * img.channels) as usize
+    );
+    let magic = if img.channels == 1 { "Pf" } else { "PF" };
+    let mut bytes = format!("{magic}\n{} {}\n-1.0\n", img.width, img.height).into_bytes();
+    bytes.reserve(img.data.len() * 4);
+    let row = (img.width * img.channels) as usize;
+    for r in img.data.chunks(row.max(1)).rev() {
+        for v in r {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    write_atomic(path, &bytes)
+}
+
+/// Reads a PFM of either byte order. Errors say what is wrong with the file.
+pub fn read(path: &Path) -> Result<Pfm> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bad = |m: String| Error::parse(path, format!("not a valid PFM: {m}"));
+    let mut tokens = Vec::new();
+    let mut pos = 0;
+    while tokens.len() < 4 {
+        while pos < bytes.len() && bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        let start = pos;
+        while pos < bytes.len() && !bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        if start == pos {
+            return Err(bad("truncated header".into()));
+        }
+        tokens.push(String::from_utf8_lossy(&bytes[start..pos]).into_owned());
+    }
+    pos += 1; // the single whitespace byte after the scale
+    let channels = match tokens[0].as_str() {
+        "Pf" => 1,
+        "PF" => 3,
+        m => return Err(bad(format!("magic {m:?}, expected Pf or PF"))),
+    };
+    let width: u32 = tokens[1]
+        .parse()
+        .map_err(|_| bad(format!("width {:?}", tokens[1])))?;
+    let height: u32 = tokens[2]
+        .parse()
+        .map_err(|_| bad(format!("height {:?}", tokens[2])))?;
+    let scale: f32 = tokens[3]
+        .parse()
+        .map_err(|_| bad(format!("scale {:?}", tokens[3])))?;
+    let n = (width * height * channels) as usize;
+    if bytes.len() < pos + 4 * n {
+        return Err(bad(format!(
+            "{width}x{height}x{channels} needs {} bytes of samples, found {}",
+            4 * n,
+            bytes.len().saturating_sub(pos)
+        )));
+    }
+    let sample = |k: usize| {
+        let b: [u8; 4] = bytes[pos + 4 * k..pos + 4 * k + 4]
+            .try_into()
+            .expect("4 bytes");
+        if scale < 0.0 {
+            f32::from_le_bytes(b)
+        } else {
+            f32::from_be_bytes(b)
+        }
+    };
+    let row = (width * channels) as usize;
+    let mut data = vec![0.0; n];
+    for j in 0..height as usize {
+        let src = height as usize - 1 - j;
+        for i in 0..row {
+            data[j * row + i] = sample(src * row + i);
+        }
+    }
+    Ok(Pfm {
+        width,
+        height,
+        channels,
+        data,
+    })
+}

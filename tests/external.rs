@@ -1,0 +1,258 @@
+//! Out-of-process plugins: the Python examples through the protocol, and the host's errors.
+
+use std::path::Path;
+
+use crate::common::{Exr, data, rigtrace, rigtrace_ok, temp_dir};
+
+fn python_available() -> bool {
+    let ok = std::process::Command::new("python3")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        eprintln!("SKIPPED: python3 is not installed, the external-plugin examples cannot run");
+    }
+    ok
+}
+
+fn example(rel: &str) -> String {
+    format!("{}/plugins/examples/{rel}", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A random-texture pair, the right image the left shifted by `d` pixels (circularly).
+fn write_pair(dir: &Path, w: u32, h: u32, d: u32) -> (String, String) {
+    let mut s = 12345u64;
+    let mut noise = || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((s >> 33) % 256) as u8
+    };
+    let left: Vec<u8> = (0..w * h).map(|_| noise()).collect();
+    let img =
+        |f: &dyn Fn(u32, u32) -> u8| image::GrayImage::from_fn(w, h, |x, y| image::Luma([f(x, y)]));
+    let l = img(&|x, y| left[(y * w + x) as usize]);
+    let r = img(&|x, y| left[(y * w + (x + d) % w) as usize]);
+    let (lp, rp) = (dir.join("left.png"), dir.join("right.png"));
+    image::DynamicImage::ImageLuma8(l)
+        .to_rgb8()
+        .save(&lp)
+        .unwrap();
+    image::DynamicImage::ImageLuma8(r)
+        .to_rgb8()
+        .save(&rp)
+        .unwrap();
+    (
+        lp.to_str().unwrap().to_owned(),
+        rp.to_str().unwrap().to_owned(),
+    )
+}
+
+#[test]
+fn the_python_stereo_example_runs_through_the_protocol() {
+    if !python_available() {
+        return;
+    }
+    let dir = temp_dir("ext-stereo");
+    let (l, r) = write_pair(&dir, 48, 24, 3);
+    let out = dir.join("out");
+    rigtrace_ok(&[
+        "stereo",
+        "--plugin",
+        &example("stereo/plugin.json"),
+        "--left",
+        &l,
+        "--right",
+        &r,
+        "--out",
+        out.to_str().unwrap(),
+        "--max-disparity",
+        "6",
+        "--wrap",
+        "--param",
+        "radius=1",
+    ]);
+    let d = Exr::read(&out.join("disparity.exr"));
+    let right = d.channel("disparity").iter().filter(|&&v| v == 3.0).count();
+    assert!(
+        right as f64 > 0.9 * (48 * 24) as f64,
+        "only {right} pixels at disparity 3"
+    );
+    let run = out.join("plugin-run");
+    for f in [
+        "request.json",
+        "stdout.txt",
+        "stderr.txt",
+        "left.pfm",
+        "disparity.pfm",
+    ] {
+        assert!(run.join(f).exists(), "the run directory lacks {f}");
+    }
+    let req: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("request.json")).unwrap()).unwrap();
+    assert_eq!(req["params"]["radius"], 1);
+    assert_eq!(req["wrap"], true);
+    assert!(
+        std::fs::read_to_string(run.join("stderr.txt"))
+            .unwrap()
+            .contains("example-sad")
+    );
+}
+
+#[test]
+fn the_python_stitcher_example_runs_through_the_protocol() {
+    if !python_available() {
+        return;
+    }
+    let dir = temp_dir("ext-stitch");
+    let cap = dir.join("cap");
+    rigtrace_ok(&[
+        "capture",
+        "--scene",
+        &data("box_room.toml"),
+        "--rig",
+        &data("ring8.json"),
+        "--out",
+        cap.to_str().unwrap(),
+        "--spp",
+        "2",
+        "--bounces",
+        "0",
+    ]);
+    let (ext, builtin) = (dir.join("ext"), dir.join("builtin"));
+    rigtrace_ok(&[
+        "stitch",
+        "--plugin",
+        &example("stitcher/plugin.json"),
+        "--capture",
+        cap.to_str().unwrap(),
+        "--out",
+        ext.to_str().unwrap(),
+        "--width",
+        "48",
+        "--param",
+        "depth=2.5",
+    ]);
+    rigtrace_ok(&[
+        "stitch",
+        "--plugin",
+        "fixed-depth",
+        "--capture",
+        cap.to_str().unwrap(),
+        "--out",
+        builtin.to_str().unwrap(),
+        "--width",
+        "48",
+        "--param",
+        "depth=2.5",
+    ]);
+    // The same files as a built-in stitcher; and the same picture as the built-in fixed-depth
+    // stitch (its blend differs: nearest pixels, other weights), within a loose tolerance.
+    assert!(ext.join("color_000000.png").exists() && ext.join("rig.json").exists());
+    let (a, b) = (
+        Exr::read(&ext.join("000000.exr")),
+        Exr::read(&builtin.join("000000.exr")),
+    );
+    assert_eq!((a.width, a.height), (48, 48));
+    let n = 48 * 48;
+    let diff: f64 = (0..n)
+        .map(|k| (a.channel("G")[k] - b.channel("G")[k]).abs())
+        .sum::<f64>()
+        / n as f64;
+    let mean: f64 = b.channel("G").iter().sum::<f64>() / n as f64;
+    assert!(
+        diff < 0.25 * mean,
+        "external vs built-in fixed-depth differ by {diff} (mean {mean})"
+    );
+}
+
+fn manifest(dir: &Path, name: &str, kind: &str, code: &str) -> String {
+    let script = dir.join(format!("{name}.py"));
+    std::fs::write(&script, code).unwrap();
+    let m = dir.join(format!("{name}.json"));
+    std::fs::write(
+        &m,
+        serde_json::json!({"protocol": "rigtrace-plugin/1", "kind": kind, "name": name, "description": "test", "command": ["python3", script.to_str().unwrap()]}).to_string(),
+    )
+    .unwrap();
+    m.to_str().unwrap().to_owned()
+}
+
+#[test]
+fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
+    if !python_available() {
+        return;
+    }
+    let dir = temp_dir("ext-bad");
+    let (l, r) = write_pair(&dir, 16, 8, 1);
+    let cases = [
+        (
+            "crash",
+            "import sys\nprint('boom: bad input', file=sys.stderr)\nsys.exit(3)\n",
+            vec!["exit", "3", "stderr.txt", "boom: bad input"],
+            "10",
+        ),
+        (
+            "slow",
+            "import time\ntime.sleep(30)\n",
+            vec!["timeout"],
+            "1",
+        ),
+        ("lazy", "pass\n", vec!["did not write"], "10"),
+        (
+            "wrong",
+            "import json, sys\nsys.path.insert(0, sys.argv[0].rsplit('/', 1)[0])\nreq = json.load(open(sys.argv[1]))\nopen(req['outputs']['disparity'], 'wb').write(b'Pf\\n2 2\\n-1.0\\n' + bytes(16))\n",
+            vec!["2x2", "16x8"],
+            "10",
+        ),
+    ];
+    for (name, code, needles, timeout) in cases {
+        let m = manifest(&dir, name, "stereo", code);
+        let out = dir.join(format!("out-{name}"));
+        let start = std::time::Instant::now();
+        let o = rigtrace(&[
+            "stereo",
+            "--plugin",
+            &m,
+            "--left",
+            &l,
+            "--right",
+            &r,
+            "--out",
+            out.to_str().unwrap(),
+            "--max-disparity",
+            "4",
+            "--timeout",
+            timeout,
+        ]);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{name} should fail");
+        for n in needles {
+            assert!(e.contains(n), "{name}: error lacks {n:?}: {e}");
+        }
+        assert!(start.elapsed().as_secs() < 20, "{name} took too long");
+        // The run directory is kept for debugging.
+        assert!(
+            out.join("plugin-run").join("request.json").exists(),
+            "{name}: request not kept"
+        );
+        assert!(
+            out.join("plugin-run").join("stderr.txt").exists(),
+            "{name}: stderr not kept"
+        );
+    }
+    // A stitcher manifest given to `rigtrace stereo` is refused.
+    let m = manifest(&dir, "stitchy", "stitcher", "pass\n");
+    let o = rigtrace(&[
+        "stereo",
+        "--plugin",
+        &m,
+        "--left",
+        &l,
+        "--right",
+        &r,
+        "--out",
+        dir.join("x").to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("Stitcher"));
+}
