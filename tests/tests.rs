@@ -3,6 +3,7 @@
 mod common;
 
 mod capture;
+mod default_scene;
 mod eval;
 mod external;
 mod inputs;
