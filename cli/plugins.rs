@@ -13,6 +13,7 @@ use rigtrace_renderer::plugin::{PluginInfo, StereoMatcher, Stitcher};
 pub const STITCHERS: &[&dyn Stitcher] = &[
     &rigtrace_fixed_depth::FixedDepth,
     &rigtrace_depth_reproject::DepthReproject,
+    &rigtrace_sweep::Sweep,
 ];
 
 /// Stereo matchers, by `--plugin` name.
