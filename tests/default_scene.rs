@@ -75,13 +75,11 @@ fn depth_reproject_reaches_35_db_on_the_default_scene_and_fixed_depth_does_not()
         );
         psnr.push(p);
     }
-    for eye in 0..2 {
-        assert!(psnr[1][eye] >= 35.0, "depth-reproject: {} dB", psnr[1][eye]);
+    for (fixed, reproject) in psnr[0].iter().zip(&psnr[1]) {
+        assert!(*reproject >= 35.0, "depth-reproject: {reproject} dB");
         assert!(
-            psnr[0][eye] < psnr[1][eye] - 2.0,
-            "fixed-depth {} dB is not clearly below {}",
-            psnr[0][eye],
-            psnr[1][eye]
+            *fixed < reproject - 2.0,
+            "fixed-depth {fixed} dB is not clearly below {reproject}"
         );
     }
 }
