@@ -406,7 +406,27 @@ pub fn run(a: EvalArgs) -> Result<()> {
             }
             band_json.insert(bn.into(), bj);
         }
-        let mut ej = json!({"psnr_db": p, "ssim": s, "ws_psnr_db": wp, "bands": band_json});
+        // Colour by the truth's depth range.
+        let mut color_by_depth = serde_json::Map::new();
+        for (lo, hi) in depth_bins {
+            let m: Vec<bool> = (0..wu * hu)
+                .map(|k| mask[k] && truth_depth[k] >= lo && truth_depth[k] < hi)
+                .collect();
+            let (bp, bs) = (
+                psnr(&truth_planes, &result_planes, &m),
+                ssim(&truth_planes, &result_planes, &m),
+            );
+            color_rows.push((
+                format!("{name}, depth {lo}-{hi} m"),
+                vec![
+                    fmt_db(bp),
+                    bs.map_or("-".into(), |v| format!("{v:.4}")),
+                    "-".into(),
+                ],
+            ));
+            color_by_depth.insert(format!("{lo}-{hi}"), json!({"psnr_db": bp, "ssim": bs}));
+        }
+        let mut ej = json!({"psnr_db": p, "ssim": s, "ws_psnr_db": wp, "bands": band_json, "color_by_depth_range": color_by_depth});
         if let Some(rd) = &result_depth {
             let dm: Vec<bool> = (0..wu * hu)
                 .map(|k| mask[k] && pano.bands().depth_covered(phi_of_row(k / wu)))
