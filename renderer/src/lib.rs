@@ -22,6 +22,7 @@ pub mod bench;
 pub mod bvh;
 pub mod camera;
 pub mod capture;
+pub mod census;
 pub mod depth;
 pub mod disparity;
 pub mod error;

@@ -61,7 +61,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use rayon::prelude::*;
-use rigtrace_renderer::io::RgbImage;
+use rigtrace_renderer::census::{Geometry, census_transform, hamming, luminance, pad_row};
 use rigtrace_renderer::plugin::{
     DisparityMap, ParamKind, ParamSpec, Params, PluginInfo, StereoMatcher, StereoPair,
 };
@@ -185,87 +185,6 @@ impl Settings {
     }
 }
 
-/// Sizes and search range of a checked pair.
-#[derive(Clone, Copy, Debug)]
-struct Geometry {
-    w: usize,
-    h: usize,
-    /// Smallest disparity searched.
-    dmin: usize,
-    /// Number of disparities searched, `max - min + 1`.
-    nd: usize,
-    wrap: bool,
-}
-
-impl Geometry {
-    /// Checks that the images are non-empty, of the same size, hold `width * height` pixels,
-    /// and that `min_disparity <= max_disparity < width`.
-    fn of(pair: &StereoPair) -> Result<Geometry, String> {
-        let (l, r) = (&pair.left, &pair.right);
-        if l.width != r.width || l.height != r.height {
-            return Err(format!(
-                "block-match: left image is {}x{}, right image is {}x{}: a rectified pair has one size",
-                l.width, l.height, r.width, r.height
-            ));
-        }
-        let (w, h) = (l.width as usize, l.height as usize);
-        if w == 0 || h == 0 {
-            return Err("block-match: the images are empty".into());
-        }
-        for (eye, img) in [("left", l), ("right", r)] {
-            if img.pixels.len() != w * h {
-                return Err(format!(
-                    "block-match: {eye} image has {} pixels, expected {w}x{h}",
-                    img.pixels.len()
-                ));
-            }
-        }
-        let (dmin, dmax) = (pair.min_disparity as usize, pair.max_disparity as usize);
-        if dmin > dmax || dmax >= w {
-            return Err(format!(
-                "block-match: disparity range {dmin}..={dmax}: expected min <= max < image width {w}"
-            ));
-        }
-        Ok(Geometry {
-            w,
-            h,
-            dmin,
-            nd: dmax - dmin + 1,
-            wrap: pair.wrap,
-        })
-    }
-
-    /// Largest disparity searched.
-    fn dmax(&self) -> usize {
-        self.dmin + self.nd - 1
-    }
-
-    /// How many disparity indices (from 0) left pixel `x` can search: all of them with wrap,
-    /// else those whose match x - d stays inside the image.
-    fn left_count(&self, x: usize) -> usize {
-        if self.wrap {
-            self.nd
-        } else if x < self.dmin {
-            0
-        } else {
-            self.nd.min(x - self.dmin + 1)
-        }
-    }
-
-    /// How many disparity indices (from 0) right pixel `xr` can search: all of them with wrap,
-    /// else those whose left pixel xr + d stays inside the image.
-    fn right_count(&self, xr: usize) -> usize {
-        let room = self.w - 1 - xr;
-        if self.wrap {
-            self.nd
-        } else if room < self.dmin {
-            0
-        } else {
-            self.nd.min(room - self.dmin + 1)
-        }
-    }
-}
-
 /// Runs block matching on a pair with checked `settings`. The map has the left image's size;
 /// invalid pixels are `f32::INFINITY`, valid ones lie in `[min_disparity, max_disparity]`.
 pub fn block_match(pair: &StereoPair, settings: &Settings) -> Result<DisparityMap, String> {
@@ -288,100 +207,15 @@ pub fn block_match(pair: &StereoPair, settings: &Settings) -> Result<DisparityMa
     })
 }
 
-/// Linear luminance (Rec. 709 weights) of every pixel, row-major.
-pub fn luminance(img: &RgbImage) -> Vec<f32> {
-    img.pixels
-        .iter()
-        .map(|&[r, g, b]| 0.2126 * r + 0.7152 * g + 0.0722 * b)
-        .collect()
-}
-
 /// Number of 64-bit words holding the census string of a `window` x `window` window
 /// (`window^2 - 1` bits).
 fn census_words(window: usize) -> usize {
     (window * window - 1).div_ceil(64)
 }
 
-/// Copies `src` (one image row of width `src.len()`) into `dst`, so that
-/// `dst[k] = src[column(k - left)]`, where columns past either edge repeat the edge value or,
-/// with `wrap`, continue on the other side.
-fn pad_row(src: &[f32], left: usize, wrap: bool, dst: &mut [f32]) {
-    let w = src.len() as isize;
-    for (k, v) in dst.iter_mut().enumerate() {
-        let u = k as isize - left as isize;
-        let u = if wrap {
-            u.rem_euclid(w)
-        } else {
-            u.clamp(0, w - 1)
-        };
-        *v = src[u as usize];
-    }
-}
-
 /// Row `y + dy` clamped into the image.
 fn clamp_row(y: usize, dy: isize, h: usize) -> usize {
     (y as isize + dy).clamp(0, h as isize - 1) as usize
-}
-
-/// Census transform of a luminance image with a `window` x `window` window: bit k of a pixel's
-/// string (k in row-major window order, centre skipped) is set when that neighbour is strictly
-/// darker than the centre. Edge handling as in the crate docs. `N` words must hold
-/// `window^2 - 1` bits.
-pub fn census_transform<const N: usize>(
-    lum: &[f32],
-    w: usize,
-    h: usize,
-    window: usize,
-    wrap: bool,
-) -> Vec<[u64; N]> {
-    assert!(window % 2 == 1 && window * window - 1 <= 64 * N);
-    assert_eq!(lum.len(), w * h);
-    let r = window / 2;
-    let pw = w + 2 * r;
-    let mut out = vec![[0u64; N]; w * h];
-    out.par_chunks_mut(w).enumerate().for_each_init(
-        || vec![0f32; window * pw],
-        |pad, (y, row)| {
-            for j in 0..window {
-                let yy = clamp_row(y, j as isize - r as isize, h);
-                pad_row(
-                    &lum[yy * w..(yy + 1) * w],
-                    r,
-                    wrap,
-                    &mut pad[j * pw..(j + 1) * pw],
-                );
-            }
-            for (x, bits_out) in row.iter_mut().enumerate() {
-                let centre = pad[r * pw + x + r];
-                let mut bits = [0u64; N];
-                let mut k = 0;
-                for j in 0..window {
-                    let line = &pad[j * pw + x..j * pw + x + window];
-                    for (i, &v) in line.iter().enumerate() {
-                        if i == r && j == r {
-                            continue;
-                        }
-                        if v < centre {
-                            bits[k / 64] |= 1 << (k % 64);
-                        }
-                        k += 1;
-                    }
-                }
-                *bits_out = bits;
-            }
-        },
-    );
-    out
-}
-
-/// Hamming distance between two census strings.
-#[inline]
-fn hamming<const N: usize>(a: &[u64; N], b: &[u64; N]) -> u32 {
-    let mut s = 0;
-    for i in 0..N {
-        s += (a[i] ^ b[i]).count_ones();
-    }
-    s
 }
 
 /// Winner-take-all over the disparity indices `0..n` of one cost curve (`cost(i)`, infinite
