@@ -6,7 +6,7 @@ mod stereo;
 mod stitch;
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
@@ -416,7 +416,6 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         builds.sort_by(f64::total_cmp);
         let build_ms = builds[0];
         let bpt = bvh.memory_bytes() as f64 / scene.triangles.len().max(1) as f64;
-        let started = Instant::now();
         let (rays, best, median) = measure(a.repeat, || {
             let (r, _, t) = bench::equirect_primary_rays(&bvh, a.width);
             (r, t)
@@ -445,7 +444,6 @@ fn run_bench(a: BenchArgs) -> Result<()> {
             best_mrays: best,
             median_mrays: median,
         });
-        let _ = started;
     }
     let threads = rayon::current_num_threads();
     if a.json {

@@ -282,21 +282,10 @@ impl<'a> Integrator<'a> {
     }
 
     /// Radiance arriving along `ray` (from the scene towards the ray origin), estimated with
-    /// the random stream `rng`. `first` is the ray's first hit if already known.
-    pub fn radiance(
-        &self,
-        ray: &Ray64,
-        first: Option<Option<Hit>>,
-        rng: &mut Rng,
-        count: &mut RayCount,
-    ) -> Rgb {
-        let mut hit = match first {
-            Some(h) => h,
-            None => {
-                count.primary += 1;
-                self.bvh.closest(self.scene, ray, 0.0)
-            }
-        };
+    /// the random stream `rng`; `count` gets the rays traced.
+    pub fn radiance(&self, ray: &Ray64, rng: &mut Rng, count: &mut RayCount) -> Rgb {
+        count.primary += 1;
+        let mut hit = self.bvh.closest(self.scene, ray, 0.0);
         let mut origin = ray.origin;
         let mut dir = ray.direction.as_vec3();
         let mut throughput = Vec3::ONE;

@@ -227,7 +227,7 @@ fn render_pixel(
         let Some(ray) = sensor.ray(i as f64 + jitter.x, j as f64 + jitter.y) else {
             continue;
         };
-        let c = integrator.radiance(&ray, None, &mut rng, count);
+        let c = integrator.radiance(&ray, &mut rng, count);
         for k in 0..3 {
             sum[k] += c[k] as f64;
         }
