@@ -130,12 +130,19 @@ fn svg_plot(
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
             (a.min(fx(v)), b.max(fx(v)))
         });
-    let ymax = series
-        .iter()
-        .flat_map(|s| s.2.iter())
-        .filter(|v| v.is_finite())
-        .fold(0.0f64, |a, &b| a.max(b))
-        .max(1e-9)
+    // The scale follows the first (measured) series; reference curves are clipped to it.
+    let finite_max = |ys: &[f64]| {
+        ys.iter()
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, |a, &b| a.max(b))
+    };
+    let first = series.first().map_or(0.0, |s| finite_max(&s.2));
+    let ymax = if first > 0.0 {
+        first
+    } else {
+        series.iter().map(|s| finite_max(&s.2)).fold(0.0, f64::max)
+    }
+    .max(1e-9)
         * 1.1;
     let px = |v: f64| m + (fx(v) - x0) / (x1 - x0).max(1e-12) * (w - 2.0 * m);
     let py = |v: f64| h - m - v.min(ymax) / ymax * (h - 2.0 * m);
