@@ -18,7 +18,7 @@ use rigtrace_renderer::{
     metadata::RigMetadata,
     ods,
     panorama::{Panorama, PanoramaKind},
-    render::{Progress, RenderSettings, Stats, tile_count},
+    render::{Progress, RenderSettings, Sensor, Stats, tile_count},
     rigs,
     scene::Scene,
 };
@@ -157,18 +157,31 @@ struct BenchArgs {
     /// Measure this scene (.toml or a bare mesh) instead of the fixed suite
     #[arg(long)]
     scene: Option<PathBuf>,
-    /// Rig whose first camera is used for the fisheye case
+    /// Rays to measure: mono (equirect from the centre), ods (the over-under pair) or fisheye
+    /// (every camera of --rig) [default: all three]
+    #[arg(long, value_parser = ["mono", "ods", "fisheye"])]
+    projection: Option<String>,
+    /// Rig for the fisheye case and the ODS parameters
     #[arg(long, default_value = rigs::DEFAULT_RIG)]
     rig: String,
-    /// Width of the mono equirect case (height = width / 2)
+    /// Eye width of the mono and ODS cases (mono: W x W/2; ODS: W x W)
     #[arg(long, default_value_t = 4096)]
     width: u32,
     /// Worker threads [default: all cores]
     #[arg(long)]
     threads: Option<usize>,
+    /// Samples per pixel of the full render
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    spp: u32,
+    /// Bounces of the full render
+    #[arg(long, default_value_t = 0)]
+    bounces: u32,
     /// Repetitions per measurement (best and median are reported)
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
     repeat: u32,
+    /// Skip the full (shaded) render: traversal only
+    #[arg(long)]
+    no_render: bool,
     /// Print JSON instead of a table
     #[arg(long)]
     json: bool,
@@ -379,8 +392,11 @@ struct BenchRow {
     rays: u64,
     best_mrays: f64,
     median_mrays: f64,
+    render: Option<(f64, f64)>,
 }
 
+/// Best and median of `repeat` runs of `f` (which returns rays and time): (rays, best M/s,
+/// median M/s).
 fn measure(repeat: u32, mut f: impl FnMut() -> (u64, Duration)) -> (u64, f64, f64) {
     let mut rates: Vec<f64> = Vec::new();
     let mut rays = 0;
@@ -400,9 +416,34 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         Some(p) => vec![(p.display().to_string(), Scene::load(p)?)],
         None => vec![
             ("default scene".into(), Scene::default_scene()?),
+            ("room 100k".into(), bench::generated_room(100_000)),
             ("room 1M".into(), bench::generated_room(1_000_000)),
         ],
     };
+    let projections: Vec<&str> = match &a.projection {
+        Some(p) => vec![p.as_str()],
+        None => vec!["mono", "ods", "fisheye"],
+    };
+    let settings = RenderSettings {
+        spp: a.spp,
+        bounces: a.bounces,
+    };
+    let mono = Panorama::new(
+        PanoramaKind::Mono,
+        a.width,
+        rig.ipd(),
+        rig.distortion_delta(),
+        rig.coverage(),
+    )
+    .map_err(anyhow::Error::msg)?;
+    let ods_pano = Panorama::new(
+        PanoramaKind::Ods,
+        a.width,
+        rig.ipd(),
+        rig.distortion_delta(),
+        rig.coverage(),
+    )
+    .map_err(anyhow::Error::msg)?;
     let mut rows = Vec::new();
     for (name, scene) in &cases {
         let mut builds = Vec::new();
@@ -414,71 +455,121 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         }
         let bvh = bvh.expect("repeat >= 1");
         builds.sort_by(f64::total_cmp);
-        let build_ms = builds[0];
         let bpt = bvh.memory_bytes() as f64 / scene.triangles.len().max(1) as f64;
-        let (rays, best, median) = measure(a.repeat, || {
-            let (r, _, t) = bench::equirect_primary_rays(&bvh, a.width);
-            (r, t)
-        });
-        rows.push(BenchRow {
-            case: format!("{name}: mono equirect {}x{}", a.width, a.width / 2),
-            triangles: scene.triangles.len(),
-            build_ms,
-            bvh_bytes_per_triangle: bpt,
-            rays,
-            best_mrays: best,
-            median_mrays: median,
-        });
-        let cam = &rig.cameras()[0];
-        let (rays, best, median) = measure(a.repeat, || {
-            let (r, _, t) = bench::camera_primary_rays(&bvh, cam);
-            (r, t)
-        });
-        let (w, h) = cam.size();
-        rows.push(BenchRow {
-            case: format!("{name}: {} {} {w}x{h}", cam.projection().name(), cam.name()),
-            triangles: scene.triangles.len(),
-            build_ms,
-            bvh_bytes_per_triangle: bpt,
-            rays,
-            best_mrays: best,
-            median_mrays: median,
-        });
+        for &proj in &projections {
+            let sensors: Vec<Box<dyn Sensor + '_>> = match proj {
+                "mono" => vec![Box::new(ods::PanoramaSensor {
+                    panorama: &mono,
+                    world_from_rig: Default::default(),
+                })],
+                "ods" => vec![Box::new(ods::PanoramaSensor {
+                    panorama: &ods_pano,
+                    world_from_rig: Default::default(),
+                })],
+                _ => rig
+                    .cameras()
+                    .iter()
+                    .map(|c| Box::new(c.clone()) as Box<dyn Sensor>)
+                    .collect(),
+            };
+            let label = match proj {
+                "mono" => format!("mono {}x{}", a.width, a.width / 2),
+                "ods" => format!("ods {}x{}", a.width, a.width),
+                _ => format!(
+                    "fisheye {} x {}x{}",
+                    sensors.len(),
+                    rig.cameras()[0].size().0,
+                    rig.cameras()[0].size().1
+                ),
+            };
+            let (rays, best, median) = measure(a.repeat, || {
+                let mut total = (0u64, Duration::ZERO);
+                for s in &sensors {
+                    let (r, _, t) = bench::primary_rays(&bvh, s.as_ref());
+                    total.0 += r;
+                    total.1 += t;
+                }
+                total
+            });
+            let render = (!a.no_render).then(|| {
+                let mut best = f64::INFINITY;
+                let mut rays = 0;
+                for _ in 0..a.repeat {
+                    let mut secs = 0.0;
+                    rays = 0;
+                    for s in &sensors {
+                        let (count, t) = bench::full_render(scene, &bvh, s.as_ref(), &settings);
+                        secs += t.as_secs_f64();
+                        rays += count.total();
+                    }
+                    best = best.min(secs);
+                }
+                (best, rays as f64 / best / 1e6)
+            });
+            rows.push(BenchRow {
+                case: format!("{name}: {label}"),
+                triangles: scene.triangles.len(),
+                build_ms: builds[0],
+                bvh_bytes_per_triangle: bpt,
+                rays,
+                best_mrays: best,
+                median_mrays: median,
+                render,
+            });
+        }
     }
     let threads = rayon::current_num_threads();
+    let peak = bench::peak_rss_bytes();
     if a.json {
         let v: Vec<_> = rows
             .iter()
             .map(|r| {
                 serde_json::json!({
                     "case": r.case, "triangles": r.triangles, "bvh_build_ms": r.build_ms,
-                    "bvh_bytes_per_triangle": r.bvh_bytes_per_triangle, "rays": r.rays,
+                    "bvh_bytes_per_triangle": r.bvh_bytes_per_triangle, "primary_rays": r.rays,
                     "primary_mrays_per_s_best": r.best_mrays, "primary_mrays_per_s_median": r.median_mrays,
-                    "threads": threads,
+                    "render_seconds": r.render.map(|x| x.0), "render_mrays_per_s": r.render.map(|x| x.1),
                 })
             })
             .collect();
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        let doc = serde_json::json!({"threads": threads, "spp": a.spp, "bounces": a.bounces, "repeat": a.repeat, "peak_rss_bytes": peak, "cases": v});
+        println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         println!(
-            "closest-hit primary rays, traversal only, {threads} threads, best/median of {}",
-            a.repeat
+            "{threads} threads, best/median of {}; primary = closest hit, traversal only; render = {} spp, {} bounces, shading and shadow rays, no files",
+            a.repeat, a.spp, a.bounces
         );
         println!(
-            "{:<44} {:>10} {:>10} {:>8} {:>10} {:>9} {:>9}",
-            "case", "triangles", "build ms", "B/tri", "rays", "best M/s", "med M/s"
+            "{:<40} {:>9} {:>9} {:>6} {:>10} {:>9} {:>9} {:>9} {:>9}",
+            "case",
+            "triangles",
+            "build ms",
+            "B/tri",
+            "rays",
+            "best M/s",
+            "med M/s",
+            "render s",
+            "rnd M/s"
         );
         for r in &rows {
+            let (rs, rm) = r.render.map_or(("-".into(), "-".into()), |(s, m)| {
+                (format!("{s:.2}"), format!("{m:.2}"))
+            });
             println!(
-                "{:<44} {:>10} {:>10.1} {:>8.1} {:>10} {:>9.2} {:>9.2}",
+                "{:<40} {:>9} {:>9.1} {:>6.1} {:>10} {:>9.2} {:>9.2} {:>9} {:>9}",
                 r.case,
                 r.triangles,
                 r.build_ms,
                 r.bvh_bytes_per_triangle,
                 r.rays,
                 r.best_mrays,
-                r.median_mrays
+                r.median_mrays,
+                rs,
+                rm
             );
+        }
+        if let Some(p) = peak {
+            println!("peak resident memory: {:.0} MB", p as f64 / 1e6);
         }
     }
     Ok(())

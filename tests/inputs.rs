@@ -318,3 +318,41 @@ fn default_scene_and_rig_render() {
     assert!(n_valid > 1920 * 1440 * 9 / 10);
     assert_eq!(hits, n_valid);
 }
+
+#[test]
+fn bench_reports_every_figure_as_json() {
+    let o = rigtrace_ok(&[
+        "bench",
+        "--scene",
+        &data("box_room.toml"),
+        "--rig",
+        &data("small_rig.json"),
+        "--width",
+        "64",
+        "--repeat",
+        "1",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("bench --json prints JSON");
+    let cases = v["cases"].as_array().unwrap();
+    assert_eq!(cases.len(), 3, "mono, ods and fisheye cases");
+    for c in cases {
+        assert_eq!(c["triangles"], 12);
+        for key in [
+            "bvh_build_ms",
+            "bvh_bytes_per_triangle",
+            "primary_mrays_per_s_best",
+            "render_seconds",
+            "render_mrays_per_s",
+        ] {
+            assert!(
+                c[key].as_f64().is_some_and(|x| x > 0.0),
+                "{key} missing in {c}"
+            );
+        }
+    }
+    // mono 64x32, ods 64x64, and the rig's three cameras (160x120, 160x120, 128x96).
+    assert_eq!(cases[0]["primary_rays"], 64 * 32);
+    assert_eq!(cases[1]["primary_rays"], 64 * 64);
+    assert!(cases[2]["primary_rays"].as_u64().unwrap() <= 160 * 120 * 2 + 128 * 96);
+}

@@ -3,11 +3,12 @@
 
 use std::time::{Duration, Instant};
 
-use glam::{DVec2, Mat4, Vec3};
+use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 
 use crate::bvh::Bvh;
-use crate::camera::Camera;
+use crate::integrate::{Integrator, RayCount};
+use crate::render::Sensor;
 use crate::scene::{ColorSource, Material, Scene, shapes};
 
 /// A closed room (10 x 3 x 13.5 m, as in the default scene) filled with a grid of spheres
@@ -65,20 +66,19 @@ pub fn generated_room(target_triangles: usize) -> Scene {
     scene
 }
 
-/// Traversal-only throughput: closest-hit rays through every pixel centre of `camera`,
-/// no shading. Returns (rays, hits, wall time).
-pub fn camera_primary_rays(bvh: &Bvh, camera: &Camera) -> (u64, u64, Duration) {
-    let (w, h) = camera.size();
+/// Traversal-only throughput: one closest-hit ray through every pixel centre of `sensor`, no
+/// shading, rows in parallel. Returns (rays, hits, wall time).
+pub fn primary_rays(bvh: &Bvh, sensor: &dyn Sensor) -> (u64, u64, Duration) {
+    let (w, h) = sensor.size();
     let start = Instant::now();
     let (rays, hits) = (0..h)
         .into_par_iter()
         .map(|j| {
             let (mut rays, mut hits) = (0u64, 0u64);
             for i in 0..w {
-                if let Some(r) = camera.ray(DVec2::new(i as f64 + 0.5, j as f64 + 0.5)) {
+                if let Some(r) = sensor.ray(i as f64 + 0.5, j as f64 + 0.5) {
                     rays += 1;
-                    let o = r.origin.as_vec3();
-                    let d = r.direction.as_vec3();
+                    let (o, d) = (r.origin.as_vec3(), r.direction.as_vec3());
                     hits += bvh.closest_f32(o, d, 0.0, f32::INFINITY).is_some() as u64;
                 }
             }
@@ -88,25 +88,24 @@ pub fn camera_primary_rays(bvh: &Bvh, camera: &Camera) -> (u64, u64, Duration) {
     (rays, hits, start.elapsed())
 }
 
-/// Traversal-only throughput of a mono equirectangular panorama of `width x width / 2` from
-/// the origin (panorama convention of spec section 4). Returns (rays, hits, wall time).
-pub fn equirect_primary_rays(bvh: &Bvh, width: u32) -> (u64, u64, Duration) {
-    let height = width / 2;
+/// A full render of `sensor` (shading, shadow rays, bounces; no files). Returns the rays traced
+/// and the wall time.
+pub fn full_render(
+    scene: &crate::scene::Scene,
+    bvh: &Bvh,
+    sensor: &dyn Sensor,
+    settings: &crate::render::RenderSettings,
+) -> (RayCount, Duration) {
+    let integrator = Integrator::new(scene, bvh, settings.bounces);
     let start = Instant::now();
-    let (rays, hits) = (0..height)
-        .into_par_iter()
-        .map(|j| {
-            let phi = std::f64::consts::PI * (1.0 - (j as f64 + 0.5) / height as f64);
-            let (sp, cp) = phi.sin_cos();
-            let mut hits = 0u64;
-            for i in 0..width {
-                let theta = std::f64::consts::TAU * (i as f64 + 0.5) / width as f64;
-                let (st, ct) = theta.sin_cos();
-                let d = Vec3::new((st * sp) as f32, cp as f32, (ct * sp) as f32);
-                hits += bvh.closest_f32(Vec3::ZERO, d, 0.0, f32::INFINITY).is_some() as u64;
-            }
-            (width as u64, hits)
-        })
-        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
-    (rays, hits, start.elapsed())
+    let (_, count) = crate::render::render(&integrator, sensor, 0, 0, settings, &|| {});
+    (count, start.elapsed())
+}
+
+/// Peak resident memory of this process in bytes (Linux `VmHWM`), if known.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
 }
