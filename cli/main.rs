@@ -138,18 +138,50 @@ struct OdsArgs {
     input: SceneRig,
     #[command(flatten)]
     render: RenderArgs,
+    #[command(flatten)]
+    panorama: PanoramaArgs,
+}
+
+/// The panorama requested from `rigtrace ods` and `rigtrace stitch`.
+#[derive(Args)]
+pub struct PanoramaArgs {
     /// Eye width W: each eye is W x W/2, the over-under file W x W
     #[arg(long, default_value_t = 2048)]
-    width: u32,
+    pub width: u32,
     /// ods (distorted omnidirectional stereo) or mono (one equirect from the rig centre)
     #[arg(long, default_value = "ods", value_parser = ["ods", "mono"])]
-    projection: String,
+    pub projection: String,
     /// Interpupillary distance in metres [default: the rig's]
     #[arg(long)]
-    ipd: Option<f64>,
+    pub ipd: Option<f64>,
     /// Distortion delta in metres, 0 for ideal ODS [default: the rig's]
     #[arg(long)]
-    delta: Option<f64>,
+    pub delta: Option<f64>,
+}
+
+impl PanoramaArgs {
+    /// The rig with `--ipd`/`--delta` applied, and the panorama they and `--width` and
+    /// `--projection` ask for.
+    pub fn resolve(&self, rig: RigMetadata) -> Result<(RigMetadata, Panorama)> {
+        let rig = rig.with_stereo(
+            self.ipd.unwrap_or(rig.ipd()),
+            self.delta.unwrap_or(rig.distortion_delta()),
+        )?;
+        let kind = if self.projection == "mono" {
+            PanoramaKind::Mono
+        } else {
+            PanoramaKind::Ods
+        };
+        let panorama = Panorama::new(
+            kind,
+            self.width,
+            rig.ipd(),
+            rig.distortion_delta(),
+            rig.coverage(),
+        )
+        .map_err(anyhow::Error::msg)?;
+        Ok((rig, panorama))
+    }
 }
 
 #[derive(Args)]
@@ -316,24 +348,7 @@ fn run_capture(a: CaptureArgs) -> Result<()> {
 fn run_ods(a: OdsArgs) -> Result<()> {
     set_threads(a.render.threads)?;
     let frames = a.render.frame_list()?;
-    let rig = rigs::load(&a.input.rig)?;
-    let rig = rig.with_stereo(
-        a.ipd.unwrap_or(rig.ipd()),
-        a.delta.unwrap_or(rig.distortion_delta()),
-    )?;
-    let kind = if a.projection == "mono" {
-        PanoramaKind::Mono
-    } else {
-        PanoramaKind::Ods
-    };
-    let panorama = Panorama::new(
-        kind,
-        a.width,
-        rig.ipd(),
-        rig.distortion_delta(),
-        rig.coverage(),
-    )
-    .map_err(anyhow::Error::msg)?;
+    let (rig, panorama) = a.panorama.resolve(rigs::load(&a.input.rig)?)?;
     let mut scene = load_scene(a.input.scene.as_deref())?;
     describe_scene(&scene);
     let (w, h) = panorama.image_size();
@@ -356,7 +371,7 @@ fn run_ods(a: OdsArgs) -> Result<()> {
         frames.len(),
         w,
         h,
-        a.projection
+        a.panorama.projection
     );
     summary(&what, &a.render.out, &a.render, &stats);
     Ok(())

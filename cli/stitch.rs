@@ -9,7 +9,6 @@ use rigtrace_renderer::{
     capture::read_capture,
     depth,
     io::{ExrChannel, write_exr, write_png_srgb},
-    panorama::{Panorama, PanoramaKind},
     plugin::{Params, StitchInput},
 };
 
@@ -24,21 +23,11 @@ pub struct StitchArgs {
     /// Output directory
     #[arg(long)]
     out: PathBuf,
-    /// Eye width W of the panorama (over-under W x W)
-    #[arg(long, default_value_t = 2048)]
-    width: u32,
     /// Frame of the capture to stitch
     #[arg(long, default_value_t = 0)]
     frame: u32,
-    /// ods or mono
-    #[arg(long, default_value = "ods", value_parser = ["ods", "mono"])]
-    projection: String,
-    /// Interpupillary distance in metres [default: the capture's metadata]
-    #[arg(long)]
-    ipd: Option<f64>,
-    /// Distortion delta in metres [default: the capture's metadata]
-    #[arg(long)]
-    delta: Option<f64>,
+    #[command(flatten)]
+    panorama: crate::PanoramaArgs,
     /// Plugin parameters, key=value (repeatable)
     #[arg(long = "param")]
     params: Vec<String>,
@@ -55,23 +44,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
     )?;
     let params = Params::parse(plugin.info(), &a.params).map_err(anyhow::Error::msg)?;
     let (rig, views) = read_capture(&a.capture, a.frame, plugin.needs_depth())?;
-    let rig = rig.with_stereo(
-        a.ipd.unwrap_or(rig.ipd()),
-        a.delta.unwrap_or(rig.distortion_delta()),
-    )?;
-    let kind = if a.projection == "mono" {
-        PanoramaKind::Mono
-    } else {
-        PanoramaKind::Ods
-    };
-    let pano = Panorama::new(
-        kind,
-        a.width,
-        rig.ipd(),
-        rig.distortion_delta(),
-        rig.coverage(),
-    )
-    .map_err(anyhow::Error::msg)?;
+    let (rig, pano) = a.panorama.resolve(rig)?;
     let start = std::time::Instant::now();
     let result = plugin
         .stitch(
@@ -133,7 +106,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
         "{}: stitched {} cameras into a {w}x{h} {} panorama in {secs:.2} s{}; wrote {}",
         plugin.info().name,
         views.len(),
-        a.projection,
+        a.panorama.projection,
         if result.depth.is_some() {
             " with depth"
         } else {
