@@ -1,7 +1,7 @@
 //! Shading against analytic answers: a Lambertian plane under a sun and a point light, the
 //! furnace (a closed emissive box), an environment map's orientation and image textures.
 
-use crate::common::{Exr, data, rigtrace_ok, temp_dir};
+use crate::common::{Exr, SpecCamera, data, rigtrace_ok, temp_dir};
 
 /// A rig of the test rig's perspective camera at the origin, looking along `theta` (radians
 /// about the vertical axis, 0 = +z, pi/2 = +x, as the panorama's theta).
@@ -104,6 +104,56 @@ fn lambertian_plane_under_a_point_light_falls_off_with_cosine_over_distance_squa
         }
     }
     assert!(checked > 150);
+}
+
+/// Irradiance factor (the configuration factor F, E = pi L F) of a rectangle parallel to a
+/// surface at height `h`, spanning [x1, x2] x [y1, y2] relative to the foot of the point.
+fn rectangle_factor(h: f64, [x1, x2, y1, y2]: [f64; 4]) -> f64 {
+    // A rectangle with one corner above the point, sides x and y (signed).
+    let corner = |x: f64, y: f64| {
+        let (a, b) = (x.abs() / h, y.abs() / h);
+        let f = (a / (1.0 + a * a).sqrt() * (b / (1.0 + a * a).sqrt()).atan()
+            + b / (1.0 + b * b).sqrt() * (a / (1.0 + b * b).sqrt()).atan())
+            / (2.0 * std::f64::consts::PI);
+        f * x.signum() * y.signum()
+    };
+    corner(x2, y2) - corner(x1, y2) - corner(x2, y1) + corner(x1, y1)
+}
+
+#[test]
+fn an_emissive_panel_close_to_a_wall_lights_it_by_its_configuration_factor() {
+    let dir = temp_dir("panel");
+    // A 0.5 m square panel of radiance 2, parallel to the wall and 0.5 m in front of it,
+    // centred at (0.4, 0, 1.5). (Emitters closer than 2 m once shadowed themselves.)
+    let text = format!(
+        "{WALL}\n[[material]]\nname = \"panel\"\ntype = \"emissive\"\ncolor = [0.0, 0.0, 0.0]\nemission = [2.0, 2.0, 2.0]\n[[object]]\nname = \"panel\"\nshape = \"plane\"\nsize = [0.5, 0.5]\nposition = [0.4, 0.0, 1.5]\nrotation_deg = [-90.0, 0.0, 0.0]\nmaterial = \"panel\"\n"
+    );
+    let exr = render(&dir, &text, 0.0, &["--spp", "64", "--bounces", "0"]);
+    let cam = &SpecCamera::all(&dir.join("rig.json"))[0];
+    let (mut measured, mut expected, mut n) = (0.0, 0.0, 0);
+    for j in 0..exr.height {
+        for i in 0..exr.width {
+            let (d, z) = (exr.at("distance", i, j), exr.at("Z", i, j));
+            if !d.is_finite() || (z - 2.0).abs() > 1e-3 {
+                continue; // the panel, or nothing
+            }
+            // The wall point: the pixel-centre ray (the spec's camera model) at z = 2.
+            let ray = cam.direction(i as f64 + 0.5, j as f64 + 0.5).unwrap();
+            let p = ray * (2.0 / ray.z);
+            let p = (p.x, p.y);
+            n += 1;
+            measured += exr.at("R", i, j);
+            let f = rectangle_factor(0.5, [0.15 - p.0, 0.65 - p.0, -0.25 - p.1, 0.25 - p.1]);
+            expected += 0.5 * 2.0 * f;
+        }
+    }
+    assert!(n > 5000, "{n} wall pixels");
+    assert!(
+        (measured / expected - 1.0).abs() < 0.01,
+        "mean wall radiance {} vs the configuration factor's {}",
+        measured / n as f64,
+        expected / n as f64
+    );
 }
 
 #[test]

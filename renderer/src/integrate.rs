@@ -284,8 +284,21 @@ impl<'a> Integrator<'a> {
     /// Radiance arriving along `ray` (from the scene towards the ray origin), estimated with
     /// the random stream `rng`; `count` gets the rays traced.
     pub fn radiance(&self, ray: &Ray64, rng: &mut Rng, count: &mut RayCount) -> Rgb {
+        let hit = self.bvh.closest(self.scene, ray, 0.0);
+        self.radiance_from_hit(ray, hit, rng, count)
+    }
+
+    /// [`Integrator::radiance`] for a camera ray whose first hit `hit` (from
+    /// [`Bvh::closest`] with tmin 0) is already known.
+    pub fn radiance_from_hit(
+        &self,
+        ray: &Ray64,
+        hit: Option<Hit>,
+        rng: &mut Rng,
+        count: &mut RayCount,
+    ) -> Rgb {
         count.primary += 1;
-        let mut hit = self.bvh.closest(self.scene, ray, 0.0);
+        let mut hit = hit;
         let mut origin = ray.origin;
         let mut dir = ray.direction.as_vec3();
         let mut throughput = Vec3::ONE;
@@ -367,10 +380,26 @@ impl<'a> Integrator<'a> {
         self.emitters.area_pdf[k].1 * dist * dist / cos_l
     }
 
-    fn shadow(&self, s: &Surface, wi: Vec3, dist: f32, count: &mut RayCount) -> bool {
+    /// Whether anything blocks the light arriving at `s` from direction `wi` (from infinitely
+    /// far).
+    fn shadow(&self, s: &Surface, wi: Vec3, count: &mut RayCount) -> bool {
         count.shadow += 1;
         let o = s.p + s.ng * RAY_EPSILON;
-        self.bvh.occluded(o, wi, RAY_EPSILON, dist)
+        self.bvh.occluded(o, wi, RAY_EPSILON, f32::INFINITY)
+    }
+
+    /// Whether anything blocks the segment from `s` to the light point `q`. The segment starts
+    /// at the offset origin and stops a relative 1e-4 short of `q`, so that an emitter does
+    /// not shadow itself.
+    fn shadow_to(&self, s: &Surface, q: Vec3, count: &mut RayCount) -> bool {
+        count.shadow += 1;
+        let o = s.p + s.ng * RAY_EPSILON;
+        let d = q - o;
+        let len = d.length();
+        len > 0.0
+            && self
+                .bvh
+                .occluded(o, d / len, RAY_EPSILON, len * (1.0 - 1e-4))
     }
 
     /// Direct light at surface `s` towards `wo`. `mis`: whether a BSDF continuation will also
@@ -385,7 +414,7 @@ impl<'a> Integrator<'a> {
     ) -> Vec3 {
         let mut sum = Vec3::ZERO;
         for light in &self.scene.lights {
-            let (wi, dist, li) = match *light {
+            let (wi, at, li) = match *light {
                 Light::Point {
                     position,
                     intensity,
@@ -395,23 +424,23 @@ impl<'a> Integrator<'a> {
                     if dist <= 0.0 {
                         continue;
                     }
-                    (
-                        d / dist,
-                        dist * (1.0 - 1e-4),
-                        to_v(intensity) / (dist * dist),
-                    )
+                    (d / dist, Some(position), to_v(intensity) / (dist * dist))
                 }
                 Light::Directional {
                     direction,
                     irradiance,
-                } => (-direction, f32::INFINITY, to_v(irradiance)),
+                } => (-direction, None, to_v(irradiance)),
             };
             let cos = s.bsdf.n.dot(wi);
             if cos <= 0.0 || s.ng.dot(wi) <= 0.0 {
                 continue;
             }
             let f = s.bsdf.eval(wo, wi);
-            if f == Vec3::ZERO || self.shadow(s, wi, dist, count) {
+            let blocked = match at {
+                Some(q) => self.shadow_to(s, q, count),
+                None => self.shadow(s, wi, count),
+            };
+            if f == Vec3::ZERO || blocked {
                 continue;
             }
             sum += f * li * cos;
@@ -442,7 +471,7 @@ impl<'a> Integrator<'a> {
                     let e = to_v(self.scene.materials[tri.material as usize].emission);
                     let pdf_l = luminance(e.to_array()) / self.emitters.total * dist * dist / cos_l;
                     let f = s.bsdf.eval(wo, wi);
-                    if f != Vec3::ZERO && !self.shadow(s, wi, dist * (1.0 - 1e-4), count) {
+                    if f != Vec3::ZERO && !self.shadow_to(s, q, count) {
                         let w = if mis {
                             power_heuristic(pdf_l, s.bsdf.pdf(wo, wi))
                         } else {
@@ -460,7 +489,7 @@ impl<'a> Integrator<'a> {
             if cos > 0.0 && s.ng.dot(wi) > 0.0 {
                 let pdf_l = cos * std::f32::consts::FRAC_1_PI;
                 let f = s.bsdf.eval(wo, wi);
-                if f != Vec3::ZERO && !self.shadow(s, wi, f32::INFINITY, count) {
+                if f != Vec3::ZERO && !self.shadow(s, wi, count) {
                     let w = if mis {
                         power_heuristic(pdf_l, s.bsdf.pdf(wo, wi))
                     } else {
