@@ -1,5 +1,6 @@
 //! `rigtrace`: ground truth for 360-degree stereo camera rigs.
 
+mod composite;
 mod eval;
 mod plugins;
 mod stereo;
@@ -51,6 +52,9 @@ enum Command {
     /// Score a result against the truth: PSNR, SSIM, WS-PSNR, depth and disparity errors,
     /// heatmaps and a self-contained report.html.
     Eval(eval::EvalArgs),
+    /// Insert CG objects into a real stitched stereo panorama using its depth map: hidden behind
+    /// nearer real things, lit by the panorama, casting shadows on the real scene.
+    Composite(composite::CompositeArgs),
     /// List the plugins (stitchers, stereo matchers) and their parameters.
     Plugins,
     /// Measure BVH build time and ray throughput.
@@ -227,6 +231,7 @@ fn main() {
         Command::Stitch(a) => stitch::run(a),
         Command::Stereo(a) => stereo::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Composite(a) => composite::run(a),
         Command::Plugins => {
             plugins::list();
             Ok(())
@@ -240,7 +245,7 @@ fn main() {
     }
 }
 
-fn set_threads(threads: Option<usize>) -> Result<()> {
+pub(crate) fn set_threads(threads: Option<usize>) -> Result<()> {
     if let Some(n) = threads {
         if n == 0 {
             bail!("--threads: expected at least 1");
@@ -260,12 +265,12 @@ fn load_scene(path: Option<&Path>) -> Result<Scene> {
     })
 }
 
-fn progress_bar(total: usize) -> ProgressBar {
+pub(crate) fn progress_bar(total: usize, unit: &str) -> ProgressBar {
     let bar = ProgressBar::new(total as u64);
     bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} tiles, {msg} (eta {eta})",
-        )
+        ProgressStyle::with_template(&format!(
+            "{{spinner}} [{{elapsed_precise}}] {{bar:40}} {{pos}}/{{len}} {unit}, {{msg}} (eta {{eta}})"
+        ))
         .expect("valid template"),
     );
     bar
@@ -288,7 +293,7 @@ fn summary(what: &str, out: &Path, r: &RenderArgs, stats: &Stats) {
     );
 }
 
-fn describe_scene(scene: &Scene) {
+pub(crate) fn describe_scene(scene: &Scene) {
     eprintln!(
         "scene {}: {} triangles, {} objects{}",
         scene.source.display(),
@@ -316,7 +321,7 @@ fn run_capture(a: CaptureArgs) -> Result<()> {
         .iter()
         .map(|c| tile_count(c.size().0, c.size().1))
         .sum();
-    let bar = progress_bar(per_frame * frames.len());
+    let bar = progress_bar(per_frame * frames.len(), "tiles");
     let names: Vec<String> = rig.cameras().iter().map(|c| c.name().to_owned()).collect();
     let n = names.len();
     let stats = capture::capture(
@@ -352,7 +357,7 @@ fn run_ods(a: OdsArgs) -> Result<()> {
     let mut scene = load_scene(a.input.scene.as_deref())?;
     describe_scene(&scene);
     let (w, h) = panorama.image_size();
-    let bar = progress_bar(tile_count(w, h) * frames.len());
+    let bar = progress_bar(tile_count(w, h) * frames.len(), "tiles");
     let stats = ods::render_panorama(
         &mut scene,
         &rig,

@@ -3,6 +3,7 @@
 mod common;
 
 mod capture;
+mod composite;
 mod default_scene;
 mod eval;
 mod external;

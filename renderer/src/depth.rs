@@ -9,12 +9,21 @@ use crate::error::{Error, Result};
 
 /// Encodes a depth (metres; +inf allowed) as a 16-bit value.
 pub fn encode16(depth: f32, minimum_encodable_depth: f64) -> u16 {
-    let v = if depth.is_nan() || depth <= 0.0 {
-        if depth.is_nan() { 0.0 } else { 1.0 }
+    encode(depth as f64, minimum_encodable_depth, 16)
+}
+
+/// Encodes a depth (metres; +inf allowed) as a `bits`-bit code (8 or 16):
+/// `round(max_code * clamp(minimum_encodable_depth / depth, 0, 1))`; NaN encodes as 0.
+pub fn encode(depth: f64, minimum_encodable_depth: f64, bits: u8) -> u16 {
+    let max_code = if bits == 8 { 255.0 } else { 65535.0 };
+    let v = if depth.is_nan() {
+        0.0
+    } else if depth <= 0.0 {
+        1.0
     } else {
-        (minimum_encodable_depth / depth as f64).clamp(0.0, 1.0)
+        (minimum_encodable_depth / depth).clamp(0.0, 1.0)
     };
-    (v * 65535.0).round() as u16
+    (v * max_code).round() as u16
 }
 
 /// Decodes an encoded value in [0, 1] to metres (+inf for 0).

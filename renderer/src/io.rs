@@ -228,8 +228,12 @@ pub fn write_in_parallel(jobs: Vec<WriteJob<'_>>) -> Result<()> {
     })
 }
 
-/// Reads one float channel of an EXR file by name: (width, height, samples row-major).
-pub fn read_exr_channel(path: &Path, name: &str) -> Result<(u32, u32, Vec<f32>)> {
+/// Named channels of an EXR layer: (name, samples row-major, top row first).
+pub type ExrChannels = Vec<(String, Vec<f32>)>;
+
+/// Reads every channel of the first layer of an EXR file as floats: (width, height,
+/// channels).
+pub fn read_exr_channels(path: &Path) -> Result<(u32, u32, ExrChannels)> {
     use exr::prelude::*;
     let image = read()
         .no_deep_data()
@@ -241,13 +245,20 @@ pub fn read_exr_channel(path: &Path, name: &str) -> Result<(u32, u32, Vec<f32>)>
         .map_err(|e| crate::error::Error::parse(path, e))?;
     let layer = image.layer_data;
     let (w, h) = (layer.size.width() as u32, layer.size.height() as u32);
-    let channel = layer
+    let channels = layer
         .channel_data
         .list
-        .iter()
-        .find(|c| c.name.to_string() == name)
-        .ok_or_else(|| {
-            crate::error::Error::parse(path, format!("expected a channel named {name:?}"))
-        })?;
-    Ok((w, h, channel.sample_data.values_as_f32().collect()))
+        .into_iter()
+        .map(|c| (c.name.to_string(), c.sample_data.values_as_f32().collect()))
+        .collect();
+    Ok((w, h, channels))
+}
+
+/// Reads one float channel of an EXR file by name: (width, height, samples row-major).
+pub fn read_exr_channel(path: &Path, name: &str) -> Result<(u32, u32, Vec<f32>)> {
+    let (w, h, channels) = read_exr_channels(path)?;
+    let channel = channels.into_iter().find(|c| c.0 == name).ok_or_else(|| {
+        crate::error::Error::parse(path, format!("expected a channel named {name:?}"))
+    })?;
+    Ok((w, h, channel.1))
 }

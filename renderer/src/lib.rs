@@ -23,6 +23,7 @@ pub mod bvh;
 pub mod camera;
 pub mod capture;
 pub mod census;
+pub mod composite;
 pub mod depth;
 pub mod disparity;
 pub mod error;

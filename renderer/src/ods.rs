@@ -39,8 +39,9 @@ impl Sensor for PanoramaSensor<'_> {
     }
 }
 
-/// The random-number stream of panoramas (cameras use their index).
-const PANORAMA_STREAM: u32 = 0x0D5_0000;
+/// The random-number stream of panoramas (cameras use their index). `rigtrace composite`
+/// uses it too, so that its sub-pixel samples fall where `rigtrace ods`'s do.
+pub const PANORAMA_STREAM: u32 = 0x0D5_0000;
 
 /// Renders the panorama for every frame of `frames` and writes, in `out`: `rig.json` (the
 /// metadata with the IPD, delta and coverage used), `truth.json`, `trajectory.json`, and per

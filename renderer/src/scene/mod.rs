@@ -351,6 +351,12 @@ impl Scene {
     /// sky-like environment and one sun from high in the south-east
     /// ([`Scene::add_default_lighting`]).
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_with(path, true)
+    }
+
+    /// [`Scene::load`], with the default lighting of a bare mesh only if `default_lighting`
+    /// (objects to be inserted into a real panorama are lit by its own light instead).
+    pub fn load_with(path: &Path, default_lighting: bool) -> Result<Self> {
         let ext = path
             .extension()
             .and_then(|e| e.to_str())
@@ -371,7 +377,9 @@ impl Scene {
                     .map(|s| s.to_string_lossy().into_owned())
                     .unwrap_or_else(|| "mesh".into());
                 scene.add_mesh_file(path, &name, world_from_y_up(), None)?;
-                scene.add_default_lighting();
+                if default_lighting {
+                    scene.add_default_lighting();
+                }
                 Ok(scene)
             }
             _ => Err(Error::Invalid(format!(

@@ -1,0 +1,1039 @@
+//! CG objects inserted into a real stitched stereo panorama (`rigtrace composite`).
+//!
+//! The inputs are what a Jump-style pipeline delivers: an over-under colour panorama (left eye
+//! on top), an over-under depth panorama (Jump inverse depth, spec 5, or metres in an EXR) and
+//! the rig's metadata. Every pixel of each eye is seen through the same distorted-ODS rays as
+//! `rigtrace ods` casts (spec 4: IPD, delta and pole bands from the metadata), so a CG object
+//! lands in both eyes consistently:
+//!
+//! - **Visibility**: per sub-pixel sample, the CG surface hit by the sample's own ray is kept
+//!   where it is nearer than the panorama's depth of that pixel along the ray; the pixel is the
+//!   mean of its samples (CG radiance, or the real pixel). The sample positions are those of
+//!   `rigtrace ods` for the same frame (same random stream), so a synthetic background and a
+//!   synthetic reference compare like with like.
+//! - **Lighting** of the CG objects: the CG scene's own lights and environment, plus (optional)
+//!   the panorama's left eye as an equirect environment around the rig (image-based light).
+//! - **Shadow catcher** (optional): the depth panorama gives each real pixel a surface point
+//!   (and a normal from its neighbours). Where a CG object blocks a CG point or directional
+//!   light, or (with image-based light) the brightest region of the panorama, from that point,
+//!   the real pixel is multiplied by the unblocked share of that light's irradiance.
+//!   Nothing else of the real pixels changes: CG emitters do not brighten the real scene and
+//!   real geometry does not shadow CG objects.
+//! - Rows in the metadata's missing colour bands are left exactly as they are; in the missing
+//!   depth bands the real depth is unknown, so CG is drawn over the real pixels and nothing is
+//!   shadowed.
+//!
+//! Pixels that do not change are copied code for code from the inputs.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use crate::bvh::Bvh;
+use crate::error::{Error, Result};
+use crate::integrate::{Integrator, RayCount};
+use crate::io::{ExrChannel, RgbImage, linear_to_srgb, srgb_to_linear};
+use crate::metadata::RigMetadata;
+use crate::panorama::{Eye, Panorama, PanoramaKind};
+use crate::sampler::Rng;
+use crate::scene::{Environment, Light, Scene};
+
+/// How a colour panorama is stored; the composite is written the same way.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ColorEncoding {
+    /// 8-bit sRGB (PNG, or any 8-bit image the `image` crate reads; written as PNG).
+    Srgb8,
+    /// 16-bit sRGB PNG.
+    Srgb16,
+    /// Linear float RGB in an OpenEXR file.
+    Exr,
+}
+
+/// A colour panorama as read.
+#[derive(Clone, Debug)]
+pub struct ColorPanorama {
+    /// The file.
+    pub path: PathBuf,
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// How it was stored.
+    pub encoding: ColorEncoding,
+    /// The stored code values, three per pixel (8-bit codes widened), empty for EXR.
+    codes: Vec<u16>,
+    /// Linear RGB, row-major, top row first.
+    pub linear: Vec<[f32; 3]>,
+}
+
+impl ColorPanorama {
+    /// Reads an 8- or 16-bit colour image (sRGB; an alpha channel is ignored) or the R, G, B
+    /// channels of an EXR (linear).
+    pub fn read(path: &Path) -> Result<Self> {
+        if extension(path) == "exr" {
+            let img = crate::io::read_exr_rgb(path)?;
+            return Ok(ColorPanorama {
+                path: path.to_owned(),
+                width: img.width,
+                height: img.height,
+                encoding: ColorEncoding::Exr,
+                codes: Vec::new(),
+                linear: img.pixels,
+            });
+        }
+        use image::ColorType as C;
+        let img = image::open(path).map_err(|e| Error::parse(path, e))?;
+        let (encoding, codes, max_code) = match img.color() {
+            C::L8 | C::La8 | C::Rgb8 | C::Rgba8 => (
+                ColorEncoding::Srgb8,
+                img.to_rgb8()
+                    .into_raw()
+                    .into_iter()
+                    .map(u16::from)
+                    .collect(),
+                255.0,
+            ),
+            C::L16 | C::La16 | C::Rgb16 | C::Rgba16 => {
+                (ColorEncoding::Srgb16, img.to_rgb16().into_raw(), 65535.0)
+            }
+            other => {
+                return Err(Error::parse(
+                    path,
+                    format!(
+                        "expected an 8- or 16-bit colour image or an EXR, found {other:?} samples"
+                    ),
+                ));
+            }
+        };
+        let linear = codes
+            .chunks_exact(3)
+            .map(|c| [0, 1, 2].map(|k| srgb_to_linear(c[k] as f32 / max_code)))
+            .collect();
+        Ok(ColorPanorama {
+            path: path.to_owned(),
+            width: img.width(),
+            height: img.height(),
+            encoding,
+            codes,
+            linear,
+        })
+    }
+}
+
+/// How a depth panorama is stored; the updated depth is written the same way.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum DepthEncoding {
+    /// Jump inverse depth in an 8- or 16-bit greyscale PNG.
+    Png {
+        /// 8 or 16.
+        bits: u8,
+    },
+    /// Metres in an EXR channel (+inf for nothing).
+    Exr {
+        /// The channel read (`depth`, `Z`, or the file's only channel).
+        channel: String,
+    },
+}
+
+/// A depth panorama as read.
+#[derive(Clone, Debug)]
+pub struct DepthPanorama {
+    /// The file.
+    pub path: PathBuf,
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// How it was stored.
+    pub encoding: DepthEncoding,
+    /// Metres along each pixel's ray from its origin; +inf where nothing is known to be near.
+    pub depth: Vec<f64>,
+}
+
+impl DepthPanorama {
+    /// Reads a Jump depth PNG (decoded with `minimum_encodable_depth` metres) or an EXR of
+    /// metres (channel `depth`, else `Z`, else the only channel; values that are not positive
+    /// and finite mean "nothing").
+    pub fn read(path: &Path, minimum_encodable_depth: f64) -> Result<Self> {
+        if extension(path) == "exr" {
+            let (width, height, channels) = crate::io::read_exr_channels(path)?;
+            let names: Vec<&str> = channels.iter().map(|c| c.0.as_str()).collect();
+            let pick = ["depth", "Z"]
+                .iter()
+                .find_map(|n| names.iter().position(|c| c == n))
+                .or((channels.len() == 1).then_some(0))
+                .ok_or_else(|| {
+                    Error::parse(
+                        path,
+                        format!(
+                            "expected a depth channel named \"depth\" or \"Z\" (or a single channel), found {}",
+                            names.join(", ")
+                        ),
+                    )
+                })?;
+            let (channel, values) = channels.into_iter().nth(pick).expect("index found above");
+            let depth = values
+                .into_iter()
+                .map(|v| {
+                    if v > 0.0 && v.is_finite() {
+                        v as f64
+                    } else {
+                        f64::INFINITY
+                    }
+                })
+                .collect();
+            return Ok(DepthPanorama {
+                path: path.to_owned(),
+                width,
+                height,
+                encoding: DepthEncoding::Exr { channel },
+                depth,
+            });
+        }
+        let map = crate::depth::read_png(path, minimum_encodable_depth)?;
+        Ok(DepthPanorama {
+            path: path.to_owned(),
+            width: map.width,
+            height: map.height,
+            encoding: DepthEncoding::Png { bits: map.bits },
+            depth: map.depth,
+        })
+    }
+}
+
+fn extension(path: &Path) -> String {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default()
+}
+
+/// Options of a composite.
+#[derive(Clone, Copy, Debug)]
+pub struct CompositeSettings {
+    /// Samples per pixel (>= 1): antialiased edges, soft shadows, CG shading.
+    pub spp: u32,
+    /// Indirect bounces of the CG shading.
+    pub bounces: u32,
+    /// Darken real pixels where CG objects block the light.
+    pub shadows: bool,
+    /// Light the CG objects with the panorama (and let its brightest region cast shadows).
+    pub env_light: bool,
+    /// Frame number: seeds the samples (as `rigtrace ods --frame`) and poses moving CG objects
+    /// at frame / frames_per_second.
+    pub frame: u32,
+}
+
+/// Figures of a finished composite.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CompositeStats {
+    /// Pixels with some CG coverage.
+    pub cg_pixels: u64,
+    /// Real pixels darkened by the shadow catcher.
+    pub shadowed_pixels: u64,
+    /// Rays traced (CG scene only).
+    pub rays: RayCount,
+    /// Wall time, reading and writing included.
+    pub time: Duration,
+}
+
+/// Checks the inputs against each other and the metadata: both over-under panoramas of the
+/// same W x W size (W even), and no band of empty (exactly black) rows at a pole that reaches
+/// beyond the metadata's missing colour coverage by more than a row and half a degree (which
+/// means the metadata belongs to another rig or stitch).
+pub fn check_inputs(
+    color: &ColorPanorama,
+    depth: &DepthPanorama,
+    rig: &RigMetadata,
+    metadata_path: &Path,
+) -> Result<()> {
+    let (w, h) = (color.width, color.height);
+    if w != h || w < 2 || w % 2 != 0 {
+        return Err(Error::parse(
+            &color.path,
+            format!(
+                "expected an over-under stereo panorama of W x W pixels with W even (two W x W/2 eyes, left on top), found {w} x {h}"
+            ),
+        ));
+    }
+    if (depth.width, depth.height) != (w, h) {
+        return Err(Error::parse(
+            &depth.path,
+            format!(
+                "expected a depth panorama of the colour panorama's size {w} x {h} ({}), found {} x {}",
+                color.path.display(),
+                depth.width,
+                depth.height
+            ),
+        ));
+    }
+    let eye_h = (h / 2) as usize;
+    let wu = w as usize;
+    let empty_row = |ey: usize| {
+        [ey, ey + eye_h].iter().all(|&j| {
+            color.linear[j * wu..(j + 1) * wu]
+                .iter()
+                .all(|p| *p == [0.0; 3])
+        })
+    };
+    let top = (0..eye_h).take_while(|&ey| empty_row(ey)).count();
+    if top == eye_h {
+        return Err(Error::parse(
+            &color.path,
+            "every pixel is black: expected a stitched colour panorama",
+        ));
+    }
+    let bottom = (0..eye_h).rev().take_while(|&ey| empty_row(ey)).count();
+    let row_deg = 180.0 / eye_h as f64;
+    let cov = rig.coverage();
+    for (rows, missing, field, pole) in [
+        (
+            top,
+            cov.missing_top,
+            "missing_top_coverage_in_degrees",
+            "top",
+        ),
+        (
+            bottom,
+            cov.missing_bottom,
+            "missing_bottom_coverage_in_degrees",
+            "bottom",
+        ),
+    ] {
+        let empty_deg = rows as f64 * row_deg;
+        if empty_deg > missing + row_deg + 0.5 {
+            return Err(Error::field(
+                metadata_path,
+                field,
+                format!(
+                    "the metadata says {missing} degrees are missing at the {pole}, but the colour panorama {} is empty (black) over its {pole} {empty_deg:.1} degrees in both eyes: expected the metadata of this panorama",
+                    color.path.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The brightest region of an equirect environment (panorama convention, spec 4) as a set of
+/// cells to sample light directions from: the brightest cells of a coarse grid (at most 256 x
+/// 128), each at least half as bright as the brightest, spanning at most
+/// [`MAX_BRIGHT_SOLID_ANGLE`]; directions are picked in proportion to luminance times solid
+/// angle.
+#[derive(Clone, Debug)]
+pub struct BrightRegion {
+    /// (column, row) of each selected cell, row 0 at the top (phi = pi).
+    cells: Vec<(u32, u32)>,
+    cdf: Vec<f64>,
+    /// Sum over the cells of luminance times solid angle.
+    total: f64,
+    grid: (u32, u32),
+    /// The environment image's size.
+    size: (u32, u32),
+}
+
+impl BrightRegion {
+    /// The bright region of `env` (`None` if it is black).
+    pub fn new(env: &RgbImage) -> Option<Self> {
+        let gw = env.width.clamp(1, 256);
+        let gh = env.height.clamp(1, 128);
+        let mut lum = vec![0.0f64; (gw * gh) as usize];
+        for gy in 0..gh {
+            let (y0, y1) = span(gy, gh, env.height);
+            for gx in 0..gw {
+                let (x0, x1) = span(gx, gw, env.width);
+                let mut s = 0.0;
+                for y in y0..y1 {
+                    for x in x0..x1 {
+                        let p = env.pixels[(y * env.width + x) as usize];
+                        s += luminance(p) as f64;
+                    }
+                }
+                lum[(gy * gw + gx) as usize] = s / ((y1 - y0) * (x1 - x0)).max(1) as f64;
+            }
+        }
+        let max = lum.iter().cloned().fold(0.0, f64::max);
+        if !(max > 0.0) {
+            return None;
+        }
+        // Candidates, brightest first (ties in grid order), until they span the region's
+        // largest solid angle.
+        let mut candidates: Vec<(f64, u32, u32, f64)> = Vec::new();
+        for gy in 0..gh {
+            let (c_hi, c_lo) = cell_cos(gy, gh);
+            let solid = std::f64::consts::TAU / gw as f64 * (c_hi - c_lo).abs();
+            for gx in 0..gw {
+                let l = lum[(gy * gw + gx) as usize];
+                if l >= 0.5 * max {
+                    candidates.push((l, gx, gy, solid));
+                }
+            }
+        }
+        candidates.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let (mut cells, mut cdf, mut total, mut solid_sum) = (Vec::new(), Vec::new(), 0.0, 0.0);
+        for (l, gx, gy, solid) in candidates {
+            if solid_sum >= MAX_BRIGHT_SOLID_ANGLE {
+                break;
+            }
+            solid_sum += solid;
+            total += l * solid;
+            cells.push((gx, gy));
+            cdf.push(total);
+        }
+        Some(BrightRegion {
+            cells,
+            cdf,
+            total,
+            grid: (gw, gh),
+            size: (env.width, env.height),
+        })
+    }
+
+    /// A pixel (column, row) of the environment image in the region: a cell picked in
+    /// proportion to luminance times solid angle, then a pixel of it uniformly. Light from
+    /// the pixel's direction (or its surface point), weighted by `total`, estimates the
+    /// irradiance of the whole region.
+    fn sample(&self, rng: &mut Rng) -> (u32, u32) {
+        let u = rng.next_f64() * self.total;
+        let k = self
+            .cdf
+            .partition_point(|&c| c <= u)
+            .min(self.cells.len() - 1);
+        let (gx, gy) = self.cells[k];
+        let pick = |c: u32, cells: u32, n: u32, u: f64| {
+            let (a, b) = span(c, cells, n);
+            (a + ((b - a) as f64 * u) as u32).min(b - 1)
+        };
+        (
+            pick(gx, self.grid.0, self.size.0, rng.next_f64()),
+            pick(gy, self.grid.1, self.size.1, rng.next_f64()),
+        )
+    }
+}
+
+/// The largest solid angle of the bright region, steradians (2 % of the sphere): the light
+/// sources of a room (lamps, windows, the sun), not its walls.
+pub const MAX_BRIGHT_SOLID_ANGLE: f64 = 0.02 * 4.0 * std::f64::consts::PI;
+
+/// The pixel range of cell `c` of `cells` over `n` pixels.
+fn span(c: u32, cells: u32, n: u32) -> (u32, u32) {
+    let a = (c as u64 * n as u64 / cells as u64) as u32;
+    let b = ((c as u64 + 1) * n as u64 / cells as u64) as u32;
+    (a, b.max(a + 1).min(n))
+}
+
+/// cos(phi) at the top and bottom edges of grid row `gy` of `gh` (row 0 at phi = pi).
+fn cell_cos(gy: u32, gh: u32) -> (f64, f64) {
+    let phi = |r: f64| std::f64::consts::PI * (1.0 - r / gh as f64);
+    (phi(gy as f64).cos(), phi(gy as f64 + 1.0).cos())
+}
+
+fn luminance(c: [f32; 3]) -> f32 {
+    0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]
+}
+
+/// The result of one pixel.
+#[derive(Clone, Copy, Debug)]
+struct PixelOut {
+    /// Linear colour of the composite.
+    color: [f32; 3],
+    /// Share of the samples that see CG.
+    coverage: f32,
+    /// Whether the pixel-centre ray sees CG nearer than the real depth.
+    center: bool,
+    /// Distance to the CG surface along the pixel-centre ray (+inf for none).
+    cg_depth: f32,
+    /// CG object id at the pixel centre (0 for none).
+    object: u32,
+    /// Factor applied to the real colour by the shadow catcher (1 = unchanged).
+    shadow: f32,
+}
+
+impl PixelOut {
+    fn changed(&self) -> bool {
+        self.coverage > 0.0 || self.shadow < 1.0
+    }
+}
+
+/// Everything one pixel needs.
+struct Context<'a> {
+    panorama: &'a Panorama,
+    scene: &'a Scene,
+    bvh: &'a Bvh,
+    integrator: Integrator<'a>,
+    real: &'a ColorPanorama,
+    depth: &'a DepthPanorama,
+    settings: CompositeSettings,
+    bright: Option<BrightRegion>,
+    /// Per eye row: (colour covered, depth covered).
+    rows: Vec<(bool, bool)>,
+    /// The CG scene's bounding box: most rays of a panorama miss it.
+    bounds: Bounds,
+}
+
+/// An axis-aligned box, rig frame.
+struct Bounds {
+    min: DVec3,
+    max: DVec3,
+}
+
+impl Bounds {
+    fn of(scene: &Scene) -> Self {
+        let (mut min, mut max) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+        for t in &scene.triangles {
+            for p in t.p {
+                min = min.min(p.as_dvec3());
+                max = max.max(p.as_dvec3());
+            }
+        }
+        // Grown a little so that f32 triangles on its faces stay inside.
+        let pad = DVec3::splat(1e-4) + (max - min).abs() * 1e-6;
+        Bounds {
+            min: min - pad,
+            max: max + pad,
+        }
+    }
+
+    /// Whether the segment `o + t d`, t in [0, tmax], meets the box (slab test).
+    fn meets(&self, o: DVec3, d: DVec3, tmax: f64) -> bool {
+        let inv = d.recip();
+        let t0 = (self.min - o) * inv;
+        let t1 = (self.max - o) * inv;
+        let near = t0.min(t1).max_element().max(0.0);
+        let far = t0.max(t1).min_element().min(tmax);
+        // NaN (a zero direction component with o on a slab plane) counts as a hit.
+        !(near > far)
+    }
+}
+
+/// Offset of shadow-ray origins along the real surface normal, relative to the depth.
+const SHADOW_OFFSET: f64 = 1e-4;
+
+impl Context<'_> {
+    /// The closest CG hit of a ray (tmin 0), skipping the BVH for rays that miss its box.
+    fn closest(&self, ray: &crate::camera::Ray64) -> Option<crate::bvh::Hit> {
+        if !self.bounds.meets(ray.origin, ray.direction, f64::INFINITY) {
+            return None;
+        }
+        self.bvh.closest(self.scene, ray, 0.0)
+    }
+
+    fn eye_index(&self, eye: Eye, i: u32, ey: u32) -> usize {
+        let h = self.panorama.eye_height();
+        let j = match eye {
+            Eye::Left => ey,
+            Eye::Right => ey + h,
+        };
+        (j * self.panorama.width() + i) as usize
+    }
+
+    /// The real depth of an eye pixel (+inf where unknown).
+    fn real_depth(&self, eye: Eye, i: u32, ey: u32) -> f64 {
+        if self.rows[ey as usize].1 {
+            self.depth.depth[self.eye_index(eye, i, ey)]
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// The real surface point seen by the centre of an eye pixel, rig frame.
+    fn real_point(&self, eye: Eye, i: u32, ey: u32) -> Option<DVec3> {
+        let t = self.real_depth(eye, i, ey);
+        t.is_finite().then(|| {
+            let r = self.panorama.eye_ray(eye, i as f64 + 0.5, ey as f64 + 0.5);
+            r.origin + r.direction * t
+        })
+    }
+
+    /// The real surface normal at eye pixel (i, ey) with point `p` seen along `dir`: the cross
+    /// product of the shorter of the forward and backward differences to the neighbours in x
+    /// (wrapping) and in y, facing the viewer; `-dir` where the neighbours are unknown.
+    fn real_normal(&self, eye: Eye, i: u32, ey: u32, p: DVec3, dir: DVec3) -> DVec3 {
+        let w = self.panorama.width() as i64;
+        let h = self.panorama.eye_height() as i64;
+        let at = |di: i64, dj: i64| -> Option<DVec3> {
+            let jj = ey as i64 + dj;
+            if jj < 0 || jj >= h {
+                return None;
+            }
+            self.real_point(eye, (i as i64 + di).rem_euclid(w) as u32, jj as u32)
+        };
+        let shorter = |a: Option<DVec3>, b: Option<DVec3>| match (a, b) {
+            (Some(a), Some(b)) => Some(if a.length_squared() <= b.length_squared() {
+                a
+            } else {
+                b
+            }),
+            (a, b) => a.or(b),
+        };
+        let tx = shorter(at(1, 0).map(|q| q - p), at(-1, 0).map(|q| p - q));
+        let ty = shorter(at(0, 1).map(|q| q - p), at(0, -1).map(|q| p - q));
+        let n = match (tx, ty) {
+            (Some(a), Some(b)) => a.cross(b).normalize_or_zero(),
+            _ => DVec3::ZERO,
+        };
+        if n == DVec3::ZERO {
+            -dir
+        } else if n.dot(dir) > 0.0 {
+            -n
+        } else {
+            n
+        }
+    }
+
+    fn pixel(&self, i: u32, j: u32, count: &mut RayCount) -> PixelOut {
+        let (eye, ey_f) = self.panorama.split(j as f64 + 0.5);
+        let ey = ey_f as u32;
+        let idx = (j * self.panorama.width() + i) as usize;
+        let unchanged = PixelOut {
+            color: self.real.linear[idx],
+            coverage: 0.0,
+            center: false,
+            cg_depth: f32::INFINITY,
+            object: 0,
+            shadow: 1.0,
+        };
+        if !self.rows[ey as usize].0 {
+            return unchanged;
+        }
+        let real_t = self.real_depth(eye, i, ey);
+        let mut out = unchanged;
+        // The point-sampled truth at the pixel centre, as `rigtrace ods` samples it.
+        let centre = self.panorama.ray(i as f64 + 0.5, j as f64 + 0.5);
+        count.primary += 1;
+        if let Some(hit) = self.closest(&centre) {
+            out.cg_depth = hit.t as f32;
+            if hit.t < real_t {
+                out.center = true;
+                out.object = self.scene.triangles[hit.triangle as usize].object;
+            }
+        }
+        // The real surface and its normal, for the shadow catcher.
+        let shadow_lights = self.settings.shadows
+            && real_t.is_finite()
+            && (!self.scene.lights.is_empty() || self.bright.is_some());
+        let normal = shadow_lights.then(|| {
+            let p = centre.origin + centre.direction * real_t;
+            self.real_normal(eye, i, ey, p, centre.direction)
+        });
+        let spp = self.settings.spp;
+        let mut cg_sum = [0.0f64; 3];
+        let mut n_cg = 0u32;
+        let (mut e_total, mut e_visible) = (0.0f64, 0.0f64);
+        for s in 0..spp {
+            let mut rng = Rng::new(
+                self.settings.frame,
+                crate::ods::PANORAMA_STREAM,
+                idx as u64,
+                s,
+            );
+            let (jx, jy) = (rng.next_f64(), rng.next_f64());
+            let ray = self.panorama.ray(i as f64 + jx, j as f64 + jy);
+            let hit = self.closest(&ray);
+            if let Some(h) = hit.filter(|h| h.t < real_t) {
+                let c = self
+                    .integrator
+                    .radiance_from_hit(&ray, Some(h), &mut rng, count);
+                for k in 0..3 {
+                    cg_sum[k] += c[k] as f64;
+                }
+                n_cg += 1;
+                continue;
+            }
+            count.primary += 1;
+            let Some(n) = normal else { continue };
+            let p = ray.origin + ray.direction * real_t;
+            let o = p + n * (SHADOW_OFFSET * real_t.max(1.0));
+            let (ev, et) = self.light_sample(o, n, &mut rng, count);
+            e_visible += ev;
+            e_total += et;
+        }
+        let n_bg = spp - n_cg;
+        if e_total > 0.0 && n_bg > 0 {
+            out.shadow = (e_visible / e_total).clamp(0.0, 1.0) as f32;
+        }
+        out.coverage = n_cg as f32 / spp as f32;
+        if out.changed() {
+            let real = self.real.linear[idx];
+            let bg = n_bg as f32 / spp as f32 * out.shadow;
+            out.color = [0, 1, 2].map(|k| (cg_sum[k] / spp as f64) as f32 + real[k] * bg);
+        }
+        out
+    }
+
+    /// One sample of the light reaching real surface point `o` (already offset) with normal
+    /// `n`: (unblocked irradiance, irradiance) summed over the CG scene's point and directional
+    /// lights (exact) and one sample of the bright region of the panorama. Luminance only. The
+    /// bright region is treated as small patches at the depth of their pixels, each of
+    /// intensity luminance x solid angle x depth^2 (emitter orientation unknown, so ignored).
+    fn light_sample(&self, o: DVec3, n: DVec3, rng: &mut Rng, count: &mut RayCount) -> (f64, f64) {
+        let (mut visible, mut total) = (0.0, 0.0);
+        let of = o.as_vec3();
+        let mut add = |wi: DVec3, dist: f64, e: f64, count: &mut RayCount| {
+            let cos = n.dot(wi);
+            if !(cos > 0.0) || !(e > 0.0) {
+                return;
+            }
+            total += e * cos;
+            count.shadow += 1;
+            if !(self.bounds.meets(o, wi, dist)
+                && self.bvh.occluded(of, wi.as_vec3(), 0.0, dist as f32))
+            {
+                visible += e * cos;
+            }
+        };
+        for light in &self.scene.lights {
+            match *light {
+                Light::Point {
+                    position,
+                    intensity,
+                } => {
+                    let d = position.as_dvec3() - o;
+                    let dist = d.length();
+                    if dist > 0.0 {
+                        let e = luminance(intensity) as f64 / (dist * dist);
+                        add(d / dist, dist * (1.0 - 1e-4), e, count);
+                    }
+                }
+                Light::Directional {
+                    direction,
+                    irradiance,
+                } => add(
+                    -direction.as_dvec3().normalize(),
+                    f64::INFINITY,
+                    luminance(irradiance) as f64,
+                    count,
+                ),
+            }
+        }
+        if let Some(b) = &self.bright {
+            // A point of the bright region, placed in 3D by the depth panorama (the left eye's
+            // ray and depth), or a direction where its depth is unknown.
+            let (px, py) = b.sample(rng);
+            let ray = self
+                .panorama
+                .eye_ray(Eye::Left, px as f64 + 0.5, py as f64 + 0.5);
+            let t = self.real_depth(Eye::Left, px, py);
+            if t.is_finite() {
+                let d = ray.origin + ray.direction * t - o;
+                let dist = d.length();
+                if dist > 0.0 {
+                    add(d / dist, dist, b.total * t * t / (dist * dist), count);
+                }
+            } else {
+                add(ray.direction, f64::INFINITY, b.total, count);
+            }
+        }
+        (visible, total)
+    }
+}
+
+/// Inserts the objects of `scene` (rig frame) into the real panorama `color` with depth
+/// `depth` seen through the rig `rig`, and writes in `out`: `color.png` (the composite, at the
+/// input's bit depth; plus `color.exr` for an EXR input), `depth.png` or `depth.exr` (the
+/// input's encoding, nearer CG replacing the real depth at pixel centres), `matte.png` (16-bit
+/// CG coverage per pixel, over-under like the input), `matte.exr` (`coverage`, `center`,
+/// `shadow`, `cgDepth`, `objectId`), `rig.json` (a copy of the metadata) and
+/// `composite.json` (inputs, settings, figures). Call [`check_inputs`] first. `on_row` is
+/// called with the number of rows done.
+pub fn composite(
+    rig: &RigMetadata,
+    color: &ColorPanorama,
+    depth: &DepthPanorama,
+    mut scene: Scene,
+    settings: &CompositeSettings,
+    out: &Path,
+    on_row: &(dyn Fn(usize) + Sync),
+) -> Result<CompositeStats> {
+    let start = Instant::now();
+    if scene.rig_track.is_some() {
+        return Err(Error::field(
+            &scene.source,
+            "rig",
+            "a composite places CG objects in the rig frame of the panorama: expected no [rig] pose",
+        ));
+    }
+    let w = color.width;
+    let panorama = Panorama::new(
+        PanoramaKind::Ods,
+        w,
+        rig.ipd(),
+        rig.distortion_delta(),
+        rig.coverage(),
+    )
+    .map_err(Error::Invalid)?;
+    scene.set_time(settings.frame as f64 / rig.frames_per_second());
+    let eye_h = panorama.eye_height();
+    let left_eye = RgbImage {
+        width: w,
+        height: eye_h,
+        pixels: color.linear[..(w * eye_h) as usize].to_vec(),
+    };
+    let bright = if settings.env_light {
+        let b = BrightRegion::new(&left_eye);
+        scene.environment = Environment::Map {
+            image: left_eye,
+            intensity: 1.0,
+            rotation: 0.0,
+        };
+        b
+    } else {
+        None
+    };
+    let bvh = Bvh::build(&scene);
+    let rows = (0..eye_h)
+        .map(|ey| {
+            let (_, phi) = panorama.angles(0.0, ey as f64 + 0.5);
+            (
+                panorama.bands().covered(phi),
+                panorama.bands().depth_covered(phi),
+            )
+        })
+        .collect();
+    let ctx = Context {
+        panorama: &panorama,
+        scene: &scene,
+        bvh: &bvh,
+        integrator: Integrator::new(&scene, &bvh, settings.bounces),
+        real: color,
+        depth,
+        settings: *settings,
+        bright,
+        rows,
+        bounds: Bounds::of(&scene),
+    };
+    let done = AtomicUsize::new(0);
+    let mut pixels = vec![
+        PixelOut {
+            color: [0.0; 3],
+            coverage: 0.0,
+            center: false,
+            cg_depth: f32::INFINITY,
+            object: 0,
+            shadow: 1.0,
+        };
+        (w * w) as usize
+    ];
+    let counts: Vec<RayCount> = pixels
+        .par_chunks_mut(w as usize)
+        .enumerate()
+        .map(|(j, row)| {
+            let mut count = RayCount::default();
+            for (i, px) in row.iter_mut().enumerate() {
+                *px = ctx.pixel(i as u32, j as u32, &mut count);
+            }
+            on_row(done.fetch_add(1, Ordering::Relaxed) + 1);
+            count
+        })
+        .collect();
+    let mut stats = CompositeStats::default();
+    for count in counts {
+        stats.rays.add(count);
+    }
+    stats.cg_pixels = pixels.iter().filter(|p| p.coverage > 0.0).count() as u64;
+    stats.shadowed_pixels = pixels.iter().filter(|p| p.shadow < 1.0).count() as u64;
+    write_outputs(rig, color, depth, &pixels, out)?;
+    stats.time = start.elapsed();
+    crate::io::write_json(
+        &out.join("composite.json"),
+        &serde_json::json!({
+            "generator": "rigtrace composite",
+            "color": color.path.display().to_string(),
+            "color_encoding": format!("{:?}", color.encoding),
+            "depth": depth.path.display().to_string(),
+            "depth_encoding": format!("{:?}", depth.encoding),
+            "cg_scene": scene.source.display().to_string(),
+            "size": [w, w],
+            "layout": "over-under, the left eye (W x W/2) on top; rays of shared/spec/jump-ods-math.md section 4 with the IPD, delta and pole bands of rig.json",
+            "spp": settings.spp,
+            "bounces": settings.bounces,
+            "shadows": settings.shadows,
+            "env_light": settings.env_light,
+            "frame": settings.frame,
+            "cg_pixels": stats.cg_pixels,
+            "shadowed_pixels": stats.shadowed_pixels,
+            "rays": stats.rays.total(),
+            "seconds": stats.time.as_secs_f64(),
+            "matte.exr": {
+                "coverage": "share of the pixel's samples that see CG nearer than the real depth",
+                "center": "1 where the pixel-centre ray sees CG nearer than the real depth",
+                "shadow": "factor the real colour was multiplied by (1 = unchanged)",
+                "cgDepth": "distance to the CG surface along the pixel-centre ray, metres (+inf: none)",
+                "objectId": "CG object id at the pixel centre where it is in front (0: none), see the CG scene's objects in order",
+            },
+            "objects": scene.objects,
+        }),
+    )?;
+    Ok(stats)
+}
+
+fn write_outputs(
+    rig: &RigMetadata,
+    color: &ColorPanorama,
+    depth: &DepthPanorama,
+    pixels: &[PixelOut],
+    out: &Path,
+) -> Result<()> {
+    let (w, h) = (color.width, color.height);
+    let min_depth = rig.minimum_encodable_depth();
+    let mut jobs: Vec<crate::io::WriteJob> = Vec::new();
+    // Colour: unchanged pixels keep their codes.
+    let encode = |max_code: f32| -> Vec<u16> {
+        pixels
+            .iter()
+            .enumerate()
+            .flat_map(|(k, p)| {
+                if p.changed() {
+                    p.color
+                        .map(|c| (linear_to_srgb(c) * max_code + 0.5).floor() as u16)
+                } else {
+                    [0, 1, 2].map(|c| color.codes[3 * k + c])
+                }
+            })
+            .collect()
+    };
+    let color_png = out.join("color.png");
+    match color.encoding {
+        ColorEncoding::Srgb8 => {
+            let bytes: Vec<u8> = encode(255.0).into_iter().map(|v| v as u8).collect();
+            jobs.push(Box::new(move || {
+                let img = image::RgbImage::from_raw(w, h, bytes).expect("buffer matches size");
+                save_png(&color_png, img)
+            }));
+        }
+        ColorEncoding::Srgb16 => {
+            let values = encode(65535.0);
+            jobs.push(Box::new(move || {
+                let img = image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, values)
+                    .expect("buffer matches size");
+                save_png(&color_png, img)
+            }));
+        }
+        ColorEncoding::Exr => {
+            let rgb: Vec<[f32; 3]> = pixels.iter().map(|p| p.color).collect();
+            let exr = out.join("color.exr");
+            let channels = (0..3)
+                .map(|c| {
+                    ExrChannel::F32(
+                        ["R", "G", "B"][c].into(),
+                        rgb.iter().map(|p| p[c]).collect(),
+                    )
+                })
+                .collect();
+            jobs.push(Box::new(move || crate::io::write_exr(&exr, w, h, channels)));
+            jobs.push(Box::new(move || {
+                crate::io::write_png_srgb(&color_png, w, h, &rgb)
+            }));
+        }
+    }
+    // Depth: nearer CG replaces the real depth where the pixel-centre ray sees CG.
+    let new_depth: Vec<f64> = pixels
+        .iter()
+        .zip(&depth.depth)
+        .map(|(p, &d)| if p.center { p.cg_depth as f64 } else { d })
+        .collect();
+    match &depth.encoding {
+        DepthEncoding::Png { bits } => {
+            let bits = *bits;
+            let codes: Vec<u16> = new_depth
+                .iter()
+                .map(|&d| crate::depth::encode(d, min_depth, bits))
+                .collect();
+            let path = out.join("depth.png");
+            jobs.push(Box::new(move || {
+                if bits == 8 {
+                    let bytes = codes.into_iter().map(|v| v as u8).collect();
+                    save_png(
+                        &path,
+                        image::GrayImage::from_raw(w, h, bytes).expect("buffer matches size"),
+                    )
+                } else {
+                    crate::io::write_png_gray16(&path, w, h, codes)
+                }
+            }));
+        }
+        DepthEncoding::Exr { channel } => {
+            let values = new_depth.iter().map(|&d| d as f32).collect();
+            let path = out.join("depth.exr");
+            let channel = channel.clone();
+            jobs.push(Box::new(move || {
+                crate::io::write_exr(&path, w, h, vec![ExrChannel::F32(channel, values)])
+            }));
+        }
+    }
+    // Matte.
+    let coverage: Vec<f32> = pixels.iter().map(|p| p.coverage).collect();
+    let matte_png = out.join("matte.png");
+    let codes = coverage
+        .iter()
+        .map(|&c| (c * 65535.0).round() as u16)
+        .collect();
+    jobs.push(Box::new(move || {
+        crate::io::write_png_gray16(&matte_png, w, h, codes)
+    }));
+    let matte_exr = out.join("matte.exr");
+    let channels = vec![
+        ExrChannel::F32("coverage".into(), coverage),
+        ExrChannel::F32(
+            "center".into(),
+            pixels.iter().map(|p| p.center as u8 as f32).collect(),
+        ),
+        ExrChannel::F32("shadow".into(), pixels.iter().map(|p| p.shadow).collect()),
+        ExrChannel::F32(
+            "cgDepth".into(),
+            pixels.iter().map(|p| p.cg_depth).collect(),
+        ),
+        ExrChannel::U32("objectId".into(), pixels.iter().map(|p| p.object).collect()),
+    ];
+    jobs.push(Box::new(move || {
+        crate::io::write_exr(&matte_exr, w, h, channels)
+    }));
+    let rig_path = out.join("rig.json");
+    jobs.push(Box::new(move || rig.write(&rig_path)));
+    crate::io::write_in_parallel(jobs)
+}
+
+fn save_png<P, C>(path: &Path, img: image::ImageBuffer<P, C>) -> Result<()>
+where
+    P: image::Pixel + image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+    C: std::ops::Deref<Target = [P::Subpixel]>,
+{
+    crate::io::write_atomic_with(path, |tmp| {
+        img.save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(|e| Error::parse(tmp, e))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bright_region_picks_the_bright_patch_and_its_irradiance() {
+        // A dim map with one bright patch straight up (top rows).
+        let (w, h) = (64u32, 32u32);
+        let mut pixels = vec![[0.1f32; 3]; (w * h) as usize];
+        for p in pixels.iter_mut().take((w * 2) as usize) {
+            *p = [10.0; 3];
+        }
+        let b = BrightRegion::new(&RgbImage {
+            width: w,
+            height: h,
+            pixels,
+        })
+        .unwrap();
+        // The top two rows of 32 span phi in [pi (1 - 2/32), pi]: a cap of solid angle
+        // 2 pi (1 - cos(pi/16)).
+        let cap = std::f64::consts::TAU * (1.0 - (std::f64::consts::PI / 16.0).cos());
+        assert!((b.total - 10.0 * cap).abs() < 1e-6 * b.total, "{}", b.total);
+        let mut rng = Rng::new(0, 0, 0, 0);
+        for _ in 0..1000 {
+            let (x, y) = b.sample(&mut rng);
+            assert!(x < w && y < 2, "({x}, {y})");
+        }
+    }
+}

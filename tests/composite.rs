@@ -1,0 +1,772 @@
+//! `rigtrace composite`, closing the loop on synthetic data: a background render, a reference
+//! render with one more object, and the object composited into the background using only the
+//! background's colour and depth PNGs.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+use crate::common::{Exr, SpecOds, data, rigtrace, rigtrace_ok, temp_dir};
+
+/// Eye width of the test panoramas.
+const W: usize = 512;
+const SPP: &str = "8";
+
+/// A closed room (floor y = 1, ceiling y = -1, walls x = +-2, z = -2.5, z = 3) whose surfaces
+/// only emit (black albedo, a different colour each) and an emissive pillar in front of the
+/// rig: a background whose every pixel is exact, with no light interaction to get wrong.
+const EMISSIVE_ROOM: &str = r#"
+[[material]]
+name = "warm"
+type = "emissive"
+color = [0.0, 0.0, 0.0]
+emission = [0.55, 0.35, 0.2]
+[[material]]
+name = "cool"
+type = "emissive"
+color = [0.0, 0.0, 0.0]
+emission = [0.15, 0.3, 0.5]
+[[material]]
+name = "pale"
+type = "emissive"
+color = [0.0, 0.0, 0.0]
+emission = [0.4, 0.45, 0.4]
+[[material]]
+name = "pillar"
+type = "emissive"
+color = [0.0, 0.0, 0.0]
+emission = [0.05, 0.5, 0.1]
+
+[[object]]
+name = "floor"
+shape = "plane"
+size = [4.0, 5.5]
+position = [0.0, 1.0, 0.25]
+material = "warm"
+[[object]]
+name = "ceiling"
+shape = "plane"
+size = [4.0, 5.5]
+position = [0.0, -1.0, 0.25]
+rotation_deg = [180.0, 0.0, 0.0]
+material = "pale"
+[[object]]
+name = "wall+x"
+shape = "plane"
+size = [2.0, 5.5]
+position = [2.0, 0.0, 0.25]
+rotation_deg = [0.0, 0.0, -90.0]
+material = "cool"
+[[object]]
+name = "wall-x"
+shape = "plane"
+size = [2.0, 5.5]
+position = [-2.0, 0.0, 0.25]
+rotation_deg = [0.0, 0.0, 90.0]
+material = "warm"
+[[object]]
+name = "wall+z"
+shape = "plane"
+size = [4.0, 2.0]
+position = [0.0, 0.0, 3.0]
+rotation_deg = [-90.0, 0.0, 0.0]
+material = "cool"
+[[object]]
+name = "wall-z"
+shape = "plane"
+size = [4.0, 2.0]
+position = [0.0, 0.0, -2.5]
+rotation_deg = [90.0, 0.0, 0.0]
+material = "pale"
+[[object]]
+name = "pillar"
+shape = "box"
+size = [0.12, 1.0, 0.12]
+position = [0.28, 0.0, 1.1]
+material = "pillar"
+"#;
+
+/// The inserted objects: "ball" half behind the pillar, "ball2" in the open, both emissive with
+/// black albedo (unlit).
+const BALLS: &str = r#"
+[[material]]
+name = "red"
+type = "emissive"
+color = [0.0, 0.0, 0.0]
+emission = [0.9, 0.15, 0.1]
+[[material]]
+name = "blue"
+type = "emissive"
+color = [0.0, 0.0, 0.0]
+emission = [0.1, 0.2, 0.95]
+[[object]]
+name = "ball"
+shape = "sphere"
+radius = 0.3
+position = [0.45, 0.05, 1.9]
+material = "red"
+[[object]]
+name = "ball2"
+shape = "sphere"
+radius = 0.25
+position = [-0.9, -0.1, 1.3]
+material = "blue"
+"#;
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.to_str().unwrap().to_owned()
+}
+
+fn ods(scene: &str, out: &Path, spp: &str, extra: &[&str]) {
+    let rig = data("small_rig.json");
+    let w = W.to_string();
+    let mut args = vec![
+        "ods",
+        "--scene",
+        scene,
+        "--rig",
+        &rig,
+        "--out",
+        out.to_str().unwrap(),
+        "--width",
+        &w,
+        "--spp",
+        spp,
+    ];
+    args.extend_from_slice(extra);
+    rigtrace_ok(&args);
+}
+
+fn composite(bg: &Path, scene: &str, out: &Path, extra: &[&str]) -> std::process::Output {
+    let pano = bg.join("color_000000.png");
+    let depth = bg.join("depth_000000.png");
+    let rig = data("small_rig.json");
+    let mut args = vec![
+        "composite",
+        "--pano",
+        pano.to_str().unwrap(),
+        "--depth",
+        depth.to_str().unwrap(),
+        "--metadata",
+        &rig,
+        "--scene",
+        scene,
+        "--out",
+        out.to_str().unwrap(),
+        "--spp",
+        SPP,
+    ];
+    args.extend_from_slice(extra);
+    rigtrace(&args)
+}
+
+fn rgb8(path: &Path) -> Vec<[u8; 3]> {
+    let img = image::open(path).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (W as u32, W as u32), "{}", path.display());
+    img.pixels().map(|p| p.0).collect()
+}
+
+/// The object id of `name` in a truth.json's object table.
+fn object_id(truth: &Path, name: &str) -> u32 {
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(truth).unwrap()).unwrap();
+    let objects = v["objects"].as_array().unwrap();
+    objects
+        .iter()
+        .find(|o| o["name"] == name)
+        .unwrap_or_else(|| panic!("no object {name} in {objects:?}"))["id"]
+        .as_u64()
+        .unwrap() as u32
+}
+
+struct Loop {
+    bg: PathBuf,
+    reference: PathBuf,
+    comp: PathBuf,
+}
+
+/// Background, reference (with the balls) and composite of the emissive room.
+fn emissive_loop(name: &str) -> Loop {
+    let dir = temp_dir(name);
+    let room = write(&dir, "room.toml", EMISSIVE_ROOM);
+    let with_balls = write(&dir, "reference.toml", &format!("{EMISSIVE_ROOM}\n{BALLS}"));
+    let balls = write(&dir, "balls.toml", BALLS);
+    let (bg, reference, comp) = (dir.join("bg"), dir.join("ref"), dir.join("comp"));
+    ods(&room, &bg, SPP, &[]);
+    ods(&with_balls, &reference, SPP, &[]);
+    let out = composite(
+        &bg,
+        &balls,
+        &comp,
+        &["--shadows", "off", "--env-light", "off"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Loop {
+        bg,
+        reference,
+        comp,
+    }
+}
+
+#[test]
+fn composited_objects_match_a_render_with_them_in_both_eyes() {
+    let l = emissive_loop("composite-loop");
+    let reference = rgb8(&l.reference.join("color_000000.png"));
+    let bg = rgb8(&l.bg.join("color_000000.png"));
+    let comp = rgb8(&l.comp.join("color.png"));
+    let ref_exr = Exr::read(&l.reference.join("000000.exr"));
+    let matte = Exr::read(&l.comp.join("matte.exr"));
+    let truth = l.reference.join("truth.json");
+    let ids = [object_id(&truth, "ball"), object_id(&truth, "ball2")];
+    let ref_id = ref_exr.channel("objectId");
+    let h = W / 2;
+    for (eye, rows) in [("left", 0..h), ("right", h..W)] {
+        let range = rows.start * W..rows.end * W;
+        let n = range.len();
+        let mut differ = 0;
+        let mut ball_pixels = 0;
+        for k in range {
+            let d = (0..3)
+                .map(|c| (comp[k][c] as i32 - reference[k][c] as i32).abs())
+                .max()
+                .unwrap();
+            if d > 2 {
+                differ += 1;
+            }
+            let is_ball = ids.contains(&(ref_id[k] as u32));
+            ball_pixels += is_ball as usize;
+            // The matte's point-sampled coverage is exactly the reference's object id.
+            assert_eq!(
+                matte.channel("center")[k] == 1.0,
+                is_ball,
+                "{eye} eye pixel ({}, {}): matte centre {} but reference object {}",
+                k % W,
+                k / W,
+                matte.channel("center")[k],
+                ref_id[k]
+            );
+            // Pixels without CG are the background's, byte for byte.
+            if matte.channel("coverage")[k] == 0.0 {
+                assert_eq!(comp[k], bg[k], "{eye} eye pixel {k}");
+            }
+        }
+        assert!(
+            ball_pixels > 700,
+            "{eye}: the balls cover {ball_pixels} pixels"
+        );
+        assert!(
+            differ as f64 <= 0.005 * n as f64,
+            "{eye} eye: {differ} of {n} pixels differ from the reference by more than 2/255"
+        );
+        // The balls themselves: almost all of their pixels match (edges included).
+        eprintln!("{eye}: {differ} pixels differ, balls cover {ball_pixels}");
+    }
+    // The pillar hides part of the ball in both eyes: some pixels of the ball's projection
+    // without the pillar show the pillar instead.
+    let pillar = object_id(&truth, "pillar");
+    assert!(ref_id.iter().filter(|&&v| v as u32 == pillar).count() > 500);
+}
+
+#[test]
+fn the_updated_depth_is_the_reference_depth_and_eyes_agree_on_disparity() {
+    let l = emissive_loop("composite-depth");
+    let rig = PathBuf::from(data("small_rig.json"));
+    let min_depth = 0.3;
+    let read16 = |p: &Path| -> Vec<u16> { image::open(p).unwrap().into_luma16().into_raw() };
+    let ref_depth = read16(&l.reference.join("depth_000000.png"));
+    let bg_depth = read16(&l.bg.join("depth_000000.png"));
+    let comp_depth = read16(&l.comp.join("depth.png"));
+    let matte = Exr::read(&l.comp.join("matte.exr"));
+    let center = matte.channel("center");
+    for k in 0..W * W {
+        if center[k] == 1.0 {
+            // The reference's depth at the same pixel centre, to within a code (the CG depth
+            // is f64, the reference's passed through f32).
+            assert!(
+                (comp_depth[k] as i32 - ref_depth[k] as i32).abs() <= 1,
+                "pixel {k}: {} vs {}",
+                comp_depth[k],
+                ref_depth[k]
+            );
+        } else {
+            assert_eq!(comp_depth[k], bg_depth[k], "pixel {k}");
+        }
+    }
+    // ball2 in the open: the offset of its centroid between the eyes is the spec 4.3
+    // disparity of its centre (depth along the centre ray = front-surface depth + radius).
+    let spec = SpecOds::from_rig(&rig, W as u32);
+    let cg: Value =
+        serde_json::from_str(&std::fs::read_to_string(l.comp.join("composite.json")).unwrap())
+            .unwrap();
+    let names = cg["objects"].as_array().unwrap();
+    let id2 = (names.iter().position(|n| n == "ball2").unwrap() + 1) as f64;
+    let ids = matte.channel("objectId");
+    let coverage = matte.channel("coverage");
+    let h = W / 2;
+    let centroid = |row0: usize| -> (f64, f64) {
+        // The bounding box of ball2's pixel centres, grown by 2 px, weighted by coverage.
+        let (mut i0, mut i1, mut j0, mut j1) = (W, 0, W, 0);
+        for j in 0..h {
+            for i in 0..W {
+                if ids[(row0 + j) * W + i] == id2 {
+                    (i0, i1, j0, j1) = (i0.min(i), i1.max(i), j0.min(j), j1.max(j));
+                }
+            }
+        }
+        assert!(
+            i1 > i0 + 10 && i0 > 4 && i1 + 4 < W,
+            "ball2 at columns {i0}..{i1}"
+        );
+        let (mut sx, mut sy, mut s) = (0.0, 0.0, 0.0);
+        for j in j0 - 2..=j1 + 2 {
+            for i in i0 - 2..=i1 + 2 {
+                let c = coverage[(row0 + j) * W + i];
+                sx += c * (i as f64 + 0.5);
+                sy += c * (j as f64 + 0.5);
+                s += c;
+            }
+        }
+        (sx / s, sy / s)
+    };
+    let (xl, yl) = centroid(0);
+    let (xr, yr) = centroid(h);
+    assert!((yl - yr).abs() < 0.05, "rows {yl} vs {yr}");
+    let (_, phi) = spec.angles(xl, yl);
+    let k = (yl as usize) * W + xl as usize;
+    let front = min_depth * 65535.0 / comp_depth[k] as f64;
+    let expected = spec.disparity(phi, front + 0.25);
+    let measured = xl - xr;
+    assert!(expected > 2.0, "disparity {expected}");
+    assert!(
+        (measured - expected).abs() < 0.1,
+        "ball2: measured offset {measured} px, spec 4.3 gives {expected} px"
+    );
+}
+
+/// A grey diffuse room lit by one point light, direct light only: the ball's shadow is black.
+const LIT_ROOM: &str = r#"
+[[material]]
+name = "grey"
+type = "diffuse"
+color = [0.7, 0.7, 0.7]
+[[object]]
+name = "floor"
+shape = "plane"
+size = [4.0, 5.5]
+position = [0.0, 1.0, 0.25]
+material = "grey"
+[[object]]
+name = "ceiling"
+shape = "plane"
+size = [4.0, 5.5]
+position = [0.0, -1.0, 0.25]
+rotation_deg = [180.0, 0.0, 0.0]
+material = "grey"
+[[object]]
+name = "wall+x"
+shape = "plane"
+size = [2.0, 5.5]
+position = [2.0, 0.0, 0.25]
+rotation_deg = [0.0, 0.0, -90.0]
+material = "grey"
+[[object]]
+name = "wall-x"
+shape = "plane"
+size = [2.0, 5.5]
+position = [-2.0, 0.0, 0.25]
+rotation_deg = [0.0, 0.0, 90.0]
+material = "grey"
+[[object]]
+name = "wall+z"
+shape = "plane"
+size = [4.0, 2.0]
+position = [0.0, 0.0, 3.0]
+rotation_deg = [-90.0, 0.0, 0.0]
+material = "grey"
+[[object]]
+name = "wall-z"
+shape = "plane"
+size = [4.0, 2.0]
+position = [0.0, 0.0, -2.5]
+rotation_deg = [90.0, 0.0, 0.0]
+material = "grey"
+"#;
+
+const LIGHT: &str = r#"
+[[light]]
+type = "point"
+position = [0.3, -0.9, 0.4]
+intensity = [6.0, 6.0, 6.0]
+"#;
+
+const SHADOW_BALL: &str = r#"
+[[material]]
+name = "white"
+type = "diffuse"
+color = [0.8, 0.8, 0.8]
+[[object]]
+name = "ball"
+shape = "sphere"
+radius = 0.3
+position = [0.5, 0.3, 1.4]
+material = "white"
+"#;
+
+const PANEL: &str = r#"
+[[material]]
+name = "panel"
+type = "emissive"
+color = [0.0, 0.0, 0.0]
+emission = [6.0, 6.0, 6.0]
+[[object]]
+name = "panel"
+shape = "plane"
+size = [0.8, 0.8]
+position = [0.3, -0.97, 1.2]
+rotation_deg = [180.0, 0.0, 0.0]
+material = "panel"
+"#;
+
+/// Shadow pixels of a reference render (darker than the background by 30 %, not the ball), the
+/// composite's darkened pixels among them, those outside the region grown by two pixels, and
+/// pixels where composite and reference differ by more than 3/255.
+struct ShadowCounts {
+    shadow: usize,
+    inside: usize,
+    outside: usize,
+    differ: usize,
+}
+
+fn shadow_loop(name: &str, room: &str, cg: &str, args: &[&str]) -> ShadowCounts {
+    let dir = temp_dir(name);
+    let room_file = write(&dir, "room.toml", room);
+    let with_ball = write(&dir, "reference.toml", &format!("{room}{SHADOW_BALL}"));
+    let cg = write(&dir, "cg.toml", cg);
+    let (bg, reference, comp) = (dir.join("bg"), dir.join("ref"), dir.join("comp"));
+    ods(&room_file, &bg, SPP, &["--bounces", "0"]);
+    ods(&with_ball, &reference, SPP, &["--bounces", "0"]);
+    let out = composite(&bg, &cg, &comp, args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bgc = rgb8(&bg.join("color_000000.png"));
+    let refc = rgb8(&reference.join("color_000000.png"));
+    let comp_c = rgb8(&comp.join("color.png"));
+    let ball = object_id(&reference.join("truth.json"), "ball") as f64;
+    let ref_id = Exr::read(&reference.join("000000.exr"));
+    let ref_id = ref_id.channel("objectId");
+    let lum = |p: [u8; 3]| p.iter().map(|&v| v as f64).sum::<f64>();
+    let shadow: Vec<bool> = (0..W * W)
+        .map(|k| ref_id[k] != ball && lum(refc[k]) < 0.7 * lum(bgc[k]))
+        .collect();
+    let darkened: Vec<bool> = (0..W * W)
+        .map(|k| ref_id[k] != ball && lum(comp_c[k]) < 0.7 * lum(bgc[k]))
+        .collect();
+    let near_shadow = |k: usize| {
+        let (i, j) = ((k % W) as i64, (k / W) as i64);
+        (-2..=2).any(|dj| {
+            (-2..=2).any(|di| {
+                let (ii, jj) = ((i + di).rem_euclid(W as i64), j + dj);
+                jj >= 0 && jj < W as i64 && shadow[jj as usize * W + ii as usize]
+            })
+        })
+    };
+    let c = ShadowCounts {
+        shadow: shadow.iter().filter(|&&s| s).count(),
+        inside: (0..W * W).filter(|&k| shadow[k] && darkened[k]).count(),
+        outside: (0..W * W)
+            .filter(|&k| darkened[k] && !near_shadow(k))
+            .count(),
+        differ: (0..W * W)
+            .filter(|&k| (0..3).any(|c| (comp_c[k][c] as i32 - refc[k][c] as i32).abs() > 3))
+            .count(),
+    };
+    eprintln!(
+        "{name}: shadow {} px, darkened inside {}, outside {}, {} px differ",
+        c.shadow, c.inside, c.outside, c.differ
+    );
+    assert!(
+        c.shadow > 1000,
+        "the reference shadow covers {} pixels",
+        c.shadow
+    );
+    c
+}
+
+#[test]
+fn the_shadow_catcher_darkens_the_reference_shadow_of_a_cg_light() {
+    // The CG scene carries the room's point light: a hard shadow, black without bounces.
+    let c = shadow_loop(
+        "composite-shadow",
+        &format!("{LIT_ROOM}{LIGHT}"),
+        &format!("{SHADOW_BALL}{LIGHT}"),
+        &["--shadows", "on", "--env-light", "off", "--bounces", "0"],
+    );
+    assert!(c.inside as f64 >= 0.9 * c.shadow as f64);
+    assert!(c.outside as f64 <= 0.01 * c.shadow as f64);
+    // And the composite is the reference: shadow and ball included.
+    assert!(
+        c.differ as f64 <= 0.01 * (W * W) as f64,
+        "{} pixels differ",
+        c.differ
+    );
+}
+
+#[test]
+fn the_shadow_catcher_darkens_the_reference_shadow_of_the_brightest_region() {
+    // The room is lit by an emissive ceiling panel only; the CG scene has no light: the
+    // panorama's brightest region (the panel, placed by the depth map) casts the soft shadow.
+    let c = shadow_loop(
+        "composite-shadow-ibl",
+        &format!("{LIT_ROOM}{PANEL}"),
+        SHADOW_BALL,
+        &["--shadows", "on", "--env-light", "on", "--bounces", "0"],
+    );
+    assert!(c.inside as f64 >= 0.6 * c.shadow as f64);
+    assert!(c.outside as f64 <= 0.05 * c.shadow as f64);
+}
+
+/// Every surface emits the same radiance: the panorama is a uniform environment, and a white
+/// diffuse ball lit by it alone has radiance albedo times that (a furnace test).
+#[test]
+fn image_based_light_from_the_panorama_lights_the_object() {
+    let dir = temp_dir("composite-furnace");
+    let uniform = EMISSIVE_ROOM
+        .replace("[0.55, 0.35, 0.2]", "[0.5, 0.5, 0.5]")
+        .replace("[0.15, 0.3, 0.5]", "[0.5, 0.5, 0.5]")
+        .replace("[0.4, 0.45, 0.4]", "[0.5, 0.5, 0.5]")
+        .replace("[0.05, 0.5, 0.1]", "[0.5, 0.5, 0.5]");
+    let room = write(&dir, "room.toml", &uniform);
+    let cg = write(
+        &dir,
+        "cg.toml",
+        "[[material]]\nname = \"white\"\ntype = \"diffuse\"\ncolor = [0.8, 0.8, 0.8]\n[[object]]\nname = \"ball\"\nshape = \"sphere\"\nradius = 0.3\nposition = [-0.5, 0.3, 1.2]\nmaterial = \"white\"\n",
+    );
+    let bg = dir.join("bg");
+    ods(&room, &bg, SPP, &[]);
+    let bgc = rgb8(&bg.join("color_000000.png"));
+    let code = bgc[W * W / 4 + 7][0];
+    assert!(bgc.iter().all(|p| *p == [code; 3]), "uniform background");
+    let linear = |c: f64| {
+        let c = c / 255.0;
+        if c <= 0.04045 {
+            c / 12.92
+        } else {
+            ((c + 0.055) / 1.055).powf(2.4)
+        }
+    };
+    let srgb = |x: f64| {
+        if x <= 0.0031308 {
+            12.92 * x
+        } else {
+            1.055 * x.powf(1.0 / 2.4) - 0.055
+        }
+    };
+    let expected = (srgb(0.8 * linear(code as f64)) * 255.0).round() as i32;
+    for (name, env, shadows) in [("lit", "on", "on"), ("unlit", "off", "off")] {
+        let comp = dir.join(name);
+        let out = composite(&bg, &cg, &comp, &["--env-light", env, "--shadows", shadows]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let c = rgb8(&comp.join("color.png"));
+        let matte = Exr::read(&comp.join("matte.exr"));
+        let cov = matte.channel("coverage");
+        // Pixels inside the ball (all neighbours covered too: at the grazing silhouette the
+        // tessellated sphere's shading normals face away from some samples).
+        let full: Vec<usize> = (W + 1..W * W - W - 1)
+            .filter(|&k| {
+                [0, 1, W - 1, W, W + 1]
+                    .iter()
+                    .all(|&d| cov[k + d] == 1.0 && cov[k - d] == 1.0)
+            })
+            .collect();
+        assert!(full.len() > 2000, "{} ball pixels", full.len());
+        // Radiance = albedo x the panorama's: all but a rare sample (a BSDF direction below a
+        // facet of the tessellated sphere is lost) within one code, the mean within half.
+        let want = if env == "on" { expected } else { 0 };
+        let off = full
+            .iter()
+            .filter(|&&k| (c[k][0] as i32 - want).abs() > 1)
+            .count();
+        let mean = full.iter().map(|&k| c[k][0] as f64).sum::<f64>() / full.len() as f64;
+        assert!(
+            off * 100 <= full.len() && (mean - want as f64).abs() < 0.5,
+            "{name}: {off} of {} ball pixels off, mean {mean}, expected {want}",
+            full.len()
+        );
+        let shadow = matte.channel("shadow");
+        if shadows == "on" {
+            // The whole panorama is the bright region: the floor right under the ball is
+            // occluded (ambient occlusion), walls far away are not touched.
+            let darkened = shadow.iter().filter(|&&s| s < 0.8).count();
+            assert!(darkened > 200, "{darkened} pixels darkened");
+            let max_far = (0..W)
+                .map(|i| shadow[(W / 4) * W + i])
+                .filter(|&s| s < 1.0)
+                .count();
+            assert!(max_far < W / 4, "{max_far} horizon pixels darkened");
+        } else {
+            assert!(shadow.iter().all(|&s| s == 1.0));
+        }
+    }
+}
+
+#[test]
+fn bad_inputs_name_the_file_and_write_nothing() {
+    let dir = temp_dir("composite-errors");
+    let room = write(&dir, "room.toml", EMISSIVE_ROOM);
+    let balls = write(&dir, "balls.toml", BALLS);
+    let bg = dir.join("bg");
+    ods(&room, &bg, "1", &[]);
+    let rig = data("small_rig.json");
+    let pano = bg.join("color_000000.png");
+    let depth = bg.join("depth_000000.png");
+    let run = |pano: &Path, depth: &Path, rig: &str, out: &Path| {
+        rigtrace(&[
+            "composite",
+            "--pano",
+            pano.to_str().unwrap(),
+            "--depth",
+            depth.to_str().unwrap(),
+            "--metadata",
+            rig,
+            "--scene",
+            &balls,
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let expect_error = |out: &std::process::Output, dest: &Path, needles: &[&str]| {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "expected a failure");
+        for n in needles {
+            assert!(err.contains(n), "{n:?} not in: {err}");
+        }
+        assert!(!dest.exists(), "{} was written", dest.display());
+    };
+    // A depth map of the wrong size.
+    let small = dir.join("small_depth.png");
+    image::open(&depth)
+        .unwrap()
+        .resize_exact(256, 256, image::imageops::FilterType::Nearest)
+        .save(&small)
+        .unwrap();
+    let out_dir = dir.join("o1");
+    expect_error(
+        &run(&pano, &small, &rig, &out_dir),
+        &out_dir,
+        &["small_depth.png", "512 x 512", "256 x 256"],
+    );
+    // A colour image as the depth map.
+    let out_dir = dir.join("o2");
+    expect_error(
+        &run(&pano, &pano, &rig, &out_dir),
+        &out_dir,
+        &["color_000000.png", "greyscale"],
+    );
+    // A panorama that is not over-under.
+    let wide = dir.join("wide.png");
+    image::RgbImage::new(512, 256).save(&wide).unwrap();
+    let out_dir = dir.join("o3");
+    expect_error(
+        &run(&wide, &depth, &rig, &out_dir),
+        &out_dir,
+        &["wide.png", "over-under"],
+    );
+    // Metadata whose coverage does not match: the panorama is black over the top 20 degrees
+    // that small_rig.json says are missing; a rig that claims full coverage is refused, the
+    // right one is accepted and the missing band stays as it was.
+    let mut img = image::open(&pano).unwrap().to_rgb8();
+    let band = W / 2 * 20 / 180;
+    for eye0 in [0, W / 2] {
+        for j in eye0..eye0 + band {
+            for i in 0..W {
+                img.put_pixel(i as u32, j as u32, image::Rgb([0, 0, 0]));
+            }
+        }
+    }
+    let banded = dir.join("banded.png");
+    img.save(&banded).unwrap();
+    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&rig).unwrap()).unwrap();
+    v["missing_top_coverage_in_degrees"] = 0.0.into();
+    let full_rig = write(&dir, "full_coverage.json", &v.to_string());
+    let out_dir = dir.join("o4");
+    expect_error(
+        &run(&banded, &depth, &full_rig, &out_dir),
+        &out_dir,
+        &[
+            "full_coverage.json",
+            "missing_top_coverage_in_degrees",
+            "banded.png",
+        ],
+    );
+    let out_dir = dir.join("o5");
+    let ok = run(&banded, &depth, &rig, &out_dir);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let result = rgb8(&out_dir.join("color.png"));
+    for eye0 in [0, W / 2] {
+        assert!(
+            result[eye0 * W..(eye0 + band) * W]
+                .iter()
+                .all(|p| *p == [0, 0, 0])
+        );
+    }
+    // Every output is there.
+    for f in [
+        "color.png",
+        "depth.png",
+        "matte.png",
+        "matte.exr",
+        "rig.json",
+        "composite.json",
+    ] {
+        assert!(out_dir.join(f).exists(), "{f}");
+    }
+    // EXR in (colour and depth in metres from the same file), EXR out: unchanged pixels keep
+    // their float values, CG pixels take the CG depth.
+    let exr = bg.join("000000.exr");
+    let out_dir = dir.join("o6");
+    let ok = run(&exr, &exr, &rig, &out_dir);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let input = Exr::read(&exr);
+    let color = Exr::read(&out_dir.join("color.exr"));
+    let depth = Exr::read(&out_dir.join("depth.exr"));
+    let matte = Exr::read(&out_dir.join("matte.exr"));
+    assert!(out_dir.join("color.png").exists() && !out_dir.join("depth.png").exists());
+    let mut cg = 0;
+    for k in 0..W * W {
+        if matte.channel("coverage")[k] == 0.0 && matte.channel("shadow")[k] == 1.0 {
+            assert_eq!(color.channel("G")[k], input.channel("G")[k], "pixel {k}");
+        }
+        if matte.channel("center")[k] == 1.0 {
+            cg += 1;
+            assert_eq!(depth.channel("depth")[k], matte.channel("cgDepth")[k]);
+            assert!(depth.channel("depth")[k] < input.channel("depth")[k]);
+        } else {
+            assert_eq!(
+                depth.channel("depth")[k],
+                input.channel("depth")[k],
+                "pixel {k}"
+            );
+        }
+    }
+    assert!(cg > 700, "{cg} CG pixels");
+}
