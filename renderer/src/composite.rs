@@ -756,6 +756,12 @@ pub fn composite(
             "a composite places CG objects in the rig frame of the panorama: expected no [rig] pose",
         ));
     }
+    if scene.triangles.is_empty() {
+        return Err(Error::parse(
+            &scene.source,
+            "expected at least one object to insert, found none",
+        ));
+    }
     let w = color.width;
     let panorama = Panorama::new(
         PanoramaKind::Ods,
