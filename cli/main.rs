@@ -65,7 +65,8 @@ enum Command {
 
 #[derive(Args)]
 struct SceneRig {
-    /// Scene: a scene .toml file or a bare .obj/.gltf/.glb mesh [default: the built-in room]
+    /// Scene: a scene .toml file, a bare .obj/.gltf/.glb mesh, or room:N (the benchmark's
+    /// generated room of about N triangles, e.g. room:100k) [default: the built-in room]
     #[arg(long)]
     scene: Option<PathBuf>,
     /// Rig: a built-in name (odyssey, halo) or a Jump metadata .json file
@@ -190,7 +191,7 @@ impl PanoramaArgs {
 
 #[derive(Args)]
 struct BenchArgs {
-    /// Measure this scene (.toml or a bare mesh) instead of the fixed suite
+    /// Measure this scene (.toml, a bare mesh, or room:N) instead of the fixed suite
     #[arg(long)]
     scene: Option<PathBuf>,
     /// Rays to measure: mono (equirect from the centre), ods (the over-under pair) or fisheye
@@ -260,9 +261,33 @@ pub(crate) fn set_threads(threads: Option<usize>) -> Result<()> {
 
 fn load_scene(path: Option<&Path>) -> Result<Scene> {
     Ok(match path {
-        Some(p) => Scene::load(p)?,
+        Some(p) => match generated_room(p)? {
+            Some(scene) => scene,
+            None => Scene::load(p)?,
+        },
         None => Scene::default_scene()?,
     })
+}
+
+/// `room:N` (N triangles, with an optional k or M suffix, e.g. `room:100k`): the benchmark's
+/// generated closed room instead of a file.
+fn generated_room(path: &Path) -> Result<Option<Scene>> {
+    let Some(spec) = path.to_str().and_then(|s| s.strip_prefix("room:")) else {
+        return Ok(None);
+    };
+    let (digits, scale) = match spec.chars().last() {
+        Some('k' | 'K') => (&spec[..spec.len() - 1], 1_000),
+        Some('m' | 'M') => (&spec[..spec.len() - 1], 1_000_000),
+        _ => (spec, 1),
+    };
+    let n: usize = digits
+        .parse()
+        .ok()
+        .filter(|&n: &usize| n > 0)
+        .with_context(|| {
+            format!("--scene {spec:?}: expected room:N with N triangles, e.g. room:100k or room:1M")
+        })?;
+    Ok(Some(bench::generated_room(n * scale)))
 }
 
 pub(crate) fn progress_bar(total: usize, unit: &str) -> ProgressBar {
@@ -433,7 +458,7 @@ fn run_bench(a: BenchArgs) -> Result<()> {
     set_threads(a.threads)?;
     let rig = rigs::load(&a.rig)?;
     let cases: Vec<(String, Scene)> = match &a.scene {
-        Some(p) => vec![(p.display().to_string(), Scene::load(p)?)],
+        Some(p) => vec![(p.display().to_string(), load_scene(Some(p))?)],
         None => vec![
             ("default scene".into(), Scene::default_scene()?),
             ("room 100k".into(), bench::generated_room(100_000)),

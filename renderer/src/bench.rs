@@ -75,12 +75,12 @@ pub fn primary_rays(bvh: &Bvh, sensor: &dyn Sensor) -> (u64, u64, Duration) {
         .into_par_iter()
         .map(|j| {
             let (mut rays, mut hits) = (0u64, 0u64);
-            for i in 0..w {
-                if let Some(r) = sensor.ray(i as f64 + 0.5, j as f64 + 0.5) {
-                    rays += 1;
-                    let (o, d) = (r.origin.as_vec3(), r.direction.as_vec3());
-                    hits += bvh.closest_f32(o, d, 0.0, f32::INFINITY).is_some() as u64;
-                }
+            let mut row = Vec::with_capacity(w as usize);
+            sensor.centre_rays(j, 0, w, &mut row);
+            for r in row.iter().flatten() {
+                rays += 1;
+                let (o, d) = (r.origin.as_vec3(), r.direction.as_vec3());
+                hits += bvh.closest_f32(o, d, 0.0, f32::INFINITY).is_some() as u64;
             }
             (rays, hits)
         })

@@ -11,8 +11,8 @@ use std::time::{Duration, Instant};
 use glam::{DVec3, Vec3, Vec3A};
 use obvhs::{
     BvhBuildParams,
-    cwbvh::{CwBvh, builder::build_cwbvh_from_tris},
-    ray::{Ray, RayHit},
+    cwbvh::{CwBvh, builder::build_cwbvh_from_tris, node::CwBvhNode},
+    ray::Ray,
     rt_triangle::RtTriangle,
     triangle::Triangle as ObTriangle,
 };
@@ -92,15 +92,8 @@ impl Bvh {
     #[inline]
     pub fn closest_f32(&self, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Option<(u32, f32)> {
         let ray = to_ray(origin, dir, tmin, tmax);
-        let mut hit = RayHit::none();
-        if self
-            .bvh
-            .ray_traverse(ray, &mut hit, |r, id| self.tris[id].intersect(r))
-        {
-            Some((self.bvh.primitive_indices[hit.primitive_id as usize], hit.t))
-        } else {
-            None
-        }
+        self.traverse::<false>(&ray)
+            .map(|(k, t)| (self.bvh.primitive_indices[k as usize], t))
     }
 
     /// Closest hit of a world ray beyond `tmin` metres, refined in f64 against the scene's
@@ -136,12 +129,192 @@ impl Bvh {
     /// Whether anything lies along `origin + t dir` for t in (tmin, tmax) (any hit, early exit).
     #[inline]
     pub fn occluded(&self, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> bool {
-        !self
-            .bvh
-            .ray_traverse_miss(to_ray(origin, dir, tmin, tmax), |r, id| {
-                self.tris[id].intersect(r)
-            })
+        self.traverse::<true>(&to_ray(origin, dir, tmin, tmax))
+            .is_some()
     }
+
+    /// Closest (or, with `ANY`, the first found) hit of `ray`: (index into the BVH-ordered
+    /// triangles, t). Dispatches to an AVX2 build of the same traversal where the CPU has it
+    /// (the same arithmetic in the same order, without fused multiply-adds, so the same
+    /// answers).
+    #[inline]
+    fn traverse<const ANY: bool>(&self, ray: &Ray) -> Option<(u32, f32)> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { traverse_avx2::<ANY>(&self.bvh.nodes, &self.tris, ray) };
+        }
+        traverse_portable::<ANY>(&self.bvh.nodes, &self.tris, ray)
+    }
+}
+
+/// Entries of the traversal stack: up to 7 per level, so 512 covers trees 70 levels deep
+/// (CWBVHs of millions of triangles are about 10 deep).
+const STACK: usize = 512;
+
+#[inline(always)]
+fn fmax(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+
+#[inline(always)]
+fn fmin(a: f32, b: f32) -> f32 {
+    if a < b { a } else { b }
+}
+
+/// The slab test of a ray against the 8 quantised child boxes of a CWBVH node: (bit i set if
+/// child i is hit within [ray.tmin, tmax], entry distances). Written as one loop over the 8
+/// children so that it compiles to 8-wide (AVX2) or 2 x 4-wide (SSE) code.
+#[inline(always)]
+fn intersect_children(n: &CwBvhNode, ray: &Ray, neg: [bool; 3], tmax: f32) -> (u32, [f32; 8]) {
+    let ext = |k: usize| f32::from_bits((n.e[k] as u32) << 23);
+    let inv = ray.inv_direction;
+    let (o, p) = (ray.origin, n.p);
+    let scale = [ext(0) * inv.x, ext(1) * inv.y, ext(2) * inv.z];
+    let offset = [
+        (p.x - o.x) * inv.x,
+        (p.y - o.y) * inv.y,
+        (p.z - o.z) * inv.z,
+    ];
+    let pick = |neg: bool, lo: &[u8; 8], hi: &[u8; 8]| if neg { (*hi, *lo) } else { (*lo, *hi) };
+    let (nx, fx) = pick(neg[0], &n.child_min_x, &n.child_max_x);
+    let (ny, fy) = pick(neg[1], &n.child_min_y, &n.child_max_y);
+    let (nz, fz) = pick(neg[2], &n.child_min_z, &n.child_max_z);
+    let mut tnear = [0.0f32; 8];
+    let mut hit = [0u8; 8];
+    for i in 0..8 {
+        let t0 = fmax(
+            fmax(
+                nx[i] as f32 * scale[0] + offset[0],
+                ny[i] as f32 * scale[1] + offset[1],
+            ),
+            fmax(nz[i] as f32 * scale[2] + offset[2], ray.tmin),
+        );
+        let t1 = fmin(
+            fmin(
+                fx[i] as f32 * scale[0] + offset[0],
+                fy[i] as f32 * scale[1] + offset[1],
+            ),
+            fmin(fz[i] as f32 * scale[2] + offset[2], tmax),
+        );
+        tnear[i] = t0;
+        hit[i] = (t0 <= t1) as u8;
+    }
+    let mut mask = 0u32;
+    for (i, (&h, &meta)) in hit.iter().zip(&n.child_meta).enumerate() {
+        mask |= ((h != 0 && meta != 0) as u32) << i;
+    }
+    (mask, tnear)
+}
+
+/// Closest-hit (or any-hit) traversal of obvhs's CWBVH nodes, nearest child first: leaves of a
+/// node are tested as soon as the node is, its hit internal children are visited in order of
+/// entry distance, and a popped child is skipped when it starts beyond the closest hit found.
+macro_rules! traverse_nodes {
+    ($any:ident, $nodes:expr, $tris:expr, $ray:expr, $intersect_children:ident) => {{
+        let (nodes, tris, ray): (&[CwBvhNode], &[RtTriangle], &Ray) = ($nodes, $tris, $ray);
+        if nodes.is_empty() {
+            return None;
+        }
+        let neg = [
+            ray.direction.x < 0.0,
+            ray.direction.y < 0.0,
+            ray.direction.z < 0.0,
+        ];
+        // Uninitialised: only entries below `sp` are ever read.
+        let mut stack = [const { std::mem::MaybeUninit::<(u32, f32)>::uninit() }; STACK];
+        let mut sp = 0usize;
+        let mut test = *ray;
+        let mut best = u32::MAX;
+        let mut node = 0u32;
+        'nodes: loop {
+            let n = &nodes[node as usize];
+            let (mask, tnear) = $intersect_children(n, &test, neg, test.tmax);
+            // Leaves first: they can shorten the ray before the children are ordered.
+            let mut leaves = mask & !(n.imask as u32);
+            while leaves != 0 {
+                let i = leaves.trailing_zeros() as usize;
+                leaves &= leaves - 1;
+                let meta = n.child_meta[i];
+                let first = n.primitive_base_idx + (meta & 0b1_1111) as u32;
+                for k in first..first + (meta >> 5).count_ones() {
+                    let t = tris[k as usize].intersect(&test);
+                    if t < test.tmax {
+                        test.tmax = t;
+                        best = k;
+                        if $any {
+                            return Some((best, t));
+                        }
+                    }
+                }
+            }
+            // Internal children still in front of the closest hit, nearest first.
+            let mut inner = mask & n.imask as u32;
+            let mut children = [(0.0f32, 0u32); 8];
+            let mut count = 0;
+            while inner != 0 {
+                let i = inner.trailing_zeros();
+                inner &= inner - 1;
+                if tnear[i as usize] < test.tmax {
+                    let below = (n.imask as u32) & ((1u32 << i) - 1);
+                    children[count] = (tnear[i as usize], n.child_base_idx + below.count_ones());
+                    count += 1;
+                }
+            }
+            if count > 0 {
+                if !$any {
+                    // Insertion sort of at most 8, by entry distance.
+                    for a in 1..count {
+                        let c = children[a];
+                        let mut b = a;
+                        while b > 0 && children[b - 1].0 > c.0 {
+                            children[b] = children[b - 1];
+                            b -= 1;
+                        }
+                        children[b] = c;
+                    }
+                }
+                for &(t, idx) in children[1..count].iter().rev() {
+                    assert!(sp < STACK, "BVH deeper than the traversal stack");
+                    stack[sp].write((idx, t));
+                    sp += 1;
+                }
+                node = children[0].1;
+                continue;
+            }
+            // Pop the next child that still starts before the closest hit.
+            loop {
+                if sp == 0 {
+                    break 'nodes (best != u32::MAX).then_some((best, test.tmax));
+                }
+                sp -= 1;
+                // SAFETY: entries below `sp` were written by the push above.
+                let (idx, t) = unsafe { stack[sp].assume_init() };
+                if t < test.tmax {
+                    node = idx;
+                    break;
+                }
+            }
+        }
+    }};
+}
+
+fn traverse_portable<const ANY: bool>(
+    nodes: &[CwBvhNode],
+    tris: &[RtTriangle],
+    ray: &Ray,
+) -> Option<(u32, f32)> {
+    traverse_nodes!(ANY, nodes, tris, ray, intersect_children)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn traverse_avx2<const ANY: bool>(
+    nodes: &[CwBvhNode],
+    tris: &[RtTriangle],
+    ray: &Ray,
+) -> Option<(u32, f32)> {
+    traverse_nodes!(ANY, nodes, tris, ray, intersect_children)
 }
 
 /// Möller-Trumbore in f64: (t, u, v) if the ray's line meets the triangle.
@@ -173,4 +346,60 @@ fn project_barycentric(ray: &Ray64, p: [DVec3; 3], t: f64) -> (f64, f64, f64) {
     let u = ((d22 * b1 - d12 * b2) / den).clamp(0.0, 1.0);
     let v = ((d11 * b2 - d12 * b1) / den).clamp(0.0, 1.0 - u);
     (t, u, v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use obvhs::ray::RayHit;
+
+    /// The reference: obvhs's own closest-hit and any-hit traversals over the same BVH.
+    fn obvhs_closest(b: &Bvh, ray: &Ray) -> Option<(u32, f32)> {
+        let mut hit = RayHit::none();
+        b.bvh
+            .ray_traverse(*ray, &mut hit, |r, id| b.tris[id].intersect(r))
+            .then_some((hit.primitive_id, hit.t))
+    }
+
+    #[test]
+    fn traversal_agrees_with_obvhs_on_random_rays() {
+        let scene = crate::bench::generated_room(20_000);
+        let b = Bvh::build(&scene);
+        let mut rng = crate::sampler::Rng::new(1, 2, 3, 4);
+        let mut u = || rng.next_f32() * 2.0 - 1.0;
+        let (mut hits, mut blocked) = (0, 0);
+        for k in 0..20_000 {
+            // Origins inside the room (and some outside it), directions all over the sphere,
+            // finite and infinite segments.
+            let o = Vec3::new(5.5 * u(), 1.7 * u(), 7.0 * u());
+            let d = Vec3::new(u(), u(), u()).normalize_or(Vec3::Z);
+            let tmax = if k % 3 == 0 {
+                2.0 * (u() + 1.0)
+            } else {
+                f32::INFINITY
+            };
+            let ray = to_ray(o, d, 1e-4, tmax);
+            let ours = b.traverse::<false>(&ray);
+            let theirs = obvhs_closest(&b, &ray);
+            match (ours, theirs) {
+                (Some((_, t)), Some((_, t2))) => {
+                    // The same distance (ties between triangles may pick either).
+                    assert_eq!(t, t2, "ray {k}: {ours:?} vs {theirs:?}");
+                    hits += 1;
+                }
+                (None, None) => {}
+                _ => panic!("ray {k} from {o} along {d}: {ours:?} vs obvhs {theirs:?}"),
+            }
+            let occluded = b.occluded(o, d, 1e-4, tmax);
+            let reference = !b
+                .bvh
+                .ray_traverse_miss(ray, |r, id| b.tris[id].intersect(r));
+            assert_eq!(occluded, reference, "ray {k}");
+            blocked += occluded as u32;
+        }
+        assert!(
+            hits > 10_000 && blocked > 5_000,
+            "{hits} hits, {blocked} blocked"
+        );
+    }
 }

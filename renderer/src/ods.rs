@@ -31,11 +31,22 @@ impl Sensor for PanoramaSensor<'_> {
         self.panorama.image_size()
     }
     fn ray(&self, x: f64, y: f64) -> Option<Ray64> {
-        let r = self.panorama.ray(x, y);
-        Some(Ray64 {
+        Some(self.to_world(self.panorama.ray(x, y)))
+    }
+    fn centre_rays(&self, j: u32, i0: u32, i1: u32, out: &mut Vec<Option<Ray64>>) {
+        let mut rig = Vec::with_capacity((i1 - i0) as usize);
+        self.panorama.centre_rays(j, i0, i1, &mut rig);
+        out.extend(rig.into_iter().map(|r| Some(self.to_world(r))));
+    }
+}
+
+impl PanoramaSensor<'_> {
+    #[inline]
+    fn to_world(&self, r: Ray64) -> Ray64 {
+        Ray64 {
             origin: self.world_from_rig.transform_point3(r.origin),
             direction: self.world_from_rig.transform_vector3(r.direction),
-        })
+        }
     }
 }
 

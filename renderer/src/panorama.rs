@@ -141,6 +141,17 @@ pub enum PanoramaKind {
     Mono,
 }
 
+/// (theta, phi) of continuous eye-image coordinates of an eye `width` wide (spec 4).
+#[inline]
+fn angles_of(width: u32, x: f64, y: f64) -> (f64, f64) {
+    let w = width as f64;
+    let h = (width / 2) as f64;
+    (
+        std::f64::consts::TAU * x / w,
+        std::f64::consts::PI * (1.0 - y / h),
+    )
+}
+
 /// A panorama projection with its parameters.
 #[derive(Clone, Debug)]
 pub struct Panorama {
@@ -149,6 +160,8 @@ pub struct Panorama {
     r: f64,
     delta: f64,
     bands: PoleBands,
+    /// (sin, cos) of theta at every column's pixel centre, for [`Panorama::centre_rays`].
+    columns: std::sync::Arc<Vec<(f64, f64)>>,
 }
 
 impl Panorama {
@@ -183,6 +196,14 @@ impl Panorama {
             r: ipd / 2.0,
             delta,
             bands: PoleBands::new(coverage),
+            columns: std::sync::Arc::new(
+                (0..width)
+                    .map(|i| {
+                        let (theta, _) = angles_of(width, i as f64 + 0.5, 0.0);
+                        theta.sin_cos()
+                    })
+                    .collect(),
+            ),
         })
     }
 
@@ -228,12 +249,7 @@ impl Panorama {
 
     /// (theta, phi) of continuous eye-image coordinates.
     pub fn angles(&self, x: f64, y: f64) -> (f64, f64) {
-        let w = self.width as f64;
-        let h = self.eye_height() as f64;
-        (
-            std::f64::consts::TAU * x / w,
-            std::f64::consts::PI * (1.0 - y / h),
-        )
+        angles_of(self.width, x, y)
     }
 
     /// The ray of `eye` at continuous eye-image coordinates (x, y), rig frame.
@@ -244,8 +260,12 @@ impl Panorama {
 
     /// The ray of `eye` at angles (theta, phi) with pole factor `k`, rig frame.
     fn eye_ray_at(&self, eye: Eye, theta: f64, phi: f64, k: f64) -> Ray64 {
-        let (st, ct) = theta.sin_cos();
-        let (sp, cp) = phi.sin_cos();
+        self.eye_ray_sc(eye, theta.sin_cos(), phi.sin_cos(), k)
+    }
+
+    /// [`Panorama::eye_ray_at`] from (sin, cos) of theta and of phi.
+    #[inline]
+    fn eye_ray_sc(&self, eye: Eye, (st, ct): (f64, f64), (sp, cp): (f64, f64), k: f64) -> Ray64 {
         let s = eye.sign();
         let (r, dl) = (self.r, self.delta);
         Ray64 {
@@ -262,6 +282,20 @@ impl Panorama {
             PanoramaKind::Ods if y >= h => (Eye::Right, y - h),
             _ => (Eye::Left, y),
         }
+    }
+
+    /// The rays through the centres of pixels `i0..i1` of whole-image row `j`, rig frame:
+    /// the same rays, bit for bit, as [`Panorama::ray`] at (i + 0.5, j + 0.5), with the
+    /// trigonometry of the row and the columns computed once.
+    pub fn centre_rays(&self, j: u32, i0: u32, i1: u32, out: &mut Vec<Ray64>) {
+        let (eye, ey) = self.split(j as f64 + 0.5);
+        let (_, phi) = self.angles(0.0, ey);
+        let (k, sc_phi) = (self.k(phi), phi.sin_cos());
+        out.extend(
+            self.columns[i0 as usize..i1 as usize]
+                .iter()
+                .map(|&sc_theta| self.eye_ray_sc(eye, sc_theta, sc_phi, k)),
+        );
     }
 
     /// The ray at whole-image coordinates (x, y), rig frame.

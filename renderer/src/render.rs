@@ -119,6 +119,11 @@ pub trait Sensor: Sync {
     /// The world ray at continuous image coordinates (pixel (i, j) is centred at
     /// (i + 0.5, j + 0.5)), `None` where the sensor sees nothing.
     fn ray(&self, x: f64, y: f64) -> Option<Ray64>;
+    /// The rays through the centres of pixels `i0..i1` of row `j`, appended to `out`: exactly
+    /// `ray(i + 0.5, j + 0.5)` for each (sensors override this to share work along a row).
+    fn centre_rays(&self, j: u32, i0: u32, i1: u32, out: &mut Vec<Option<Ray64>>) {
+        out.extend((i0..i1).map(|i| self.ray(i as f64 + 0.5, j as f64 + 0.5)));
+    }
 }
 
 /// Number of tiles of an image.
@@ -160,16 +165,18 @@ pub fn render(
         .map(|(x0, y0, x1, y1)| {
             let mut count = RayCount::default();
             let mut px = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize);
+            let mut centres = Vec::with_capacity((x1 - x0) as usize);
             for j in y0..y1 {
-                for i in x0..x1 {
+                centres.clear();
+                sensor.centre_rays(j, x0, x1, &mut centres);
+                for (i, centre) in (x0..x1).zip(&centres) {
                     let index = j as u64 * w as u64 + i as u64;
                     px.push(render_pixel(
                         integrator,
                         sensor,
                         (frame, stream, index),
                         settings,
-                        i,
-                        j,
+                        (i, j, centre.as_ref()),
                         &mut count,
                     ));
                 }
@@ -201,8 +208,7 @@ fn render_pixel(
     sensor: &dyn Sensor,
     (frame, stream, index): (u32, u32, u64),
     settings: &RenderSettings,
-    i: u32,
-    j: u32,
+    (i, j, centre): (u32, u32, Option<&Ray64>),
     count: &mut RayCount,
 ) -> Pixel {
     let mut out = Pixel {
@@ -212,9 +218,9 @@ fn render_pixel(
         object: 0,
         valid: 0.0,
     };
-    if let Some(ray) = sensor.ray(i as f64 + 0.5, j as f64 + 0.5) {
+    if let Some(ray) = centre {
         count.primary += 1;
-        let (_, truth) = integrator.truth(&ray);
+        let (_, truth) = integrator.truth(ray);
         out.valid = 1.0;
         out.distance = truth.distance as f32;
         out.normal = truth.normal.to_array();
