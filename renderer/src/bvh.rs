@@ -16,6 +16,7 @@ use obvhs::{
     rt_triangle::RtTriangle,
     triangle::Triangle as ObTriangle,
 };
+use rayon::prelude::*;
 
 use crate::camera::Ray64;
 use crate::scene::Scene;
@@ -46,12 +47,13 @@ fn to_ray(origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Ray {
 }
 
 impl Bvh {
-    /// Builds the BVH (obvhs `medium_build`, which gave the best traversal per build time).
+    /// Builds the BVH (obvhs `fast_build`: on the generated rooms it traversed as fast as
+    /// `medium_build` and the pre-splitting presets, or faster, and builds in 70 % of the time).
     pub fn build(scene: &Scene) -> Self {
         let start = Instant::now();
         let tris: Vec<ObTriangle> = scene
             .triangles
-            .iter()
+            .par_iter()
             .map(|t| ObTriangle {
                 v0: t.p[0].into(),
                 v1: t.p[1].into(),
@@ -60,12 +62,12 @@ impl Bvh {
             .collect();
         let bvh = build_cwbvh_from_tris(
             &tris,
-            BvhBuildParams::medium_build(),
+            BvhBuildParams::fast_build(),
             &mut Duration::default(),
         );
         let ordered = bvh
             .primitive_indices
-            .iter()
+            .par_iter()
             .map(|&i| RtTriangle::from(&tris[i as usize]))
             .collect();
         Bvh {

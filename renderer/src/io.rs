@@ -95,7 +95,8 @@ pub enum ExrChannel {
 }
 
 /// Writes one EXR layer with the given channels (each `width * height` samples, row-major,
-/// top row first), PIZ-compressed (lossless), atomically.
+/// top row first), ZIP-compressed in blocks of 16 scan lines (lossless; on float renders it
+/// wrote faster than PIZ and half the size), atomically.
 pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<ExrChannel>) -> Result<()> {
     use exr::prelude::*;
     let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = channels
@@ -108,7 +109,7 @@ pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<ExrChannel>
     let layer = Layer::new(
         (width as usize, height as usize),
         LayerAttributes::default(),
-        Encoding::SMALL_FAST_LOSSLESS,
+        Encoding::SMALL_LOSSLESS,
         AnyChannels::sort(list),
     );
     let image = Image::from_layer(layer);
