@@ -12,10 +12,66 @@ use crate::common::{Exr, SpecOds, data, rigtrace, rigtrace_ok, temp_dir};
 const W: usize = 512;
 const SPP: &str = "8";
 
-/// A closed room (floor y = 1, ceiling y = -1, walls x = +-2, z = -2.5, z = 3) whose surfaces
-/// only emit (black albedo, a different colour each) and an emissive pillar in front of the
-/// rig: a background whose every pixel is exact, with no light interaction to get wrong.
-const EMISSIVE_ROOM: &str = r#"
+/// A closed room of six planes, floor y = 1, ceiling y = -1, walls x = +-2, z = -2.5 and z = 3,
+/// with the materials of the floor, ceiling, +x, -x, +z and -z walls.
+fn room(m: [&str; 6]) -> String {
+    let plane = |name: &str, size: [f64; 2], position: [f64; 3], rotation: [f64; 3], material| {
+        format!(
+            "[[object]]\nname = \"{name}\"\nshape = \"plane\"\nsize = {size:?}\nposition = {position:?}\nrotation_deg = {rotation:?}\nmaterial = \"{material}\"\n"
+        )
+    };
+    [
+        plane("floor", [4.0, 5.5], [0.0, 1.0, 0.25], [0.0, 0.0, 0.0], m[0]),
+        plane(
+            "ceiling",
+            [4.0, 5.5],
+            [0.0, -1.0, 0.25],
+            [180.0, 0.0, 0.0],
+            m[1],
+        ),
+        plane(
+            "wall+x",
+            [2.0, 5.5],
+            [2.0, 0.0, 0.25],
+            [0.0, 0.0, -90.0],
+            m[2],
+        ),
+        plane(
+            "wall-x",
+            [2.0, 5.5],
+            [-2.0, 0.0, 0.25],
+            [0.0, 0.0, 90.0],
+            m[3],
+        ),
+        plane(
+            "wall+z",
+            [4.0, 2.0],
+            [0.0, 0.0, 3.0],
+            [-90.0, 0.0, 0.0],
+            m[4],
+        ),
+        plane(
+            "wall-z",
+            [4.0, 2.0],
+            [0.0, 0.0, -2.5],
+            [90.0, 0.0, 0.0],
+            m[5],
+        ),
+    ]
+    .concat()
+}
+
+/// The room with surfaces that only emit (black albedo, a different colour each) and an
+/// emissive pillar in front of the rig: a background whose every pixel is exact, with no light
+/// interaction to get wrong.
+fn emissive_room() -> String {
+    format!(
+        "{EMISSIVE_MATERIALS}\n{}{PILLAR}",
+        room(["warm", "pale", "cool", "warm", "cool", "pale"])
+    )
+}
+
+const EMISSIVE_MATERIALS: &str = r#"
 [[material]]
 name = "warm"
 type = "emissive"
@@ -37,47 +93,9 @@ type = "emissive"
 color = [0.0, 0.0, 0.0]
 emission = [0.05, 0.5, 0.1]
 
-[[object]]
-name = "floor"
-shape = "plane"
-size = [4.0, 5.5]
-position = [0.0, 1.0, 0.25]
-material = "warm"
-[[object]]
-name = "ceiling"
-shape = "plane"
-size = [4.0, 5.5]
-position = [0.0, -1.0, 0.25]
-rotation_deg = [180.0, 0.0, 0.0]
-material = "pale"
-[[object]]
-name = "wall+x"
-shape = "plane"
-size = [2.0, 5.5]
-position = [2.0, 0.0, 0.25]
-rotation_deg = [0.0, 0.0, -90.0]
-material = "cool"
-[[object]]
-name = "wall-x"
-shape = "plane"
-size = [2.0, 5.5]
-position = [-2.0, 0.0, 0.25]
-rotation_deg = [0.0, 0.0, 90.0]
-material = "warm"
-[[object]]
-name = "wall+z"
-shape = "plane"
-size = [4.0, 2.0]
-position = [0.0, 0.0, 3.0]
-rotation_deg = [-90.0, 0.0, 0.0]
-material = "cool"
-[[object]]
-name = "wall-z"
-shape = "plane"
-size = [4.0, 2.0]
-position = [0.0, 0.0, -2.5]
-rotation_deg = [90.0, 0.0, 0.0]
-material = "pale"
+"#;
+
+const PILLAR: &str = r#"
 [[object]]
 name = "pillar"
 shape = "box"
@@ -189,8 +207,12 @@ struct Loop {
 /// Background, reference (with the balls) and composite of the emissive room.
 fn emissive_loop(name: &str) -> Loop {
     let dir = temp_dir(name);
-    let room = write(&dir, "room.toml", EMISSIVE_ROOM);
-    let with_balls = write(&dir, "reference.toml", &format!("{EMISSIVE_ROOM}\n{BALLS}"));
+    let room = write(&dir, "room.toml", &emissive_room());
+    let with_balls = write(
+        &dir,
+        "reference.toml",
+        &format!("{}\n{BALLS}", emissive_room()),
+    );
     let balls = write(&dir, "balls.toml", BALLS);
     let (bg, reference, comp) = (dir.join("bg"), dir.join("ref"), dir.join("comp"));
     ods(&room, &bg, SPP, &[]);
@@ -348,54 +370,14 @@ fn the_updated_depth_is_the_reference_depth_and_eyes_agree_on_disparity() {
     );
 }
 
-/// A grey diffuse room lit by one point light, direct light only: the ball's shadow is black.
-const LIT_ROOM: &str = r#"
-[[material]]
-name = "grey"
-type = "diffuse"
-color = [0.7, 0.7, 0.7]
-[[object]]
-name = "floor"
-shape = "plane"
-size = [4.0, 5.5]
-position = [0.0, 1.0, 0.25]
-material = "grey"
-[[object]]
-name = "ceiling"
-shape = "plane"
-size = [4.0, 5.5]
-position = [0.0, -1.0, 0.25]
-rotation_deg = [180.0, 0.0, 0.0]
-material = "grey"
-[[object]]
-name = "wall+x"
-shape = "plane"
-size = [2.0, 5.5]
-position = [2.0, 0.0, 0.25]
-rotation_deg = [0.0, 0.0, -90.0]
-material = "grey"
-[[object]]
-name = "wall-x"
-shape = "plane"
-size = [2.0, 5.5]
-position = [-2.0, 0.0, 0.25]
-rotation_deg = [0.0, 0.0, 90.0]
-material = "grey"
-[[object]]
-name = "wall+z"
-shape = "plane"
-size = [4.0, 2.0]
-position = [0.0, 0.0, 3.0]
-rotation_deg = [-90.0, 0.0, 0.0]
-material = "grey"
-[[object]]
-name = "wall-z"
-shape = "plane"
-size = [4.0, 2.0]
-position = [0.0, 0.0, -2.5]
-rotation_deg = [90.0, 0.0, 0.0]
-material = "grey"
-"#;
+/// The room in grey diffuse: lit by one point light, direct light only, the ball's shadow is
+/// black.
+fn lit_room() -> String {
+    format!(
+        "[[material]]\nname = \"grey\"\ntype = \"diffuse\"\ncolor = [0.7, 0.7, 0.7]\n{}",
+        room(["grey"; 6])
+    )
+}
 
 const LIGHT: &str = r#"
 [[light]]
@@ -505,7 +487,7 @@ fn the_shadow_catcher_darkens_the_reference_shadow_of_a_cg_light() {
     // The CG scene carries the room's point light: a hard shadow, black without bounces.
     let c = shadow_loop(
         "composite-shadow",
-        &format!("{LIT_ROOM}{LIGHT}"),
+        &format!("{}{LIGHT}", lit_room()),
         &format!("{SHADOW_BALL}{LIGHT}"),
         &["--shadows", "on", "--env-light", "off", "--bounces", "0"],
     );
@@ -525,7 +507,7 @@ fn the_shadow_catcher_darkens_the_reference_shadow_of_the_brightest_region() {
     // panorama's brightest region (the panel, placed by the depth map) casts the soft shadow.
     let c = shadow_loop(
         "composite-shadow-ibl",
-        &format!("{LIT_ROOM}{PANEL}"),
+        &format!("{}{PANEL}", lit_room()),
         SHADOW_BALL,
         &["--shadows", "on", "--env-light", "on", "--bounces", "0"],
     );
@@ -538,7 +520,7 @@ fn the_shadow_catcher_darkens_the_reference_shadow_of_the_brightest_region() {
 #[test]
 fn image_based_light_from_the_panorama_lights_the_object() {
     let dir = temp_dir("composite-furnace");
-    let uniform = EMISSIVE_ROOM
+    let uniform = emissive_room()
         .replace("[0.55, 0.35, 0.2]", "[0.5, 0.5, 0.5]")
         .replace("[0.15, 0.3, 0.5]", "[0.5, 0.5, 0.5]")
         .replace("[0.4, 0.45, 0.4]", "[0.5, 0.5, 0.5]")
@@ -624,7 +606,7 @@ fn image_based_light_from_the_panorama_lights_the_object() {
 #[test]
 fn bad_inputs_name_the_file_and_write_nothing() {
     let dir = temp_dir("composite-errors");
-    let room = write(&dir, "room.toml", EMISSIVE_ROOM);
+    let room = write(&dir, "room.toml", &emissive_room());
     let balls = write(&dir, "balls.toml", BALLS);
     let bg = dir.join("bg");
     ods(&room, &bg, "1", &[]);
