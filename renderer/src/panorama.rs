@@ -427,4 +427,24 @@ mod tests {
         assert!((b.k(37.5f64.to_radians()) - 0.5).abs() < 1e-12);
         assert_eq!(b.k(150.1f64.to_radians()), 0.0);
     }
+
+    #[test]
+    fn centre_rays_are_the_pixel_centre_rays_bit_for_bit() {
+        // The renderer traces centre_rays for the truth passes and `ray` elsewhere (samples,
+        // composite): they must agree exactly, over both eyes, ramps and the k = 0 bands.
+        for kind in [PanoramaKind::Ods, PanoramaKind::Mono] {
+            let p = Panorama::new(kind, 96, 0.064, 0.136, &coverage()).unwrap();
+            let (w, h) = p.image_size();
+            let mut row = Vec::new();
+            for j in 0..h {
+                row.clear();
+                p.centre_rays(j, 3, w - 5, &mut row);
+                assert_eq!(row.len() as u32, w - 8);
+                for (i, r) in (3..w - 5).zip(&row) {
+                    let want = p.ray(i as f64 + 0.5, j as f64 + 0.5);
+                    assert_eq!((r.origin, r.direction), (want.origin, want.direction));
+                }
+            }
+        }
+    }
 }
