@@ -95,8 +95,9 @@ pub enum ExrChannel {
 }
 
 /// Writes one EXR layer with the given channels (each `width * height` samples, row-major,
-/// top row first), ZIP-compressed in blocks of 16 scan lines (lossless; on float renders it
-/// wrote faster than PIZ and half the size), atomically.
+/// top row first), ZIP-compressed in blocks of 16 scan lines (lossless; it writes faster than
+/// PIZ: a 2048 ODS frame in 2.0 s instead of 2.8 s and half the size, a 1920x1440 camera about
+/// 20 % larger), atomically.
 pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<ExrChannel>) -> Result<()> {
     use exr::prelude::*;
     let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = channels
