@@ -1,5 +1,6 @@
 //! Building blocks shared by the census-based stereo matchers (`block-match`, `sgm`):
-//! luminance, row padding (clamped or wrapped), the census transform and the Hamming distance.
+//! luminance, row padding (clamped or wrapped), the census transform, the Hamming distance,
+//! the search geometry and the winner-take-all selection with its left-right check.
 
 use rayon::prelude::*;
 
@@ -173,5 +174,100 @@ impl Geometry {
         } else {
             self.nd.min(room - self.dmin + 1)
         }
+    }
+}
+
+/// Winner-take-all over the disparity indices `0..n` of one cost curve (`cost(i)`, infinite
+/// where no match exists). Returns the winner and its refined position (winner plus the
+/// parabola offset, in [-0.5, 0.5], when `subpixel` and the winner is not at either end of
+/// `0..n` and both neighbours are finite). Returns `None` when `n == 0`, when every cost is
+/// infinite, and when the winner is the last index while `n < full` (the search was cut short
+/// by the image edge, so the true minimum may lie beyond it).
+#[inline]
+pub fn pick(
+    cost: impl Fn(usize) -> f32,
+    n: usize,
+    full: usize,
+    subpixel: bool,
+) -> Option<(usize, f32)> {
+    if n == 0 {
+        return None;
+    }
+    let mut best = 0;
+    let mut best_cost = cost(0);
+    for i in 1..n {
+        let c = cost(i);
+        if c < best_cost {
+            best_cost = c;
+            best = i;
+        }
+    }
+    if !best_cost.is_finite() || (best + 1 == n && n < full) {
+        return None;
+    }
+    let mut pos = best as f32;
+    if subpixel && best > 0 && best + 1 < n {
+        let (cm, cp) = (cost(best - 1), cost(best + 1));
+        let curvature = cm - 2.0 * best_cost + cp;
+        if cm.is_finite() && cp.is_finite() && curvature > 0.0 {
+            pos += (0.5 * (cm - cp) / curvature).clamp(-0.5, 0.5);
+        }
+    }
+    Some((best, pos))
+}
+
+/// How a matcher turns costs into disparities.
+#[derive(Clone, Copy, Debug)]
+pub struct Selection {
+    /// Whether to keep only disparities that the right-to-left map confirms.
+    pub lr_check: bool,
+    /// Largest left-right difference kept, pixels.
+    pub lr_tolerance: f32,
+    /// Whether to refine disparities to subpixel precision.
+    pub subpixel: bool,
+}
+
+/// Turns one row of a cost volume (`cost[x * nd + i]` is the cost of left pixel x at
+/// disparity `dmin + i`, infinite where no match exists) into disparities: winner-take-all,
+/// subpixel refinement and, when enabled, the left-right check against the right-to-left map
+/// read from the same costs (along the volume's diagonal). `right` is scratch of the row's
+/// width.
+pub fn select_row<T: Copy + Into<f32>>(
+    cost: &[T],
+    g: &Geometry,
+    s: &Selection,
+    right: &mut [f32],
+    out: &mut [f32],
+) {
+    let (w, nd) = (g.w, g.nd);
+    if s.lr_check {
+        for (xr, dr) in right.iter_mut().enumerate() {
+            let at = |i: usize| {
+                let mut x = xr + g.dmin + i;
+                if x >= w {
+                    x -= w; // only reached with wrap: right_count keeps x < w otherwise
+                }
+                cost[x * nd + i].into()
+            };
+            *dr = pick(at, g.right_count(xr), nd, s.subpixel).map_or(f32::INFINITY, |(_, p)| p);
+        }
+    }
+    for (x, o) in out.iter_mut().enumerate() {
+        let c = &cost[x * nd..(x + 1) * nd];
+        *o = match pick(|i| c[i].into(), g.left_count(x), nd, s.subpixel) {
+            None => f32::INFINITY,
+            Some((i, pos)) => {
+                let d = g.dmin + i;
+                let consistent = !s.lr_check || {
+                    let xr = (x + w - d) % w; // d < w; without wrap x >= d here
+                    (pos - right[xr]).abs() <= s.lr_tolerance
+                };
+                if consistent {
+                    g.dmin as f32 + pos
+                } else {
+                    f32::INFINITY
+                }
+            }
+        };
     }
 }

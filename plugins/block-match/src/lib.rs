@@ -61,7 +61,9 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use rayon::prelude::*;
-use rigtrace_renderer::census::{Geometry, census_transform, hamming, luminance, pad_row};
+use rigtrace_renderer::census::{
+    Geometry, Selection, census_transform, hamming, luminance, pad_row, select_row,
+};
 use rigtrace_renderer::plugin::{
     DisparityMap, ParamKind, ParamSpec, Params, PluginInfo, StereoMatcher, StereoPair,
 };
@@ -146,6 +148,15 @@ pub struct Settings {
 }
 
 impl Settings {
+    /// The winner-take-all selection these settings ask for.
+    pub fn selection(&self) -> Selection {
+        Selection {
+            lr_check: self.lr_check,
+            lr_tolerance: self.lr_tolerance,
+            subpixel: self.subpixel,
+        }
+    }
+
     /// Reads and checks the parameters declared in [`INFO`]. Errors for an even or
     /// out-of-range window, an unknown cost name or a negative tolerance.
     pub fn from_params(p: &Params) -> Result<Settings, String> {
@@ -218,83 +229,6 @@ fn clamp_row(y: usize, dy: isize, h: usize) -> usize {
     (y as isize + dy).clamp(0, h as isize - 1) as usize
 }
 
-/// Winner-take-all over the disparity indices `0..n` of one cost curve (`cost(i)`, infinite
-/// where no match exists). Returns the winner and its refined position (winner plus the
-/// parabola offset, in [-0.5, 0.5], when `subpixel` and the winner is not at either end of
-/// `0..n` and both neighbours are finite). Returns `None` when `n == 0`, when every cost is
-/// infinite, and when the winner is the last index while `n < full` (the search was cut short
-/// by the image edge, so the true minimum may lie beyond it).
-#[inline]
-fn pick(
-    cost: impl Fn(usize) -> f32,
-    n: usize,
-    full: usize,
-    subpixel: bool,
-) -> Option<(usize, f32)> {
-    if n == 0 {
-        return None;
-    }
-    let mut best = 0;
-    let mut best_cost = cost(0);
-    for i in 1..n {
-        let c = cost(i);
-        if c < best_cost {
-            best_cost = c;
-            best = i;
-        }
-    }
-    if !best_cost.is_finite() || (best + 1 == n && n < full) {
-        return None;
-    }
-    let mut pos = best as f32;
-    if subpixel && best > 0 && best + 1 < n {
-        let (cm, cp) = (cost(best - 1), cost(best + 1));
-        let curvature = cm - 2.0 * best_cost + cp;
-        if cm.is_finite() && cp.is_finite() && curvature > 0.0 {
-            pos += (0.5 * (cm - cp) / curvature).clamp(-0.5, 0.5);
-        }
-    }
-    Some((best, pos))
-}
-
-/// Turns one row of the cost volume (`cost[x * nd + i]` is the cost of left pixel x at
-/// disparity `dmin + i`, infinite where no match exists) into disparities: winner-take-all,
-/// subpixel refinement and, when enabled, the left-right check against the right-to-left map
-/// read from the same costs. `right` is scratch of the row's width.
-fn select_row(cost: &[f32], g: &Geometry, s: &Settings, right: &mut [f32], out: &mut [f32]) {
-    let (w, nd) = (g.w, g.nd);
-    if s.lr_check {
-        for (xr, dr) in right.iter_mut().enumerate() {
-            let at = |i: usize| {
-                let mut x = xr + g.dmin + i;
-                if x >= w {
-                    x -= w; // only reached with wrap: right_count keeps x < w otherwise
-                }
-                cost[x * nd + i]
-            };
-            *dr = pick(at, g.right_count(xr), nd, s.subpixel).map_or(f32::INFINITY, |(_, p)| p);
-        }
-    }
-    for (x, o) in out.iter_mut().enumerate() {
-        let c = &cost[x * nd..(x + 1) * nd];
-        *o = match pick(|i| c[i], g.left_count(x), nd, s.subpixel) {
-            None => f32::INFINITY,
-            Some((i, pos)) => {
-                let d = g.dmin + i;
-                let consistent = !s.lr_check || {
-                    let xr = (x + w - d) % w; // d < w; without wrap x >= d here
-                    (pos - right[xr]).abs() <= s.lr_tolerance
-                };
-                if consistent {
-                    g.dmin as f32 + pos
-                } else {
-                    f32::INFINITY
-                }
-            }
-        };
-    }
-}
-
 /// Rows per parallel task of the census matcher (each task re-reads `window - 1` rows of
 /// Hamming distances to fill its vertical window).
 const BAND: usize = 32;
@@ -364,7 +298,7 @@ fn census_match<const N: usize>(
                         }
                     }
                 }
-                select_row(cost, &g, s, &mut sc.right, row);
+                select_row(cost, &g, &s.selection(), &mut sc.right, row);
                 sc.remove_row(win, y - r);
             }
         },
@@ -563,7 +497,7 @@ fn zncc_match(left: &[f32], right: &[f32], g: Geometry, s: &Settings) -> Vec<f32
                     };
                 }
             }
-            select_row(cost, &g, s, rscratch, row);
+            select_row(cost, &g, &s.selection(), rscratch, row);
             for (o, &i) in row.iter_mut().zip(il) {
                 if i == 0.0 {
                     *o = f32::INFINITY; // flat window: no defined correlation

@@ -77,7 +77,9 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use rayon::prelude::*;
-use rigtrace_renderer::census::{Geometry, census_transform, hamming, luminance};
+use rigtrace_renderer::census::{
+    Geometry, Selection, census_transform, hamming, luminance, select_row,
+};
 use rigtrace_renderer::plugin::{
     DisparityMap, ParamKind, ParamSpec, Params, PluginInfo, StereoMatcher, StereoPair,
 };
@@ -169,6 +171,15 @@ pub struct Settings {
 }
 
 impl Settings {
+    /// The winner-take-all selection these settings ask for.
+    pub fn selection(&self) -> Selection {
+        Selection {
+            lr_check: self.lr_check,
+            lr_tolerance: self.lr_tolerance,
+            subpixel: self.subpixel,
+        }
+    }
+
     /// Reads and checks the parameters declared in [`INFO`]. Errors for an even or
     /// out-of-range window, negative penalties, `p2 < p1`, a negative tolerance or a path count
     /// other than 4 and 8.
@@ -274,7 +285,7 @@ pub fn sgm(pair: &StereoPair, settings: &Settings) -> Result<DisparityMap, Strin
         .zip(total.par_chunks(g.w * g.nd))
         .for_each_init(
             || vec![0f32; g.w],
-            |right, (row, s)| select_row(s, &g, settings, right, row),
+            |right, (row, s)| select_row(s, &g, &settings.selection(), right, row),
         );
     Ok(DisparityMap {
         width: pair.left.width,
@@ -509,82 +520,6 @@ fn aggregate_sweep(
             });
         std::mem::swap(&mut prev, &mut cur);
         std::mem::swap(&mut prev_min, &mut cur_min);
-    }
-}
-
-/// Winner-take-all over the disparity indices `0..n` of one cost curve (`cost(i)`). Returns
-/// the winner and its refined position (winner plus the parabola offset, in [-0.5, 0.5], when
-/// `subpixel` and the winner is not at either end of `0..n`). Returns `None` when `n == 0` and
-/// when the winner is the last index while `n < full` (the search was cut short by the image
-/// edge, so the true minimum may lie beyond it).
-#[inline]
-fn pick(
-    cost: impl Fn(usize) -> f32,
-    n: usize,
-    full: usize,
-    subpixel: bool,
-) -> Option<(usize, f32)> {
-    if n == 0 {
-        return None;
-    }
-    let mut best = 0;
-    let mut best_cost = cost(0);
-    for i in 1..n {
-        let c = cost(i);
-        if c < best_cost {
-            best_cost = c;
-            best = i;
-        }
-    }
-    if best + 1 == n && n < full {
-        return None;
-    }
-    let mut pos = best as f32;
-    if subpixel && best > 0 && best + 1 < n {
-        let (cm, cp) = (cost(best - 1), cost(best + 1));
-        let curvature = cm - 2.0 * best_cost + cp;
-        if curvature > 0.0 {
-            pos += (0.5 * (cm - cp) / curvature).clamp(-0.5, 0.5);
-        }
-    }
-    Some((best, pos))
-}
-
-/// Turns one row of the aggregated volume (`total[x * nd + i]`: left pixel x at disparity
-/// `dmin + i`) into disparities: winner-take-all, subpixel refinement and, when enabled, the
-/// left-right check against the right-to-left map read along the volume's diagonal. `right` is
-/// scratch of the row's width.
-fn select_row(total: &[u16], g: &Geometry, s: &Settings, right: &mut [f32], out: &mut [f32]) {
-    let (w, nd) = (g.w, g.nd);
-    if s.lr_check {
-        for (xr, dr) in right.iter_mut().enumerate() {
-            let at = |i: usize| {
-                let mut x = xr + g.dmin + i;
-                if x >= w {
-                    x -= w; // only reached with wrap: right_count keeps x < w otherwise
-                }
-                total[x * nd + i] as f32
-            };
-            *dr = pick(at, g.right_count(xr), nd, s.subpixel).map_or(f32::INFINITY, |(_, p)| p);
-        }
-    }
-    for (x, o) in out.iter_mut().enumerate() {
-        let t = &total[x * nd..(x + 1) * nd];
-        *o = match pick(|i| t[i] as f32, g.left_count(x), nd, s.subpixel) {
-            None => f32::INFINITY,
-            Some((i, pos)) => {
-                let d = g.dmin + i;
-                let consistent = !s.lr_check || {
-                    let xr = (x + w - d) % w; // d < w; without wrap x >= d here
-                    (pos - right[xr]).abs() <= s.lr_tolerance
-                };
-                if consistent {
-                    g.dmin as f32 + pos
-                } else {
-                    f32::INFINITY
-                }
-            }
-        };
     }
 }
 
