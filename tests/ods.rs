@@ -377,3 +377,54 @@ fn a_moving_rig_and_object_follow_their_keyframes() {
         );
     }
 }
+
+#[test]
+fn every_exr_compression_stores_the_same_passes() {
+    let mut reference: Option<Exr> = None;
+    let mut sizes = Vec::new();
+    for (option, stored) in [
+        ("zip", "ZIP16"),
+        ("piz", "PIZ"),
+        ("rle", "RLE"),
+        ("none", "Uncompressed"),
+    ] {
+        let out = ods(
+            &format!("ods_exr_{option}"),
+            &data("box_room.toml"),
+            &[
+                "--width",
+                "64",
+                "--spp",
+                "1",
+                "--bounces",
+                "0",
+                "--exr-compression",
+                option,
+            ],
+        );
+        let path = out.join("000000.exr");
+        let exr = Exr::read(&path);
+        assert_eq!(exr.compression, stored, "{option}");
+        let truth: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("truth.json")).unwrap())
+                .unwrap();
+        assert_eq!(truth["render"]["exr_compression"], option);
+        sizes.push(std::fs::metadata(&path).unwrap().len());
+        match &reference {
+            None => reference = Some(exr),
+            Some(r) => {
+                assert_eq!(r.names(), exr.names(), "{option}");
+                for name in r.names() {
+                    let (a, b) = (r.channel(name), exr.channel(name));
+                    assert!(
+                        a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()),
+                        "{option}: channel {name} differs"
+                    );
+                }
+            }
+        }
+    }
+    // 12 channels of 4 bytes for 64 x 64 pixels, uncompressed; ZIP stores much less.
+    assert!(sizes[3] >= 12 * 4 * 64 * 64, "{sizes:?}");
+    assert!(sizes[0] * 2 < sizes[3], "{sizes:?}");
+}

@@ -37,7 +37,7 @@ pub fn capture(
             "rig.json": "the Jump stitch metadata (v1.1) of the rig, cameras in the rig frame",
             "trajectory.json": "the rig pose (world from rig) of every frame",
             "<camera>/<frame>.png": "colour, 8-bit sRGB, frame number as six digits",
-            "<camera>/<frame>.exr": "every pass below, 32-bit float channels (objectId: 32-bit unsigned), ZIP compressed (lossless)",
+            "<camera>/<frame>.exr": "every pass below, 32-bit float channels (objectId: 32-bit unsigned), lossless (render.exr_compression)",
         }),
         CAPTURE_PASSES,
         scene,
@@ -99,6 +99,7 @@ pub fn capture(
                                         ExrChannel::F32("Z".into(), z),
                                         ExrChannel::F32("valid".into(), film.valid.clone()),
                                     ],
+                                    settings.exr_compression,
                                 )
                             }),
                         ])

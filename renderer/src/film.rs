@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use crate::error::Result;
-use crate::io::{ExrChannel, write_exr, write_png_srgb};
+use crate::io::{ExrChannel, ExrCompression, write_exr_with, write_png_srgb};
 
 /// What one pass of the EXR holds.
 pub struct PassDoc {
@@ -174,9 +174,14 @@ impl Film {
     }
 
     /// Writes the common channels plus `extra` to one EXR.
-    pub fn write_exr(&self, path: &Path, extra: Vec<ExrChannel>) -> Result<()> {
+    pub fn write_exr(
+        &self,
+        path: &Path,
+        extra: Vec<ExrChannel>,
+        compression: ExrCompression,
+    ) -> Result<()> {
         let mut channels = self.common_channels();
         channels.extend(extra);
-        write_exr(path, self.width, self.height, channels)
+        write_exr_with(path, self.width, self.height, channels, compression)
     }
 }

@@ -94,11 +94,47 @@ pub enum ExrChannel {
     U32(String, Vec<u32>),
 }
 
+/// The lossless compression of the EXR files rigtrace writes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ExrCompression {
+    /// zlib in blocks of 16 scan lines: the default. On a 2048 ODS frame it wrote in 2.0 s
+    /// against PIZ's 2.8 s, at half PIZ's size (a 1920x1440 camera is about 20 % larger).
+    #[default]
+    Zip,
+    /// Wavelet and Huffman coding in blocks of 32 lines: often the smallest for noisy images.
+    Piz,
+    /// Run-length: fast, but shrinks float passes little.
+    Rle,
+    /// No compression: the fastest to write (about 4 bytes per channel per pixel).
+    None,
+}
+
+impl ExrCompression {
+    /// The name used in the CLI and in truth.json.
+    pub fn name(self) -> &'static str {
+        match self {
+            ExrCompression::Zip => "zip",
+            ExrCompression::Piz => "piz",
+            ExrCompression::Rle => "rle",
+            ExrCompression::None => "none",
+        }
+    }
+}
+
 /// Writes one EXR layer with the given channels (each `width * height` samples, row-major,
-/// top row first), ZIP-compressed in blocks of 16 scan lines (lossless; it writes faster than
-/// PIZ: a 2048 ODS frame in 2.0 s instead of 2.8 s and half the size, a 1920x1440 camera about
-/// 20 % larger), atomically.
+/// top row first), ZIP-compressed ([`ExrCompression::Zip`]), atomically.
 pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<ExrChannel>) -> Result<()> {
+    write_exr_with(path, width, height, channels, ExrCompression::Zip)
+}
+
+/// [`write_exr`] with a chosen compression.
+pub fn write_exr_with(
+    path: &Path,
+    width: u32,
+    height: u32,
+    channels: Vec<ExrChannel>,
+    compression: ExrCompression,
+) -> Result<()> {
     use exr::prelude::*;
     let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = channels
         .into_iter()
@@ -107,10 +143,19 @@ pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<ExrChannel>
             ExrChannel::U32(name, v) => AnyChannel::new(name.as_str(), FlatSamples::U32(v)),
         })
         .collect();
+    let encoding = Encoding {
+        compression: match compression {
+            ExrCompression::Zip => Compression::ZIP16,
+            ExrCompression::Piz => Compression::PIZ,
+            ExrCompression::Rle => Compression::RLE,
+            ExrCompression::None => Compression::Uncompressed,
+        },
+        ..Encoding::SMALL_LOSSLESS
+    };
     let layer = Layer::new(
         (width as usize, height as usize),
         LayerAttributes::default(),
-        Encoding::SMALL_LOSSLESS,
+        encoding,
         AnyChannels::sort(list),
     );
     let image = Image::from_layer(layer);

@@ -87,7 +87,7 @@ pub fn render_panorama(
             "rig.json": "the Jump stitch metadata with the IPD, delta and coverage used",
             "trajectory.json": "the rig pose (world from rig) of every frame; the panorama is centred on the rig",
             "color_<frame>.png": "colour, 8-bit sRGB",
-            "<frame>.exr": "every pass below, 32-bit float (objectId: 32-bit unsigned), ZIP compressed (lossless)",
+            "<frame>.exr": "every pass below, 32-bit float (objectId: 32-bit unsigned), lossless (render.exr_compression)",
             "depth_<frame>.png": "Jump inverse depth (spec 5), 16-bit greyscale: round(65535 * min(1, minimum_encodable_depth_in_meters / depth)), 0 = infinitely far",
         }),
         PANORAMA_PASSES,
@@ -115,6 +115,7 @@ pub fn render_panorama(
         })
         .collect();
     let min_depth = rig.minimum_encodable_depth();
+    let exr_compression = settings.exr_compression;
     BackgroundWriter::run(|writer| {
         let mut rendered = Stats::default();
         let fps = rig.frames_per_second();
@@ -170,6 +171,7 @@ pub fn render_panorama(
                                     ExrChannel::F32("coverage".into(), coverage),
                                     ExrChannel::F32("depthCoverage".into(), depth_coverage),
                                 ],
+                                exr_compression,
                             )
                         }),
                     ])

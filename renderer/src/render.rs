@@ -110,6 +110,8 @@ pub struct RenderSettings {
     pub spp: u32,
     /// Indirect bounces after the first hit (0 = direct lighting only).
     pub bounces: u32,
+    /// Compression of the EXR files written.
+    pub exr_compression: crate::io::ExrCompression,
 }
 
 /// Something that sees the world through an image.

@@ -84,6 +84,7 @@ pub fn write_truth(
             "time_of_frame": "frame / frames_per_second seconds",
             "spp": settings.spp,
             "bounces": settings.bounces,
+            "exr_compression": settings.exr_compression.name(),
             "random_numbers": "SplitMix64 streams keyed by (frame, image, pixel index, sample): identical output for any thread count",
         },
         "cameras": rig.cameras().iter().map(|c| c.name()).collect::<Vec<_>>(),

@@ -46,6 +46,8 @@ pub fn data(name: &str) -> String {
 pub struct Exr {
     pub width: usize,
     pub height: usize,
+    /// The layer's compression as the exr crate names it (ZIP16, PIZ, RLE, Uncompressed).
+    pub compression: String,
     channels: Vec<(String, Vec<f64>)>,
 }
 
@@ -77,6 +79,7 @@ impl Exr {
         Exr {
             width: layer.size.width(),
             height: layer.size.height(),
+            compression: format!("{:?}", layer.encoding.compression),
             channels,
         }
     }

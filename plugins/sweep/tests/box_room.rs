@@ -45,7 +45,11 @@ fn capture() -> &'static Capture {
         let scene = Scene::load(&data("box_room.toml")).unwrap();
         let bvh = Bvh::build(&scene);
         let integrator = Integrator::new(&scene, &bvh, 0);
-        let settings = RenderSettings { spp: 4, bounces: 0 };
+        let settings = RenderSettings {
+            spp: 4,
+            bounces: 0,
+            exr_compression: Default::default(),
+        };
         let views = rig
             .cameras()
             .iter()
