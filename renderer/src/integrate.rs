@@ -177,6 +177,9 @@ struct Surface<'s> {
     ng: Vec3,
     material: &'s Material,
     bsdf: Bsdf,
+    /// Hit by a camera ray: its shadow rays run alongside those of neighbouring pixels
+    /// (coherent), where those of bounce hits scatter.
+    camera_hit: bool,
 }
 
 impl<'a> Integrator<'a> {
@@ -249,7 +252,7 @@ impl<'a> Integrator<'a> {
         }
     }
 
-    fn surface(&self, hit: &Hit, origin: DVec3, dir: Vec3) -> Surface<'a> {
+    fn surface(&self, hit: &Hit, origin: DVec3, dir: Vec3, camera_hit: bool) -> Surface<'a> {
         let t = &self.scene.triangles[hit.triangle as usize];
         let (u, v) = (hit.u as f32, hit.v as f32);
         let w = 1.0 - u - v;
@@ -278,6 +281,7 @@ impl<'a> Integrator<'a> {
                 albedo,
                 coat: material.glossy.map(|g| (g.roughness.max(0.02), g.specular)),
             },
+            camera_hit,
         }
     }
 
@@ -322,7 +326,7 @@ impl<'a> Integrator<'a> {
                 }
                 break;
             };
-            let s = self.surface(&h, origin, dir);
+            let s = self.surface(&h, origin, dir, depth == 0);
             let wo = -dir;
             // Emission seen along the ray.
             if s.material.is_emissive() {
@@ -361,7 +365,7 @@ impl<'a> Integrator<'a> {
                 origin,
                 direction: dir.as_dvec3(),
             };
-            hit = self.bvh.closest(self.scene, &next, RAY_EPSILON);
+            hit = self.bvh.closest_scattered(self.scene, &next, RAY_EPSILON);
         }
         result.to_array()
     }
@@ -385,7 +389,12 @@ impl<'a> Integrator<'a> {
     fn shadow(&self, s: &Surface, wi: Vec3, count: &mut RayCount) -> bool {
         count.shadow += 1;
         let o = s.p + s.ng * RAY_EPSILON;
-        self.bvh.occluded(o, wi, RAY_EPSILON, f32::INFINITY)
+        if s.camera_hit {
+            self.bvh.occluded(o, wi, RAY_EPSILON, f32::INFINITY)
+        } else {
+            self.bvh
+                .occluded_scattered(o, wi, RAY_EPSILON, f32::INFINITY)
+        }
     }
 
     /// Whether anything blocks the segment from `s` to the light point `q`. The segment starts
@@ -396,10 +405,13 @@ impl<'a> Integrator<'a> {
         let o = s.p + s.ng * RAY_EPSILON;
         let d = q - o;
         let len = d.length();
+        let (d, tmax) = (d / len, len * (1.0 - 1e-4));
         len > 0.0
-            && self
-                .bvh
-                .occluded(o, d / len, RAY_EPSILON, len * (1.0 - 1e-4))
+            && if s.camera_hit {
+                self.bvh.occluded(o, d, RAY_EPSILON, tmax)
+            } else {
+                self.bvh.occluded_scattered(o, d, RAY_EPSILON, tmax)
+            }
     }
 
     /// Direct light at surface `s` towards `wo`. `mis`: whether a BSDF continuation will also
