@@ -182,138 +182,15 @@ impl Bvh {
     }
 }
 
-/// Scenes of at least this many triangles are built as two halves at once.
-const SPLIT_BUILD_MIN: usize = 200_000;
-
-/// Builds the CWBVH of `tris` with obvhs. Large scenes are built in parts at the same time
-/// (obvhs's build is mostly serial): the triangles much larger than the scene's typical ones
-/// (walls, floors: their boxes would span every part), then the rest split at the median
-/// centroid along the longest axis; the parts are joined under a new root. The split does not
-/// depend on the number of threads, so neither does the tree.
+/// Builds the CWBVH of `tris` with obvhs, in one piece.
+///
+/// Building the 1M room as two halves on both cores, joined under a new root, took 60 % of
+/// the time (0.34 against 0.57 s) but cost every ray the halves' roots: 18 against 21 M
+/// primary rays/s, with the large triangles (walls) moved into the new root; 15 M with them
+/// as a third part. Joining the halves' binary trees before the CWBVH collapse kept neither
+/// gain: the collapse is serial and took as long as the whole build.
 fn build_cwbvh(tris: &[ObTriangle]) -> CwBvh {
-    let params = BvhBuildParams::fast_build();
-    if tris.len() < SPLIT_BUILD_MIN {
-        return build_cwbvh_from_tris(tris, params, &mut Duration::default());
-    }
-    let centroids: Vec<Vec3A> = tris
-        .par_iter()
-        .map(|t| (t.v0 + t.v1 + t.v2) * (1.0 / 3.0))
-        .collect();
-    let (lo, hi) = centroids
-        .iter()
-        .fold((Vec3A::INFINITY, Vec3A::NEG_INFINITY), |(lo, hi), c| {
-            (lo.min(*c), hi.max(*c))
-        });
-    let extent = hi - lo;
-    let axis = if extent.x >= extent.y && extent.x >= extent.z {
-        0
-    } else if extent.y >= extent.z {
-        1
-    } else {
-        2
-    };
-    // "Large": a box side over an eighth of the scene's largest extent.
-    let limit = extent.max_element() / 8.0;
-    let is_large = |t: &ObTriangle| {
-        let size = t.v0.max(t.v1).max(t.v2) - t.v0.min(t.v1).min(t.v2);
-        size.max_element() > limit
-    };
-    let (large, mut rest): (Vec<u32>, Vec<u32>) =
-        (0..tris.len() as u32).partition(|&i| is_large(&tris[i as usize]));
-    let mid = rest.len() / 2;
-    rest.select_nth_unstable_by(mid, |&a, &b| {
-        centroids[a as usize][axis].total_cmp(&centroids[b as usize][axis])
-    });
-    let (left, right) = rest.split_at(mid);
-    let build = |ids: &[u32]| {
-        let part: Vec<ObTriangle> = ids.iter().map(|&i| tris[i as usize]).collect();
-        build_cwbvh_from_tris(&part, params, &mut Duration::default())
-    };
-    let (a, b) = rayon::join(|| build(left), || build(right));
-    let mut parts = vec![(a, left), (b, right)];
-    if !large.is_empty() {
-        parts.insert(0, (build(&large), &large[..]));
-    }
-    join_parts(parts)
-}
-
-/// One CWBVH of up to 8, under a new root whose internal children (slots 0, 1, ...) are the
-/// old roots. Each part comes with the scene indices of its primitives.
-fn join_parts(parts: Vec<(CwBvh, &[u32])>) -> CwBvh {
-    assert!((1..=8).contains(&parts.len()));
-    let mut total = parts[0].0.total_aabb;
-    for (bvh, _) in &parts[1..] {
-        total.min = total.min.min(bvh.total_aabb.min);
-        total.max = total.max.max(bvh.total_aabb.max);
-    }
-    // The root's quantisation grid, as obvhs computes it: p = min corner, cell sizes powers
-    // of two with 255 cells spanning the box.
-    let e = ((total.max - total.min).max(Vec3A::splat(1e-20)) * (1.0 / 255.0))
-        .log2()
-        .ceil()
-        .exp2();
-    let mut root = CwBvhNode {
-        p: total.min.into(),
-        e: [e.x, e.y, e.z].map(|c| (c.to_bits() >> 23) as u8),
-        child_base_idx: 1,
-        primitive_base_idx: 0,
-        ..Default::default()
-    };
-    for (i, (bvh, _)) in parts.iter().enumerate() {
-        let b = &bvh.total_aabb;
-        let lo = ((b.min - total.min) / e)
-            .floor()
-            .clamp(Vec3A::ZERO, Vec3A::splat(255.0));
-        let hi = ((b.max - total.min) / e)
-            .ceil()
-            .clamp(Vec3A::ZERO, Vec3A::splat(255.0));
-        root.child_min_x[i] = lo.x as u8;
-        root.child_min_y[i] = lo.y as u8;
-        root.child_min_z[i] = lo.z as u8;
-        root.child_max_x[i] = hi.x as u8;
-        root.child_max_y[i] = hi.y as u8;
-        root.child_max_z[i] = hi.z as u8;
-        root.imask |= 1 << i;
-        root.child_meta[i] = 0b0010_0000 | (24 + i as u8);
-    }
-    // New layout: the root, the parts' roots, then the rest of each part in turn.
-    let k = parts.len() as u32;
-    let mut base = Vec::with_capacity(parts.len());
-    let mut prim_offset = Vec::with_capacity(parts.len());
-    let (mut next, mut prims) = (1 + k, 0u32);
-    for (bvh, _) in &parts {
-        base.push(next);
-        prim_offset.push(prims);
-        next += bvh.nodes.len() as u32 - 1;
-        prims += bvh.primitive_indices.len() as u32;
-    }
-    let fix = |j: usize, mut n: CwBvhNode| {
-        if n.imask != 0 {
-            // Child indices are >= 1 (the part's root is nobody's child).
-            n.child_base_idx = base[j] + n.child_base_idx - 1;
-        }
-        n.primitive_base_idx += prim_offset[j];
-        n
-    };
-    let mut nodes = Vec::with_capacity(next as usize);
-    nodes.push(root);
-    for (j, (bvh, _)) in parts.iter().enumerate() {
-        nodes.push(fix(j, bvh.nodes[0]));
-    }
-    for (j, (bvh, _)) in parts.iter().enumerate() {
-        nodes.extend(bvh.nodes[1..].iter().map(|&n| fix(j, n)));
-    }
-    let primitive_indices = parts
-        .iter()
-        .flat_map(|(bvh, ids)| bvh.primitive_indices.iter().map(|&p| ids[p as usize]))
-        .collect();
-    CwBvh {
-        nodes,
-        primitive_indices,
-        total_aabb: total,
-        exact_node_aabbs: None,
-        uses_spatial_splits: false,
-    }
+    build_cwbvh_from_tris(tris, BvhBuildParams::fast_build(), &mut Duration::default())
 }
 
 /// Entries of the traversal stack: up to 7 per level, so 512 covers trees 70 levels deep
@@ -596,8 +473,8 @@ mod tests {
     }
 
     #[test]
-    fn a_large_scene_built_in_two_halves_finds_the_brute_force_closest_hit() {
-        let scene = crate::bench::generated_room(SPLIT_BUILD_MIN + 50_000);
+    fn the_closest_hit_is_the_brute_force_one() {
+        let scene = crate::bench::generated_room(60_000);
         let b = Bvh::build(&scene);
         assert_eq!(b.bvh.primitive_indices.len(), scene.triangles.len());
         let all: Vec<RtTriangle> = scene
