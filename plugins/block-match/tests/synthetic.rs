@@ -3,174 +3,21 @@
 use rigtrace_block_match::{BlockMatch, INFO};
 use rigtrace_renderer::io::RgbImage;
 use rigtrace_renderer::plugin::{DisparityMap, Params, StereoMatcher, StereoPair};
-
-/// splitmix64: a deterministic PRNG.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    fn unit(&mut self) -> f32 {
-        (self.next() >> 40) as f32 / (1u64 << 24) as f32
-    }
-}
-
-/// A `w` x `h` texture: uniform noise in [0, 1], smoothed once by [1, 2, 1] / 4 in x and y
-/// (so that linear interpolation between its samples is close to the true signal).
-struct Texture {
-    w: usize,
-    h: usize,
-    v: Vec<f32>,
-}
-
-impl Texture {
-    fn new(w: usize, h: usize, seed: u64) -> Texture {
-        let mut rng = Rng(seed);
-        let raw: Vec<f32> = (0..w * h).map(|_| rng.unit()).collect();
-        let at = |x: isize, y: isize| {
-            raw[y.clamp(0, h as isize - 1) as usize * w + x.clamp(0, w as isize - 1) as usize]
-        };
-        let mut v = vec![0.0; w * h];
-        for y in 0..h as isize {
-            for x in 0..w as isize {
-                let mut s = 0.0;
-                for (dy, wy) in [(-1, 1.0), (0, 2.0), (1, 1.0)] {
-                    for (dx, wx) in [(-1, 1.0), (0, 2.0), (1, 1.0)] {
-                        s += wy * wx * at(x + dx, y + dy);
-                    }
-                }
-                v[y as usize * w + x as usize] = s / 16.0;
-            }
-        }
-        Texture { w, h, v }
-    }
-
-    fn at(&self, x: usize, y: usize) -> f32 {
-        self.v[y * self.w + x]
-    }
-
-    /// Linear interpolation along x at real column `x` (sample k sits at x = k).
-    fn lerp(&self, x: f32, y: usize) -> f32 {
-        let x0 = x.floor();
-        let t = x - x0;
-        let x0 = x0 as usize;
-        assert!(x0 + 1 < self.w && y < self.h);
-        self.at(x0, y) * (1.0 - t) + self.at(x0 + 1, y) * t
-    }
-}
-
-/// A grey image from a function of (x, y).
-fn image(w: usize, h: usize, f: impl Fn(usize, usize) -> f32) -> RgbImage {
-    let mut pixels = Vec::with_capacity(w * h);
-    for y in 0..h {
-        for x in 0..w {
-            let v = f(x, y);
-            pixels.push([v, v, v]);
-        }
-    }
-    RgbImage {
-        width: w as u32,
-        height: h as u32,
-        pixels,
-    }
-}
-
-fn pair(left: RgbImage, right: RgbImage, max_disparity: u32, wrap: bool) -> StereoPair {
-    StereoPair {
-        left,
-        right,
-        min_disparity: 0,
-        max_disparity,
-        wrap,
-    }
-}
+use rigtrace_stereo_testkit::{
+    self as testkit, BORDER, Score, Texture, W, constant_pair, image, interior, pair, rotated_pair,
+    score,
+};
 
 fn run(p: &StereoPair, params: &[&str]) -> DisparityMap {
-    let a: Vec<String> = params.iter().map(|s| s.to_string()).collect();
-    let params = Params::parse(&INFO, &a).unwrap();
-    let m = BlockMatch.match_pair(p, &params).unwrap();
-    assert_eq!((m.width, m.height), (p.left.width, p.left.height));
-    assert_eq!(m.disparity.len(), p.left.pixels.len());
-    m
-}
-
-const W: usize = 256;
-const H: usize = 128;
-/// Pixels this close to the top, bottom or right border are not scored.
-const BORDER: usize = 6;
-
-/// Fraction of scored pixels that are valid, fraction of valid ones within 0.5 px, mean
-/// absolute error of valid ones.
-#[derive(Debug)]
-struct Score {
-    valid: f64,
-    within_half: f64,
-    mae: f64,
-}
-
-fn score(
-    m: &DisparityMap,
-    truth: impl Fn(usize, usize) -> f32,
-    scored: impl Fn(usize, usize) -> bool,
-) -> Score {
-    let (w, h) = (m.width as usize, m.height as usize);
-    let (mut n, mut valid, mut good, mut err) = (0usize, 0usize, 0usize, 0.0f64);
-    for y in 0..h {
-        for x in 0..w {
-            if !scored(x, y) {
-                continue;
-            }
-            n += 1;
-            let d = m.disparity[y * w + x];
-            if d.is_finite() {
-                valid += 1;
-                let e = (d - truth(x, y)).abs();
-                err += e as f64;
-                if e <= 0.5 {
-                    good += 1;
-                }
-            }
-        }
-    }
-    assert!(n > 0);
-    Score {
-        valid: valid as f64 / n as f64,
-        within_half: good as f64 / valid.max(1) as f64,
-        mae: err / valid.max(1) as f64,
-    }
-}
-
-fn interior(x: usize, y: usize, d: f32) -> bool {
-    y >= BORDER && y + BORDER < H && x + BORDER < W && x as f32 >= d + BORDER as f32
-}
-
-/// (a) a constant disparity of 7 px.
-fn constant_pair() -> StereoPair {
-    let t = Texture::new(W + 16, H, 1);
-    pair(
-        image(W, H, |x, y| t.at(x, y)),
-        image(W, H, |x, y| t.at(x + 7, y)),
-        32,
-        false,
-    )
+    testkit::run(&BlockMatch, p, params)
 }
 
 fn check_constant(params: &[&str]) -> Score {
-    let m = run(&constant_pair(), params);
-    let s = score(&m, |_, _| 7.0, |x, y| interior(x, y, 7.0));
-    println!("constant d=7 {params:?}: {s:?}");
-    assert!(
-        s.valid >= 0.90 && s.within_half >= 0.95,
-        "{params:?}: {s:?}"
-    );
-    s
+    testkit::check_constant(&BlockMatch, params)
+}
+
+fn check_step(params: &[&str]) {
+    testkit::check_step(&BlockMatch, params)
 }
 
 #[test]
@@ -190,64 +37,6 @@ fn constant_disparity_without_subpixel_or_check() {
     assert!(s.mae < 0.05, "{s:?}");
 }
 
-/// (b) a fronto-parallel step: background (d = 4) on the left half of the left image,
-/// foreground (d = 12, a different texture) on the right half. Left pixels
-/// [W/2 - 8, W/2) are background hidden behind the foreground in the right eye.
-fn step_pair() -> StereoPair {
-    let bg = Texture::new(W + 16, H, 2);
-    let fg = Texture::new(W + 16, H, 3);
-    let half = W / 2;
-    let left = image(
-        W,
-        H,
-        |x, y| if x < half { bg.at(x, y) } else { fg.at(x, y) },
-    );
-    let right = image(W, H, |xr, y| {
-        if xr + 12 >= half {
-            fg.at(xr + 12, y)
-        } else {
-            bg.at(xr + 4, y)
-        }
-    });
-    pair(left, right, 32, false)
-}
-
-fn step_truth(x: usize) -> f32 {
-    if x < W / 2 { 4.0 } else { 12.0 }
-}
-
-fn check_step(params: &[&str]) {
-    let m = run(&step_pair(), params);
-    let half = W / 2;
-    // Away from the step: windows straddling it (and the occluded band) are not scored.
-    let away = |x: usize| x + 8 + 9 < half || x >= half + 9;
-    let s = score(
-        &m,
-        |x, _| step_truth(x),
-        |x, y| away(x) && interior(x, y, step_truth(x)),
-    );
-    println!("step 4|12 {params:?}: {s:?}");
-    assert!(
-        s.valid >= 0.90 && s.within_half >= 0.95,
-        "{params:?}: {s:?}"
-    );
-    let (mut occluded, mut invalid) = (0, 0);
-    for y in BORDER..H - BORDER {
-        for x in half - 8..half {
-            occluded += 1;
-            if m.disparity[y * W + x] == f32::INFINITY {
-                invalid += 1;
-            }
-        }
-    }
-    let frac = invalid as f64 / occluded as f64;
-    println!("step 4|12 {params:?}: occluded band invalid {frac:.3}");
-    assert!(
-        frac > 0.5,
-        "{params:?}: only {frac} of the occluded band is invalid"
-    );
-}
-
 #[test]
 fn step_census() {
     check_step(&[]);
@@ -258,65 +47,14 @@ fn step_zncc() {
     check_step(&["cost=zncc"]);
 }
 
-/// (c) a slanted plane d(x) = 3 + 0.05 x: right pixel x' shows the left image at
-/// x = (x' + 3) / 0.95, by linear interpolation of the texture.
-fn slanted_pair() -> StereoPair {
-    let t = Texture::new(W * 11 / 10 + 8, H, 4);
-    let left = image(W, H, |x, y| t.at(x, y));
-    let right = image(W, H, |xr, y| t.lerp((xr as f32 + 3.0) / 0.95, y));
-    pair(left, right, 32, false)
-}
-
-fn slanted_truth(x: usize) -> f32 {
-    3.0 + 0.05 * x as f32
-}
-
-fn check_slanted(cost: &str) {
-    let p = slanted_pair();
-    let mut mae = [0.0; 2];
-    for (k, sub) in ["true", "false"].into_iter().enumerate() {
-        let params = [format!("cost={cost}"), format!("subpixel={sub}")];
-        let params: Vec<&str> = params.iter().map(|s| s.as_str()).collect();
-        let m = run(&p, &params);
-        let s = score(
-            &m,
-            |x, _| slanted_truth(x),
-            |x, y| interior(x, y, slanted_truth(x)),
-        );
-        println!("slanted {params:?}: {s:?}");
-        assert!(s.valid >= 0.85, "{params:?}: {s:?}");
-        mae[k] = s.mae;
-    }
-    assert!(mae[0] < 0.25, "{cost}: subpixel MAE {}", mae[0]);
-    assert!(
-        mae[1] > 1.5 * mae[0] && mae[1] - mae[0] > 0.05,
-        "{cost}: subpixel off MAE {} is not clearly worse than on {}",
-        mae[1],
-        mae[0]
-    );
-}
-
 #[test]
 fn slanted_plane_subpixel_census() {
-    check_slanted("census");
+    testkit::check_slanted(&BlockMatch, &["cost=census"]);
 }
 
 #[test]
 fn slanted_plane_subpixel_zncc() {
-    check_slanted("zncc");
-}
-
-/// A 256-wide panorama pair: the right eye is the left rotated by 5 px.
-fn rotated_pair(wrap: bool) -> StereoPair {
-    const D: usize = 5;
-    let (w, h) = (256, 64);
-    let t = Texture::new(w, h, 5);
-    pair(
-        image(w, h, |x, y| t.at(x, y)),
-        image(w, h, |xr, y| t.at((xr + D) % w, y)),
-        32,
-        wrap,
-    )
+    testkit::check_slanted(&BlockMatch, &["cost=zncc"]);
 }
 
 #[test]
