@@ -29,6 +29,17 @@ pub struct Bvh {
     build_time: Duration,
 }
 
+/// The triangle that blocked a previous shadow ray (see [`Bvh::occluded_remembering`]); the
+/// default remembers none.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Occluder(u32);
+
+impl Default for Occluder {
+    fn default() -> Self {
+        Occluder(u32::MAX)
+    }
+}
+
 /// A closest hit.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hit {
@@ -167,18 +178,54 @@ impl Bvh {
             .is_some()
     }
 
+    /// [`Bvh::occluded`] (or, with `scattered`, [`Bvh::occluded_scattered`]) that first tests
+    /// the occluder `last` remembers, and remembers the one it finds. Shadow rays towards the
+    /// same light from neighbouring points are often blocked by the same triangle, and then
+    /// one triangle test answers. The answer never depends on `last`.
+    #[inline]
+    pub fn occluded_remembering(
+        &self,
+        (origin, dir): (Vec3, Vec3),
+        (tmin, tmax): (f32, f32),
+        scattered: bool,
+        last: &mut Occluder,
+    ) -> bool {
+        let ray = to_ray(origin, dir, tmin, tmax);
+        let found = if scattered {
+            self.traverse_from::<true, true>(&ray, last.0)
+        } else {
+            self.traverse_from::<true, false>(&ray, last.0)
+        };
+        if let Some((k, _)) = found {
+            last.0 = k;
+        }
+        found.is_some()
+    }
+
     /// Closest (or, with `ANY`, the first found) hit of `ray`: (index into the BVH-ordered
     /// triangles, t). Dispatches to an AVX2 build of the same traversal where the CPU has it
     /// (the same arithmetic in the same order, without fused multiply-adds, so the same
     /// answers).
     #[inline]
     fn traverse<const ANY: bool, const SCATTERED: bool>(&self, ray: &Ray) -> Option<(u32, f32)> {
+        self.traverse_from::<ANY, SCATTERED>(ray, u32::MAX)
+    }
+
+    /// [`Bvh::traverse`], testing BVH-ordered triangle `first` (if any) before the tree.
+    #[inline]
+    fn traverse_from<const ANY: bool, const SCATTERED: bool>(
+        &self,
+        ray: &Ray,
+        first: u32,
+    ) -> Option<(u32, f32)> {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe { traverse_avx2::<ANY, SCATTERED>(&self.bvh.nodes, &self.tris, ray) };
+            return unsafe {
+                traverse_avx2::<ANY, SCATTERED>(&self.bvh.nodes, &self.tris, ray, first)
+            };
         }
-        traverse_portable::<ANY, SCATTERED>(&self.bvh.nodes, &self.tris, ray)
+        traverse_portable::<ANY, SCATTERED>(&self.bvh.nodes, &self.tris, ray, first)
     }
 }
 
@@ -278,8 +325,9 @@ fn intersect_children<const SCATTERED: bool>(
 /// node are tested as soon as the node is, its hit internal children are visited in order of
 /// entry distance, and a popped child is skipped when it starts beyond the closest hit found.
 macro_rules! traverse_nodes {
-    ($any:ident, $scattered:ident, $nodes:expr, $tris:expr, $ray:expr) => {{
+    ($any:ident, $scattered:ident, $nodes:expr, $tris:expr, $ray:expr, $first:expr) => {{
         let (nodes, tris, ray): (&[CwBvhNode], &[RtTriangle], &Ray) = ($nodes, $tris, $ray);
+        let first: u32 = $first;
         if nodes.is_empty() {
             return None;
         }
@@ -293,6 +341,17 @@ macro_rules! traverse_nodes {
         let mut sp = 0usize;
         let mut test = *ray;
         let mut best = u32::MAX;
+        // A triangle to test before the tree (u32::MAX: none).
+        if let Some(tri) = tris.get(first as usize) {
+            let t = tri.intersect(&test);
+            if t < test.tmax {
+                test.tmax = t;
+                best = first;
+                if $any {
+                    return Some((best, t));
+                }
+            }
+        }
         let mut node = 0u32;
         'nodes: loop {
             let n = &nodes[node as usize];
@@ -370,8 +429,9 @@ fn traverse_portable<const ANY: bool, const SCATTERED: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
     ray: &Ray,
+    first: u32,
 ) -> Option<(u32, f32)> {
-    traverse_nodes!(ANY, SCATTERED, nodes, tris, ray)
+    traverse_nodes!(ANY, SCATTERED, nodes, tris, ray, first)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -380,8 +440,9 @@ fn traverse_avx2<const ANY: bool, const SCATTERED: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
     ray: &Ray,
+    first: u32,
 ) -> Option<(u32, f32)> {
-    traverse_nodes!(ANY, SCATTERED, nodes, tris, ray)
+    traverse_nodes!(ANY, SCATTERED, nodes, tris, ray, first)
 }
 
 /// Möller-Trumbore in f64: (t, u, v) if the ray's line meets the triangle.
@@ -435,6 +496,7 @@ mod tests {
         let mut rng = crate::sampler::Rng::new(1, 2, 3, 4);
         let mut u = || rng.next_f32() * 2.0 - 1.0;
         let (mut hits, mut blocked) = (0, 0);
+        let mut last = Occluder::default();
         for k in 0..20_000 {
             // Origins inside the room (and some outside it), directions all over the sphere,
             // finite and infinite segments.
@@ -460,6 +522,11 @@ mod tests {
             }
             let occluded = b.occluded(o, d, 1e-4, tmax);
             assert_eq!(b.occluded_scattered(o, d, 1e-4, tmax), occluded, "ray {k}");
+            // Whatever occluder is remembered (the last ray's, or a stale one), the same answer.
+            for scattered in [false, true] {
+                let remembered = b.occluded_remembering((o, d), (1e-4, tmax), scattered, &mut last);
+                assert_eq!(remembered, occluded, "ray {k}");
+            }
             let reference = !b
                 .bvh
                 .ray_traverse_miss(ray, |r, id| b.tris[id].intersect(r));

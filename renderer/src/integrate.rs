@@ -5,10 +5,20 @@
 
 use glam::{DVec3, Vec3};
 
-use crate::bvh::{Bvh, Hit};
+use crate::bvh::{Bvh, Hit, Occluder};
 use crate::camera::Ray64;
 use crate::sampler::Rng;
 use crate::scene::{Environment, Light, Material, Rgb, Scene};
+
+/// Lights whose last occluder is remembered apart (see [`Integrator::occluded`]): the first
+/// lights of the scene, then one slot shared by the rest, the emitter sample and the
+/// environment sample.
+const OCCLUDER_SLOTS: usize = 8;
+
+thread_local! {
+    static LAST_OCCLUDERS: std::cell::Cell<[Occluder; 2 * OCCLUDER_SLOTS]> =
+        std::cell::Cell::new([Occluder::default(); 2 * OCCLUDER_SLOTS]);
+}
 
 /// Offset of secondary-ray origins, metres (obvhs culls nodes closer than 1e-4 anyway).
 const RAY_EPSILON: f32 = 2e-4;
@@ -385,33 +395,38 @@ impl<'a> Integrator<'a> {
     }
 
     /// Whether anything blocks the light arriving at `s` from direction `wi` (from infinitely
-    /// far).
-    fn shadow(&self, s: &Surface, wi: Vec3, count: &mut RayCount) -> bool {
+    /// far). `slot`: which light (see [`occluded`]).
+    fn shadow(&self, s: &Surface, wi: Vec3, slot: usize, count: &mut RayCount) -> bool {
         count.shadow += 1;
         let o = s.p + s.ng * RAY_EPSILON;
-        if s.camera_hit {
-            self.bvh.occluded(o, wi, RAY_EPSILON, f32::INFINITY)
-        } else {
-            self.bvh
-                .occluded_scattered(o, wi, RAY_EPSILON, f32::INFINITY)
-        }
+        self.occluded(s, (o, wi), (RAY_EPSILON, f32::INFINITY), slot)
     }
 
     /// Whether anything blocks the segment from `s` to the light point `q`. The segment starts
     /// at the offset origin and stops a relative 1e-4 short of `q`, so that an emitter does
     /// not shadow itself.
-    fn shadow_to(&self, s: &Surface, q: Vec3, count: &mut RayCount) -> bool {
+    fn shadow_to(&self, s: &Surface, q: Vec3, slot: usize, count: &mut RayCount) -> bool {
         count.shadow += 1;
         let o = s.p + s.ng * RAY_EPSILON;
         let d = q - o;
         let len = d.length();
-        let (d, tmax) = (d / len, len * (1.0 - 1e-4));
-        len > 0.0
-            && if s.camera_hit {
-                self.bvh.occluded(o, d, RAY_EPSILON, tmax)
-            } else {
-                self.bvh.occluded_scattered(o, d, RAY_EPSILON, tmax)
-            }
+        len > 0.0 && self.occluded(s, (o, d / len), (RAY_EPSILON, len * (1.0 - 1e-4)), slot)
+    }
+
+    /// The shadow ray query, remembering per thread the last occluder of each light `slot`
+    /// (lights beyond the first few share the last slots), separately for camera hits and
+    /// bounce hits. Only a speed-up: the answer never depends on what is remembered, so the
+    /// images stay the same for any thread count.
+    fn occluded(&self, s: &Surface, ray: (Vec3, Vec3), range: (f32, f32), slot: usize) -> bool {
+        let k = slot.min(OCCLUDER_SLOTS - 1) + if s.camera_hit { 0 } else { OCCLUDER_SLOTS };
+        LAST_OCCLUDERS.with(|cell| {
+            let mut last = cell.get();
+            let blocked = self
+                .bvh
+                .occluded_remembering(ray, range, !s.camera_hit, &mut last[k]);
+            cell.set(last);
+            blocked
+        })
     }
 
     /// Direct light at surface `s` towards `wo`. `mis`: whether a BSDF continuation will also
@@ -425,7 +440,8 @@ impl<'a> Integrator<'a> {
         mis: bool,
     ) -> Vec3 {
         let mut sum = Vec3::ZERO;
-        for light in &self.scene.lights {
+        let n_lights = self.scene.lights.len();
+        for (slot, light) in self.scene.lights.iter().enumerate() {
             let (wi, at, li) = match *light {
                 Light::Point {
                     position,
@@ -449,8 +465,8 @@ impl<'a> Integrator<'a> {
             }
             let f = s.bsdf.eval(wo, wi);
             let blocked = match at {
-                Some(q) => self.shadow_to(s, q, count),
-                None => self.shadow(s, wi, count),
+                Some(q) => self.shadow_to(s, q, slot, count),
+                None => self.shadow(s, wi, slot, count),
             };
             if f == Vec3::ZERO || blocked {
                 continue;
@@ -483,7 +499,7 @@ impl<'a> Integrator<'a> {
                     let e = to_v(self.scene.materials[tri.material as usize].emission);
                     let pdf_l = luminance(e.to_array()) / self.emitters.total * dist * dist / cos_l;
                     let f = s.bsdf.eval(wo, wi);
-                    if f != Vec3::ZERO && !self.shadow_to(s, q, count) {
+                    if f != Vec3::ZERO && !self.shadow_to(s, q, n_lights, count) {
                         let w = if mis {
                             power_heuristic(pdf_l, s.bsdf.pdf(wo, wi))
                         } else {
@@ -501,7 +517,7 @@ impl<'a> Integrator<'a> {
             if cos > 0.0 && s.ng.dot(wi) > 0.0 {
                 let pdf_l = cos * std::f32::consts::FRAC_1_PI;
                 let f = s.bsdf.eval(wo, wi);
-                if f != Vec3::ZERO && !self.shadow(s, wi, count) {
+                if f != Vec3::ZERO && !self.shadow(s, wi, n_lights + 1, count) {
                     let w = if mis {
                         power_heuristic(pdf_l, s.bsdf.pdf(wo, wi))
                     } else {
