@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
-use crate::common::{Exr, SpecOds, data, rigtrace, rigtrace_ok, temp_dir};
+use crate::common::{Exr, SpecOds, data, ods_small_rig, rigtrace, temp_dir};
 
 /// Eye width of the test panoramas.
 const W: usize = 512;
@@ -138,23 +138,10 @@ fn write(dir: &Path, name: &str, text: &str) -> String {
 }
 
 fn ods(scene: &str, out: &Path, spp: &str, extra: &[&str]) {
-    let rig = data("small_rig.json");
     let w = W.to_string();
-    let mut args = vec![
-        "ods",
-        "--scene",
-        scene,
-        "--rig",
-        &rig,
-        "--out",
-        out.to_str().unwrap(),
-        "--width",
-        &w,
-        "--spp",
-        spp,
-    ];
+    let mut args = vec!["--width", &w, "--spp", spp];
     args.extend_from_slice(extra);
-    rigtrace_ok(&args);
+    ods_small_rig(scene, out, &args);
 }
 
 fn composite(bg: &Path, scene: &str, out: &Path, extra: &[&str]) -> std::process::Output {

@@ -2,22 +2,11 @@
 
 use glam::DVec3;
 
-use crate::common::{Exr, SpecOds, data, rigtrace_ok, temp_dir};
+use crate::common::{Exr, SpecOds, data, ods_small_rig, temp_dir};
 
 fn ods(name: &str, scene: &str, extra: &[&str]) -> std::path::PathBuf {
     let out = temp_dir(name);
-    let rig = data("small_rig.json");
-    let mut args = vec![
-        "ods",
-        "--scene",
-        scene,
-        "--rig",
-        &rig,
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    rigtrace_ok(&args);
+    ods_small_rig(scene, &out, extra);
     out
 }
 

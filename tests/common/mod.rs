@@ -328,3 +328,20 @@ impl SpecOds {
         self.w / std::f64::consts::PI * (k * self.r / (k * self.delta + t * phi.sin())).atan()
     }
 }
+
+/// Runs `rigtrace ods` of `scene` with the small test rig into `out`, plus `extra` arguments,
+/// and checks that it succeeds.
+pub fn ods_small_rig(scene: &str, out: &Path, extra: &[&str]) {
+    let rig = data("small_rig.json");
+    let mut args = vec![
+        "ods",
+        "--scene",
+        scene,
+        "--rig",
+        &rig,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    rigtrace_ok(&args);
+}
