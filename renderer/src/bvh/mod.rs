@@ -11,12 +11,16 @@ use std::time::{Duration, Instant};
 use glam::{DVec3, Vec3, Vec3A};
 use obvhs::{
     BvhBuildParams,
-    cwbvh::{CwBvh, builder::build_cwbvh_from_tris, node::CwBvhNode},
+    bvh2::reinsertion::ReinsertionOptimizer,
+    cwbvh::{CwBvh, node::CwBvhNode},
+    ploc::PlocBuilder,
     ray::Ray,
     rt_triangle::RtTriangle,
     triangle::Triangle as ObTriangle,
 };
 use rayon::prelude::*;
+
+mod collapse;
 
 use crate::camera::Ray64;
 use crate::scene::Scene;
@@ -229,15 +233,25 @@ impl Bvh {
     }
 }
 
-/// Builds the CWBVH of `tris` with obvhs, in one piece.
+/// Builds the CWBVH of `tris` in one piece: obvhs's PLOC binary tree (`fast_build`
+/// parameters) and its reinsertion pass, then [`collapse::collapse`] to 8-wide nodes on all
+/// cores (the same tree obvhs's serial collapse makes).
 ///
 /// Building the 1M room as two halves on both cores, joined under a new root, took 60 % of
 /// the time (0.34 against 0.57 s) but cost every ray the halves' roots: 18 against 21 M
 /// primary rays/s, with the large triangles (walls) moved into the new root; 15 M with them
-/// as a third part. Joining the halves' binary trees before the CWBVH collapse kept neither
-/// gain: the collapse is serial and took as long as the whole build.
+/// as a third part.
 fn build_cwbvh(tris: &[ObTriangle]) -> CwBvh {
-    build_cwbvh_from_tris(tris, BvhBuildParams::fast_build(), &mut Duration::default())
+    let p = BvhBuildParams::fast_build();
+    let mut bvh2 = PlocBuilder::with_capacity(tris.len()).build(
+        p.ploc_search_distance,
+        tris,
+        (0..tris.len() as u32).collect(),
+        p.sort_precision,
+        p.search_depth_threshold,
+    );
+    ReinsertionOptimizer::default().run(&mut bvh2, p.reinsertion_batch_ratio, None);
+    collapse::collapse(&bvh2, p.max_prims_per_leaf)
 }
 
 /// Entries of the traversal stack: up to 7 per level, so 512 covers trees 70 levels deep

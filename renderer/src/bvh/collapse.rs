@@ -1,0 +1,509 @@
+//! The binary-to-8-wide collapse of the BVH build, on all cores.
+//!
+//! obvhs builds a binary tree (PLOC), then turns it into compressed 8-wide nodes (CWBVH,
+//! Ylitie, Karras and Laine 2017) in one serial pass, which was half of the 1M room's build.
+//! [`collapse`] makes the same tree, node for node and byte for byte (a test compares it with
+//! obvhs's `bvh2_to_cwbvh`), in two passes that run on all cores and give the same result
+//! whatever the thread count:
+//!
+//! 1. **Cost table**, bottom-up: for every binary node `n` and every `i` in 0..7, the SAH cost
+//!    of representing `n`'s subtree as at most `i + 1` 8-wide children, and how (one leaf, one
+//!    internal node, or split between `n`'s two children). Each node's entries depend only on
+//!    its children's, so the two halves of a subtree are filled in parallel.
+//! 2. **Emission**, top-down: each 8-wide node takes the children its entry chose, ordered by
+//!    ray octant, with their boxes quantised to 8 bits. Subtrees near the root are emitted in
+//!    parallel into their own vectors and spliced in depth-first order, as the serial pass
+//!    lays them out.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use glam::{UVec3, Vec3A};
+use obvhs::{
+    bvh2::{Bvh2, node::Bvh2Node},
+    cwbvh::{CwBvh, node::CwBvhNode},
+};
+use rayon::prelude::*;
+
+/// SAH cost of intersecting one primitive, relative to one node (1.0).
+const PRIM_COST: f32 = 0.3;
+/// Child boxes are quantised to 8 bits per plane: 255 steps of a power of two.
+const STEPS: f32 = 255.0;
+/// Binary depth down to which the cost table's two halves run in parallel (4096 tasks).
+const PARALLEL_COST_DEPTH: u32 = 12;
+/// 8-wide depth down to which subtrees are emitted in parallel (up to 512 parts).
+const PARALLEL_EMIT_DEPTH: u32 = 3;
+
+/// What a cost-table entry chose for a subtree.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Kind {
+    /// One 8-wide leaf holding all of the subtree's primitives.
+    Leaf = 0,
+    /// One 8-wide internal node.
+    Internal = 1,
+    /// Split between the binary node's two children, `left` entries for one and `right` for
+    /// the other.
+    Distribute = 2,
+}
+
+/// One cost-table entry, packed into a `u64` so the table can be shared by threads.
+#[derive(Clone, Copy, Debug)]
+struct Choice {
+    cost: f32,
+    kind: Kind,
+    /// Entry of the binary left child to use (for `Internal` at i = 0 and `Distribute`).
+    left: u8,
+    /// Entry of the binary right child to use.
+    right: u8,
+}
+
+/// Marks "no split found" in `left`/`right`.
+const NONE: u8 = u8::MAX;
+
+impl Choice {
+    fn pack(self) -> u64 {
+        u64::from(self.cost.to_bits())
+            | (self.kind as u64) << 32
+            | u64::from(self.left) << 40
+            | u64::from(self.right) << 48
+    }
+
+    fn unpack(bits: u64) -> Self {
+        let kind = match (bits >> 32) as u8 {
+            0 => Kind::Leaf,
+            1 => Kind::Internal,
+            _ => Kind::Distribute,
+        };
+        Choice {
+            cost: f32::from_bits(bits as u32),
+            kind,
+            left: (bits >> 40) as u8,
+            right: (bits >> 48) as u8,
+        }
+    }
+}
+
+/// Collapses `bvh2` (leaves of one primitive each, as PLOC builds them) into a CWBVH with at
+/// most `max_leaf` (1..=3) primitives per leaf; equal to obvhs's
+/// `bvh2_to_cwbvh(bvh2, max_leaf, true, false)`.
+///
+/// # Panics
+/// If a leaf of `bvh2` holds more than one primitive.
+pub(super) fn collapse(bvh2: &Bvh2, max_leaf: u32) -> CwBvh {
+    if bvh2.nodes.is_empty() {
+        return CwBvh::default();
+    }
+    let c = Collapser {
+        nodes: &bvh2.nodes,
+        prim_index: &bvh2.primitive_indices,
+        // Zeroed pages come from the OS untouched; the threads that fill them fault them in.
+        table: bytemuck::zeroed_vec(bvh2.nodes.len() * 7),
+        max_leaf: max_leaf.clamp(1, 3),
+    };
+    c.fill_costs(0, 0);
+    let part = c.part(0, 0);
+    CwBvh {
+        nodes: part.nodes,
+        primitive_indices: part.prims,
+        total_aabb: *bvh2.nodes[0].aabb(),
+        exact_node_aabbs: None,
+        uses_spatial_splits: bvh2.uses_spatial_splits,
+    }
+}
+
+struct Collapser<'a> {
+    nodes: &'a [Bvh2Node],
+    prim_index: &'a [u32],
+    /// `table[7 n + i]`: the packed [`Choice`] for internal binary node `n` and at most
+    /// `i + 1` children (unused for leaves).
+    table: Vec<AtomicU64>,
+    max_leaf: u32,
+}
+
+/// A collapsed subtree: `nodes[0]` is its root, then its descendants; child and primitive
+/// indices count from the start of these two vectors.
+struct Part {
+    nodes: Vec<CwBvhNode>,
+    prims: Vec<u32>,
+}
+
+impl Collapser<'_> {
+    /// Entry `i` of binary node `n`. Leaves are not stored: all their entries are "one leaf".
+    fn choice(&self, n: usize, i: usize) -> Choice {
+        let node = &self.nodes[n];
+        if node.is_leaf() {
+            return Choice {
+                cost: node.aabb().half_area() * PRIM_COST,
+                kind: Kind::Leaf,
+                left: 0,
+                right: 0,
+            };
+        }
+        // Relaxed is enough: every entry is written before the rayon join that publishes it
+        // to the reader.
+        Choice::unpack(self.table[7 * n + i].load(Ordering::Relaxed))
+    }
+
+    /// Fills the cost-table entries of `n`'s subtree; returns its primitive count.
+    fn fill_costs(&self, n: usize, depth: u32) -> u32 {
+        let node = &self.nodes[n];
+        if node.is_leaf() {
+            assert_eq!(
+                node.prim_count, 1,
+                "the collapse needs one primitive per binary leaf"
+            );
+            return 1;
+        }
+        let area = node.aabb().half_area();
+        let (a, b) = (node.first_index as usize, node.first_index as usize + 1);
+        let prims = if depth < PARALLEL_COST_DEPTH {
+            let (pa, pb) = rayon::join(
+                || self.fill_costs(a, depth + 1),
+                || self.fill_costs(b, depth + 1),
+            );
+            pa + pb
+        } else {
+            self.fill_costs(a, depth + 1) + self.fill_costs(b, depth + 1)
+        };
+        let ca: [f32; 7] = std::array::from_fn(|i| self.choice(a, i).cost);
+        let cb: [f32; 7] = std::array::from_fn(|i| self.choice(b, i).cost);
+
+        // i = 0: one child, a leaf or an internal node whose children split 7 ways at most.
+        let mut best = f32::INFINITY;
+        let (mut left, mut right) = (NONE, NONE);
+        for k in 0..7 {
+            let c = ca[k] + cb[6 - k];
+            if c < best {
+                (best, left, right) = (c, k as u8, 6 - k as u8);
+            }
+        }
+        let as_internal = best + area;
+        let as_leaf = if prims <= self.max_leaf {
+            prims as f32 * area * PRIM_COST
+        } else {
+            f32::INFINITY
+        };
+        let mut chosen = [Choice {
+            cost: as_internal,
+            kind: Kind::Internal,
+            left,
+            right,
+        }; 7];
+        if as_leaf < as_internal {
+            chosen[0].cost = as_leaf;
+            chosen[0].kind = Kind::Leaf;
+        }
+        // i > 0: up to i + 1 children, shared between a and b, or as many as for i - 1.
+        for i in 1..7 {
+            chosen[i] = chosen[i - 1];
+            let mut best = chosen[i - 1].cost;
+            for k in 0..i {
+                let c = ca[k] + cb[i - 1 - k];
+                if c < best {
+                    best = c;
+                    chosen[i] = Choice {
+                        cost: c,
+                        kind: Kind::Distribute,
+                        left: k as u8,
+                        right: (i - 1 - k) as u8,
+                    };
+                }
+            }
+        }
+        for (e, c) in self.table[7 * n..7 * n + 7].iter().zip(chosen) {
+            e.store(c.pack(), Ordering::Relaxed);
+        }
+        prims
+    }
+
+    /// The binary nodes that become the 8-wide children of `n` under entry `i`, appended to
+    /// `out` left to right.
+    fn gather(&self, n: usize, i: usize, out: &mut Vec<u32>) {
+        let node = &self.nodes[n];
+        if node.is_leaf() {
+            out.push(n as u32);
+            return;
+        }
+        let c = self.choice(n, i);
+        let a = node.first_index as usize;
+        for (child, entry) in [(a, c.left), (a + 1, c.right)] {
+            if self.choice(child, entry as usize).kind == Kind::Distribute {
+                self.gather(child, entry as usize, out);
+            } else {
+                out.push(child as u32);
+            }
+        }
+    }
+
+    /// Appends the primitives of `n`'s subtree, depth first; returns how many.
+    fn push_prims(&self, n: usize, prims: &mut Vec<u32>) -> u32 {
+        let node = &self.nodes[n];
+        if node.is_leaf() {
+            prims.push(self.prim_index[node.first_index as usize]);
+            return 1;
+        }
+        self.push_prims(node.first_index as usize, prims)
+            + self.push_prims(node.first_index as usize + 1, prims)
+    }
+
+    /// The 8-wide node of binary node `n`, its internal children at `child_base` onwards.
+    /// Appends its leaves' primitives to `prims`; returns the node and its internal children
+    /// (binary node indices) in slot order.
+    fn node(&self, n: usize, child_base: u32, prims: &mut Vec<u32>) -> (CwBvhNode, Vec<u32>) {
+        let aabb = self.nodes[n].aabb();
+        let mut children = Vec::with_capacity(8);
+        self.gather(n, 0, &mut children);
+        let slots = self.by_octant(n, &children);
+
+        // Each axis gets a power-of-two step that makes 255 steps cover the box.
+        let step = ((aabb.max - aabb.min).max(Vec3A::splat(1e-20)) * (1.0 / STEPS))
+            .log2()
+            .ceil()
+            .exp2();
+        let inv_step = 1.0 / step;
+        let exponent = UVec3::new(
+            step.x.to_bits() >> 23,
+            step.y.to_bits() >> 23,
+            step.z.to_bits() >> 23,
+        );
+        let mut out = CwBvhNode {
+            p: aabb.min.into(),
+            e: [exponent.x as u8, exponent.y as u8, exponent.z as u8],
+            child_base_idx: child_base,
+            primitive_base_idx: prims.len() as u32,
+            ..CwBvhNode::default()
+        };
+        let mut internal = Vec::with_capacity(8);
+        let mut leaf_prims = 0u32;
+        for (slot, child) in slots.iter().enumerate() {
+            let Some(child) = *child else { continue };
+            let b = self.nodes[child as usize].aabb();
+            let lo = ((b.min - aabb.min) * inv_step)
+                .floor()
+                .clamp(Vec3A::ZERO, Vec3A::splat(STEPS));
+            let hi = ((b.max - aabb.min) * inv_step)
+                .ceil()
+                .clamp(Vec3A::ZERO, Vec3A::splat(STEPS));
+            out.child_min_x[slot] = lo.x as u8;
+            out.child_min_y[slot] = lo.y as u8;
+            out.child_min_z[slot] = lo.z as u8;
+            out.child_max_x[slot] = hi.x as u8;
+            out.child_max_y[slot] = hi.y as u8;
+            out.child_max_z[slot] = hi.z as u8;
+            match self.choice(child as usize, 0).kind {
+                Kind::Leaf => {
+                    let count = self.push_prims(child as usize, prims);
+                    // Low 5 bits: first primitive, from primitive_base_idx; high 3: the count
+                    // in unary.
+                    let unary = [0, 0b0010_0000, 0b0110_0000, 0b1110_0000][count as usize];
+                    out.child_meta[slot] = leaf_prims as u8 | unary;
+                    leaf_prims += count;
+                }
+                Kind::Internal => {
+                    out.imask |= 1 << slot;
+                    out.child_meta[slot] = (24 + slot as u8) | 0b0010_0000;
+                    internal.push(child);
+                }
+                Kind::Distribute => unreachable!("entry 0 is a leaf or an internal node"),
+            }
+        }
+        (out, internal)
+    }
+
+    /// Places `children` (binary nodes under `n`) in the 8 slots so that a slot's index, XORed
+    /// with a ray's octant, visits them roughly near to far: greedily, the child and slot whose
+    /// direction best matches the child's offset from `n`'s centre first.
+    fn by_octant(&self, n: usize, children: &[u32]) -> [Option<u32>; 8] {
+        let centre = self.nodes[n].aabb().center();
+        let sign = |bit: usize| if bit != 0 { -1.0 } else { 1.0 };
+        let mut score = [[f32::MAX; 8]; 8];
+        for (row, &child) in score.iter_mut().zip(children) {
+            let offset = self.nodes[child as usize].aabb().center() - centre;
+            for (s, v) in row.iter_mut().enumerate() {
+                *v = Vec3A::new(sign(s & 4), sign(s & 2), sign(s & 1)).dot(offset);
+            }
+        }
+        let mut slot_of = [None::<usize>; 8];
+        let mut taken = [false; 8];
+        loop {
+            let mut best: Option<(usize, usize)> = None;
+            let mut best_score = f32::MAX;
+            for c in 0..children.len() {
+                if slot_of[c].is_some() {
+                    continue;
+                }
+                for s in 0..8 {
+                    if !taken[s] && score[c][s] < best_score {
+                        best_score = score[c][s];
+                        best = Some((c, s));
+                    }
+                }
+            }
+            let Some((c, s)) = best else { break };
+            taken[s] = true;
+            slot_of[c] = Some(s);
+        }
+        let mut slots = [None; 8];
+        for (c, s) in slot_of.iter().enumerate() {
+            if let Some(s) = s {
+                slots[*s] = Some(children[c]);
+            }
+        }
+        slots
+    }
+
+    /// Emits `n`'s subtree depth first into `part`, its 8-wide node at `part.nodes[at]`.
+    fn emit(&self, at: usize, n: usize, part: &mut Part) {
+        let base = part.nodes.len();
+        let (node, internal) = self.node(n, base as u32, &mut part.prims);
+        part.nodes
+            .resize(base + internal.len(), CwBvhNode::default());
+        part.nodes[at] = node;
+        for (j, &child) in internal.iter().enumerate() {
+            self.emit(base + j, child as usize, part);
+        }
+    }
+
+    /// Collapses `n`'s subtree (8-wide depth `depth`), splitting it between threads near the
+    /// root.
+    fn part(&self, n: usize, depth: u32) -> Part {
+        if depth >= PARALLEL_EMIT_DEPTH {
+            let mut part = Part {
+                nodes: vec![CwBvhNode::default()],
+                prims: Vec::new(),
+            };
+            self.emit(0, n, &mut part);
+            return part;
+        }
+        let mut prims = Vec::new();
+        let (root, internal) = self.node(n, 1, &mut prims);
+        let parts: Vec<Part> = internal
+            .par_iter()
+            .map(|&child| self.part(child as usize, depth + 1))
+            .collect();
+
+        // The serial layout: the root, its internal children, then each child's descendants
+        // in slot order; primitives: the root's leaves, then each child's subtree. A part's
+        // local index c >= 1 lands at (its descendants' start) + c - 1.
+        let mut shifts = Vec::with_capacity(parts.len());
+        let (mut next_node, mut next_prim) = (1 + parts.len(), prims.len());
+        for p in &parts {
+            shifts.push(((next_node - 1) as u32, next_prim as u32));
+            next_node += p.nodes.len() - 1;
+            next_prim += p.prims.len();
+        }
+        let shift = |mut node: CwBvhNode, (dn, dp): (u32, u32)| {
+            node.child_base_idx += dn;
+            node.primitive_base_idx += dp;
+            node
+        };
+        let mut nodes = Vec::with_capacity(next_node);
+        nodes.push(root);
+        nodes.extend(
+            parts
+                .iter()
+                .zip(&shifts)
+                .map(|(p, &s)| shift(p.nodes[0], s)),
+        );
+        for (p, &s) in parts.iter().zip(&shifts) {
+            nodes.extend(p.nodes[1..].iter().map(|&node| shift(node, s)));
+        }
+        prims.reserve(next_prim - prims.len());
+        for p in parts {
+            prims.extend(p.prims);
+        }
+        Part { nodes, prims }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use obvhs::{
+        bvh2::reinsertion::ReinsertionOptimizer, cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh,
+        ploc::PlocBuilder, triangle::Triangle,
+    };
+
+    fn bvh2_of(tris: &[Triangle]) -> Bvh2 {
+        let p = obvhs::BvhBuildParams::fast_build();
+        let mut bvh2 = PlocBuilder::with_capacity(tris.len()).build(
+            p.ploc_search_distance,
+            tris,
+            (0..tris.len() as u32).collect(),
+            p.sort_precision,
+            p.search_depth_threshold,
+        );
+        ReinsertionOptimizer::default().run(&mut bvh2, p.reinsertion_batch_ratio, None);
+        bvh2
+    }
+
+    fn room(n: usize) -> Vec<Triangle> {
+        crate::bench::generated_room(n)
+            .triangles
+            .iter()
+            .map(|t| Triangle {
+                v0: t.p[0].into(),
+                v1: t.p[1].into(),
+                v2: t.p[2].into(),
+            })
+            .collect()
+    }
+
+    /// Triangles of random sizes scattered in a box, some tiny, some long and thin.
+    fn soup(n: usize) -> Vec<Triangle> {
+        let mut rng = crate::sampler::Rng::new(7, 7, 7, 7);
+        let mut u = || rng.next_f32();
+        (0..n)
+            .map(|_| {
+                let c = glam::Vec3::new(u(), u(), u()) * 20.0 - 10.0;
+                let s = 10f32.powf(3.0 * u() - 2.5);
+                let mut v = || glam::Vec3::new(u() - 0.5, u() - 0.5, u() - 0.5) * s;
+                Triangle {
+                    v0: (c + v()).into(),
+                    v1: (c + v()).into(),
+                    v2: (c + v()).into(),
+                }
+            })
+            .collect()
+    }
+
+    fn assert_same(tris: &[Triangle], threads: usize) {
+        let bvh2 = bvh2_of(tris);
+        let reference = bvh2_to_cwbvh(&bvh2, 3, true, false);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let ours = pool.install(|| collapse(&bvh2, 3));
+        assert_eq!(
+            ours.nodes.len(),
+            reference.nodes.len(),
+            "{} triangles",
+            tris.len()
+        );
+        for (i, (a, b)) in ours.nodes.iter().zip(&reference.nodes).enumerate() {
+            assert!(
+                a == b,
+                "node {i} of {} triangles: {a:?} != {b:?}",
+                tris.len()
+            );
+        }
+        assert_eq!(ours.primitive_indices, reference.primitive_indices);
+        assert_eq!(ours.total_aabb, reference.total_aabb);
+    }
+
+    #[test]
+    fn the_collapse_equals_obvhs_node_for_node() {
+        for n in [1, 2, 3, 4, 9, 100] {
+            assert_same(&soup(n), 2);
+        }
+        assert_same(&soup(30_000), 1);
+        assert_same(&soup(30_000), 2);
+        assert_same(&room(40_000), 2);
+    }
+
+    #[test]
+    fn an_empty_tree_collapses_to_an_empty_one() {
+        let empty = collapse(&Bvh2::default(), 3);
+        assert!(empty.nodes.is_empty() && empty.primitive_indices.is_empty());
+    }
+}
