@@ -96,7 +96,7 @@ pub(super) fn collapse(bvh2: &Bvh2, max_leaf: u32) -> CwBvh {
         nodes: &bvh2.nodes,
         prim_index: &bvh2.primitive_indices,
         // Zeroed pages come from the OS untouched; the threads that fill them fault them in.
-        table: bytemuck::zeroed_vec(bvh2.nodes.len() * 7),
+        table: bytemuck::zeroed_vec((bvh2.nodes.len() / 2 + 1) * 7),
         max_leaf: max_leaf.clamp(1, 3),
     };
     c.fill_costs(0, 0);
@@ -113,8 +113,10 @@ pub(super) fn collapse(bvh2: &Bvh2, max_leaf: u32) -> CwBvh {
 struct Collapser<'a> {
     nodes: &'a [Bvh2Node],
     prim_index: &'a [u32],
-    /// `table[7 n + i]`: the packed [`Choice`] for internal binary node `n` and at most
-    /// `i + 1` children (unused for leaves).
+    /// `table[7 (f / 2) + i]`: the packed [`Choice`] for the internal binary node whose
+    /// children are at `f` and `f + 1`, and at most `i + 1` children. Each pair of children
+    /// has one parent, so `f / 2` numbers the internal nodes with no gaps and no repeats, and
+    /// leaves take no room.
     table: Vec<AtomicU64>,
     max_leaf: u32,
 }
@@ -140,7 +142,20 @@ impl Collapser<'_> {
         }
         // Relaxed is enough: every entry is written before the rayon join that publishes it
         // to the reader.
-        Choice::unpack(self.table[7 * n + i].load(Ordering::Relaxed))
+        Choice::unpack(self.table[7 * (node.first_index as usize / 2) + i].load(Ordering::Relaxed))
+    }
+
+    /// The costs of binary node `n`'s 7 entries.
+    fn costs(&self, n: usize) -> [f32; 7] {
+        let node = &self.nodes[n];
+        if node.is_leaf() {
+            return [node.aabb().half_area() * PRIM_COST; 7];
+        }
+        let slot = 7 * (node.first_index as usize / 2);
+        let entries: &[AtomicU64; 7] = self.table[slot..slot + 7].try_into().unwrap();
+        entries
+            .each_ref()
+            .map(|e| f32::from_bits(e.load(Ordering::Relaxed) as u32))
     }
 
     /// Fills the cost-table entries of `n`'s subtree; returns its primitive count.
@@ -164,8 +179,7 @@ impl Collapser<'_> {
         } else {
             self.fill_costs(a, depth + 1) + self.fill_costs(b, depth + 1)
         };
-        let ca: [f32; 7] = std::array::from_fn(|i| self.choice(a, i).cost);
-        let cb: [f32; 7] = std::array::from_fn(|i| self.choice(b, i).cost);
+        let (ca, cb) = (self.costs(a), self.costs(b));
 
         // i = 0: one child, a leaf or an internal node whose children split 7 ways at most.
         let mut best = f32::INFINITY;
@@ -209,7 +223,8 @@ impl Collapser<'_> {
                 }
             }
         }
-        for (e, c) in self.table[7 * n..7 * n + 7].iter().zip(chosen) {
+        let slot = 7 * (node.first_index as usize / 2);
+        for (e, c) in self.table[slot..slot + 7].iter().zip(chosen) {
             e.store(c.pack(), Ordering::Relaxed);
         }
         prims

@@ -11,9 +11,9 @@ use std::time::{Duration, Instant};
 use glam::{DVec3, Vec3, Vec3A};
 use obvhs::{
     BvhBuildParams,
+    aabb::Aabb,
     bvh2::reinsertion::ReinsertionOptimizer,
     cwbvh::{CwBvh, node::CwBvhNode},
-    ploc::PlocBuilder,
     ray::Ray,
     rt_triangle::RtTriangle,
     triangle::Triangle as ObTriangle,
@@ -21,6 +21,7 @@ use obvhs::{
 use rayon::prelude::*;
 
 mod collapse;
+mod ploc;
 
 use crate::camera::Ray64;
 use crate::scene::Scene;
@@ -66,20 +67,19 @@ impl Bvh {
     /// `medium_build` and the pre-splitting presets, or faster, and builds in 70 % of the time).
     pub fn build(scene: &Scene) -> Self {
         let start = Instant::now();
-        let tris: Vec<ObTriangle> = scene
-            .triangles
-            .par_iter()
-            .map(|t| ObTriangle {
-                v0: t.p[0].into(),
-                v1: t.p[1].into(),
-                v2: t.p[2].into(),
-            })
-            .collect();
-        let bvh = build_cwbvh(&tris);
+        let tri = |i: usize| {
+            let p = &scene.triangles[i].p;
+            ObTriangle {
+                v0: p[0].into(),
+                v1: p[1].into(),
+                v2: p[2].into(),
+            }
+        };
+        let bvh = build_cwbvh(scene.triangles.len(), |i| tri(i).aabb());
         let ordered = bvh
             .primitive_indices
             .par_iter()
-            .map(|&i| RtTriangle::from(&tris[i as usize]))
+            .map(|&i| RtTriangle::from(&tri(i as usize)))
             .collect();
         Bvh {
             bvh,
@@ -233,25 +233,20 @@ impl Bvh {
     }
 }
 
-/// Builds the CWBVH of `tris` in one piece: obvhs's PLOC binary tree (`fast_build`
-/// parameters) and its reinsertion pass, then [`collapse::collapse`] to 8-wide nodes on all
-/// cores (the same tree obvhs's serial collapse makes).
+/// Builds the CWBVH of the `n` triangles whose boxes `aabb` gives, in one piece: the binary
+/// tree by [`ploc::build`], obvhs's reinsertion pass over it (`fast_build`'s batch ratio;
+/// without it the 1M room's SAH cost is 5 % higher), then [`collapse::collapse`] to 8-wide
+/// nodes of up to 3 triangles per leaf.
 ///
 /// Building the 1M room as two halves on both cores, joined under a new root, took 60 % of
 /// the time (0.34 against 0.57 s) but cost every ray the halves' roots: 18 against 21 M
 /// primary rays/s, with the large triangles (walls) moved into the new root; 15 M with them
 /// as a third part.
-fn build_cwbvh(tris: &[ObTriangle]) -> CwBvh {
-    let p = BvhBuildParams::fast_build();
-    let mut bvh2 = PlocBuilder::with_capacity(tris.len()).build(
-        p.ploc_search_distance,
-        tris,
-        (0..tris.len() as u32).collect(),
-        p.sort_precision,
-        p.search_depth_threshold,
-    );
-    ReinsertionOptimizer::default().run(&mut bvh2, p.reinsertion_batch_ratio, None);
-    collapse::collapse(&bvh2, p.max_prims_per_leaf)
+fn build_cwbvh(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> CwBvh {
+    let mut bvh2 = ploc::build(n, aabb);
+    let params = BvhBuildParams::fast_build();
+    ReinsertionOptimizer::default().run(&mut bvh2, params.reinsertion_batch_ratio, None);
+    collapse::collapse(&bvh2, params.max_prims_per_leaf)
 }
 
 /// Entries of the traversal stack: up to 7 per level, so 512 covers trees 70 levels deep
@@ -579,5 +574,69 @@ mod tests {
             let (tri, t) = ours.unwrap();
             assert_eq!(all[tri as usize].intersect(&ray), t, "ray {k}");
         }
+    }
+
+    /// Triangle tests obvhs's closest-hit traversal makes over `bvh` for camera rays from the
+    /// room's centre (a 256 x 128 equirect) and 4,000 rays between random points.
+    fn triangle_tests(bvh: &CwBvh, tris: &[ObTriangle]) -> usize {
+        let ordered: Vec<RtTriangle> = bvh
+            .primitive_indices
+            .iter()
+            .map(|&i| RtTriangle::from(&tris[i as usize]))
+            .collect();
+        let mut tests = 0;
+        let mut trace = |o: Vec3, d: Vec3| {
+            let mut hit = RayHit::none();
+            bvh.ray_traverse(to_ray(o, d, 1e-4, f32::INFINITY), &mut hit, |r, id| {
+                tests += 1;
+                ordered[id].intersect(r)
+            });
+        };
+        for y in 0..128 {
+            for x in 0..256 {
+                let (lon, lat) = (
+                    (x as f32 + 0.5) / 256.0 * std::f32::consts::TAU,
+                    (0.5 - (y as f32 + 0.5) / 128.0) * std::f32::consts::PI,
+                );
+                let d = Vec3::new(lat.cos() * lon.sin(), lat.sin(), lat.cos() * lon.cos());
+                trace(Vec3::new(0.0, 0.1, 0.0), d);
+            }
+        }
+        let mut rng = crate::sampler::Rng::new(9, 8, 7, 6);
+        let mut u = || rng.next_f32() * 2.0 - 1.0;
+        for _ in 0..4000 {
+            let o = Vec3::new(4.5 * u(), 1.2 * u(), 6.0 * u());
+            trace(o, Vec3::new(u(), u(), u()).normalize_or(Vec3::Z));
+        }
+        tests
+    }
+
+    #[test]
+    fn the_build_traces_as_fast_as_obvhs_fast_build() {
+        // The work a tree costs rays, counted (triangle tests, the same traversal for both):
+        // rigtrace's build against obvhs's whole `fast_build` pipeline on the same room.
+        // Here ours made 0.8 % more tests; x instead of z in the Morton code's top bit made
+        // 2.3 % more, searching one neighbour in every PLOC round 3 % more.
+        let scene = crate::bench::generated_room(80_000);
+        let tris: Vec<ObTriangle> = scene
+            .triangles
+            .iter()
+            .map(|t| ObTriangle {
+                v0: t.p[0].into(),
+                v1: t.p[1].into(),
+                v2: t.p[2].into(),
+            })
+            .collect();
+        let ours = build_cwbvh(tris.len(), |i| tris[i].aabb());
+        let theirs = obvhs::cwbvh::builder::build_cwbvh_from_tris(
+            &tris,
+            BvhBuildParams::fast_build(),
+            &mut Duration::default(),
+        );
+        let (a, b) = (triangle_tests(&ours, &tris), triangle_tests(&theirs, &tris));
+        assert!(
+            a as f64 <= 1.02 * b as f64,
+            "{a} triangle tests against obvhs's {b}"
+        );
     }
 }

@@ -1,0 +1,372 @@
+//! The binary tree of the BVH build, on all cores: PLOC, parallel locally-ordered clustering
+//! (Meister and Bittner 2018).
+//!
+//! Triangles are sorted along a Morton curve, then merged in rounds: in each round every
+//! cluster looks for the neighbour within `radius` places on the curve whose union box has
+//! the smallest surface area, and pairs that choose each other merge. Each round is three
+//! parallel passes over the clusters (choose, count, write) with prefix sums between them,
+//! so the tree depends on the triangles only, never on the thread count.
+//!
+//! obvhs has the same builder, serial unless its `parallel` feature is on, and that feature
+//! also switches its reinsertion to sorts whose order of ties depends on the thread count.
+
+use glam::Vec3A;
+use obvhs::{
+    aabb::Aabb,
+    bvh2::{Bvh2, node::Bvh2Node},
+};
+use rayon::prelude::*;
+
+/// Neighbours searched on each side from the third round on (obvhs's `Low` distance).
+const RADIUS: usize = 6;
+/// The first rounds, where nearly every cluster is a single triangle, search one neighbour
+/// on each side.
+const NARROW_ROUNDS: usize = 2;
+/// Clusters per parallel task in the count and write passes.
+const CHUNK: usize = 1 << 14;
+
+/// Builds the binary tree of `tris`: leaves of one triangle (`first_index` is the triangle's
+/// index, `primitive_indices` the identity), children of a node side by side, parents before
+/// children, the root at 0.
+pub(super) fn build(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> Bvh2 {
+    let mut bvh = Bvh2 {
+        primitive_indices: (0..n as u32).collect(),
+        children_are_ordered_after_parents: true,
+        ..Bvh2::default()
+    };
+    if n == 0 {
+        return bvh;
+    }
+    let mut cur = curve_order(n, &aabb);
+    let mut next = vec![Bvh2Node::default(); n];
+    let mut nodes: Vec<Bvh2Node> = bytemuck::zeroed_vec(2 * n - 1);
+    // Merged children are written from the end of `nodes` down, the last merge at 1 and 2.
+    let mut insert = 2 * n - 1;
+    let mut rounds = 0;
+    let mut best = Vec::with_capacity(n);
+    while cur.len() > 1 {
+        let radius = if rounds < NARROW_ROUNDS { 1 } else { RADIUS };
+        let merged = merge_round(&cur, &mut best, &mut next, &mut nodes[..insert], radius);
+        insert -= 2 * merged.pairs;
+        next.truncate(merged.clusters);
+        std::mem::swap(&mut cur, &mut next);
+        next.resize(cur.len(), Bvh2Node::default());
+        rounds += 1;
+    }
+    debug_assert_eq!(insert, 1);
+    nodes[0] = cur[0];
+    bvh.nodes = nodes;
+    // Each round deepens the tree by one level at most.
+    bvh.max_depth = bvh.max_depth.max(rounds + 1);
+    bvh
+}
+
+/// The leaves in the order of their box centres along a 63-bit Morton curve over the centres'
+/// bounds (21 bits per axis), ties in the code broken by triangle index.
+fn curve_order(n: usize, aabb: &(impl Fn(usize) -> Aabb + Sync)) -> Vec<Bvh2Node> {
+    let centre = |i: usize| aabb(i).center();
+    let bounds = (0..n)
+        .into_par_iter()
+        .map(|i| Aabb::new(centre(i), centre(i)))
+        .reduce(Aabb::empty, |a, b| a.union(&b));
+    const CELLS: f32 = (1u32 << 21) as f32;
+    let scale = Vec3A::splat(CELLS) / (bounds.max - bounds.min).max(Vec3A::splat(1e-30));
+    let mut keys: Vec<(u64, u32)> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let q =
+                ((centre(i) - bounds.min) * scale).clamp(Vec3A::ZERO, Vec3A::splat(CELLS - 1.0));
+            // z in the top bit, as obvhs does. With the longest axis there (x) the rooms had a
+            // lower surface-area cost, but the 100k room's camera rays took 15 % more
+            // traversal instructions. A coarser code (14 bits per axis, the triangle index in
+            // the low bits of one u64 key) took 15 % more at 1M triangles.
+            let code = spread(q.z as u32) << 2 | spread(q.y as u32) << 1 | spread(q.x as u32);
+            (code, i as u32)
+        })
+        .collect();
+    // Keys are unique, so the unstable sort has one answer.
+    keys.par_sort_unstable();
+    keys.par_iter()
+        .map(|&(_, i)| Bvh2Node::new(aabb(i as usize), 1, i))
+        .collect()
+}
+
+/// The low 21 bits of `x`, moved to every third bit.
+fn spread(x: u32) -> u64 {
+    let mut x = u64::from(x) & 0x1f_ffff;
+    x = (x | x << 32) & 0x001f_0000_0000_ffff;
+    x = (x | x << 16) & 0x001f_0000_ff00_00ff;
+    x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+    x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+    x = (x | x << 2) & 0x1249_2492_4924_9249;
+    x
+}
+
+/// What one round made.
+struct Merged {
+    /// Clusters left for the next round.
+    clusters: usize,
+    /// Pairs merged (each wrote its two children below the free end of `nodes`).
+    pairs: usize,
+}
+
+/// The neighbour of cluster `i` within `radius` whose union with it has the smallest surface
+/// area; ties go to the higher index (as in obvhs: on the rooms, ties to the lower index cost
+/// camera rays 4 % more traversal work). Pairs are ranked by area, then by their higher
+/// index, then by their lower one, and each cluster picks its best pair in that order, so
+/// the best pair of all picks itself and every round merges at least one.
+fn best_neighbour(cur: &[Bvh2Node], i: usize, radius: usize) -> usize {
+    let a = cur[i].aabb();
+    let (lo, hi) = (i.saturating_sub(radius), (i + radius).min(cur.len() - 1));
+    let mut best = (f32::INFINITY, usize::MAX);
+    for j in (lo..=hi).filter(|&j| j != i) {
+        let area = a.union(cur[j].aabb()).half_area();
+        if area <= best.0 {
+            best = (area, j);
+        }
+    }
+    best.1
+}
+
+/// One round: mutual pairs merge into a parent placed where the lower of the two was; the
+/// others stay. Writes the next round's clusters to `next` (in curve order) and the merged
+/// children to the top end of `nodes`, the first pair of the curve highest.
+fn merge_round(
+    cur: &[Bvh2Node],
+    best: &mut Vec<u32>,
+    next: &mut [Bvh2Node],
+    nodes: &mut [Bvh2Node],
+    radius: usize,
+) -> Merged {
+    best.clear();
+    (0..cur.len())
+        .into_par_iter()
+        .with_min_len(1024)
+        .map(|i| best_neighbour(cur, i, radius) as u32)
+        .collect_into_vec(best);
+    let best = &best[..];
+    let role = |i: usize| role(best, i);
+    let chunks: Vec<std::ops::Range<usize>> = (0..cur.len())
+        .step_by(CHUNK)
+        .map(|s| s..(s + CHUNK).min(cur.len()))
+        .collect();
+    let counts: Vec<(usize, usize)> = chunks
+        .par_iter()
+        .map(|r| {
+            r.clone().fold((0, 0), |(out, pairs), i| match role(i) {
+                Role::Stay => (out + 1, pairs),
+                Role::Merge(_) => (out + 1, pairs + 1),
+                Role::Vanish => (out, pairs),
+            })
+        })
+        .collect();
+    let clusters: usize = counts.iter().map(|c| c.0).sum();
+    let pairs: usize = counts.iter().map(|c| c.1).sum();
+    assert!(
+        pairs > 0,
+        "a PLOC round merged nothing (a NaN in a triangle's box?)"
+    );
+
+    // Disjoint output slices per chunk: clusters forwards in `next`, children backwards from
+    // the end of `nodes`.
+    let top = nodes.len();
+    let (mut rest_next, mut rest_nodes) = (&mut next[..clusters], &mut nodes[top - 2 * pairs..]);
+    let mut tasks = Vec::with_capacity(chunks.len());
+    let mut below = top - 2 * pairs; // global index of rest_nodes[0]
+    let mut parts = Vec::with_capacity(chunks.len());
+    for &(out, p) in &counts {
+        let (n, r) = rest_next.split_at_mut(out);
+        rest_next = r;
+        parts.push((n, p));
+    }
+    // The first chunk's children sit highest: take the node slices from the bottom, last
+    // chunk first.
+    let mut node_parts = Vec::with_capacity(chunks.len());
+    for &(_, p) in counts.iter().rev() {
+        let (n, r) = rest_nodes.split_at_mut(2 * p);
+        node_parts.push((n, below));
+        below += 2 * p;
+        rest_nodes = r;
+    }
+    node_parts.reverse();
+    for ((range, (next_part, _)), node_part) in chunks.into_iter().zip(parts).zip(node_parts) {
+        tasks.push((range, next_part, node_part));
+    }
+    tasks
+        .into_par_iter()
+        .for_each(|(range, next_part, (node_part, base))| {
+            let mut out = 0;
+            // Pairs of this chunk fill its slice from the top down.
+            let mut slot = node_part.len();
+            for i in range {
+                match role(i) {
+                    Role::Stay => {
+                        next_part[out] = cur[i];
+                        out += 1;
+                    }
+                    Role::Merge(j) => {
+                        slot -= 2;
+                        node_part[slot] = cur[i];
+                        node_part[slot + 1] = cur[j];
+                        let b = cur[i].aabb().union(cur[j].aabb());
+                        next_part[out] = Bvh2Node::new(b, 0, (base + slot) as u32);
+                        out += 1;
+                    }
+                    Role::Vanish => {}
+                }
+            }
+        });
+    Merged { clusters, pairs }
+}
+
+/// Cluster i of a round: merges as the lower of a mutual pair, vanishes as the upper, or
+/// stays.
+fn role(best: &[u32], i: usize) -> Role {
+    let j = best[i] as usize;
+    if best[j] as usize != i {
+        Role::Stay
+    } else if i < j {
+        Role::Merge(j)
+    } else {
+        Role::Vanish
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Role {
+    Stay,
+    Merge(usize),
+    Vanish,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use obvhs::{
+        BvhBuildParams, bvh2::reinsertion::ReinsertionOptimizer, ploc::PlocBuilder,
+        triangle::Triangle,
+    };
+
+    fn build_tris(tris: &[Triangle]) -> Bvh2 {
+        build(tris.len(), |i| tris[i].aabb())
+    }
+
+    fn soup(n: usize, seed: u32) -> Vec<Triangle> {
+        let mut rng = crate::sampler::Rng::new(seed, 3, 5, 7);
+        let mut u = || rng.next_f32();
+        (0..n)
+            .map(|_| {
+                let c = glam::Vec3::new(u(), u(), u()) * 20.0 - 10.0;
+                let s = 10f32.powf(3.0 * u() - 2.5);
+                let mut v = || glam::Vec3::new(u() - 0.5, u() - 0.5, u() - 0.5) * s;
+                Triangle {
+                    v0: (c + v()).into(),
+                    v1: (c + v()).into(),
+                    v2: (c + v()).into(),
+                }
+            })
+            .collect()
+    }
+
+    fn room(n: usize) -> Vec<Triangle> {
+        crate::bench::generated_room(n)
+            .triangles
+            .iter()
+            .map(|t| Triangle {
+                v0: t.p[0].into(),
+                v1: t.p[1].into(),
+                v2: t.p[2].into(),
+            })
+            .collect()
+    }
+
+    /// Surface-area cost of a binary tree: expected node visits (1 each) and triangle tests
+    /// (1 each) for a ray through the root box, from the boxes alone.
+    fn sah(bvh: &Bvh2) -> f64 {
+        let root = f64::from(bvh.nodes[0].aabb().half_area());
+        bvh.nodes
+            .iter()
+            .map(|n| f64::from(n.aabb().half_area()))
+            .sum::<f64>()
+            / root
+    }
+
+    fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(f)
+    }
+
+    #[test]
+    fn the_tree_holds_every_triangle_once_in_boxes_that_contain_them() {
+        for tris in [
+            soup(1, 1),
+            soup(2, 1),
+            soup(3, 2),
+            soup(1000, 3),
+            room(30_000),
+        ] {
+            let bvh = build_tris(&tris);
+            assert_eq!(bvh.nodes.len(), 2 * tris.len() - 1);
+            // obvhs's validation: every primitive reached once, every box tight around its
+            // children and triangles, children after parents.
+            let r = bvh.validate(&tris, false, true);
+            assert_eq!(r.discovered_primitives.len(), tris.len());
+            assert_eq!(r.node_count, bvh.nodes.len());
+            for (i, node) in bvh.nodes.iter().enumerate() {
+                if !node.is_leaf() {
+                    assert!(node.first_index as usize > i, "children after parents");
+                }
+            }
+        }
+        assert!(build_tris(&[]).nodes.is_empty());
+    }
+
+    #[test]
+    fn the_tree_is_the_same_for_any_thread_count() {
+        let tris = room(60_000);
+        let one = in_pool(1, || build_tris(&tris));
+        for threads in [2, 3] {
+            let other = in_pool(threads, || build_tris(&tris));
+            assert!(
+                bytemuck::cast_slice::<_, u8>(&one.nodes)
+                    == bytemuck::cast_slice::<_, u8>(&other.nodes),
+                "{threads} threads"
+            );
+        }
+    }
+
+    #[test]
+    fn the_tree_is_as_good_as_obvhs_ploc() {
+        // Same algorithm and search distance; the Morton grid and tie-breaks differ, so the
+        // trees differ a little: alone and after obvhs's reinsertion pass (the build's next
+        // step), ours cost from 5 % less to 1 % more here. (The surface-area cost does not
+        // rank trees the way rays do: bvh::tests compares the work they cost rays.)
+        let p = BvhBuildParams::fast_build();
+        let reinserted = |mut bvh: Bvh2| {
+            ReinsertionOptimizer::default().run(&mut bvh, p.reinsertion_batch_ratio, None);
+            bvh
+        };
+        for tris in [soup(20_000, 9), room(50_000)] {
+            let reference = PlocBuilder::with_capacity(tris.len()).build(
+                p.ploc_search_distance,
+                &tris,
+                (0..tris.len() as u32).collect(),
+                p.sort_precision,
+                p.search_depth_threshold,
+            );
+            let ours = build_tris(&tris);
+            let (a, b) = (sah(&ours), sah(&reference));
+            let (ra, rb) = (sah(&reinserted(ours)), sah(&reinserted(reference)));
+            for (what, ours, theirs) in [("alone", a, b), ("reinserted", ra, rb)] {
+                assert!(
+                    ours < 1.03 * theirs,
+                    "{} triangles, {what}: SAH {ours:.2} against obvhs {theirs:.2}",
+                    tris.len()
+                );
+            }
+        }
+    }
+}
