@@ -325,6 +325,29 @@ mod tests {
     }
 
     #[test]
+    fn each_cluster_picks_its_cheapest_neighbour() {
+        // Every box three times in a row, so that ties occur.
+        let tris = soup(3000, 4);
+        let cur: Vec<Bvh2Node> = (0..tris.len())
+            .map(|i| Bvh2Node::new(tris[i / 3].aabb(), 1, i as u32))
+            .collect();
+        for radius in [1, 3, RADIUS] {
+            for i in 0..cur.len() {
+                let b = best_neighbour(&cur, i, radius);
+                // Written out: every neighbour in order, the last of the cheapest wins.
+                let (lo, hi) = (i.saturating_sub(radius), (i + radius).min(cur.len() - 1));
+                let area = |j: usize| cur[i].aabb().union(cur[j].aabb()).half_area();
+                let cheapest = (lo..=hi)
+                    .filter(|&j| j != i)
+                    .map(area)
+                    .fold(f32::INFINITY, f32::min);
+                let expected = (lo..=hi).rev().find(|&j| j != i && area(j) == cheapest);
+                assert_eq!(Some(b), expected, "cluster {i}, radius {radius}");
+            }
+        }
+    }
+
+    #[test]
     fn the_tree_is_the_same_for_any_thread_count() {
         let tris = room(60_000);
         let one = in_pool(1, || build_tris(&tris));
