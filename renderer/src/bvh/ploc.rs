@@ -30,7 +30,7 @@ const CHUNK: usize = 1 << 14;
 /// children, the root at 0.
 pub(super) fn build(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> Bvh2 {
     let mut bvh = Bvh2 {
-        primitive_indices: (0..n as u32).collect(),
+        primitive_indices: (0..n as u32).into_par_iter().collect(),
         children_are_ordered_after_parents: true,
         ..Bvh2::default()
     };
@@ -38,7 +38,8 @@ pub(super) fn build(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> Bvh2 {
         return bvh;
     }
     let mut cur = curve_order(n, &aabb);
-    let mut next = vec![Bvh2Node::default(); n];
+    // Zeroed pages from the OS: the parallel write passes fault them in, not this thread.
+    let mut next: Vec<Bvh2Node> = bytemuck::zeroed_vec(n);
     let mut nodes: Vec<Bvh2Node> = bytemuck::zeroed_vec(2 * n - 1);
     // Merged children are written from the end of `nodes` down, the last merge at 1 and 2.
     let mut insert = 2 * n - 1;
