@@ -433,6 +433,7 @@ impl Collapser<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bvh::fixtures::{room, soup};
     use obvhs::{
         bvh2::reinsertion::ReinsertionOptimizer, cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh,
         ploc::PlocBuilder, triangle::Triangle,
@@ -449,36 +450,6 @@ mod tests {
         );
         ReinsertionOptimizer::default().run(&mut bvh2, p.reinsertion_batch_ratio, None);
         bvh2
-    }
-
-    fn room(n: usize) -> Vec<Triangle> {
-        crate::bench::generated_room(n)
-            .triangles
-            .iter()
-            .map(|t| Triangle {
-                v0: t.p[0].into(),
-                v1: t.p[1].into(),
-                v2: t.p[2].into(),
-            })
-            .collect()
-    }
-
-    /// Triangles of random sizes scattered in a box, some tiny, some long and thin.
-    fn soup(n: usize) -> Vec<Triangle> {
-        let mut rng = crate::sampler::Rng::new(7, 7, 7, 7);
-        let mut u = || rng.next_f32();
-        (0..n)
-            .map(|_| {
-                let c = glam::Vec3::new(u(), u(), u()) * 20.0 - 10.0;
-                let s = 10f32.powf(3.0 * u() - 2.5);
-                let mut v = || glam::Vec3::new(u() - 0.5, u() - 0.5, u() - 0.5) * s;
-                Triangle {
-                    v0: (c + v()).into(),
-                    v1: (c + v()).into(),
-                    v2: (c + v()).into(),
-                }
-            })
-            .collect()
     }
 
     fn assert_same(tris: &[Triangle], threads: usize) {
@@ -509,10 +480,10 @@ mod tests {
     #[test]
     fn the_collapse_equals_obvhs_node_for_node() {
         for n in [1, 2, 3, 4, 9, 100] {
-            assert_same(&soup(n), 2);
+            assert_same(&soup(n, 7), 2);
         }
-        assert_same(&soup(30_000), 1);
-        assert_same(&soup(30_000), 2);
+        assert_same(&soup(30_000, 7), 1);
+        assert_same(&soup(30_000, 7), 2);
         assert_same(&room(40_000), 2);
     }
 

@@ -485,6 +485,48 @@ fn project_barycentric(ray: &Ray64, p: [DVec3; 3], t: f64) -> (f64, f64, f64) {
     (t, u, v)
 }
 
+/// Triangle sets shared by the BVH tests.
+#[cfg(test)]
+mod fixtures {
+    use obvhs::triangle::Triangle;
+
+    /// The scene's triangles as obvhs triangles, in scene order.
+    pub fn obvhs_triangles(scene: &crate::scene::Scene) -> Vec<Triangle> {
+        scene
+            .triangles
+            .iter()
+            .map(|t| Triangle {
+                v0: t.p[0].into(),
+                v1: t.p[1].into(),
+                v2: t.p[2].into(),
+            })
+            .collect()
+    }
+
+    /// The generated closed room of about `n` triangles.
+    pub fn room(n: usize) -> Vec<Triangle> {
+        obvhs_triangles(&crate::bench::generated_room(n))
+    }
+
+    /// `n` triangles of random sizes scattered in a 20 m box, some tiny, some long and thin.
+    pub fn soup(n: usize, seed: u32) -> Vec<Triangle> {
+        let mut rng = crate::sampler::Rng::new(seed, 3, 5, 7);
+        let mut u = || rng.next_f32();
+        (0..n)
+            .map(|_| {
+                let c = glam::Vec3::new(u(), u(), u()) * 20.0 - 10.0;
+                let s = 10f32.powf(3.0 * u() - 2.5);
+                let mut v = || glam::Vec3::new(u() - 0.5, u() - 0.5, u() - 0.5) * s;
+                Triangle {
+                    v0: (c + v()).into(),
+                    v1: (c + v()).into(),
+                    v2: (c + v()).into(),
+                }
+            })
+            .collect()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -617,16 +659,7 @@ mod tests {
         // rigtrace's build against obvhs's whole `fast_build` pipeline on the same room.
         // Here ours made 0.8 % more tests; x instead of z in the Morton code's top bit made
         // 2.3 % more, searching one neighbour in every PLOC round 3 % more.
-        let scene = crate::bench::generated_room(80_000);
-        let tris: Vec<ObTriangle> = scene
-            .triangles
-            .iter()
-            .map(|t| ObTriangle {
-                v0: t.p[0].into(),
-                v1: t.p[1].into(),
-                v2: t.p[2].into(),
-            })
-            .collect();
+        let tris = fixtures::room(80_000);
         let ours = build_cwbvh(tris.len(), |i| tris[i].aabb());
         let theirs = obvhs::cwbvh::builder::build_cwbvh_from_tris(
             &tris,

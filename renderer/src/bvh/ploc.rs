@@ -243,6 +243,7 @@ enum Role {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bvh::fixtures::{room, soup};
     use obvhs::{
         BvhBuildParams, bvh2::reinsertion::ReinsertionOptimizer, ploc::PlocBuilder,
         triangle::Triangle,
@@ -250,35 +251,6 @@ mod tests {
 
     fn build_tris(tris: &[Triangle]) -> Bvh2 {
         build(tris.len(), |i| tris[i].aabb())
-    }
-
-    fn soup(n: usize, seed: u32) -> Vec<Triangle> {
-        let mut rng = crate::sampler::Rng::new(seed, 3, 5, 7);
-        let mut u = || rng.next_f32();
-        (0..n)
-            .map(|_| {
-                let c = glam::Vec3::new(u(), u(), u()) * 20.0 - 10.0;
-                let s = 10f32.powf(3.0 * u() - 2.5);
-                let mut v = || glam::Vec3::new(u() - 0.5, u() - 0.5, u() - 0.5) * s;
-                Triangle {
-                    v0: (c + v()).into(),
-                    v1: (c + v()).into(),
-                    v2: (c + v()).into(),
-                }
-            })
-            .collect()
-    }
-
-    fn room(n: usize) -> Vec<Triangle> {
-        crate::bench::generated_room(n)
-            .triangles
-            .iter()
-            .map(|t| Triangle {
-                v0: t.p[0].into(),
-                v1: t.p[1].into(),
-                v2: t.p[2].into(),
-            })
-            .collect()
     }
 
     /// Surface-area cost of a binary tree: expected node visits (1 each) and triangle tests
