@@ -4,7 +4,7 @@ use std::path::Path;
 
 use glam::DVec3;
 
-use crate::common::{Exr, SpecCamera, data, rigtrace_ok, temp_dir};
+use crate::common::{Exr, SpecCamera, data, render_scene, rigtrace_ok, temp_dir};
 
 /// The analytic room of tests/data/box_room.toml: (normal, offset) with n . p = offset.
 const ROOM_PLANES: [(DVec3, f64); 6] = [
@@ -19,17 +19,7 @@ const ROOM_PLANES: [(DVec3, f64); 6] = [
 fn capture_box_room(name: &str, extra: &[&str]) -> std::path::PathBuf {
     let out = temp_dir(name);
     let (scene, rig) = (data("box_room.toml"), data("small_rig.json"));
-    let mut args = vec![
-        "capture",
-        "--scene",
-        &scene,
-        "--rig",
-        &rig,
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    rigtrace_ok(&args);
+    render_scene("capture", &scene, &rig, &out, extra);
     out
 }
 

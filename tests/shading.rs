@@ -1,7 +1,7 @@
 //! Shading against analytic answers: a Lambertian plane under a sun and a point light, the
 //! furnace (a closed emissive box), an environment map's orientation and image textures.
 
-use crate::common::{Exr, SpecCamera, data, rigtrace_ok, temp_dir};
+use crate::common::{Exr, SpecCamera, data, render_scene, temp_dir};
 
 /// A rig of the test rig's perspective camera at the origin, looking along `theta` (radians
 /// about the vertical axis, 0 = +z, pi/2 = +x, as the panorama's theta).
@@ -22,17 +22,7 @@ fn render(dir: &std::path::Path, scene_text: &str, theta: f64, extra: &[&str]) -
     std::fs::write(&scene, scene_text).unwrap();
     let rig = centre_rig(dir, theta);
     let out = dir.join("out");
-    let mut args = vec![
-        "capture",
-        "--scene",
-        scene.to_str().unwrap(),
-        "--rig",
-        &rig,
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    rigtrace_ok(&args);
+    render_scene("capture", scene.to_str().unwrap(), &rig, &out, extra);
     Exr::read(&out.join("persp").join("000000.exr"))
 }
 

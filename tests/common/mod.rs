@@ -329,19 +329,24 @@ impl SpecOds {
     }
 }
 
-/// Runs `rigtrace ods` of `scene` with the small test rig into `out`, plus `extra` arguments,
-/// and checks that it succeeds.
-pub fn ods_small_rig(scene: &str, out: &Path, extra: &[&str]) {
-    let rig = data("small_rig.json");
+/// Runs `rigtrace COMMAND --scene SCENE --rig RIG --out OUT` plus `extra` arguments (for
+/// `capture` and `ods`), and checks that it succeeds.
+pub fn render_scene(command: &str, scene: &str, rig: &str, out: &Path, extra: &[&str]) {
     let mut args = vec![
-        "ods",
+        command,
         "--scene",
         scene,
         "--rig",
-        &rig,
+        rig,
         "--out",
         out.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
     rigtrace_ok(&args);
+}
+
+/// Runs `rigtrace ods` of `scene` with the small test rig into `out`, plus `extra` arguments,
+/// and checks that it succeeds.
+pub fn ods_small_rig(scene: &str, out: &Path, extra: &[&str]) {
+    render_scene("ods", scene, &data("small_rig.json"), out, extra);
 }
