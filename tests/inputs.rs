@@ -198,6 +198,27 @@ fn check_quad_render(out: &std::path::Path, expect_red: bool) {
 }
 
 #[test]
+fn a_mesh_with_a_nan_vertex_is_refused_by_name() {
+    let dir = temp_dir("nanobj");
+    let obj = dir.join("bad.obj");
+    std::fs::write(&obj, "o wedge\nv 0 0 0\nv 1 0 0\nv 0 nan 1\nf 1 2 3\n").unwrap();
+    let out = dir.join("out");
+    let err = stderr_of(&[
+        "capture",
+        "--scene",
+        obj.to_str().unwrap(),
+        "--rig",
+        &data("small_rig.json"),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    for needle in ["bad.obj", "wedge", "vertex 2", "non-finite"] {
+        assert!(err.contains(needle), "{needle:?} missing from: {err}");
+    }
+    assert!(!out.exists(), "nothing may be written");
+}
+
+#[test]
 fn bare_obj_renders_with_its_mtl_and_the_default_lighting() {
     let dir = temp_dir("obj");
     let mut obj = String::from("mtllib quad.mtl\no quad\n");

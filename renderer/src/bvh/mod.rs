@@ -63,8 +63,10 @@ fn to_ray(origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Ray {
 }
 
 impl Bvh {
-    /// Builds the BVH (obvhs `fast_build`: on the generated rooms it traversed as fast as
-    /// `medium_build` and the pre-splitting presets, or faster, and builds in 70 % of the time).
+    /// Builds the BVH on all cores (see [`build_cwbvh`]); the tree depends on the scene only,
+    /// not on the thread count. (obvhs's `fast_build` parameters: on the generated rooms its
+    /// trees traversed as fast as `medium_build`'s and the pre-splitting presets', or faster,
+    /// in 70 % of the build time.)
     pub fn build(scene: &Scene) -> Self {
         let start = Instant::now();
         let tri = |i: usize| {

@@ -25,9 +25,12 @@ const NARROW_ROUNDS: usize = 2;
 /// Clusters per parallel task in the count and write passes.
 const CHUNK: usize = 1 << 14;
 
-/// Builds the binary tree of `tris`: leaves of one triangle (`first_index` is the triangle's
-/// index, `primitive_indices` the identity), children of a node side by side, parents before
-/// children, the root at 0.
+/// Builds the binary tree of the `n` primitives whose boxes `aabb` gives: leaves of one
+/// primitive (`first_index` is its index, `primitive_indices` the identity), children of a
+/// node side by side, parents before children, the root at 0.
+///
+/// # Panics
+/// If a box holds a NaN (a round then cannot merge the last clusters).
 pub(super) fn build(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> Bvh2 {
     let mut bvh = Bvh2 {
         primitive_indices: (0..n as u32).into_par_iter().collect(),
@@ -119,7 +122,8 @@ struct Merged {
 fn best_neighbour(cur: &[Bvh2Node], i: usize, radius: usize) -> usize {
     let a = cur[i].aabb();
     let (lo, hi) = (i.saturating_sub(radius), (i + radius).min(cur.len() - 1));
-    let mut best = (f32::INFINITY, usize::MAX);
+    // No neighbour at all (a NaN area loses every comparison) leaves the cluster alone.
+    let mut best = (f32::INFINITY, i);
     for j in (lo..=hi).filter(|&j| j != i) {
         let area = a.union(cur[j].aabb()).half_area();
         if area <= best.0 {
@@ -224,7 +228,7 @@ fn merge_round(
 /// stays.
 fn role(best: &[u32], i: usize) -> Role {
     let j = best[i] as usize;
-    if best[j] as usize != i {
+    if j == i || best[j] as usize != i {
         Role::Stay
     } else if i < j {
         Role::Merge(j)
@@ -295,6 +299,15 @@ mod tests {
             }
         }
         assert!(build_tris(&[]).nodes.is_empty());
+    }
+
+    #[test]
+    fn spread_moves_each_bit_to_every_third_place() {
+        assert_eq!(spread(0b1), 0b1);
+        assert_eq!(spread(0b1011), 0b1_000_001_001);
+        assert_eq!(spread(0x1f_ffff), 0x1249_2492_4924_9249);
+        // Bits above the 21st are dropped.
+        assert_eq!(spread(1 << 21), 0);
     }
 
     #[test]

@@ -74,6 +74,15 @@ impl Ctx<'_> {
             return Ok(());
         };
         let positions: Vec<Vec3> = positions.map(Vec3::from_array).collect();
+        if let Some(k) = positions.iter().position(|p| !p.is_finite()) {
+            return Err(Error::parse(
+                self.path,
+                format!(
+                    "a primitive's vertex {k} has a non-finite position {}; expected finite numbers",
+                    positions[k]
+                ),
+            ));
+        }
         let normals: Option<Vec<Vec3>> = reader
             .read_normals()
             .map(|n| n.map(Vec3::from_array).collect());

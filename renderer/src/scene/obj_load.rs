@@ -57,6 +57,17 @@ pub(super) fn load(
     let mut default = None;
     for model in &models {
         let mesh = &model.mesh;
+        if let Some(k) = mesh.positions.iter().position(|v| !v.is_finite()) {
+            return Err(Error::parse(
+                path,
+                format!(
+                    "object '{}': vertex {} has a non-finite coordinate ({}); expected finite numbers",
+                    model.name,
+                    k / 3,
+                    mesh.positions[k]
+                ),
+            ));
+        }
         let material = match material_override {
             Some(m) => m,
             None => match mesh.material_id.and_then(|i| mat_ids.get(i)) {
