@@ -11,6 +11,20 @@ fn stderr_of(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
+/// The error of `rigtrace capture` of `scene` with the small test rig into `out`, which must
+/// fail.
+fn capture_error(scene: &std::path::Path, out: &std::path::Path) -> String {
+    stderr_of(&[
+        "capture",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--rig",
+        &data("small_rig.json"),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
 #[test]
 fn bad_rig_files_name_the_field_and_write_nothing() {
     let dir = temp_dir("badrig");
@@ -111,15 +125,7 @@ fn bad_scene_files_name_the_problem() {
         let scene = dir.join(format!("s{k}.toml"));
         std::fs::write(&scene, text).unwrap();
         let out = dir.join(format!("out{k}"));
-        let err = stderr_of(&[
-            "capture",
-            "--scene",
-            scene.to_str().unwrap(),
-            "--rig",
-            &data("small_rig.json"),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let err = capture_error(&scene, &out);
         assert!(
             err.contains(&format!("s{k}.toml")),
             "case {k}: error does not name the file: {err}"
@@ -203,15 +209,7 @@ fn a_mesh_with_a_nan_vertex_is_refused_by_name() {
     let obj = dir.join("bad.obj");
     std::fs::write(&obj, "o wedge\nv 0 0 0\nv 1 0 0\nv 0 nan 1\nf 1 2 3\n").unwrap();
     let out = dir.join("out");
-    let err = stderr_of(&[
-        "capture",
-        "--scene",
-        obj.to_str().unwrap(),
-        "--rig",
-        &data("small_rig.json"),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let err = capture_error(&obj, &out);
     for needle in ["bad.obj", "wedge", "vertex 2", "non-finite"] {
         assert!(err.contains(needle), "{needle:?} missing from: {err}");
     }
