@@ -97,8 +97,8 @@ pub enum ExrChannel {
 /// The lossless compression of the EXR files rigtrace writes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum ExrCompression {
-    /// zlib in blocks of 16 scan lines: the default. On a 2048 ODS frame it wrote in 2.0 s
-    /// against PIZ's 2.8 s, at half PIZ's size (a 1920x1440 camera is about 20 % larger).
+    /// zlib in blocks of 16 scan lines, deflated on all cores at level 1: the default. A 2048
+    /// ODS frame's 12 channels take 0.74 s of CPU and 55 MB, about a quarter of `none`'s size.
     #[default]
     Zip,
     /// Wavelet and Huffman coding in blocks of 32 lines: often the smallest for noisy images.
@@ -160,11 +160,114 @@ pub fn write_exr_with(
     );
     let image = Image::from_layer(layer);
     write_atomic_with(path, |tmp| {
-        image
-            .write()
-            .to_file(tmp)
-            .map_err(|e| crate::error::Error::parse(tmp, e))
+        let written = if compression == ExrCompression::Zip {
+            write_zip_exr(tmp, &image)
+        } else {
+            image.write().to_file(tmp)
+        };
+        written.map_err(|e| crate::error::Error::parse(tmp, e))
     })
+}
+
+/// Scan lines per ZIP block (the EXR format's `ZIP_COMPRESSION`, exr's `ZIP16`).
+const ZIP_LINES: usize = 16;
+
+/// Writes a one-layer scan-line image with ZIP compression, the blocks deflated on all cores
+/// at zlib level 1. exr's own ZIP writer deflates at level 4: on a 2048 ODS frame's 12
+/// channels (201 MB raw) that took 2.2 s of CPU against 0.74 s here, for a file 6.6 % larger
+/// (55.3 MB against 51.9 MB). The file layout (header, offset table, chunks) is exr's.
+fn write_zip_exr(
+    file: &Path,
+    image: &exr::image::Image<exr::image::Layer<exr::image::AnyChannels<exr::image::FlatSamples>>>,
+) -> exr::error::UnitResult {
+    use exr::block::chunk::{Chunk, CompressedBlock, CompressedScanLineBlock};
+    use exr::block::writer::ChunksWriter;
+    use exr::prelude::{FlatSamples, WritableImage};
+    use rayon::prelude::*;
+
+    let headers = image.write().infer_meta_data();
+    let layer = &image.layer_data;
+    let (width, height) = (layer.size.0, layer.size.1);
+    // The samples in the header's channel order (exr sorts them by name).
+    let channels: Vec<&FlatSamples> = headers[0]
+        .channels
+        .list
+        .iter()
+        .map(|d| {
+            let c = layer.channel_data.list.iter().find(|c| c.name == d.name);
+            &c.expect("the header lists the layer's channels")
+                .sample_data
+        })
+        .collect();
+    let blocks: Vec<Vec<u8>> = (0..height.div_ceil(ZIP_LINES))
+        .into_par_iter()
+        .map(|b| {
+            let rows = b * ZIP_LINES..((b + 1) * ZIP_LINES).min(height);
+            // For each line, each channel's samples of that line, little-endian.
+            let mut raw = Vec::with_capacity(rows.len() * width * 4 * channels.len());
+            for y in rows {
+                let line = y * width..(y + 1) * width;
+                for samples in &channels {
+                    match samples {
+                        FlatSamples::F16(v) => v[line.clone()]
+                            .iter()
+                            .for_each(|s| raw.extend(s.to_le_bytes())),
+                        FlatSamples::F32(v) => v[line.clone()]
+                            .iter()
+                            .for_each(|s| raw.extend(s.to_le_bytes())),
+                        FlatSamples::U32(v) => v[line.clone()]
+                            .iter()
+                            .for_each(|s| raw.extend(s.to_le_bytes())),
+                    }
+                }
+            }
+            zip_block(raw)
+        })
+        .collect();
+    let y0 = headers[0].own_attributes.layer_position.y();
+    let out = std::io::BufWriter::new(std::fs::File::create(file)?);
+    exr::block::write(out, headers, true, |_, writer| {
+        for (index, bytes) in blocks.into_iter().enumerate() {
+            let block = CompressedScanLineBlock {
+                y_coordinate: y0 + (index * ZIP_LINES) as i32,
+                compressed_pixels_le: bytes,
+            };
+            let chunk = Chunk {
+                layer_index: 0,
+                compressed_block: CompressedBlock::ScanLine(block),
+            };
+            writer.write_chunk(index, chunk)?;
+        }
+        Ok(())
+    })
+}
+
+/// One ZIP block as the EXR format defines it: the bytes split into even- and odd-indexed
+/// halves, each byte replaced by its difference to the previous one plus 128 (mod 256), then
+/// zlib. A block that does not shrink is stored raw, which readers tell by its size.
+fn zip_block(raw: Vec<u8>) -> Vec<u8> {
+    let half = raw.len().div_ceil(2);
+    let mut split = vec![0u8; raw.len()];
+    let (even, odd) = split.split_at_mut(half);
+    for (k, &byte) in raw.iter().enumerate() {
+        if k % 2 == 0 {
+            even[k / 2] = byte;
+        } else {
+            odd[k / 2] = byte;
+        }
+    }
+    let mut previous = split.first().copied().unwrap_or(0);
+    for byte in split.iter_mut().skip(1) {
+        let current = *byte;
+        *byte = current.wrapping_sub(previous).wrapping_add(128);
+        previous = current;
+    }
+    let packed = miniz_oxide::deflate::compress_to_vec_zlib(&split, 1);
+    if packed.len() < raw.len() {
+        packed
+    } else {
+        raw
+    }
 }
 
 /// An RGB float image, linear, row-major, top row first.
@@ -308,4 +411,120 @@ pub fn read_exr_channel(path: &Path, name: &str) -> Result<(u32, u32, Vec<f32>)>
         crate::error::Error::parse(path, format!("expected a channel named {name:?}"))
     })?;
     Ok((w, h, channel.1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use exr::prelude::{FlatSamples, ReadChannels, ReadLayers};
+
+    /// Reads a file back with exr's reader: (compression, channels by name).
+    fn read_back(path: &Path) -> (exr::prelude::Compression, Vec<(String, FlatSamples)>) {
+        let image = exr::prelude::read()
+            .no_deep_data()
+            .largest_resolution_level()
+            .all_channels()
+            .first_valid_layer()
+            .all_attributes()
+            .from_file(path)
+            .unwrap();
+        let channels = image.layer_data.channel_data.list;
+        let compression = image.layer_data.encoding.compression;
+        (
+            compression,
+            channels
+                .into_iter()
+                .map(|c| (c.name.to_string(), c.sample_data))
+                .collect(),
+        )
+    }
+
+    /// Every sample of every channel comes back bit for bit, on a size that is not a whole
+    /// number of 16-line blocks, with a smooth channel (deflates well), a noise channel whose
+    /// blocks do not shrink (stored raw), NaN and infinities, and u32 ids.
+    #[test]
+    fn zip_exr_reads_back_bit_exact() {
+        let (w, h) = (37u32, 45u32);
+        let n = (w * h) as usize;
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let smooth: Vec<f32> = (0..n)
+            .map(|k| (k % 37) as f32 * 0.25 + (k / 37) as f32)
+            .collect();
+        let noise: Vec<f32> = (0..n)
+            .map(|_| f32::from_bits(next() as u32 & 0x3fff_ffff))
+            .collect();
+        let mut special = smooth.clone();
+        special[3] = f32::NAN;
+        special[40] = f32::INFINITY;
+        special[n - 1] = f32::NEG_INFINITY;
+        let ids: Vec<u32> = (0..n).map(|k| (k / 100) as u32).collect();
+        let noise_ids: Vec<u32> = (0..n).map(|_| next() as u32).collect();
+        let dir = std::env::temp_dir().join(format!("rigtrace-zip-{}", std::process::id()));
+        let path = dir.join("t.exr");
+        let channels = vec![
+            ExrChannel::F32("smooth".into(), smooth.clone()),
+            ExrChannel::F32("noise".into(), noise.clone()),
+            ExrChannel::F32("A".into(), special.clone()),
+            ExrChannel::U32("objectId".into(), ids.clone()),
+            ExrChannel::U32("noiseId".into(), noise_ids.clone()),
+        ];
+        write_exr(&path, w, h, channels).unwrap();
+        let (compression, read) = read_back(&path);
+        assert_eq!(compression, exr::prelude::Compression::ZIP16);
+        let f32_bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let get = |name: &str| &read.iter().find(|c| c.0 == name).unwrap().1;
+        for (name, want) in [("smooth", &smooth), ("noise", &noise), ("A", &special)] {
+            let FlatSamples::F32(got) = get(name) else {
+                panic!("{name} is not f32")
+            };
+            assert_eq!(f32_bits(got), f32_bits(want), "{name}");
+        }
+        for (name, want) in [("objectId", &ids), ("noiseId", &noise_ids)] {
+            let FlatSamples::U32(got) = get(name) else {
+                panic!("{name} is not u32")
+            };
+            assert_eq!(got, want, "{name}");
+        }
+        // Noise alone: no block shrinks, every one is stored raw.
+        let raw = dir.join("raw.exr");
+        write_exr(
+            &raw,
+            w,
+            h,
+            vec![ExrChannel::U32("n".into(), noise_ids.clone())],
+        )
+        .unwrap();
+        let file_size = std::fs::metadata(&raw).unwrap().len() as usize;
+        assert!(
+            file_size > n * 4,
+            "{file_size} bytes: the noise was not stored raw"
+        );
+        let FlatSamples::U32(got) = &read_back(&raw).1[0].1 else {
+            panic!("n is not u32")
+        };
+        assert_eq!(got, &noise_ids);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The block transform is the format's: bytes split into even- and odd-indexed halves, then
+    /// each replaced by its difference to the previous plus 128. Worked by hand for
+    /// [10, 20, 30, 5] repeated 64 times: halves [10, 30, 10, 30, ... | 20, 5, 20, 5, ...];
+    /// differences 10, 148, 108, 148, ... and at the seam (30 then 20) 118, then 113.
+    #[test]
+    fn zip_block_predictor_matches_the_format() {
+        // Four bytes never shrink under zlib: stored raw.
+        assert_eq!(zip_block(vec![10, 20, 30, 5]), vec![10, 20, 30, 5]);
+        let long: Vec<u8> = [10u8, 20, 30, 5].repeat(64);
+        let packed = zip_block(long.clone());
+        assert!(packed.len() < long.len());
+        let inflated = miniz_oxide::inflate::decompress_to_vec_zlib(&packed).unwrap();
+        assert_eq!(&inflated[..4], &[10, 148, 108, 148]);
+        assert_eq!(&inflated[127..130], &[148, 118, 113]);
+    }
 }
