@@ -74,9 +74,10 @@ pub fn capture(
                     writer.submit(Box::new(move || {
                         // Z = distance times the camera-space direction's z at the pixel centre.
                         let (w, _) = camera.size();
+                        use rayon::prelude::*;
                         let z: Vec<f32> = film
                             .distance
-                            .iter()
+                            .par_iter()
                             .enumerate()
                             .map(|(k, &d)| {
                                 let (i, j) = (k as u32 % w, k as u32 / w);

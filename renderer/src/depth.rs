@@ -54,8 +54,9 @@ pub fn write_png16(
     depth: &[f32],
     minimum_encodable_depth: f64,
 ) -> Result<()> {
+    use rayon::prelude::*;
     let values = depth
-        .iter()
+        .par_iter()
         .map(|&d| encode16(d, minimum_encodable_depth))
         .collect();
     crate::io::write_png_gray16(path, width, height, values)

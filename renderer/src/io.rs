@@ -65,9 +65,10 @@ pub fn srgb_to_linear(x: f32) -> f32 {
 
 /// Writes linear RGB (row-major, top row first) as an 8-bit sRGB PNG, clamping to [0, 1].
 pub fn write_png_srgb(path: &Path, width: u32, height: u32, rgb: &[[f32; 3]]) -> Result<()> {
+    use rayon::prelude::*;
     let bytes: Vec<u8> = rgb
-        .iter()
-        .flat_map(|p| p.map(|c| (linear_to_srgb(c) * 255.0 + 0.5) as u8))
+        .par_iter()
+        .flat_map_iter(|p| p.map(|c| (linear_to_srgb(c) * 255.0 + 0.5) as u8))
         .collect();
     let img = image::RgbImage::from_raw(width, height, bytes).expect("buffer matches size");
     write_atomic_with(path, |tmp| {

@@ -145,8 +145,12 @@ pub fn render_panorama(
                 let panorama = panorama.clone();
                 writer.submit(Box::new(move || {
                     let wu = w as usize;
-                    let per_row = |f: &dyn Fn(usize, usize) -> f32| -> Vec<f32> {
-                        (0..film.color.len()).map(|k| f(k / wu, k)).collect()
+                    let per_row = |f: &(dyn Fn(usize, usize) -> f32 + Sync)| -> Vec<f32> {
+                        use rayon::prelude::*;
+                        (0..film.color.len())
+                            .into_par_iter()
+                            .map(|k| f(k / wu, k))
+                            .collect()
                     };
                     let disparity = per_row(&|j, k| {
                         panorama.disparity(rows[j].0, film.distance[k] as f64) as f32
