@@ -385,16 +385,7 @@ pub type ExrChannels = Vec<(String, Vec<f32>)>;
 /// Reads every channel of the first layer of an EXR file as floats: (width, height,
 /// channels).
 pub fn read_exr_channels(path: &Path) -> Result<(u32, u32, ExrChannels)> {
-    use exr::prelude::*;
-    let image = read()
-        .no_deep_data()
-        .largest_resolution_level()
-        .all_channels()
-        .first_valid_layer()
-        .all_attributes()
-        .from_file(path)
-        .map_err(|e| crate::error::Error::parse(path, e))?;
-    let layer = image.layer_data;
+    let layer = read_exr_layer(path).map_err(|e| crate::error::Error::parse(path, e))?;
     let (w, h) = (layer.size.width() as u32, layer.size.height() as u32);
     let channels = layer
         .channel_data
@@ -403,6 +394,21 @@ pub fn read_exr_channels(path: &Path) -> Result<(u32, u32, ExrChannels)> {
         .map(|c| (c.name.to_string(), c.sample_data.values_as_f32().collect()))
         .collect();
     Ok((w, h, channels))
+}
+
+/// The first layer of an EXR file, every channel with its stored sample type.
+fn read_exr_layer(
+    path: &Path,
+) -> exr::error::Result<exr::image::Layer<exr::image::AnyChannels<exr::image::FlatSamples>>> {
+    use exr::prelude::*;
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .from_file(path)?;
+    Ok(image.layer_data)
 }
 
 /// Reads one float channel of an EXR file by name: (width, height, samples row-major).
@@ -417,20 +423,13 @@ pub fn read_exr_channel(path: &Path, name: &str) -> Result<(u32, u32, Vec<f32>)>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use exr::prelude::{FlatSamples, ReadChannels, ReadLayers};
+    use exr::prelude::FlatSamples;
 
     /// Reads a file back with exr's reader: (compression, channels by name).
     fn read_back(path: &Path) -> (exr::prelude::Compression, Vec<(String, FlatSamples)>) {
-        let image = exr::prelude::read()
-            .no_deep_data()
-            .largest_resolution_level()
-            .all_channels()
-            .first_valid_layer()
-            .all_attributes()
-            .from_file(path)
-            .unwrap();
-        let channels = image.layer_data.channel_data.list;
-        let compression = image.layer_data.encoding.compression;
+        let layer = read_exr_layer(path).unwrap();
+        let compression = layer.encoding.compression;
+        let channels = layer.channel_data.list;
         (
             compression,
             channels
