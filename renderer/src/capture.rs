@@ -5,6 +5,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use glam::DVec2;
+use rayon::prelude::*;
 
 use crate::error::Result;
 use crate::film::CAPTURE_PASSES;
@@ -74,7 +75,6 @@ pub fn capture(
                     writer.submit(Box::new(move || {
                         // Z = distance times the camera-space direction's z at the pixel centre.
                         let (w, _) = camera.size();
-                        use rayon::prelude::*;
                         let z: Vec<f32> = film
                             .distance
                             .par_iter()

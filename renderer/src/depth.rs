@@ -5,6 +5,8 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
+
 use crate::error::{Error, Result};
 
 /// Encodes a depth (metres; +inf allowed) as a 16-bit value.
@@ -54,7 +56,6 @@ pub fn write_png16(
     depth: &[f32],
     minimum_encodable_depth: f64,
 ) -> Result<()> {
-    use rayon::prelude::*;
     let values = depth
         .par_iter()
         .map(|&d| encode16(d, minimum_encodable_depth))

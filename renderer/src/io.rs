@@ -4,6 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
+use rayon::prelude::*;
+
 use crate::error::{Error, Result};
 
 /// A temporary path beside `path` (same directory, so the rename is atomic).
@@ -65,7 +67,6 @@ pub fn srgb_to_linear(x: f32) -> f32 {
 
 /// Writes linear RGB (row-major, top row first) as an 8-bit sRGB PNG, clamping to [0, 1].
 pub fn write_png_srgb(path: &Path, width: u32, height: u32, rgb: &[[f32; 3]]) -> Result<()> {
-    use rayon::prelude::*;
     let bytes: Vec<u8> = rgb
         .par_iter()
         .flat_map_iter(|p| p.map(|c| (linear_to_srgb(c) * 255.0 + 0.5) as u8))
@@ -184,7 +185,6 @@ fn write_zip_exr(
     use exr::block::chunk::{Chunk, CompressedBlock, CompressedScanLineBlock};
     use exr::block::writer::ChunksWriter;
     use exr::prelude::{FlatSamples, WritableImage};
-    use rayon::prelude::*;
 
     let headers = image.write().infer_meta_data();
     let layer = &image.layer_data;

@@ -6,6 +6,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use glam::DAffine3;
+use rayon::prelude::*;
 
 use crate::camera::Ray64;
 use crate::error::Result;
@@ -146,7 +147,6 @@ pub fn render_panorama(
                 writer.submit(Box::new(move || {
                     let wu = w as usize;
                     let per_row = |f: &(dyn Fn(usize, usize) -> f32 + Sync)| -> Vec<f32> {
-                        use rayon::prelude::*;
                         (0..film.color.len())
                             .into_par_iter()
                             .map(|k| f(k / wu, k))
