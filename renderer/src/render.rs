@@ -153,6 +153,11 @@ struct Pixel {
 
 /// Renders `sensor`. `frame` and `stream` (a camera index, or a panorama's own number) key the
 /// random numbers; `on_tile` is called after each tile.
+///
+/// Pixels are rendered one after another, each with its truth ray, camera rays and their
+/// shading. Tracing a tile in passes instead (all its truth rays, then all its camera rays,
+/// then all the shading) ran no faster: the 100 k room's 2048 ODS frame took the same time to
+/// within this machine's noise, with the same instruction count.
 pub fn render(
     integrator: &Integrator,
     sensor: &dyn Sensor,
