@@ -463,6 +463,10 @@ struct BenchRow {
     rays: u64,
     best_mrays: f64,
     median_mrays: f64,
+    /// Bounce and shadow rays, traversal only: (rays, best M/s, median M/s), shadow rays
+    /// absent when the scene has no light.
+    bounce: (u64, f64, f64),
+    shadow: Option<(u64, f64, f64)>,
     render: Option<(f64, f64)>,
 }
 
@@ -563,6 +567,28 @@ fn run_bench(a: BenchArgs) -> Result<()> {
                 }
                 total
             });
+            // Bounce and shadow rays from about 2 M first hits of the case (every stride-th
+            // pixel in each direction), prepared untimed.
+            let pixels: u64 = sensors
+                .iter()
+                .map(|s| s.size().0 as u64 * s.size().1 as u64)
+                .sum();
+            let stride = (pixels as f64 / 2e6).sqrt().ceil().max(1.0) as u32;
+            let secondary: Vec<_> = sensors
+                .iter()
+                .map(|s| bench::SecondaryRays::prepare(&bvh, scene, s.as_ref(), stride))
+                .collect();
+            let timed = |trace: &dyn Fn(&bench::SecondaryRays) -> bench::Traced| {
+                measure(a.repeat, || {
+                    secondary.iter().fold((0, Duration::ZERO), |acc, rays| {
+                        let (n, _, t) = trace(rays);
+                        (acc.0 + n, acc.1 + t)
+                    })
+                })
+            };
+            let bounce = timed(&|r| r.trace_bounces(&bvh));
+            let shadow = Some(timed(&|r| r.trace_shadows(&bvh))).filter(|s| s.0 > 0);
+            drop(secondary);
             let render = (!a.no_render).then(|| {
                 let mut best = f64::INFINITY;
                 let mut rays = 0;
@@ -586,6 +612,8 @@ fn run_bench(a: BenchArgs) -> Result<()> {
                 rays,
                 best_mrays: best,
                 median_mrays: median,
+                bounce,
+                shadow,
                 render,
             });
         }
@@ -600,6 +628,10 @@ fn run_bench(a: BenchArgs) -> Result<()> {
                     "case": r.case, "triangles": r.triangles, "bvh_build_ms": r.build_ms,
                     "bvh_bytes_per_triangle": r.bvh_bytes_per_triangle, "primary_rays": r.rays,
                     "primary_mrays_per_s_best": r.best_mrays, "primary_mrays_per_s_median": r.median_mrays,
+                    "bounce_rays": r.bounce.0, "bounce_mrays_per_s_best": r.bounce.1,
+                    "bounce_mrays_per_s_median": r.bounce.2,
+                    "shadow_rays": r.shadow.map(|x| x.0), "shadow_mrays_per_s_best": r.shadow.map(|x| x.1),
+                    "shadow_mrays_per_s_median": r.shadow.map(|x| x.2),
                     "render_seconds": r.render.map(|x| x.0), "render_mrays_per_s": r.render.map(|x| x.1),
                 })
             })
@@ -608,11 +640,14 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {
         println!(
-            "{threads} threads, best/median of {}; primary = closest hit, traversal only; render = {} spp, {} bounces, shading and shadow rays, no files",
+            "{threads} threads, best/median of {}; primary = closest hit of the pixel centres, traversal only; \
+             bounce/shadow = traversal only of a cosine bounce from ~2 M first hits (closest hit) and of a shadow \
+             ray from its hit to the first light (any hit), best M/s; render = {} spp, {} bounces, shading and \
+             shadow rays, no files",
             a.repeat, a.spp, a.bounces
         );
         println!(
-            "{:<40} {:>9} {:>9} {:>6} {:>10} {:>9} {:>9} {:>9} {:>9}",
+            "{:<40} {:>9} {:>9} {:>6} {:>10} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
             "case",
             "triangles",
             "build ms",
@@ -620,6 +655,8 @@ fn run_bench(a: BenchArgs) -> Result<()> {
             "rays",
             "best M/s",
             "med M/s",
+            "bounce",
+            "shadow",
             "render s",
             "rnd M/s"
         );
@@ -627,8 +664,9 @@ fn run_bench(a: BenchArgs) -> Result<()> {
             let (rs, rm) = r.render.map_or(("-".into(), "-".into()), |(s, m)| {
                 (format!("{s:.2}"), format!("{m:.2}"))
             });
+            let shadow = r.shadow.map_or("-".into(), |s| format!("{:.2}", s.1));
             println!(
-                "{:<40} {:>9} {:>9.1} {:>6.1} {:>10} {:>9.2} {:>9.2} {:>9} {:>9}",
+                "{:<40} {:>9} {:>9.1} {:>6.1} {:>10} {:>9.2} {:>9.2} {:>9.2} {:>9} {:>9} {:>9}",
                 r.case,
                 r.triangles,
                 r.build_ms,
@@ -636,6 +674,8 @@ fn run_bench(a: BenchArgs) -> Result<()> {
                 r.rays,
                 r.best_mrays,
                 r.median_mrays,
+                r.bounce.1,
+                shadow,
                 rs,
                 rm
             );

@@ -361,6 +361,8 @@ fn bench_reports_every_figure_as_json() {
             "bvh_build_ms",
             "bvh_bytes_per_triangle",
             "primary_mrays_per_s_best",
+            "bounce_mrays_per_s_best",
+            "shadow_mrays_per_s_best",
             "render_seconds",
             "render_mrays_per_s",
         ] {
@@ -374,4 +376,14 @@ fn bench_reports_every_figure_as_json() {
     assert_eq!(cases[0]["primary_rays"], 64 * 32);
     assert_eq!(cases[1]["primary_rays"], 64 * 64);
     assert!(cases[2]["primary_rays"].as_u64().unwrap() <= 160 * 120 * 2 + 128 * 96);
+    // Few pixels: a bounce ray from the first hit of every pixel centre (the box room is
+    // closed, so every centre ray of the panoramas hits).
+    assert_eq!(cases[0]["bounce_rays"], 64 * 32);
+    for c in cases {
+        let (b, s) = (
+            c["bounce_rays"].as_u64().unwrap(),
+            c["shadow_rays"].as_u64().unwrap(),
+        );
+        assert!(s > 0 && s <= b, "{s} shadow rays for {b} bounces");
+    }
 }

@@ -1,5 +1,5 @@
 //! Benchmark building blocks: generated scenes of a chosen size and traversal-only ray
-//! throughput. The `rigtrace bench` command assembles them into its table.
+//! throughput, of camera rays and of the bounce and shadow rays that follow them. The `rigtrace bench` command assembles them into its table.
 
 use std::time::{Duration, Instant};
 
@@ -9,7 +9,8 @@ use rayon::prelude::*;
 use crate::bvh::Bvh;
 use crate::integrate::{Integrator, RayCount};
 use crate::render::Sensor;
-use crate::scene::{ColorSource, Material, Scene, shapes};
+use crate::sampler::Rng;
+use crate::scene::{ColorSource, Light, Material, Scene, shapes};
 
 /// A closed room (10 x 3 x 13.5 m, as in the default scene) filled with a grid of spheres
 /// until it holds about `target_triangles` triangles. Deterministic.
@@ -88,6 +89,121 @@ pub fn primary_rays(bvh: &Bvh, sensor: &dyn Sensor) -> (u64, u64, Duration) {
     (rays, hits, start.elapsed())
 }
 
+/// Rays of the kinds a path tracer traces after the first hit, prepared from a sensor's view
+/// of a scene (see [`SecondaryRays::prepare`]) so that their traversal can be timed alone.
+pub struct SecondaryRays {
+    /// Bounce rays: (origin, unit direction), traced to the closest hit.
+    bounce: Vec<(Vec3, Vec3)>,
+    /// Shadow rays: (origin, unit direction, length), traced for any hit.
+    shadow: Vec<(Vec3, Vec3, f32)>,
+}
+
+/// What a timed batch of rays found: (rays, hits, wall time).
+pub type Traced = (u64, u64, Duration);
+
+impl SecondaryRays {
+    /// From the first hit of every `stride`-th pixel centre of `sensor` in each direction, a
+    /// bounce ray in a cosine-distributed direction about the surface's normal (random numbers
+    /// keyed by the pixel, so the set is the same on every run); from each bounce's hit, a
+    /// shadow ray to the scene's first light (a point: the segment stopping a relative 1e-4
+    /// short of it; a directional light: an infinite ray), unless the light is behind that
+    /// surface. Origins are offset along the normal as the integrator offsets them. No light:
+    /// no shadow rays.
+    pub fn prepare(bvh: &Bvh, scene: &Scene, sensor: &dyn Sensor, stride: u32) -> Self {
+        let eps = crate::integrate::RAY_EPSILON;
+        let stride = stride.max(1);
+        let (w, h) = sensor.size();
+        // Offset origin and normal facing `dir` at the closest hit along (o, dir), if any.
+        let surface = |o: Vec3, dir: Vec3, hit: Option<(u32, f32)>| {
+            let (tri, t) = hit?;
+            let p = &scene.triangles[tri as usize].p;
+            let mut n = (p[1] - p[0]).cross(p[2] - p[0]).normalize_or_zero();
+            if n.dot(dir) > 0.0 {
+                n = -n;
+            }
+            Some((o + dir * t + n * eps, n))
+        };
+        let bounce: Vec<(Vec3, Vec3)> = (0..h)
+            .step_by(stride as usize)
+            .collect::<Vec<_>>()
+            .into_par_iter()
+            .flat_map_iter(|j| {
+                let mut row = Vec::with_capacity(w as usize);
+                sensor.centre_rays(j, 0, w, &mut row);
+                let mut out = Vec::new();
+                for (i, r) in row.iter().enumerate().step_by(stride as usize) {
+                    let Some(r) = r else { continue };
+                    let (o, d) = (r.origin.as_vec3(), r.direction.as_vec3());
+                    let Some((p, n)) = surface(o, d, bvh.closest_f32(o, d, 0.0, f32::INFINITY))
+                    else {
+                        continue;
+                    };
+                    let mut rng = Rng::new(0, 0xbe9c, j as u64 * w as u64 + i as u64, 0);
+                    let wi = crate::integrate::cosine_sample(n, rng.next_f32(), rng.next_f32());
+                    out.push((p, wi));
+                }
+                out
+            })
+            .collect();
+        let light = scene.lights.first().copied();
+        let shadow = match light {
+            None => Vec::new(),
+            Some(light) => bounce
+                .par_iter()
+                .filter_map(|&(o, d)| {
+                    let hit = bvh.closest_f32_scattered(o, d, eps, f32::INFINITY);
+                    let (p, n) = surface(o, d, hit)?;
+                    let (wi, len) = match light {
+                        Light::Point { position, .. } => {
+                            let v = position - p;
+                            let len = v.length();
+                            (v / len, len * (1.0 - 1e-4))
+                        }
+                        Light::Directional { direction, .. } => (-direction, f32::INFINITY),
+                    };
+                    (n.dot(wi) > 0.0).then_some((p, wi, len))
+                })
+                .collect(),
+        };
+        SecondaryRays { bounce, shadow }
+    }
+
+    /// Traces the bounce rays (closest hit, as bounces are traced, no shading) on all cores.
+    pub fn trace_bounces(&self, bvh: &Bvh) -> Traced {
+        let eps = crate::integrate::RAY_EPSILON;
+        let start = Instant::now();
+        let hits: u64 = self
+            .bounce
+            .par_chunks(1024)
+            .map(|c| {
+                c.iter()
+                    .filter(|(o, d)| {
+                        bvh.closest_f32_scattered(*o, *d, eps, f32::INFINITY)
+                            .is_some()
+                    })
+                    .count() as u64
+            })
+            .sum();
+        (self.bounce.len() as u64, hits, start.elapsed())
+    }
+
+    /// Traces the shadow rays (any hit) on all cores; hits are blocked rays.
+    pub fn trace_shadows(&self, bvh: &Bvh) -> Traced {
+        let eps = crate::integrate::RAY_EPSILON;
+        let start = Instant::now();
+        let blocked: u64 = self
+            .shadow
+            .par_chunks(1024)
+            .map(|c| {
+                c.iter()
+                    .filter(|(o, d, len)| bvh.occluded_scattered(*o, *d, eps, *len))
+                    .count() as u64
+            })
+            .sum();
+        (self.shadow.len() as u64, blocked, start.elapsed())
+    }
+}
+
 /// A full render of `sensor` (shading, shadow rays, bounces; no files). Returns the rays traced
 /// and the wall time.
 pub fn full_render(
@@ -108,4 +224,106 @@ pub fn peak_rss_bytes() -> Option<u64> {
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Ray64;
+    use glam::DVec3;
+
+    /// Equirect rays from one point: longitude across, latitude down.
+    struct FromPoint(DVec3, u32);
+
+    impl Sensor for FromPoint {
+        fn size(&self) -> (u32, u32) {
+            (2 * self.1, self.1)
+        }
+        fn ray(&self, x: f64, y: f64) -> Option<Ray64> {
+            let lon = x / (2 * self.1) as f64 * std::f64::consts::TAU;
+            let lat = (y / self.1 as f64 - 0.5) * std::f64::consts::PI;
+            Some(Ray64 {
+                origin: self.0,
+                direction: DVec3::new(lat.cos() * lon.sin(), lat.sin(), lat.cos() * lon.cos()),
+            })
+        }
+    }
+
+    fn closed_box() -> Scene {
+        let mut scene = Scene::empty("<box>");
+        let m = scene.add_material(Material::diffuse("m", [0.5; 3]));
+        let o = scene.add_object("box");
+        scene.add_local_triangles(shapes::cuboid([4.0, 3.0, 5.0], m, o), Mat4::IDENTITY);
+        scene.lights.push(Light::Point {
+            position: Vec3::new(1.0, -1.0, 1.5),
+            intensity: [1.0; 3],
+        });
+        scene
+    }
+
+    #[test]
+    fn in_a_closed_convex_box_every_bounce_hits_and_no_shadow_ray_is_blocked() {
+        let scene = closed_box();
+        let bvh = Bvh::build(&scene);
+        let rays = SecondaryRays::prepare(&bvh, &scene, &FromPoint(DVec3::ZERO, 100), 1);
+        // Every pixel sees a wall; the light is inside, in front of every wall.
+        assert_eq!(rays.bounce.len(), 200 * 100);
+        assert_eq!(rays.shadow.len(), rays.bounce.len());
+        let (n, hits, _) = rays.trace_bounces(&bvh);
+        assert_eq!((n, hits), (20_000, 20_000));
+        let (n, blocked, _) = rays.trace_shadows(&bvh);
+        assert_eq!((n, blocked), (20_000, 0));
+        // Shadow rays end just short of the light.
+        for &(o, d, len) in &rays.shadow {
+            let end = o + d * len;
+            assert!((end - Vec3::new(1.0, -1.0, 1.5)).length() < 1e-3, "{end}");
+        }
+    }
+
+    #[test]
+    fn bounce_directions_are_cosine_distributed_about_the_surface() {
+        let scene = closed_box();
+        let bvh = Bvh::build(&scene);
+        let rays = SecondaryRays::prepare(&bvh, &scene, &FromPoint(DVec3::ZERO, 200), 1);
+        // Each origin lies on a wall (offset inward by 2e-4 m); the inward normal there is the
+        // axis of the wall it is nearest to. Under the density cos/pi, E[cos] = 2/3 and
+        // E[cos^2] = 1/2.
+        let half = Vec3::new(2.0, 1.5, 2.5);
+        let (mut c1, mut c2, mut k) = (0.0f64, 0.0f64, 0usize);
+        for &(o, d) in &rays.bounce {
+            let gap = half - o.abs();
+            // Points within a millimetre of an edge could belong to either wall.
+            if gap.cmplt(Vec3::splat(1e-3)).bitmask().count_ones() != 1 {
+                continue;
+            }
+            let axis = gap.min_position();
+            assert!(gap[axis] > 1e-4 && gap[axis] < 3e-4, "{o}");
+            let mut n = Vec3::ZERO;
+            n[axis] = -o[axis].signum();
+            let c = n.dot(d) as f64;
+            assert!(c > 0.0, "{d} leaves the room at {o}");
+            c1 += c;
+            c2 += c * c;
+            k += 1;
+        }
+        assert!(
+            k > rays.bounce.len() * 99 / 100,
+            "{k} of {}",
+            rays.bounce.len()
+        );
+        let k = k as f64;
+        assert!((c1 / k - 2.0 / 3.0).abs() < 0.005, "E[cos] = {}", c1 / k);
+        assert!((c2 / k - 0.5).abs() < 0.005, "E[cos^2] = {}", c2 / k);
+    }
+
+    #[test]
+    fn spheres_between_walls_and_light_block_some_shadow_rays() {
+        let scene = generated_room(5_000);
+        let bvh = Bvh::build(&scene);
+        let rays = SecondaryRays::prepare(&bvh, &scene, &FromPoint(DVec3::ZERO, 64), 2);
+        let (n, hits, _) = rays.trace_bounces(&bvh);
+        assert_eq!(hits, n, "the room is closed");
+        let (n, blocked, _) = rays.trace_shadows(&bvh);
+        assert!(blocked > n / 20 && blocked < n, "{blocked} of {n} blocked");
+    }
 }

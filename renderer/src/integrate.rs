@@ -21,7 +21,7 @@ thread_local! {
 }
 
 /// Offset of secondary-ray origins, metres (obvhs culls nodes closer than 1e-4 anyway).
-const RAY_EPSILON: f32 = 2e-4;
+pub(crate) const RAY_EPSILON: f32 = 2e-4;
 
 /// Emissive triangles with a CDF proportional to area times emitted luminance.
 struct Emitters {
@@ -105,7 +105,8 @@ fn basis(n: Vec3) -> (Vec3, Vec3) {
     )
 }
 
-fn cosine_sample(n: Vec3, u1: f32, u2: f32) -> Vec3 {
+/// A direction about unit `n` with density cos(theta) / pi, from two uniform numbers in [0, 1).
+pub(crate) fn cosine_sample(n: Vec3, u1: f32, u2: f32) -> Vec3 {
     let r = u1.sqrt();
     let phi = std::f32::consts::TAU * u2;
     let (t, b) = basis(n);

@@ -110,6 +110,19 @@ impl Bvh {
         self.closest_f32_as::<false>(origin, dir, tmin, tmax)
     }
 
+    /// [`Bvh::closest_f32`] tuned for rays unrelated to the ones traced just before, as
+    /// [`Bvh::closest_scattered`] traces bounces; the same answers.
+    #[inline]
+    pub fn closest_f32_scattered(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        tmin: f32,
+        tmax: f32,
+    ) -> Option<(u32, f32)> {
+        self.closest_f32_as::<true>(origin, dir, tmin, tmax)
+    }
+
     #[inline]
     fn closest_f32_as<const SCATTERED: bool>(
         &self,
