@@ -171,37 +171,29 @@ impl SecondaryRays {
     /// Traces the bounce rays (closest hit, as bounces are traced, no shading) on all cores.
     pub fn trace_bounces(&self, bvh: &Bvh) -> Traced {
         let eps = crate::integrate::RAY_EPSILON;
-        let start = Instant::now();
-        let hits: u64 = self
-            .bounce
-            .par_chunks(1024)
-            .map(|c| {
-                c.iter()
-                    .filter(|(o, d)| {
-                        bvh.closest_f32_scattered(*o, *d, eps, f32::INFINITY)
-                            .is_some()
-                    })
-                    .count() as u64
-            })
-            .sum();
-        (self.bounce.len() as u64, hits, start.elapsed())
+        count_in_parallel(&self.bounce, |&(o, d)| {
+            bvh.closest_f32_scattered(o, d, eps, f32::INFINITY)
+                .is_some()
+        })
     }
 
     /// Traces the shadow rays (any hit) on all cores; hits are blocked rays.
     pub fn trace_shadows(&self, bvh: &Bvh) -> Traced {
         let eps = crate::integrate::RAY_EPSILON;
-        let start = Instant::now();
-        let blocked: u64 = self
-            .shadow
-            .par_chunks(1024)
-            .map(|c| {
-                c.iter()
-                    .filter(|(o, d, len)| bvh.occluded_scattered(*o, *d, eps, *len))
-                    .count() as u64
-            })
-            .sum();
-        (self.shadow.len() as u64, blocked, start.elapsed())
+        count_in_parallel(&self.shadow, |&(o, d, len)| {
+            bvh.occluded_scattered(o, d, eps, len)
+        })
     }
+}
+
+/// Runs `hits` over `rays` on all cores, timed: (rays, how many hit, wall time).
+fn count_in_parallel<T: Sync>(rays: &[T], hits: impl Fn(&T) -> bool + Sync) -> Traced {
+    let start = Instant::now();
+    let n: u64 = rays
+        .par_chunks(1024)
+        .map(|c| c.iter().filter(|r| hits(r)).count() as u64)
+        .sum();
+    (rays.len() as u64, n, start.elapsed())
 }
 
 /// A full render of `sensor` (shading, shadow rays, bounces; no files). Returns the rays traced
