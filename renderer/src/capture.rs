@@ -4,9 +4,6 @@
 use std::path::Path;
 use std::time::Instant;
 
-use glam::DVec2;
-use rayon::prelude::*;
-
 use crate::error::Result;
 use crate::film::CAPTURE_PASSES;
 use crate::io::{BackgroundWriter, ExrChannel};
@@ -67,28 +64,14 @@ pub fn capture(
                 for (ci, rig_camera) in rig.cameras().iter().enumerate() {
                     let camera = rig_camera.posed(world_from_rig);
                     let on_tile = || counter.tick(frame, ci);
-                    let (film, count) =
+                    let (mut film, count) =
                         render(integrator, &camera, frame, ci as u32, settings, &on_tile);
+                    // Camera-space z, from the pixel-centre rays of the render.
+                    let z = std::mem::take(&mut film.z);
                     rendered.rays.add(count);
                     rendered.pixels += film.color.len() as u64;
                     let dir = out.join(camera.name());
                     writer.submit(Box::new(move || {
-                        // Z = distance times the camera-space direction's z at the pixel centre.
-                        let (w, _) = camera.size();
-                        let z: Vec<f32> = film
-                            .distance
-                            .par_iter()
-                            .enumerate()
-                            .map(|(k, &d)| {
-                                let (i, j) = (k as u32 % w, k as u32 / w);
-                                let centre = DVec2::new(i as f64 + 0.5, j as f64 + 0.5);
-                                match camera.direction_camera(centre) {
-                                    Some(dc) if d.is_finite() => (d as f64 * dc.z) as f32,
-                                    Some(_) => f32::INFINITY,
-                                    None => f32::NAN,
-                                }
-                            })
-                            .collect();
                         let (film, dir) = (&film, &dir);
                         crate::io::write_in_parallel(vec![
                             Box::new(|| film.write_png(&dir.join(format!("{frame:06}.png")))),

@@ -135,6 +135,10 @@ pub struct Film {
     pub object: Vec<u32>,
     /// 1 where the pixel centre sees something, else 0.
     pub valid: Vec<f32>,
+    /// For sensors with a depth axis (cameras; see [`crate::render::Sensor::depth_axis`]):
+    /// the centre hit's distance along it, metres (camera-space z; +inf: no hit; NaN: the
+    /// pixel sees nothing). Empty for the others.
+    pub z: Vec<f32>,
 }
 
 impl Film {
@@ -149,6 +153,7 @@ impl Film {
             normal: vec![[0.0; 3]; n],
             object: vec![0; n],
             valid: vec![0.0; n],
+            z: Vec::new(),
         }
     }
 

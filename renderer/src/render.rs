@@ -7,7 +7,7 @@
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
-use glam::{DAffine3, DVec2};
+use glam::{DAffine3, DVec2, DVec3};
 use rayon::prelude::*;
 
 use crate::bvh::Bvh;
@@ -126,6 +126,12 @@ pub trait Sensor: Sync {
     fn centre_rays(&self, j: u32, i0: u32, i1: u32, out: &mut Vec<Option<Ray64>>) {
         out.extend((i0..i1).map(|i| self.ray(i as f64 + 0.5, j as f64 + 0.5)));
     }
+    /// The world-space unit vector along which the sensor measures depth (a camera's optical
+    /// axis), if it has one: then [`render`] fills [`Film::z`] with each centre hit's distance
+    /// along it.
+    fn depth_axis(&self) -> Option<DVec3> {
+        None
+    }
 }
 
 /// Number of tiles of an image.
@@ -146,6 +152,8 @@ fn tiles(width: u32, height: u32) -> Vec<(u32, u32, u32, u32)> {
 struct Pixel {
     color: [f32; 3],
     distance: f32,
+    /// Distance along the sensor's depth axis (NaN where there is no axis or no centre ray).
+    z: f32,
     normal: [f32; 3],
     object: u32,
     valid: f32,
@@ -167,6 +175,7 @@ pub fn render(
     on_tile: &(dyn Fn() + Sync),
 ) -> (Film, RayCount) {
     let (w, h) = sensor.size();
+    let axis = sensor.depth_axis();
     let rendered: Vec<_> = tiles(w, h)
         .into_par_iter()
         .map(|(x0, y0, x1, y1)| {
@@ -183,7 +192,7 @@ pub fn render(
                         sensor,
                         (frame, stream, index),
                         settings,
-                        (i, j, centre.as_ref()),
+                        (i, j, centre.as_ref(), axis),
                         &mut count,
                     ));
                 }
@@ -193,6 +202,9 @@ pub fn render(
         })
         .collect();
     let mut film = Film::new(w, h);
+    if axis.is_some() {
+        film.z = vec![f32::NAN; film.distance.len()];
+    }
     let mut total = RayCount::default();
     for ((x0, y0, x1), px, count) in rendered {
         total.add(count);
@@ -202,6 +214,9 @@ pub fn render(
             let idx = j * w as usize + i;
             film.color[idx] = p.color;
             film.distance[idx] = p.distance;
+            if axis.is_some() {
+                film.z[idx] = p.z;
+            }
             film.normal[idx] = p.normal;
             film.object[idx] = p.object;
             film.valid[idx] = p.valid;
@@ -215,12 +230,13 @@ fn render_pixel(
     sensor: &dyn Sensor,
     (frame, stream, index): (u32, u32, u64),
     settings: &RenderSettings,
-    (i, j, centre): (u32, u32, Option<&Ray64>),
+    (i, j, centre, axis): (u32, u32, Option<&Ray64>, Option<DVec3>),
     count: &mut RayCount,
 ) -> Pixel {
     let mut out = Pixel {
         color: [0.0; 3],
         distance: f32::NAN,
+        z: f32::NAN,
         normal: [0.0; 3],
         object: 0,
         valid: 0.0,
@@ -230,6 +246,13 @@ fn render_pixel(
         let (_, truth) = integrator.truth(ray);
         out.valid = 1.0;
         out.distance = truth.distance as f32;
+        if let Some(a) = axis {
+            out.z = if truth.distance.is_finite() {
+                (truth.distance * a.dot(ray.direction)) as f32
+            } else {
+                f32::INFINITY
+            };
+        }
         out.normal = truth.normal.to_array();
         out.object = truth.object;
     }

@@ -271,4 +271,8 @@ impl crate::render::Sensor for Camera {
     fn ray(&self, x: f64, y: f64) -> Option<Ray64> {
         Camera::ray(self, DVec2::new(x, y))
     }
+    /// The optical axis: camera-space z of a world direction d is `R d`'s third component.
+    fn depth_axis(&self) -> Option<DVec3> {
+        Some(self.camera_from_world.row(2))
+    }
 }
