@@ -116,7 +116,7 @@ pub const PANORAMA_PASSES: &[PassDoc] = &[
     },
 ];
 
-/// The colour and truth of one camera image. All vectors are `width * height` long,
+/// The colour and truth of one camera image. All vectors (`z` may be empty) are `width * height` long,
 /// row-major, top row first.
 #[derive(Clone, Debug)]
 pub struct Film {

@@ -271,3 +271,74 @@ fn render_pixel(
     out.color = sum.map(|v| (v / settings.spp as f64) as f32);
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{Material, shapes};
+    use glam::{Mat4, Vec3};
+
+    /// Five pixels in a row, rays from the origin: pixel 0 sees nothing, the others look
+    /// along the directions below. `axis`: the depth axis, if any.
+    struct Row(Option<DVec3>);
+
+    const DIRS: [[f64; 3]; 4] = [
+        [0.0, 1.0, 0.0],  // straight down to the floor, 1 m
+        [0.3, 1.0, 0.2],  // down and aside, onto the floor
+        [0.0, -1.0, 0.0], // up: nothing
+        [1.0, 0.1, 0.0],  // meets the floor's plane 10 m away, beyond its edge
+    ];
+
+    impl Sensor for Row {
+        fn size(&self) -> (u32, u32) {
+            (5, 1)
+        }
+        fn ray(&self, x: f64, _y: f64) -> Option<Ray64> {
+            let i = x.floor() as usize;
+            (i >= 1).then(|| Ray64 {
+                origin: DVec3::ZERO,
+                direction: DVec3::from_array(DIRS[i - 1]).normalize(),
+            })
+        }
+        fn depth_axis(&self) -> Option<DVec3> {
+            self.0
+        }
+    }
+
+    #[test]
+    fn z_is_the_distance_along_the_depth_axis_inf_for_no_hit_nan_for_no_ray() {
+        let mut scene = Scene::empty("<floor>");
+        let m = scene.add_material(Material::diffuse("m", [0.5; 3]));
+        let o = scene.add_object("floor");
+        // The floor: y = 1 (1 m below the origin in the y-down world), 4 m x 4 m.
+        scene.add_local_triangles(
+            shapes::plane([4.0, 4.0], m, o),
+            Mat4::from_translation(Vec3::new(0.0, 1.0, 0.0)),
+        );
+        let bvh = Bvh::build(&scene);
+        let integrator = Integrator::new(&scene, &bvh, 0);
+        let settings = RenderSettings {
+            spp: 1,
+            bounces: 0,
+            exr_compression: Default::default(),
+        };
+        let axis = DVec3::new(0.3, 0.2, 1.0).normalize();
+        let (film, _) = render(&integrator, &Row(Some(axis)), 0, 0, &settings, &|| {});
+        assert!(film.z[0].is_nan() && film.valid[0] == 0.0);
+        // Hits on the floor: p = t d with t = 1 / d.y; z = p . axis.
+        for i in [1, 2] {
+            let d = DVec3::from_array(DIRS[i - 1]).normalize();
+            let z = (d / d.y).dot(axis);
+            assert!(
+                (film.z[i] as f64 - z).abs() < 1e-6,
+                "pixel {i}: {} vs {z}",
+                film.z[i]
+            );
+        }
+        assert_eq!(film.z[3], f32::INFINITY);
+        assert_eq!(film.z[4], f32::INFINITY);
+        // No depth axis: no Z pass.
+        let (film, _) = render(&integrator, &Row(None), 0, 0, &settings, &|| {});
+        assert!(film.z.is_empty());
+    }
+}
