@@ -6,10 +6,10 @@
 //! obvhs's `bvh2_to_cwbvh`), in two passes that run on all cores and give the same result
 //! whatever the thread count:
 //!
-//! 1. **Cost table**, bottom-up: for every binary node `n` and every `i` in 0..7, the SAH cost
-//!    of representing `n`'s subtree as at most `i + 1` 8-wide children, and how (one leaf, one
-//!    internal node, or split between `n`'s two children). Each node's entries depend only on
-//!    its children's, so the two halves of a subtree are filled in parallel.
+//! 1. **Cost table**, bottom-up: for every binary node `n` and every `i` in 0..7, the cheapest
+//!    way (by SAH) to represent `n`'s subtree as at most `i + 1` 8-wide children: one leaf, one
+//!    internal node, or split between `n`'s two children. Each node's entries depend only on
+//!    its children's costs, so the two halves of a subtree are filled in parallel.
 //! 2. **Emission**, top-down: each 8-wide node takes the children its entry chose, ordered by
 //!    ray octant, with their boxes quantised to 8 bits. Subtrees near the root are emitted in
 //!    parallel into their own vectors and spliced in depth-first order, as the serial pass
@@ -45,40 +45,53 @@ enum Kind {
     Distribute = 2,
 }
 
-/// One cost-table entry, packed into a `u64` so the table can be shared by threads.
+/// What one cost-table entry chose: the table keeps only this, one byte per entry, 7 entries
+/// (a `u64`) per binary node. The costs themselves travel up the recursion that fills it.
 #[derive(Clone, Copy, Debug)]
 struct Choice {
-    cost: f32,
     kind: Kind,
-    /// Entry of the binary left child to use (for `Internal` at i = 0 and `Distribute`).
+    /// Entry (0..7) of the binary left child to use (for `Internal` at i = 0 and
+    /// `Distribute`).
     left: u8,
     /// Entry of the binary right child to use.
     right: u8,
 }
 
-/// Marks "no split found" in `left`/`right`.
-const NONE: u8 = u8::MAX;
-
 impl Choice {
-    fn pack(self) -> u64 {
-        u64::from(self.cost.to_bits())
-            | (self.kind as u64) << 32
-            | u64::from(self.left) << 40
-            | u64::from(self.right) << 48
+    /// Bits 0-1 the kind, 2-4 `left`, 5-7 `right`.
+    fn pack(self) -> u8 {
+        self.kind as u8 | self.left << 2 | self.right << 5
     }
 
-    fn unpack(bits: u64) -> Self {
-        let kind = match (bits >> 32) as u8 {
+    fn unpack(bits: u8) -> Self {
+        let kind = match bits & 3 {
             0 => Kind::Leaf,
             1 => Kind::Internal,
             _ => Kind::Distribute,
         };
         Choice {
-            cost: f32::from_bits(bits as u32),
             kind,
-            left: (bits >> 40) as u8,
-            right: (bits >> 48) as u8,
+            left: bits >> 2 & 7,
+            right: bits >> 5,
         }
+    }
+}
+
+/// The binary nodes chosen as one 8-wide node's children, or the internal ones among them.
+#[derive(Default)]
+struct Children {
+    len: usize,
+    nodes: [u32; 8],
+}
+
+impl Children {
+    fn push(&mut self, n: u32) {
+        self.nodes[self.len] = n;
+        self.len += 1;
+    }
+
+    fn as_slice(&self) -> &[u32] {
+        &self.nodes[..self.len]
     }
 }
 
@@ -96,7 +109,7 @@ pub(super) fn collapse(bvh2: &Bvh2, max_leaf: u32) -> CwBvh {
         nodes: &bvh2.nodes,
         prim_index: &bvh2.primitive_indices,
         // Zeroed pages come from the OS untouched; the threads that fill them fault them in.
-        table: bytemuck::zeroed_vec((bvh2.nodes.len() / 2 + 1) * 7),
+        table: bytemuck::zeroed_vec(bvh2.nodes.len() / 2 + 1),
         max_leaf: max_leaf.clamp(1, 3),
     };
     c.fill_costs(0, 0);
@@ -113,10 +126,11 @@ pub(super) fn collapse(bvh2: &Bvh2, max_leaf: u32) -> CwBvh {
 struct Collapser<'a> {
     nodes: &'a [Bvh2Node],
     prim_index: &'a [u32],
-    /// `table[7 (f / 2) + i]`: the packed [`Choice`] for the internal binary node whose
+    /// Byte `i` of `table[f / 2]`: the packed [`Choice`] for the internal binary node whose
     /// children are at `f` and `f + 1`, and at most `i + 1` children. Each pair of children
     /// has one parent, so `f / 2` numbers the internal nodes with no gaps and no repeats, and
-    /// leaves take no room.
+    /// leaves take no room. (8 bytes per node: with the costs beside the choices, 56 bytes,
+    /// the cost pass over the 1M room took 40 % longer.)
     table: Vec<AtomicU64>,
     max_leaf: u32,
 }
@@ -134,7 +148,6 @@ impl Collapser<'_> {
         let node = &self.nodes[n];
         if node.is_leaf() {
             return Choice {
-                cost: node.aabb().half_area() * PRIM_COST,
                 kind: Kind::Leaf,
                 left: 0,
                 right: 0,
@@ -142,48 +155,57 @@ impl Collapser<'_> {
         }
         // Relaxed is enough: every entry is written before the rayon join that publishes it
         // to the reader.
-        Choice::unpack(self.table[7 * (node.first_index as usize / 2) + i].load(Ordering::Relaxed))
+        let entries = self.table[node.first_index as usize / 2].load(Ordering::Relaxed);
+        Choice::unpack((entries >> (8 * i)) as u8)
     }
 
-    /// The costs of binary node `n`'s 7 entries.
-    fn costs(&self, n: usize) -> [f32; 7] {
+    /// Asks the CPU to start loading the two children of `n`, if any, and with `entries`
+    /// their cost-table entries. (The trees are too big for the caches and are walked in an
+    /// order unrelated to their layout: the collapse spends much of its time waiting on
+    /// these loads. Started early, the cost pass over the 1M room took 30 % less time.)
+    #[inline(always)]
+    fn prefetch_children(&self, n: usize, entries: bool) {
         let node = &self.nodes[n];
         if node.is_leaf() {
-            return [node.aabb().half_area() * PRIM_COST; 7];
+            return;
         }
-        let slot = 7 * (node.first_index as usize / 2);
-        let entries: &[AtomicU64; 7] = self.table[slot..slot + 7].try_into().unwrap();
-        entries
-            .each_ref()
-            .map(|e| f32::from_bits(e.load(Ordering::Relaxed) as u32))
+        let f = node.first_index as usize;
+        prefetch(&self.nodes[f..f + 2]);
+        if entries {
+            prefetch(std::slice::from_ref(&self.table[f / 2]));
+        }
     }
 
-    /// Fills the cost-table entries of `n`'s subtree; returns its primitive count.
-    fn fill_costs(&self, n: usize, depth: u32) -> u32 {
+    /// Fills the cost-table entries of `n`'s subtree; returns the costs of `n`'s 7 entries and
+    /// the subtree's primitive count.
+    fn fill_costs(&self, n: usize, depth: u32) -> ([f32; 7], u32) {
         let node = &self.nodes[n];
         if node.is_leaf() {
             assert_eq!(
                 node.prim_count, 1,
                 "the collapse needs one primitive per binary leaf"
             );
-            return 1;
+            return ([node.aabb().half_area() * PRIM_COST; 7], 1);
         }
         let area = node.aabb().half_area();
         let (a, b) = (node.first_index as usize, node.first_index as usize + 1);
-        let prims = if depth < PARALLEL_COST_DEPTH {
-            let (pa, pb) = rayon::join(
+        for child in [a, b] {
+            self.prefetch_children(child, false);
+        }
+        let ((ca, pa), (cb, pb)) = if depth < PARALLEL_COST_DEPTH {
+            rayon::join(
                 || self.fill_costs(a, depth + 1),
                 || self.fill_costs(b, depth + 1),
-            );
-            pa + pb
+            )
         } else {
-            self.fill_costs(a, depth + 1) + self.fill_costs(b, depth + 1)
+            (self.fill_costs(a, depth + 1), self.fill_costs(b, depth + 1))
         };
-        let (ca, cb) = (self.costs(a), self.costs(b));
+        let prims = pa + pb;
 
         // i = 0: one child, a leaf or an internal node whose children split 7 ways at most.
+        // (Costs are finite: PLOC refuses boxes with a NaN.)
         let mut best = f32::INFINITY;
-        let (mut left, mut right) = (NONE, NONE);
+        let (mut left, mut right) = (0, 6);
         for k in 0..7 {
             let c = ca[k] + cb[6 - k];
             if c < best {
@@ -197,25 +219,24 @@ impl Collapser<'_> {
             f32::INFINITY
         };
         let mut chosen = [Choice {
-            cost: as_internal,
             kind: Kind::Internal,
             left,
             right,
         }; 7];
+        let mut cost = [as_internal; 7];
         if as_leaf < as_internal {
-            chosen[0].cost = as_leaf;
+            cost[0] = as_leaf;
             chosen[0].kind = Kind::Leaf;
         }
         // i > 0: up to i + 1 children, shared between a and b, or as many as for i - 1.
         for i in 1..7 {
             chosen[i] = chosen[i - 1];
-            let mut best = chosen[i - 1].cost;
+            cost[i] = cost[i - 1];
             for k in 0..i {
                 let c = ca[k] + cb[i - 1 - k];
-                if c < best {
-                    best = c;
+                if c < cost[i] {
+                    cost[i] = c;
                     chosen[i] = Choice {
-                        cost: c,
                         kind: Kind::Distribute,
                         left: k as u8,
                         right: (i - 1 - k) as u8,
@@ -223,16 +244,17 @@ impl Collapser<'_> {
                 }
             }
         }
-        let slot = 7 * (node.first_index as usize / 2);
-        for (e, c) in self.table[slot..slot + 7].iter().zip(chosen) {
-            e.store(c.pack(), Ordering::Relaxed);
-        }
-        prims
+        let packed = chosen
+            .iter()
+            .enumerate()
+            .fold(0u64, |bits, (i, c)| bits | u64::from(c.pack()) << (8 * i));
+        self.table[node.first_index as usize / 2].store(packed, Ordering::Relaxed);
+        (cost, prims)
     }
 
     /// The binary nodes that become the 8-wide children of `n` under entry `i`, appended to
     /// `out` left to right.
-    fn gather(&self, n: usize, i: usize, out: &mut Vec<u32>) {
+    fn gather(&self, n: usize, i: usize, out: &mut Children) {
         let node = &self.nodes[n];
         if node.is_leaf() {
             out.push(n as u32);
@@ -240,6 +262,8 @@ impl Collapser<'_> {
         }
         let c = self.choice(n, i);
         let a = node.first_index as usize;
+        self.prefetch_children(a, true);
+        self.prefetch_children(a + 1, true);
         for (child, entry) in [(a, c.left), (a + 1, c.right)] {
             if self.choice(child, entry as usize).kind == Kind::Distribute {
                 self.gather(child, entry as usize, out);
@@ -263,11 +287,11 @@ impl Collapser<'_> {
     /// The 8-wide node of binary node `n`, its internal children at `child_base` onwards.
     /// Appends its leaves' primitives to `prims`; returns the node and its internal children
     /// (binary node indices) in slot order.
-    fn node(&self, n: usize, child_base: u32, prims: &mut Vec<u32>) -> (CwBvhNode, Vec<u32>) {
+    fn node(&self, n: usize, child_base: u32, prims: &mut Vec<u32>) -> (CwBvhNode, Children) {
         let aabb = self.nodes[n].aabb();
-        let mut children = Vec::with_capacity(8);
+        let mut children = Children::default();
         self.gather(n, 0, &mut children);
-        let slots = self.by_octant(n, &children);
+        let slots = self.by_octant(n, children.as_slice());
 
         // Each axis gets a power-of-two step that makes 255 steps cover the box.
         let step = ((aabb.max - aabb.min).max(Vec3A::splat(1e-20)) * (1.0 / STEPS))
@@ -287,7 +311,7 @@ impl Collapser<'_> {
             primitive_base_idx: prims.len() as u32,
             ..CwBvhNode::default()
         };
-        let mut internal = Vec::with_capacity(8);
+        let mut internal = Children::default();
         let mut leaf_prims = 0u32;
         for (slot, child) in slots.iter().enumerate() {
             let Some(child) = *child else { continue };
@@ -330,37 +354,38 @@ impl Collapser<'_> {
     fn by_octant(&self, n: usize, children: &[u32]) -> [Option<u32>; 8] {
         let centre = self.nodes[n].aabb().center();
         let sign = |bit: usize| if bit != 0 { -1.0 } else { 1.0 };
-        let mut score = [[f32::MAX; 8]; 8];
-        for (row, &child) in score.iter_mut().zip(children) {
+        // score[8 c + s]: how far child c lies in slot s's direction, lower first; taken
+        // children and slots, and absent children, score +inf.
+        let mut score = [f32::INFINITY; 64];
+        for (row, &child) in score.chunks_exact_mut(8).zip(children) {
             let offset = self.nodes[child as usize].aabb().center() - centre;
             for (s, v) in row.iter_mut().enumerate() {
                 *v = Vec3A::new(sign(s & 4), sign(s & 2), sign(s & 1)).dot(offset);
             }
         }
-        let mut slot_of = [None::<usize>; 8];
-        let mut taken = [false; 8];
-        loop {
-            let mut best: Option<(usize, usize)> = None;
-            let mut best_score = f32::MAX;
-            for c in 0..children.len() {
-                if slot_of[c].is_some() {
-                    continue;
-                }
-                for s in 0..8 {
-                    if !taken[s] && score[c][s] < best_score {
-                        best_score = score[c][s];
-                        best = Some((c, s));
-                    }
+        let mut slots = [None; 8];
+        for _ in 0..children.len() {
+            // The lowest score, the first (child, then slot) on ties: the minimum per slot over
+            // the children (8-wide, branch-free), then over the slots. A search with a branch
+            // per score took 5 % of the build.
+            let mut per_slot = [f32::INFINITY; 8];
+            for row in score.chunks_exact(8) {
+                for (m, &v) in per_slot.iter_mut().zip(row) {
+                    *m = if v < *m { v } else { *m };
                 }
             }
-            let Some((c, s)) = best else { break };
-            taken[s] = true;
-            slot_of[c] = Some(s);
-        }
-        let mut slots = [None; 8];
-        for (c, s) in slot_of.iter().enumerate() {
-            if let Some(s) = s {
-                slots[*s] = Some(children[c]);
+            let lowest = per_slot
+                .iter()
+                .fold(f32::INFINITY, |m, &v| if v < m { v } else { m });
+            if !(lowest < f32::MAX) {
+                break;
+            }
+            let k = score.iter().position(|&v| v == lowest).unwrap();
+            let (c, s) = (k / 8, k % 8);
+            slots[s] = Some(children[c]);
+            score[8 * c..8 * c + 8].fill(f32::INFINITY);
+            for row in score.chunks_exact_mut(8) {
+                row[s] = f32::INFINITY;
             }
         }
         slots
@@ -370,10 +395,12 @@ impl Collapser<'_> {
     fn emit(&self, at: usize, n: usize, part: &mut Part) {
         let base = part.nodes.len();
         let (node, internal) = self.node(n, base as u32, &mut part.prims);
-        part.nodes
-            .resize(base + internal.len(), CwBvhNode::default());
+        part.nodes.resize(base + internal.len, CwBvhNode::default());
         part.nodes[at] = node;
-        for (j, &child) in internal.iter().enumerate() {
+        for &child in internal.as_slice() {
+            self.prefetch_children(child as usize, true);
+        }
+        for (j, &child) in internal.as_slice().iter().enumerate() {
             self.emit(base + j, child as usize, part);
         }
     }
@@ -392,6 +419,7 @@ impl Collapser<'_> {
         let mut prims = Vec::new();
         let (root, internal) = self.node(n, 1, &mut prims);
         let parts: Vec<Part> = internal
+            .as_slice()
             .par_iter()
             .map(|&child| self.part(child as usize, depth + 1))
             .collect();
@@ -428,6 +456,22 @@ impl Collapser<'_> {
         }
         Part { nodes, prims }
     }
+}
+
+/// Asks the CPU to start loading the cache lines of `data` (on x86-64; elsewhere nothing).
+#[inline(always)]
+fn prefetch<T>(data: &[T]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let (bytes, len) = (data.as_ptr().cast::<u8>(), std::mem::size_of_val(data));
+        for offset in (0..len).step_by(64).chain([len.saturating_sub(1)]) {
+            // SAFETY: the offsets stay inside `data`, and a prefetch never faults.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(bytes.add(offset).cast()) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = data;
 }
 
 #[cfg(test)]
