@@ -12,7 +12,6 @@ use glam::{DVec3, Vec3, Vec3A};
 use obvhs::{
     BvhBuildParams,
     aabb::Aabb,
-    bvh2::reinsertion::ReinsertionOptimizer,
     cwbvh::{CwBvh, node::CwBvhNode},
     ray::Ray,
     rt_triangle::RtTriangle,
@@ -22,6 +21,7 @@ use rayon::prelude::*;
 
 mod collapse;
 mod ploc;
+mod reinsert;
 
 use crate::camera::Ray64;
 use crate::scene::Scene;
@@ -249,8 +249,9 @@ impl Bvh {
 }
 
 /// Builds the CWBVH of the `n` triangles whose boxes `aabb` gives, in one piece: the binary
-/// tree by [`ploc::build`], obvhs's reinsertion pass over it (`fast_build`'s batch ratio;
-/// without it the 1M room's SAH cost is 5 % higher), then [`collapse::collapse`] to 8-wide
+/// tree by [`ploc::build`], obvhs's reinsertion pass over it with its search on all cores
+/// ([`reinsert::reinsert`], `fast_build`'s batch ratio; without it the 1M room's SAH cost is
+/// 5 % higher), then [`collapse::collapse`] to 8-wide
 /// nodes of up to 3 triangles per leaf.
 ///
 /// Building the 1M room as two halves on both cores, joined under a new root, took 60 % of
@@ -260,7 +261,7 @@ impl Bvh {
 fn build_cwbvh(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> CwBvh {
     let mut bvh2 = ploc::build(n, aabb);
     let params = BvhBuildParams::fast_build();
-    ReinsertionOptimizer::default().run(&mut bvh2, params.reinsertion_batch_ratio, None);
+    reinsert::reinsert(&mut bvh2, params.reinsertion_batch_ratio);
     collapse::collapse(&bvh2, params.max_prims_per_leaf)
 }
 
