@@ -14,7 +14,7 @@ use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use rigtrace_renderer::{
     bench,
-    bvh::Bvh,
+    bvh::{BuildPhases, Bvh},
     capture,
     io::ExrCompression,
     metadata::RigMetadata,
@@ -456,9 +456,13 @@ fn run_rigs() -> Result<()> {
 }
 
 struct BenchRow {
+    /// The scene's name, and the case's: the scene and the rays.
+    scene: String,
     case: String,
     triangles: usize,
     build_ms: f64,
+    /// The steps of the fastest build.
+    phases: BuildPhases,
     bvh_bytes_per_triangle: f64,
     rays: u64,
     best_mrays: f64,
@@ -526,11 +530,11 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         let mut bvh = None;
         for _ in 0..a.repeat {
             let b = Bvh::build(scene);
-            builds.push(b.build_time().as_secs_f64() * 1e3);
+            builds.push((b.build_time().as_secs_f64() * 1e3, b.build_phases()));
             bvh = Some(b);
         }
         let bvh = bvh.expect("repeat >= 1");
-        builds.sort_by(f64::total_cmp);
+        builds.sort_by(|x, y| x.0.total_cmp(&y.0));
         let bpt = bvh.memory_bytes() as f64 / scene.triangles.len().max(1) as f64;
         for &proj in &projections {
             let sensors: Vec<Box<dyn Sensor + '_>> = match proj {
@@ -605,9 +609,11 @@ fn run_bench(a: BenchArgs) -> Result<()> {
                 (best, rays as f64 / best / 1e6)
             });
             rows.push(BenchRow {
+                scene: name.clone(),
                 case: format!("{name}: {label}"),
                 triangles: scene.triangles.len(),
-                build_ms: builds[0],
+                build_ms: builds[0].0,
+                phases: builds[0].1,
                 bvh_bytes_per_triangle: bpt,
                 rays,
                 best_mrays: best,
@@ -620,12 +626,17 @@ fn run_bench(a: BenchArgs) -> Result<()> {
     }
     let threads = rayon::current_num_threads();
     let peak = bench::peak_rss_bytes();
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
     if a.json {
         let v: Vec<_> = rows
             .iter()
             .map(|r| {
                 serde_json::json!({
                     "case": r.case, "triangles": r.triangles, "bvh_build_ms": r.build_ms,
+                    "bvh_build_phases_ms": {
+                        "binary_tree": ms(r.phases.binary_tree), "reinsertion": ms(r.phases.reinsertion),
+                        "collapse": ms(r.phases.collapse), "triangles": ms(r.phases.triangles),
+                    },
                     "bvh_bytes_per_triangle": r.bvh_bytes_per_triangle, "primary_rays": r.rays,
                     "primary_mrays_per_s_best": r.best_mrays, "primary_mrays_per_s_median": r.median_mrays,
                     "bounce_rays": r.bounce.0, "bounce_mrays_per_s_best": r.bounce.1,
@@ -678,6 +689,24 @@ fn run_bench(a: BenchArgs) -> Result<()> {
                 shadow,
                 rs,
                 rm
+            );
+        }
+        println!("BVH build steps (the fastest build):");
+        let mut scenes: Vec<&BenchRow> = Vec::new();
+        for r in &rows {
+            if scenes.last().is_none_or(|s| s.scene != r.scene) {
+                scenes.push(r);
+            }
+        }
+        for r in scenes {
+            let p = r.phases;
+            println!(
+                "  {}: binary tree {:.1} ms, reinsertion {:.1} ms, collapse {:.1} ms, triangles {:.1} ms",
+                r.scene,
+                ms(p.binary_tree),
+                ms(p.reinsertion),
+                ms(p.collapse),
+                ms(p.triangles)
             );
         }
         if let Some(p) = peak {

@@ -371,6 +371,12 @@ fn bench_reports_every_figure_as_json() {
                 "{key} missing in {c}"
             );
         }
+        // The build's steps, each timed, within the whole build's time.
+        let steps = ["binary_tree", "reinsertion", "collapse", "triangles"]
+            .map(|k| c["bvh_build_phases_ms"][k].as_f64());
+        assert!(steps.iter().all(|s| s.is_some_and(|x| x > 0.0)), "{c}");
+        let sum: f64 = steps.iter().flatten().sum();
+        assert!(sum <= c["bvh_build_ms"].as_f64().unwrap(), "{c}");
     }
     // mono 64x32, ods 64x64, and the rig's three cameras (160x120, 160x120, 128x96).
     assert_eq!(cases[0]["primary_rays"], 64 * 32);

@@ -32,6 +32,21 @@ pub struct Bvh {
     /// Triangles in BVH order: `tris[i]` is scene triangle `bvh.primitive_indices[i]`.
     tris: Vec<RtTriangle>,
     build_time: Duration,
+    phases: BuildPhases,
+}
+
+/// Wall time of each step of a BVH build (see [`Bvh::build`]); they add up to nearly all of
+/// [`Bvh::build_time`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct BuildPhases {
+    /// The binary tree: Morton order and PLOC's merge rounds.
+    pub binary_tree: Duration,
+    /// The reinsertion pass over the binary tree.
+    pub reinsertion: Duration,
+    /// The collapse to 8-wide nodes.
+    pub collapse: Duration,
+    /// The triangles converted for the traversal and put in BVH order.
+    pub triangles: Duration,
 }
 
 /// The triangle that blocked a previous shadow ray (see [`Bvh::occluded_remembering`]); the
@@ -77,22 +92,30 @@ impl Bvh {
                 v2: p[2].into(),
             }
         };
-        let bvh = build_cwbvh(scene.triangles.len(), |i| tri(i).aabb());
+        let (bvh, mut phases) = build_cwbvh(scene.triangles.len(), |i| tri(i).aabb());
+        let converting = Instant::now();
         let ordered = bvh
             .primitive_indices
             .par_iter()
             .map(|&i| RtTriangle::from(&tri(i as usize)))
             .collect();
+        phases.triangles = converting.elapsed();
         Bvh {
             bvh,
             tris: ordered,
             build_time: start.elapsed(),
+            phases,
         }
     }
 
     /// Wall time the build took.
     pub fn build_time(&self) -> Duration {
         self.build_time
+    }
+
+    /// Wall time of each step of the build.
+    pub fn build_phases(&self) -> BuildPhases {
+        self.phases
     }
 
     /// Bytes held by the BVH nodes, index array and BVH-ordered triangles.
@@ -251,18 +274,28 @@ impl Bvh {
 /// Builds the CWBVH of the `n` triangles whose boxes `aabb` gives, in one piece: the binary
 /// tree by [`ploc::build`], obvhs's reinsertion pass over it with its search on all cores
 /// ([`reinsert::reinsert`], `fast_build`'s batch ratio; without it the 1M room's SAH cost is
-/// 5 % higher), then [`collapse::collapse`] to 8-wide
-/// nodes of up to 3 triangles per leaf.
+/// 5 % higher), then [`collapse::collapse`] to 8-wide nodes of up to 3 triangles per leaf.
+/// Returns the tree and the time of each step (but the triangles').
 ///
 /// Building the 1M room as two halves on both cores, joined under a new root, took 60 % of
 /// the time (0.34 against 0.57 s) but cost every ray the halves' roots: 18 against 21 M
 /// primary rays/s, with the large triangles (walls) moved into the new root; 15 M with them
 /// as a third part.
-fn build_cwbvh(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> CwBvh {
-    let mut bvh2 = ploc::build(n, aabb);
+fn build_cwbvh(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> (CwBvh, BuildPhases) {
     let params = BvhBuildParams::fast_build();
+    let mut phases = BuildPhases::default();
+    let mut step = Instant::now();
+    let mut lap = |into: &mut Duration| {
+        *into = step.elapsed();
+        step = Instant::now();
+    };
+    let mut bvh2 = ploc::build(n, aabb);
+    lap(&mut phases.binary_tree);
     reinsert::reinsert(&mut bvh2, params.reinsertion_batch_ratio);
-    collapse::collapse(&bvh2, params.max_prims_per_leaf)
+    lap(&mut phases.reinsertion);
+    let cwbvh = collapse::collapse(&bvh2, params.max_prims_per_leaf);
+    lap(&mut phases.collapse);
+    (cwbvh, phases)
 }
 
 /// Entries of the traversal stack: up to 7 per level, so 512 covers trees 70 levels deep
@@ -676,7 +709,7 @@ mod tests {
         // Here ours made 0.8 % more tests; x instead of z in the Morton code's top bit made
         // 2.3 % more, searching one neighbour in every PLOC round 3 % more.
         let tris = fixtures::room(80_000);
-        let ours = build_cwbvh(tris.len(), |i| tris[i].aabb());
+        let (ours, _) = build_cwbvh(tris.len(), |i| tris[i].aabb());
         let theirs = obvhs::cwbvh::builder::build_cwbvh_from_tris(
             &tris,
             BvhBuildParams::fast_build(),
