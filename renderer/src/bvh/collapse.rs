@@ -477,7 +477,7 @@ fn prefetch<T>(data: &[T]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bvh::fixtures::{room, soup};
+    use crate::bvh::fixtures::{in_pool, room, soup};
     use obvhs::{
         bvh2::reinsertion::ReinsertionOptimizer, cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh,
         ploc::PlocBuilder, triangle::Triangle,
@@ -499,11 +499,7 @@ mod tests {
     fn assert_same(tris: &[Triangle], threads: usize) {
         let bvh2 = bvh2_of(tris);
         let reference = bvh2_to_cwbvh(&bvh2, 3, true, false);
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        let ours = pool.install(|| collapse(&bvh2, 3));
+        let ours = in_pool(threads, || collapse(&bvh2, 3));
         assert_eq!(
             ours.nodes.len(),
             reference.nodes.len(),

@@ -574,6 +574,15 @@ mod fixtures {
             })
             .collect()
     }
+
+    /// Runs `f` on a thread pool of its own with `threads` threads.
+    pub fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(f)
+    }
 }
 
 #[cfg(test)]

@@ -247,7 +247,7 @@ enum Role {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bvh::fixtures::{room, soup};
+    use crate::bvh::fixtures::{in_pool, room, soup};
     use obvhs::{
         BvhBuildParams, bvh2::reinsertion::ReinsertionOptimizer, ploc::PlocBuilder,
         triangle::Triangle,
@@ -266,14 +266,6 @@ mod tests {
             .map(|n| f64::from(n.aabb().half_area()))
             .sum::<f64>()
             / root
-    }
-
-    fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(f)
     }
 
     #[test]

@@ -113,16 +113,8 @@ impl RadixKey for Candidate {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bvh::fixtures::{room, soup};
+    use crate::bvh::fixtures::{in_pool, room, soup};
     use obvhs::{BvhBuildParams, bvh2::reinsertion::ReinsertionOptimizer, triangle::Triangle};
-
-    fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(f)
-    }
 
     fn assert_same(tris: &[Triangle], ratio: f32) {
         let tree = crate::bvh::ploc::build(tris.len(), |i| tris[i].aabb());
