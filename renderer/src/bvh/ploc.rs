@@ -40,34 +40,60 @@ pub(super) fn build(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> Bvh2 {
     if n == 0 {
         return bvh;
     }
-    let mut cur = curve_order(n, &aabb);
-    // Zeroed pages from the OS: the parallel write passes fault them in, not this thread.
-    let mut next: Vec<Bvh2Node> = bytemuck::zeroed_vec(n);
+    // Zeroed pages from the OS: the parallel passes that first write them fault them in.
     let mut nodes: Vec<Bvh2Node> = bytemuck::zeroed_vec(2 * n - 1);
-    // Merged children are written from the end of `nodes` down, the last merge at 1 and 2.
-    let mut insert = 2 * n - 1;
+    // A round's clusters are either at the bottom of `nodes` or in `spare`, in turn. Merged
+    // children are written from the end of `nodes` down (the last merge at 1 and 2), and a
+    // round of c clusters has its children's free end at 2c - 1, above the clusters, so the
+    // sorted leaves go straight into `nodes` and only the first round's output needs a
+    // buffer of its own. (With the leaves in a buffer of their own, the 1M room's build
+    // touched 46 MB more.)
+    curve_order(&aabb, &mut nodes[..n]);
+    let mut spare: Vec<Bvh2Node> = bytemuck::zeroed_vec(n);
+    let (mut len, mut in_nodes, mut insert) = (n, true, 2 * n - 1);
     let mut rounds = 0;
     let mut best = Vec::with_capacity(n);
-    while cur.len() > 1 {
+    while len > 1 {
         let radius = if rounds < NARROW_ROUNDS { 1 } else { RADIUS };
-        let merged = merge_round(&cur, &mut best, &mut next, &mut nodes[..insert], radius);
-        insert -= 2 * merged.pairs;
-        next.truncate(merged.clusters);
-        std::mem::swap(&mut cur, &mut next);
-        next.resize(cur.len(), Bvh2Node::default());
+        let cur = if in_nodes {
+            &nodes[..len]
+        } else {
+            &spare[..len]
+        };
+        let plan = plan_round(cur, &mut best, radius);
+        if in_nodes && 2 * plan.pairs > insert - len {
+            // Every cluster pairs up: the lowest children would overwrite the last cluster.
+            spare[..len].copy_from_slice(&nodes[..len]);
+            in_nodes = false;
+        }
+        let below = insert - 2 * plan.pairs;
+        if in_nodes {
+            let (cur, free) = nodes[..insert].split_at_mut(len);
+            let next = &mut spare[..plan.clusters];
+            write_round(cur, &best, &plan, next, &mut free[below - len..], below);
+        } else {
+            let (free, children) = nodes[..insert].split_at_mut(below);
+            let next = &mut free[..plan.clusters];
+            write_round(&spare[..len], &best, &plan, next, children, below);
+        }
+        (len, in_nodes, insert) = (plan.clusters, !in_nodes, below);
         rounds += 1;
     }
     debug_assert_eq!(insert, 1);
-    nodes[0] = cur[0];
+    if !in_nodes {
+        nodes[0] = spare[0];
+    }
     bvh.nodes = nodes;
     // Each round deepens the tree by one level at most.
     bvh.max_depth = bvh.max_depth.max(rounds + 1);
     bvh
 }
 
-/// The leaves in the order of their box centres along a 63-bit Morton curve over the centres'
-/// bounds (21 bits per axis), ties in the code broken by triangle index.
-fn curve_order(n: usize, aabb: &(impl Fn(usize) -> Aabb + Sync)) -> Vec<Bvh2Node> {
+/// Writes the `leaves.len()` leaves in the order of their box centres along a 63-bit Morton
+/// curve over the centres' bounds (21 bits per axis), ties in the code broken by triangle
+/// index.
+fn curve_order(aabb: &(impl Fn(usize) -> Aabb + Sync), leaves: &mut [Bvh2Node]) {
+    let n = leaves.len();
     let centre = |i: usize| aabb(i).center();
     let bounds = (0..n)
         .into_par_iter()
@@ -90,9 +116,10 @@ fn curve_order(n: usize, aabb: &(impl Fn(usize) -> Aabb + Sync)) -> Vec<Bvh2Node
         .collect();
     // Keys are unique, so the unstable sort has one answer.
     keys.par_sort_unstable();
-    keys.par_iter()
-        .map(|&(_, i)| Bvh2Node::new(aabb(i as usize), 1, i))
-        .collect()
+    leaves
+        .par_iter_mut()
+        .zip(&keys)
+        .for_each(|(leaf, &(_, i))| *leaf = Bvh2Node::new(aabb(i as usize), 1, i));
 }
 
 /// The low 21 bits of `x`, moved to every third bit.
@@ -106,11 +133,14 @@ fn spread(x: u32) -> u64 {
     x
 }
 
-/// What one round made.
-struct Merged {
+/// What one round will make: per chunk of clusters, how many clusters it passes on and how
+/// many pairs it merges.
+struct Plan {
+    chunks: Vec<std::ops::Range<usize>>,
+    counts: Vec<(usize, usize)>,
     /// Clusters left for the next round.
     clusters: usize,
-    /// Pairs merged (each wrote its two children below the free end of `nodes`).
+    /// Pairs merged.
     pairs: usize,
 }
 
@@ -133,16 +163,9 @@ fn best_neighbour(cur: &[Bvh2Node], i: usize, radius: usize) -> usize {
     best.1
 }
 
-/// One round: mutual pairs merge into a parent placed where the lower of the two was; the
-/// others stay. Writes the next round's clusters to `next` (in curve order) and the merged
-/// children to the top end of `nodes`, the first pair of the curve highest.
-fn merge_round(
-    cur: &[Bvh2Node],
-    best: &mut Vec<u32>,
-    next: &mut [Bvh2Node],
-    nodes: &mut [Bvh2Node],
-    radius: usize,
-) -> Merged {
+/// The first half of a round: every cluster's best neighbour (into `best`), and what the
+/// round will make.
+fn plan_round(cur: &[Bvh2Node], best: &mut Vec<u32>, radius: usize) -> Plan {
     best.clear();
     (0..cur.len())
         .into_par_iter()
@@ -150,7 +173,6 @@ fn merge_round(
         .map(|i| best_neighbour(cur, i, radius) as u32)
         .collect_into_vec(best);
     let best = &best[..];
-    let role = |i: usize| role(best, i);
     let chunks: Vec<std::ops::Range<usize>> = (0..cur.len())
         .step_by(CHUNK)
         .map(|s| s..(s + CHUNK).min(cur.len()))
@@ -158,11 +180,12 @@ fn merge_round(
     let counts: Vec<(usize, usize)> = chunks
         .par_iter()
         .map(|r| {
-            r.clone().fold((0, 0), |(out, pairs), i| match role(i) {
-                Role::Stay => (out + 1, pairs),
-                Role::Merge(_) => (out + 1, pairs + 1),
-                Role::Vanish => (out, pairs),
-            })
+            r.clone()
+                .fold((0, 0), |(out, pairs), i| match role(best, i) {
+                    Role::Stay => (out + 1, pairs),
+                    Role::Merge(_) => (out + 1, pairs + 1),
+                    Role::Vanish => (out, pairs),
+                })
         })
         .collect();
     let clusters: usize = counts.iter().map(|c| c.0).sum();
@@ -171,32 +194,55 @@ fn merge_round(
         pairs > 0,
         "a PLOC round merged nothing (a NaN in a triangle's box?)"
     );
+    Plan {
+        chunks,
+        counts,
+        clusters,
+        pairs,
+    }
+}
 
+/// The second half of a round: mutual pairs merge into a parent placed where the lower of
+/// the two was; the others stay. Writes the next round's clusters to `next` (in curve order)
+/// and the merged children to `children` (whose first node is node `base` of the tree), the
+/// first pair of the curve highest.
+fn write_round(
+    cur: &[Bvh2Node],
+    best: &[u32],
+    plan: &Plan,
+    next: &mut [Bvh2Node],
+    children: &mut [Bvh2Node],
+    base: usize,
+) {
+    let role = |i: usize| role(best, i);
     // Disjoint output slices per chunk: clusters forwards in `next`, children backwards from
-    // the end of `nodes`.
-    let top = nodes.len();
-    let (mut rest_next, mut rest_nodes) = (&mut next[..clusters], &mut nodes[top - 2 * pairs..]);
-    let mut tasks = Vec::with_capacity(chunks.len());
-    let mut below = top - 2 * pairs; // global index of rest_nodes[0]
-    let mut parts = Vec::with_capacity(chunks.len());
-    for &(out, p) in &counts {
+    // the end of `children`.
+    let (mut rest_next, mut rest_nodes) = (next, children);
+    let mut below = base; // global index of rest_nodes[0]
+    let mut parts = Vec::with_capacity(plan.chunks.len());
+    for &(out, p) in &plan.counts {
         let (n, r) = rest_next.split_at_mut(out);
         rest_next = r;
         parts.push((n, p));
     }
     // The first chunk's children sit highest: take the node slices from the bottom, last
     // chunk first.
-    let mut node_parts = Vec::with_capacity(chunks.len());
-    for &(_, p) in counts.iter().rev() {
+    let mut node_parts = Vec::with_capacity(plan.chunks.len());
+    for &(_, p) in plan.counts.iter().rev() {
         let (n, r) = rest_nodes.split_at_mut(2 * p);
         node_parts.push((n, below));
         below += 2 * p;
         rest_nodes = r;
     }
     node_parts.reverse();
-    for ((range, (next_part, _)), node_part) in chunks.into_iter().zip(parts).zip(node_parts) {
-        tasks.push((range, next_part, node_part));
-    }
+    let tasks: Vec<_> = plan
+        .chunks
+        .iter()
+        .cloned()
+        .zip(parts)
+        .zip(node_parts)
+        .map(|((range, (next_part, _)), node_part)| (range, next_part, node_part))
+        .collect();
     tasks
         .into_par_iter()
         .for_each(|(range, next_part, (node_part, base))| {
@@ -221,7 +267,6 @@ fn merge_round(
                 }
             }
         });
-    Merged { clusters, pairs }
 }
 
 /// Cluster i of a round: merges as the lower of a mutual pair, vanishes as the upper, or
