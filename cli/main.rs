@@ -456,8 +456,9 @@ fn run_rigs() -> Result<()> {
 }
 
 struct BenchRow {
-    /// The scene's name, and the case's: the scene and the rays.
+    /// The scene's name (the build steps are printed once per scene).
     scene: String,
+    /// The scene's name and the kind of rays.
     case: String,
     triangles: usize,
     build_ms: f64,
