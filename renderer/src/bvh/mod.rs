@@ -12,6 +12,7 @@ use glam::{DVec3, Vec3, Vec3A};
 use obvhs::{
     BvhBuildParams,
     aabb::Aabb,
+    bvh2::node::Bvh2Node,
     cwbvh::{CwBvh, node::CwBvhNode},
     ray::Ray,
     rt_triangle::RtTriangle,
@@ -92,13 +93,13 @@ impl Bvh {
                 v2: p[2].into(),
             }
         };
-        let (bvh, mut phases) = build_cwbvh(scene.triangles.len(), |i| tri(i).aabb());
+        let (bvh, mut phases, binary_nodes) = build_cwbvh(scene.triangles.len(), |i| tri(i).aabb());
         let converting = Instant::now();
-        let ordered = bvh
-            .primitive_indices
-            .par_iter()
-            .map(|&i| RtTriangle::from(&tri(i as usize)))
-            .collect();
+        let ordered = in_bvh_order(
+            &bvh.primitive_indices,
+            |i| RtTriangle::from(&tri(i)),
+            binary_nodes,
+        );
         phases.triangles = converting.elapsed();
         Bvh {
             bvh,
@@ -281,7 +282,12 @@ impl Bvh {
 /// the time (0.34 against 0.57 s) but cost every ray the halves' roots: 18 against 21 M
 /// primary rays/s, with the large triangles (walls) moved into the new root; 15 M with them
 /// as a third part.
-fn build_cwbvh(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> (CwBvh, BuildPhases) {
+///
+/// Also returns the binary tree's node array, for [`in_bvh_order`] to reuse.
+fn build_cwbvh(
+    n: usize,
+    aabb: impl Fn(usize) -> Aabb + Sync,
+) -> (CwBvh, BuildPhases, Vec<Bvh2Node>) {
     let params = BvhBuildParams::fast_build();
     let mut phases = BuildPhases::default();
     let mut step = Instant::now();
@@ -295,7 +301,50 @@ fn build_cwbvh(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> (CwBvh, BuildPh
     lap(&mut phases.reinsertion);
     let cwbvh = collapse::collapse(&bvh2, params.max_prims_per_leaf);
     lap(&mut phases.collapse);
-    (cwbvh, phases)
+    (cwbvh, phases, bvh2.nodes)
+}
+
+/// The traversal's triangles: `tri(order[k])` at k. They are written into `reuse`'s memory
+/// when it holds a whole number of them and at least `order.len()` (the binary tree's nodes,
+/// 48 bytes each, allocated in fours for this), and the rest of it is then given back: the
+/// tree is no longer needed, and its pages are already mapped. New memory cost the 1M room's
+/// build 15 k page faults here. Otherwise they go into a new allocation.
+fn in_bvh_order(
+    order: &[u32],
+    tri: impl Fn(usize) -> RtTriangle + Sync,
+    reuse: Vec<Bvh2Node>,
+) -> Vec<RtTriangle> {
+    const { assert!(align_of::<Bvh2Node>() == align_of::<RtTriangle>()) };
+    let n = order.len();
+    let bytes = reuse.capacity() * size_of::<Bvh2Node>();
+    let fits = bytes % size_of::<RtTriangle>() == 0 && bytes / size_of::<RtTriangle>() >= n;
+    let mut tris = if n > 0 && fits {
+        let mut reuse = std::mem::ManuallyDrop::new(reuse);
+        // SAFETY: `reuse`'s buffer came from the global allocator with RtTriangle's alignment
+        // (asserted above) and `bytes` bytes, a whole number of triangles, so a vector with
+        // that capacity may own it; it is forgotten above, so it is freed once. Its length
+        // is 0: no value of the old type is read as a triangle.
+        unsafe {
+            Vec::from_raw_parts(
+                reuse.as_mut_ptr().cast::<RtTriangle>(),
+                0,
+                bytes / size_of::<RtTriangle>(),
+            )
+        }
+    } else {
+        Vec::with_capacity(n)
+    };
+    tris.spare_capacity_mut()[..n]
+        .par_iter_mut()
+        .zip(order)
+        .for_each(|(slot, &i)| {
+            slot.write(tri(i as usize));
+        });
+    // SAFETY: the capacity is at least n, and the first n slots were all written just above.
+    unsafe { tris.set_len(n) };
+    // A large buffer is its own mapping, so glibc shrinks it in place.
+    tris.shrink_to_fit();
+    tris
 }
 
 /// Entries of the traversal stack: up to 7 per level, so 512 covers trees 70 levels deep
@@ -649,6 +698,35 @@ mod tests {
     }
 
     #[test]
+    fn triangles_in_bvh_order_reuse_the_binary_trees_memory_when_it_fits() {
+        let tris = fixtures::soup(301, 4);
+        // A reversed order, and every triangle once.
+        let order: Vec<u32> = (0..tris.len() as u32).rev().collect();
+        let tri = |i: usize| RtTriangle::from(&tris[i]);
+        let check = |out: &[RtTriangle]| {
+            assert_eq!(out.len(), tris.len());
+            for (k, t) in out.iter().enumerate() {
+                assert!(*t == tri(tris.len() - 1 - k), "triangle {k}");
+            }
+        };
+        // 404 nodes of 48 bytes are 303 triangles of 64: the same buffer, shrunk to 301.
+        let nodes: Vec<Bvh2Node> = vec![Bvh2Node::default(); 404];
+        let buffer = nodes.as_ptr() as usize;
+        let out = in_bvh_order(&order, tri, nodes);
+        check(&out);
+        assert_eq!(out.as_ptr() as usize, buffer, "the buffer was not reused");
+        assert_eq!(out.capacity(), tris.len());
+        // 403 nodes are not a whole number of triangles, 400 too few: new buffers.
+        for count in [403, 400] {
+            let nodes: Vec<Bvh2Node> = vec![Bvh2Node::default(); count];
+            let buffer = nodes.as_ptr() as usize;
+            let out = in_bvh_order(&order, tri, nodes);
+            check(&out);
+            assert_ne!(out.as_ptr() as usize, buffer, "{count} nodes");
+        }
+    }
+
+    #[test]
     fn the_closest_hit_is_the_brute_force_one() {
         let scene = crate::bench::generated_room(60_000);
         let b = Bvh::build(&scene);
@@ -718,7 +796,7 @@ mod tests {
         // Here ours made 0.8 % more tests; x instead of z in the Morton code's top bit made
         // 2.3 % more, searching one neighbour in every PLOC round 3 % more.
         let tris = fixtures::room(80_000);
-        let (ours, _) = build_cwbvh(tris.len(), |i| tris[i].aabb());
+        let (ours, ..) = build_cwbvh(tris.len(), |i| tris[i].aabb());
         let theirs = obvhs::cwbvh::builder::build_cwbvh_from_tris(
             &tris,
             BvhBuildParams::fast_build(),

@@ -41,7 +41,11 @@ pub(super) fn build(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> Bvh2 {
         return bvh;
     }
     // Zeroed pages from the OS: the parallel passes that first write them fault them in.
-    let mut nodes: Vec<Bvh2Node> = bytemuck::zeroed_vec(2 * n - 1);
+    // Room for a multiple of 4 nodes, so that the buffer holds a whole number of the
+    // traversal's triangles (4 nodes of 48 bytes are 3 of 64), which reuse it once the tree
+    // is collapsed (see `in_bvh_order`).
+    let mut nodes: Vec<Bvh2Node> = bytemuck::zeroed_vec((2 * n).next_multiple_of(4));
+    nodes.truncate(2 * n - 1);
     // A round's clusters are either at the bottom of `nodes` or in `spare`, in turn. Merged
     // children are written from the end of `nodes` down (the last merge at 1 and 2), and a
     // round of c clusters has its children's free end at 2c - 1, above the clusters, so the
