@@ -10,6 +10,8 @@
 //! obvhs has the same builder, serial unless its `parallel` feature is on, and that feature
 //! also switches its reinsertion to sorts whose order of ties depends on the thread count.
 
+use std::sync::atomic::{AtomicU32, Ordering};
+
 use glam::Vec3A;
 use obvhs::{
     aabb::Aabb,
@@ -27,7 +29,8 @@ const CHUNK: usize = 1 << 14;
 
 /// Builds the binary tree of the `n` primitives whose boxes `aabb` gives: leaves of one
 /// primitive (`first_index` is its index, `primitive_indices` the identity), children of a
-/// node side by side, parents before children, the root at 0.
+/// node side by side, parents before children, the root at 0; `parents` filled (as obvhs's
+/// `Bvh2::update_parents` fills it).
 ///
 /// # Panics
 /// If a box holds a NaN (a round then cannot merge the last clusters).
@@ -46,6 +49,10 @@ pub(super) fn build(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> Bvh2 {
     // is collapsed (see `in_bvh_order`).
     let mut nodes: Vec<Bvh2Node> = bytemuck::zeroed_vec((2 * n).next_multiple_of(4));
     nodes.truncate(2 * n - 1);
+    // Each merged child's children learn their parent when the child reaches its place; the
+    // root's children keep 0, the root's own entry. (A pass over the finished tree took
+    // 7 ms of the 1M room's reinsertion.)
+    let parents: Vec<AtomicU32> = bytemuck::zeroed_vec(nodes.len());
     // A round's clusters are either at the bottom of `nodes` or in `spare`, in turn. Merged
     // children are written from the end of `nodes` down (the last merge at 1 and 2), and a
     // round of c clusters has its children's free end at 2c - 1, above the clusters, so the
@@ -74,11 +81,12 @@ pub(super) fn build(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> Bvh2 {
         if in_nodes {
             let (cur, free) = nodes[..insert].split_at_mut(len);
             let next = &mut spare[..plan.clusters];
-            write_round(cur, &best, &plan, next, &mut free[below - len..], below);
+            let children = &mut free[below - len..];
+            write_round(cur, &best, &plan, next, children, below, &parents);
         } else {
             let (free, children) = nodes[..insert].split_at_mut(below);
             let next = &mut free[..plan.clusters];
-            write_round(&spare[..len], &best, &plan, next, children, below);
+            write_round(&spare[..len], &best, &plan, next, children, below, &parents);
         }
         (len, in_nodes, insert) = (plan.clusters, !in_nodes, below);
         rounds += 1;
@@ -88,6 +96,7 @@ pub(super) fn build(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> Bvh2 {
         nodes[0] = spare[0];
     }
     bvh.nodes = nodes;
+    bvh.parents = parents.into_iter().map(AtomicU32::into_inner).collect();
     // Each round deepens the tree by one level at most.
     bvh.max_depth = bvh.max_depth.max(rounds + 1);
     bvh
@@ -209,7 +218,7 @@ fn plan_round(cur: &[Bvh2Node], best: &mut Vec<u32>, radius: usize) -> Plan {
 /// The second half of a round: mutual pairs merge into a parent placed where the lower of
 /// the two was; the others stay. Writes the next round's clusters to `next` (in curve order)
 /// and the merged children to `children` (whose first node is node `base` of the tree), the
-/// first pair of the curve highest.
+/// first pair of the curve highest. Sets the parent of the merged children's own children.
 fn write_round(
     cur: &[Bvh2Node],
     best: &[u32],
@@ -217,7 +226,18 @@ fn write_round(
     next: &mut [Bvh2Node],
     children: &mut [Bvh2Node],
     base: usize,
+    parents: &[AtomicU32],
 ) {
+    let place = |child: Bvh2Node, at: usize| {
+        if !child.is_leaf() {
+            let f = child.first_index as usize;
+            // Relaxed is enough: each entry is written once, and the rayon join that ends
+            // the round publishes it.
+            parents[f].store(at as u32, Ordering::Relaxed);
+            parents[f + 1].store(at as u32, Ordering::Relaxed);
+        }
+        child
+    };
     let role = |i: usize| role(best, i);
     // Disjoint output slices per chunk: clusters forwards in `next`, children backwards from
     // the end of `children`.
@@ -261,8 +281,8 @@ fn write_round(
                     }
                     Role::Merge(j) => {
                         slot -= 2;
-                        node_part[slot] = cur[i];
-                        node_part[slot + 1] = cur[j];
+                        node_part[slot] = place(cur[i], base + slot);
+                        node_part[slot + 1] = place(cur[j], base + slot + 1);
                         let b = cur[i].aabb().union(cur[j].aabb());
                         next_part[out] = Bvh2Node::new(b, 0, (base + slot) as u32);
                         out += 1;
@@ -386,6 +406,32 @@ mod tests {
                 "{threads} threads"
             );
         }
+    }
+
+    #[test]
+    fn parents_are_those_of_obvhs_update_parents() {
+        // Two triangles: the one round pairs every cluster (the copy into `spare`).
+        for (tris, threads) in [(soup(1, 2), 1), (soup(2, 2), 1), (soup(20_000, 3), 2)] {
+            let tree = in_pool(threads, || build_tris(&tris));
+            let mut reference = tree.clone();
+            reference.parents.clear();
+            reference.update_parents();
+            assert!(
+                tree.parents == reference.parents,
+                "{} triangles, {threads} threads",
+                tris.len()
+            );
+        }
+        // Every internal node is its children's parent, on 3 threads.
+        let tris = room(30_000);
+        let tree = in_pool(3, || build_tris(&tris));
+        for (i, node) in tree.nodes.iter().enumerate() {
+            if !node.is_leaf() {
+                let f = node.first_index as usize;
+                assert_eq!([tree.parents[f], tree.parents[f + 1]], [i as u32; 2]);
+            }
+        }
+        assert_eq!(tree.parents.len(), tree.nodes.len());
     }
 
     #[test]
