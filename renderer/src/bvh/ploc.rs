@@ -59,8 +59,8 @@ pub(super) fn build(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> Bvh2 {
     // sorted leaves go straight into `nodes` and only the first round's output needs a
     // buffer of its own. (With the leaves in a buffer of their own, the 1M room's build
     // touched 46 MB more.)
-    curve_order(&aabb, &mut nodes[..n]);
     let mut spare: Vec<Bvh2Node> = bytemuck::zeroed_vec(n);
+    curve_order(&aabb, &mut nodes[..n], &mut spare);
     let (mut len, mut in_nodes, mut insert) = (n, true, 2 * n - 1);
     let mut rounds = 0;
     let mut best = Vec::with_capacity(n);
@@ -104,8 +104,12 @@ pub(super) fn build(n: usize, aabb: impl Fn(usize) -> Aabb + Sync) -> Bvh2 {
 
 /// Writes the `leaves.len()` leaves in the order of their box centres along a 63-bit Morton
 /// curve over the centres' bounds (21 bits per axis), ties in the code broken by triangle
-/// index.
-fn curve_order(aabb: &(impl Fn(usize) -> Aabb + Sync), leaves: &mut [Bvh2Node]) {
+/// index. `scratch` holds the sorted keys on the way; it must be as long as `leaves`.
+fn curve_order(
+    aabb: &(impl Fn(usize) -> Aabb + Sync),
+    leaves: &mut [Bvh2Node],
+    scratch: &mut [Bvh2Node],
+) {
     let n = leaves.len();
     let centre = |i: usize| aabb(i).center();
     let bounds = (0..n)
@@ -114,25 +118,113 @@ fn curve_order(aabb: &(impl Fn(usize) -> Aabb + Sync), leaves: &mut [Bvh2Node]) 
         .reduce(Aabb::empty, |a, b| a.union(&b));
     const CELLS: f32 = (1u32 << 21) as f32;
     let scale = Vec3A::splat(CELLS) / (bounds.max - bounds.min).max(Vec3A::splat(1e-30));
-    let mut keys: Vec<(u64, u32)> = (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let q =
-                ((centre(i) - bounds.min) * scale).clamp(Vec3A::ZERO, Vec3A::splat(CELLS - 1.0));
-            // z in the top bit, as obvhs does. With the longest axis there (x) the rooms had a
-            // lower surface-area cost, but the 100k room's camera rays took 15 % more
-            // traversal instructions. A coarser code (14 bits per axis, the triangle index in
-            // the low bits of one u64 key) took 15 % more at 1M triangles.
-            let code = spread(q.z as u32) << 2 | spread(q.y as u32) << 1 | spread(q.x as u32);
-            (code, i as u32)
-        })
-        .collect();
-    // Keys are unique, so the unstable sort has one answer.
-    keys.par_sort_unstable();
+    let key = |i: usize| {
+        let q = ((centre(i) - bounds.min) * scale).clamp(Vec3A::ZERO, Vec3A::splat(CELLS - 1.0));
+        // z in the top bit, as obvhs does. With the longest axis there (x) the rooms had a
+        // lower surface-area cost, but the 100k room's camera rays took 15 % more traversal
+        // instructions. A coarser code (14 bits per axis, the triangle index in the low bits
+        // of one u64 key) took 15 % more at 1M triangles.
+        CurveKey {
+            code: spread(q.z as u32) << 2 | spread(q.y as u32) << 1 | spread(q.x as u32),
+            index: i as u32,
+            zero: 0,
+        }
+    };
+    // The keys go into the leaves' memory (unused until the end), then sorted into the
+    // scratch's, so that they need no pages of their own.
+    let unsorted = &mut bytemuck::cast_slice_mut::<_, CurveKey>(leaves)[..n];
+    let sorted = &mut bytemuck::cast_slice_mut::<_, CurveKey>(scratch)[..n];
+    sort_keys(key, unsorted, sorted);
     leaves
         .par_iter_mut()
-        .zip(&keys)
-        .for_each(|(leaf, &(_, i))| *leaf = Bvh2Node::new(aabb(i as usize), 1, i));
+        .zip(&*sorted)
+        .for_each(|(leaf, k)| *leaf = Bvh2Node::new(aabb(k.index as usize), 1, k.index));
+}
+
+/// A triangle's place on the Morton curve: its code, ties broken by its index.
+#[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
+struct CurveKey {
+    /// 63 bits.
+    code: u64,
+    index: u32,
+    /// Always 0 (so that the key has no padding).
+    zero: u32,
+}
+
+/// Writes `key(i)` to `unsorted[i]` for every i, then the keys in ascending order to
+/// `sorted` (as long). Codes must be below 2^63. A bucket sort: the keys are spread by their code's top bits (up to
+/// 16, about 8 keys per bucket) and each bucket is then sorted alone. (rayon's parallel sort
+/// took 24-31 ms for the 1M room's keys.)
+fn sort_keys(
+    key: impl Fn(usize) -> CurveKey + Sync,
+    unsorted: &mut [CurveKey],
+    sorted: &mut [CurveKey],
+) {
+    let n = unsorted.len();
+    assert_eq!(sorted.len(), n);
+    if n == 0 {
+        return;
+    }
+    let bits = n.ilog2().saturating_sub(3).clamp(1, 16);
+    let buckets = 1usize << bits;
+    let bucket = |k: &CurveKey| (k.code >> (63 - bits)) as usize;
+    // One part per thread: each counts, then places, its own keys.
+    let len = n.div_ceil(rayon::current_num_threads().clamp(1, n));
+    let counts: Vec<Vec<u32>> = unsorted
+        .par_chunks_mut(len)
+        .enumerate()
+        .map(|(c, part)| {
+            let mut count = vec![0u32; buckets];
+            for (j, slot) in part.iter_mut().enumerate() {
+                *slot = key(c * len + j);
+                count[bucket(slot)] += 1;
+            }
+            count
+        })
+        .collect();
+    // Each bucket's keys from part 0, then from part 1, ...: a slice of `sorted` for each
+    // (part, bucket).
+    let mut places: Vec<Vec<&mut [CurveKey]>> =
+        counts.iter().map(|_| Vec::with_capacity(buckets)).collect();
+    let mut sizes = Vec::with_capacity(buckets);
+    let mut rest = &mut *sorted;
+    for b in 0..buckets {
+        let mut size = 0;
+        for (part, count) in places.iter_mut().zip(&counts) {
+            let (place, tail) = std::mem::take(&mut rest).split_at_mut(count[b] as usize);
+            part.push(place);
+            rest = tail;
+            size += count[b] as usize;
+        }
+        sizes.push(size);
+    }
+    unsorted
+        .par_chunks(len)
+        .zip(places)
+        .for_each(|(part, mut places)| {
+            for k in part {
+                let place = std::mem::take(&mut places[bucket(k)]);
+                let (first, tail) = place.split_first_mut().expect("counted");
+                *first = *k;
+                places[bucket(k)] = tail;
+            }
+        });
+    let mut rest = sorted;
+    let mut by_bucket = Vec::with_capacity(buckets);
+    for size in sizes {
+        let (keys, tail) = std::mem::take(&mut rest).split_at_mut(size);
+        by_bucket.push(keys);
+        rest = tail;
+    }
+    by_bucket.into_par_iter().with_min_len(64).for_each(|keys| {
+        // A scene crowded into one corner of its bounds makes large buckets.
+        if keys.len() > 1 << 15 {
+            keys.par_sort_unstable();
+        } else {
+            keys.sort_unstable();
+        }
+    });
 }
 
 /// The low 21 bits of `x`, moved to every third bit.
@@ -317,6 +409,7 @@ enum Role {
 mod tests {
     use super::*;
     use crate::bvh::fixtures::{in_pool, room, soup};
+    use bytemuck::Zeroable;
     use obvhs::{
         BvhBuildParams, bvh2::reinsertion::ReinsertionOptimizer, ploc::PlocBuilder,
         triangle::Triangle,
@@ -360,6 +453,43 @@ mod tests {
             }
         }
         assert!(build_tris(&[]).nodes.is_empty());
+    }
+
+    #[test]
+    fn keys_come_out_sorted_by_code_then_index() {
+        let mut rng = crate::sampler::Rng::new(1, 2, 3, 4);
+        // Random 63-bit codes; codes from a handful of values (many ties, broken by index);
+        // and codes that all share their top 31 bits (one bucket, sorted in parallel).
+        let random: Vec<u64> = (0..5000).map(|_| rng.next_u64() >> 1).collect();
+        let ties: Vec<u64> = (0..3000).map(|_| (rng.next_u64() % 5) << 58).collect();
+        let crowded: Vec<u64> = (0..40_000)
+            .map(|_| 0x5555_5555u64 << 32 | rng.next_u64() >> 32)
+            .collect();
+        for codes in [
+            &random[..1],
+            &random[..2],
+            &random[..7],
+            &random,
+            &ties,
+            &crowded,
+        ] {
+            let key = |i: usize| CurveKey {
+                code: codes[i],
+                index: i as u32,
+                zero: 0,
+            };
+            let mut expected: Vec<(u64, u32)> =
+                (0..codes.len()).map(|i| (codes[i], i as u32)).collect();
+            expected.sort();
+            for threads in [1, 2, 3] {
+                let mut unsorted = vec![CurveKey::zeroed(); codes.len()];
+                let mut sorted = vec![CurveKey::zeroed(); codes.len()];
+                in_pool(threads, || sort_keys(key, &mut unsorted, &mut sorted));
+                let got: Vec<(u64, u32)> = sorted.iter().map(|k| (k.code, k.index)).collect();
+                assert!(got == expected, "{} keys, {threads} threads", codes.len());
+                assert!((0..codes.len()).all(|i| unsorted[i] == key(i)));
+            }
+        }
     }
 
     #[test]
