@@ -113,10 +113,10 @@ pub(super) fn collapse(bvh2: &Bvh2, max_leaf: u32) -> CwBvh {
         max_leaf: max_leaf.clamp(1, 3),
     };
     c.fill_costs(0, 0);
-    let part = c.part(0, 0);
+    let (nodes, prims) = c.part(0, 0).assemble();
     CwBvh {
-        nodes: part.nodes,
-        primitive_indices: part.prims,
+        nodes,
+        primitive_indices: prims,
         total_aabb: *bvh2.nodes[0].aabb(),
         exact_node_aabbs: None,
         uses_spatial_splits: bvh2.uses_spatial_splits,
@@ -137,9 +137,22 @@ struct Collapser<'a> {
 
 /// A collapsed subtree: `nodes[0]` is its root, then its descendants; child and primitive
 /// indices count from the start of these two vectors.
-struct Part {
+struct Emitted {
     nodes: Vec<CwBvhNode>,
     prims: Vec<u32>,
+}
+
+/// A collapsed subtree, in pieces collapsed in parallel, put together once at the end (see
+/// [`Part::assemble`]).
+enum Part {
+    Emitted(Emitted),
+    /// A root (its children from index 1, its primitives from 0) and the parts of its
+    /// internal children, in slot order.
+    Split {
+        root: CwBvhNode,
+        prims: Vec<u32>,
+        children: Vec<Part>,
+    },
 }
 
 impl Collapser<'_> {
@@ -392,7 +405,7 @@ impl Collapser<'_> {
     }
 
     /// Emits `n`'s subtree depth first into `part`, its 8-wide node at `part.nodes[at]`.
-    fn emit(&self, at: usize, n: usize, part: &mut Part) {
+    fn emit(&self, at: usize, n: usize, part: &mut Emitted) {
         let base = part.nodes.len();
         let (node, internal) = self.node(n, base as u32, &mut part.prims);
         part.nodes.resize(base + internal.len, CwBvhNode::default());
@@ -409,52 +422,111 @@ impl Collapser<'_> {
     /// root.
     fn part(&self, n: usize, depth: u32) -> Part {
         if depth >= PARALLEL_EMIT_DEPTH {
-            let mut part = Part {
+            let mut part = Emitted {
                 nodes: vec![CwBvhNode::default()],
                 prims: Vec::new(),
             };
             self.emit(0, n, &mut part);
-            return part;
+            return Part::Emitted(part);
         }
         let mut prims = Vec::new();
         let (root, internal) = self.node(n, 1, &mut prims);
-        let parts: Vec<Part> = internal
+        let children = internal
             .as_slice()
             .par_iter()
             .map(|&child| self.part(child as usize, depth + 1))
             .collect();
-
-        // The serial layout: the root, its internal children, then each child's descendants
-        // in slot order; primitives: the root's leaves, then each child's subtree. A part's
-        // local index c >= 1 lands at (its descendants' start) + c - 1.
-        let mut shifts = Vec::with_capacity(parts.len());
-        let (mut next_node, mut next_prim) = (1 + parts.len(), prims.len());
-        for p in &parts {
-            shifts.push(((next_node - 1) as u32, next_prim as u32));
-            next_node += p.nodes.len() - 1;
-            next_prim += p.prims.len();
+        Part::Split {
+            root,
+            prims,
+            children,
         }
-        let shift = |mut node: CwBvhNode, (dn, dp): (u32, u32)| {
-            node.child_base_idx += dn;
-            node.primitive_base_idx += dp;
+    }
+}
+
+impl Part {
+    /// 8-wide nodes and primitives in the part.
+    fn counts(&self) -> (usize, usize) {
+        match self {
+            Part::Emitted(e) => (e.nodes.len(), e.prims.len()),
+            Part::Split {
+                prims, children, ..
+            } => children.iter().fold((1, prims.len()), |(n, p), c| {
+                let (cn, cp) = c.counts();
+                (n + cn, p + cp)
+            }),
+        }
+    }
+
+    /// The part's nodes and primitives in the serial layout, copied once and in parallel:
+    /// a node, its internal children, then each child's descendants in slot order;
+    /// primitives, a node's leaves, then each child's subtree. (Splicing the parts level by
+    /// level copied the 1M room's nodes three times, the last copy on one thread.)
+    fn assemble(self) -> (Vec<CwBvhNode>, Vec<u32>) {
+        let (n, p) = self.counts();
+        let mut nodes: Vec<CwBvhNode> = bytemuck::zeroed_vec(n);
+        let mut prims: Vec<u32> = bytemuck::zeroed_vec(p);
+        let (root, below) = nodes.split_first_mut().expect("a part has a root");
+        self.place(root, below, 1, &mut prims, 0);
+        (nodes, prims)
+    }
+
+    /// Writes the part's root to `root` and its descendants to `below`, which starts at node
+    /// `first` of the whole tree; its primitives to `prims`, which starts at primitive
+    /// `first_prim`.
+    fn place(
+        self,
+        root: &mut CwBvhNode,
+        below: &mut [CwBvhNode],
+        first: usize,
+        prims: &mut [u32],
+        first_prim: usize,
+    ) {
+        // Local child index c >= 1 is node first + c - 1; local primitive q is first_prim + q.
+        let shift = |mut node: CwBvhNode| {
+            node.child_base_idx += first as u32 - 1;
+            node.primitive_base_idx += first_prim as u32;
             node
         };
-        let mut nodes = Vec::with_capacity(next_node);
-        nodes.push(root);
-        nodes.extend(
-            parts
-                .iter()
-                .zip(&shifts)
-                .map(|(p, &s)| shift(p.nodes[0], s)),
-        );
-        for (p, &s) in parts.iter().zip(&shifts) {
-            nodes.extend(p.nodes[1..].iter().map(|&node| shift(node, s)));
+        match self {
+            Part::Emitted(e) => {
+                *root = shift(e.nodes[0]);
+                below
+                    .par_chunks_mut(1 << 12)
+                    .zip(e.nodes[1..].par_chunks(1 << 12))
+                    .for_each(|(to, from)| {
+                        for (t, &f) in to.iter_mut().zip(from) {
+                            *t = shift(f);
+                        }
+                    });
+                prims.copy_from_slice(&e.prims);
+            }
+            Part::Split {
+                root: node,
+                prims: own,
+                children,
+            } => {
+                *root = shift(node);
+                let (own_to, mut prims_rest) = prims.split_at_mut(own.len());
+                own_to.copy_from_slice(&own);
+                let (roots, mut rest) = below.split_at_mut(children.len());
+                let (mut next, mut next_prim) = (first + children.len(), first_prim + own.len());
+                let mut places = Vec::with_capacity(children.len());
+                for (child, root) in children.into_iter().zip(roots) {
+                    let (n, p) = child.counts();
+                    let (b, r) = std::mem::take(&mut rest).split_at_mut(n - 1);
+                    let (q, pr) = std::mem::take(&mut prims_rest).split_at_mut(p);
+                    places.push((child, root, b, next, q, next_prim));
+                    (rest, prims_rest) = (r, pr);
+                    (next, next_prim) = (next + n - 1, next_prim + p);
+                }
+                places
+                    .into_par_iter()
+                    .for_each(|(child, root, b, at, q, at_prim)| {
+                        child.place(root, b, at, q, at_prim)
+                    });
+            }
         }
-        prims.reserve(next_prim - prims.len());
-        for p in parts {
-            prims.extend(p.prims);
-        }
-        Part { nodes, prims }
     }
 }
 
