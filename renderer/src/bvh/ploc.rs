@@ -153,9 +153,9 @@ struct CurveKey {
 }
 
 /// Writes `key(i)` to `unsorted[i]` for every i, then the keys in ascending order to
-/// `sorted` (as long). Codes must be below 2^63. A bucket sort: the keys are spread by their code's top bits (up to
-/// 16, about 8 keys per bucket) and each bucket is then sorted alone. (rayon's parallel sort
-/// took 24-31 ms for the 1M room's keys.)
+/// `sorted` (as long). Codes must be below 2^63. A bucket sort: the keys are spread by their
+/// code's top bits (up to 16, about 8 keys per bucket) and each bucket is then sorted alone.
+/// (rayon's parallel sort took 24-31 ms for the 1M room's keys.)
 fn sort_keys(
     key: impl Fn(usize) -> CurveKey + Sync,
     unsorted: &mut [CurveKey],
@@ -204,10 +204,12 @@ fn sort_keys(
         .zip(places)
         .for_each(|(part, mut places)| {
             for k in part {
-                let place = std::mem::take(&mut places[bucket(k)]);
-                let (first, tail) = place.split_first_mut().expect("counted");
+                let b = bucket(k);
+                let (first, tail) = std::mem::take(&mut places[b])
+                    .split_first_mut()
+                    .expect("counted");
                 *first = *k;
-                places[bucket(k)] = tail;
+                places[b] = tail;
             }
         });
     let mut rest = sorted;

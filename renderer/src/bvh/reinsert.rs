@@ -9,8 +9,6 @@
 //! runs on all cores, and everything else is obvhs's serial pass, so the tree is the one
 //! obvhs's `ReinsertionOptimizer` makes, node for node, whatever the thread count.
 
-use std::sync::atomic::{AtomicU32, Ordering};
-
 use obvhs::bvh2::{
     Bvh2,
     node::Bvh2Node,
@@ -26,9 +24,8 @@ pub(super) fn reinsert(bvh: &mut Bvh2, batch_ratio: f32) {
     if bvh.nodes.is_empty() || bvh.nodes[0].is_leaf() || batch_ratio <= 0.0 {
         return;
     }
-    if bvh.parents.is_empty() {
-        bvh.parents = parents(&bvh.nodes);
-    }
+    // PLOC fills the parents map as it builds (see `ploc::build`); other trees get obvhs's.
+    bvh.init_parents_if_uninit();
     bvh.children_are_ordered_after_parents = false;
     let mut touched = vec![false; bvh.nodes.len()];
     let mut candidates = Vec::new();
@@ -81,20 +78,6 @@ pub(super) fn reinsert(bvh: &mut Bvh2, batch_ratio: f32) {
     }
 }
 
-/// The parent of every node (the root's is 0), on all cores: obvhs's `compute_parents`, which
-/// took a quarter of the pass on one core.
-fn parents(nodes: &[Bvh2Node]) -> Vec<u32> {
-    let parents: Vec<AtomicU32> = bytemuck::zeroed_vec(nodes.len());
-    nodes.par_iter().enumerate().for_each(|(i, node)| {
-        if !node.is_leaf() {
-            let f = node.first_index as usize;
-            parents[f].store(i as u32, Ordering::Relaxed);
-            parents[f + 1].store(i as u32, Ordering::Relaxed);
-        }
-    });
-    parents.into_iter().map(AtomicU32::into_inner).collect()
-}
-
 /// A node that may be moved, ordered largest box first.
 #[derive(Clone, Copy)]
 struct Candidate {
@@ -118,7 +101,9 @@ mod tests {
 
     fn assert_same(tris: &[Triangle], ratio: f32) {
         let tree = crate::bvh::ploc::build(tris.len(), |i| tris[i].aabb());
+        // obvhs computes its own parents map; ours uses the one PLOC filled.
         let mut reference = tree.clone();
+        reference.parents.clear();
         ReinsertionOptimizer::default().run(&mut reference, ratio, None);
         for threads in [1, 2, 3] {
             let mut ours = tree.clone();
@@ -144,21 +129,5 @@ mod tests {
         assert_same(&soup(5_000, 3), ratio);
         assert_same(&room(40_000), ratio);
         assert_same(&soup(2_000, 5), 0.3);
-    }
-
-    #[test]
-    fn parents_point_to_the_nodes_that_hold_them() {
-        let tris = soup(3_000, 8);
-        let tree = crate::bvh::ploc::build(tris.len(), |i| tris[i].aabb());
-        let p = parents(&tree.nodes);
-        assert_eq!(p[0], 0);
-        for (i, &parent) in p.iter().enumerate().skip(1) {
-            let f = tree.nodes[parent as usize].first_index as usize;
-            assert!(
-                f == i || f + 1 == i,
-                "node {i}: parent {parent} holds {f}, {}",
-                f + 1
-            );
-        }
     }
 }
