@@ -12,7 +12,7 @@
 
 use std::sync::atomic::{AtomicU32, Ordering};
 
-use glam::Vec3A;
+use glam::{Vec3A, Vec4};
 use obvhs::{
     aabb::Aabb,
     bvh2::{Bvh2, node::Bvh2Node},
@@ -24,6 +24,8 @@ const RADIUS: usize = 6;
 /// The first rounds, where nearly every cluster is a single triangle, search one neighbour
 /// on each side.
 const NARROW_ROUNDS: usize = 2;
+/// Clusters per parallel task in the neighbour search.
+const NEIGHBOUR_CHUNK: usize = 4096;
 /// Clusters per parallel task in the count and write passes.
 const CHUNK: usize = 1 << 14;
 
@@ -251,34 +253,99 @@ struct Plan {
     pairs: usize,
 }
 
-/// The neighbour of cluster `i` within `radius` whose union with it has the smallest surface
-/// area; ties go to the higher index (as in obvhs: on the rooms, ties to the lower index cost
-/// camera rays 4 % more traversal work). Pairs are ranked by area, then by their higher
-/// index, then by their lower one, and each cluster picks its best pair in that order, so
-/// the best pair of all picks itself and every round merges at least one.
-fn best_neighbour(cur: &[Bvh2Node], i: usize, radius: usize) -> usize {
-    let a = cur[i].aabb();
-    let (lo, hi) = (i.saturating_sub(radius), (i + radius).min(cur.len() - 1));
-    // No neighbour at all (a NaN area loses every comparison) leaves the cluster alone.
-    let mut best = (f32::INFINITY, i);
-    for j in (lo..=hi).filter(|&j| j != i) {
-        let area = a.union(cur[j].aabb()).half_area();
-        if area <= best.0 {
-            best = (area, j);
+/// Writes to `out[u]` the neighbour of cluster `s + u` within `R` places whose union with it
+/// has the smallest surface area; ties go to the higher index (as in obvhs: on the rooms,
+/// ties to the lower index cost camera rays 4 % more traversal work). Pairs are ranked by
+/// area, then by their higher index, then by their lower one, and each cluster picks its
+/// best pair in that order, so the best pair of all picks itself and every round merges at
+/// least one. A cluster with no neighbour (a NaN area loses every comparison) picks itself.
+///
+/// Four clusters at a time, with no data-dependent branches: the part's boxes are copied
+/// into one array per coordinate, each pair's area is computed once (for the lower of the
+/// two, `R` arrays of areas by distance), and each cluster then takes its candidates in
+/// ascending order with "the last of the cheapest" as the rule. The same operations as
+/// obvhs's `Aabb::union` and `half_area`, in the same order, so the areas are the same. (On
+/// one thread, in the 1M room's rounds at R = 6: one cluster at a time, with a branch per
+/// comparison, 50-80 ns per cluster; without the branches, 39-48 ns; this way, 25-30 ns.)
+fn best_neighbours<const R: usize>(cur: &[Bvh2Node], s: usize, out: &mut [u32]) {
+    let groups = out.len().div_ceil(4);
+    // Array index t is cluster s + t - R. Areas are needed from t = 0 (the first cluster's
+    // candidates below it) to past the last group.
+    let t_len = (4 * groups + R).next_multiple_of(4);
+    let soa_len = t_len + R;
+    let mut soa = vec![f32::NAN; 6 * soa_len];
+    let (mins, maxs) = soa.split_at_mut(3 * soa_len);
+    for t in 0..soa_len {
+        let Some(c) = (s + t).checked_sub(R).filter(|&c| c < cur.len()) else {
+            continue;
+        };
+        let b = cur[c].aabb();
+        for axis in 0..3 {
+            mins[axis * soa_len + t] = b.min[axis];
+            maxs[axis * soa_len + t] = b.max[axis];
         }
     }
-    best.1
+    let lanes = |v: &[f32], axis: usize, t: usize| Vec4::from_slice(&v[axis * soa_len + t..]);
+    // areas[(k - 1) * t_len + t]: the union of the boxes at t and t + k.
+    let mut areas = vec![0.0f32; R * t_len];
+    for k in 1..=R {
+        for t in (0..t_len).step_by(4) {
+            let d = [0, 1, 2].map(|axis| {
+                let lo = lanes(mins, axis, t).min(lanes(mins, axis, t + k));
+                let hi = lanes(maxs, axis, t).max(lanes(maxs, axis, t + k));
+                hi - lo
+            });
+            let area = (d[0] + d[1]) * d[2] + d[0] * d[1];
+            area.write_to_slice(&mut areas[(k - 1) * t_len + t..]);
+        }
+        // Pairs with a place outside the clusters get NaN here: SSE's `min` and `max` return
+        // their second operand when either is NaN, so a NaN box below would be lost.
+        let below = R.saturating_sub(s).min(t_len);
+        let above = (cur.len() + R).saturating_sub(s + k).clamp(below, t_len);
+        let row = &mut areas[(k - 1) * t_len..k * t_len];
+        row[..below].fill(f32::NAN);
+        row[above..].fill(f32::NAN);
+    }
+    for g in 0..groups {
+        let t = R + 4 * g;
+        let (mut best, mut offset) = (Vec4::INFINITY, Vec4::ZERO);
+        let mut take = |at: usize, k: usize, d: f32| {
+            let area = Vec4::from_slice(&areas[(k - 1) * t_len + at..]);
+            let better = area.cmple(best);
+            best = Vec4::select(better, area, best);
+            offset = Vec4::select(better, Vec4::splat(d), offset);
+        };
+        // Candidates in ascending order: those below, nearest last, then those above.
+        for k in (1..=R).rev() {
+            take(t - k, k, -(k as f32));
+        }
+        for k in 1..=R {
+            take(t, k, k as f32);
+        }
+        for (l, d) in offset.to_array().into_iter().enumerate() {
+            let u = 4 * g + l;
+            if u < out.len() {
+                out[u] = (s + u).wrapping_add_signed(d as isize) as u32;
+            }
+        }
+    }
 }
 
 /// The first half of a round: every cluster's best neighbour (into `best`), and what the
 /// round will make.
 fn plan_round(cur: &[Bvh2Node], best: &mut Vec<u32>, radius: usize) -> Plan {
-    best.clear();
-    (0..cur.len())
-        .into_par_iter()
-        .with_min_len(1024)
-        .map(|i| best_neighbour(cur, i, radius) as u32)
-        .collect_into_vec(best);
+    // Rounds only shrink: after the first, this takes no time.
+    best.resize(cur.len(), 0);
+    best.par_chunks_mut(NEIGHBOUR_CHUNK)
+        .enumerate()
+        .for_each(|(c, out)| {
+            let s = c * NEIGHBOUR_CHUNK;
+            match radius {
+                1 => best_neighbours::<1>(cur, s, out),
+                RADIUS => best_neighbours::<RADIUS>(cur, s, out),
+                _ => unreachable!("radius {radius}"),
+            }
+        });
     let best = &best[..];
     let chunks: Vec<std::ops::Range<usize>> = (0..cur.len())
         .step_by(CHUNK)
@@ -510,9 +577,25 @@ mod tests {
         let cur: Vec<Bvh2Node> = (0..tris.len())
             .map(|i| Bvh2Node::new(tris[i / 3].aabb(), 1, i as u32))
             .collect();
-        for radius in [1, 3, RADIUS] {
+        for (radius, part) in [
+            (1, 1),
+            (1, 1000),
+            (3, 7),
+            (RADIUS, 1),
+            (RADIUS, 2),
+            (RADIUS, 999),
+        ] {
+            // Searched in parts of `part` clusters, the last one shorter.
+            let mut best = vec![u32::MAX; cur.len()];
+            for (c, out) in best.chunks_mut(part).enumerate() {
+                match radius {
+                    1 => best_neighbours::<1>(&cur, c * part, out),
+                    3 => best_neighbours::<3>(&cur, c * part, out),
+                    _ => best_neighbours::<RADIUS>(&cur, c * part, out),
+                }
+            }
             for i in 0..cur.len() {
-                let b = best_neighbour(&cur, i, radius);
+                let b = best[i] as usize;
                 // Written out: every neighbour in order, the last of the cheapest wins.
                 let (lo, hi) = (i.saturating_sub(radius), (i + radius).min(cur.len() - 1));
                 let area = |j: usize| cur[i].aabb().union(cur[j].aabb()).half_area();
@@ -521,7 +604,11 @@ mod tests {
                     .map(area)
                     .fold(f32::INFINITY, f32::min);
                 let expected = (lo..=hi).rev().find(|&j| j != i && area(j) == cheapest);
-                assert_eq!(Some(b), expected, "cluster {i}, radius {radius}");
+                assert_eq!(
+                    Some(b),
+                    expected,
+                    "cluster {i}, radius {radius}, part {part}"
+                );
             }
         }
     }
