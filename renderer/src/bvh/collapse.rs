@@ -217,9 +217,14 @@ impl Collapser<'_> {
 
         // i = 0: one child, a leaf or an internal node whose children split 7 ways at most.
         // (Costs are finite: PLOC refuses boxes with a NaN.)
+        // A leaf's entries are all the same, and an internal node's never increase with i
+        // (nor, rounded the same way, does a sum with them), so with a leaf as the left child
+        // the first k of each minimum below is k = 0: the loops shrink to it. (Half of the
+        // rooms' binary nodes have a leaf on the left.)
+        let left_leaf = pa == 1;
         let mut best = f32::INFINITY;
         let (mut left, mut right) = (0, 6);
-        for k in 0..7 {
+        for k in 0..if left_leaf { 1 } else { 7 } {
             let c = ca[k] + cb[6 - k];
             if c < best {
                 (best, left, right) = (c, k as u8, 6 - k as u8);
@@ -245,7 +250,7 @@ impl Collapser<'_> {
         for i in 1..7 {
             chosen[i] = chosen[i - 1];
             cost[i] = cost[i - 1];
-            for k in 0..i {
+            for k in 0..if left_leaf { 1 } else { i } {
                 let c = ca[k] + cb[i - 1 - k];
                 if c < cost[i] {
                     cost[i] = c;
