@@ -17,13 +17,23 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use glam::{UVec3, Vec3A};
+use glam::{UVec3, Vec3A, Vec4};
 use obvhs::{
     bvh2::{Bvh2, node::Bvh2Node},
     cwbvh::{CwBvh, node::CwBvhNode},
 };
 use rayon::prelude::*;
 
+/// +inf in lane i of `ONE_LANE[i]`, -inf in the others.
+const ONE_LANE: [Vec4; 4] = {
+    const I: f32 = f32::INFINITY;
+    [
+        Vec4::new(I, -I, -I, -I),
+        Vec4::new(-I, I, -I, -I),
+        Vec4::new(-I, -I, I, -I),
+        Vec4::new(-I, -I, -I, I),
+    ]
+};
 /// SAH cost of intersecting one primitive, relative to one node (1.0).
 const PRIM_COST: f32 = 0.3;
 /// Child boxes are quantised to 8 bits per plane: 255 steps of a power of two.
@@ -371,40 +381,47 @@ impl Collapser<'_> {
     /// direction best matches the child's offset from `n`'s centre first.
     fn by_octant(&self, n: usize, children: &[u32]) -> [Option<u32>; 8] {
         let centre = self.nodes[n].aabb().center();
-        let sign = |bit: usize| if bit != 0 { -1.0 } else { 1.0 };
-        // score[8 c + s]: how far child c lies in slot s's direction, lower first; taken
-        // children and slots, and absent children, score +inf.
-        let mut score = [f32::INFINITY; 64];
-        for (row, &child) in score.chunks_exact_mut(8).zip(children) {
-            let offset = self.nodes[child as usize].aabb().center() - centre;
-            for (s, v) in row.iter_mut().enumerate() {
-                *v = Vec3A::new(sign(s & 4), sign(s & 2), sign(s & 1)).dot(offset);
-            }
+        // Slot s's direction has -1 in x, y, z where s has bit 4, 2, 1; slots 0-3, then 4-7.
+        let sign_y = Vec4::new(1.0, 1.0, -1.0, -1.0);
+        let sign_z = Vec4::new(1.0, -1.0, 1.0, -1.0);
+        // rows[c]: how far child c lies in each slot's direction, lower first: the dot
+        // product as glam's `Vec3A::dot` computes it, (x + y) + z. Absent and taken children
+        // score +inf.
+        let mut rows = [[Vec4::INFINITY; 2]; 8];
+        for (row, &child) in rows.iter_mut().zip(children) {
+            let o = self.nodes[child as usize].aabb().center() - centre;
+            let yz = sign_y * o.y;
+            let z = sign_z * o.z;
+            *row = [(Vec4::splat(o.x) + yz) + z, (Vec4::splat(-o.x) + yz) + z];
         }
+        // Taken slots: +inf in their lane, -inf in the others (applied with `max`).
+        let mut taken = [Vec4::NEG_INFINITY; 2];
         let mut slots = [None; 8];
         for _ in 0..children.len() {
-            // The lowest score, the first (child, then slot) on ties: the minimum per slot over
-            // the children (8-wide, branch-free), then over the slots. A search with a branch
-            // per score took 5 % of the build.
-            let mut per_slot = [f32::INFINITY; 8];
-            for row in score.chunks_exact(8) {
-                for (m, &v) in per_slot.iter_mut().zip(row) {
-                    *m = if v < *m { v } else { *m };
-                }
+            // The lowest score, the first (child, then slot) on ties. The rows are only
+            // read here and replaced whole: writing single scores and reading them back four
+            // at a time stalled the loads, and took 7 % of the build.
+            let masked = |c: usize| [rows[c][0].max(taken[0]), rows[c][1].max(taken[1])];
+            let mut per_slot = [Vec4::INFINITY; 2];
+            for c in 0..children.len() {
+                let row = masked(c);
+                per_slot = [per_slot[0].min(row[0]), per_slot[1].min(row[1])];
             }
-            let lowest = per_slot
-                .iter()
-                .fold(f32::INFINITY, |m, &v| if v < m { v } else { m });
+            let lowest = per_slot[0].min(per_slot[1]).min_element();
             if !(lowest < f32::MAX) {
                 break;
             }
-            let k = score.iter().position(|&v| v == lowest).unwrap();
-            let (c, s) = (k / 8, k % 8);
+            let at = Vec4::splat(lowest);
+            let (c, s) = (0..children.len())
+                .find_map(|c| {
+                    let row = masked(c);
+                    let hits = row[0].cmpeq(at).bitmask() | row[1].cmpeq(at).bitmask() << 4;
+                    (hits != 0).then(|| (c, hits.trailing_zeros() as usize))
+                })
+                .expect("the lowest score is in a row");
             slots[s] = Some(children[c]);
-            score[8 * c..8 * c + 8].fill(f32::INFINITY);
-            for row in score.chunks_exact_mut(8) {
-                row[s] = f32::INFINITY;
-            }
+            rows[c] = [Vec4::INFINITY; 2];
+            taken[s / 4] = taken[s / 4].max(ONE_LANE[s % 4]);
         }
         slots
     }
