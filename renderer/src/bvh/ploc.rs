@@ -12,7 +12,7 @@
 
 use std::sync::atomic::{AtomicU32, Ordering};
 
-use glam::{Vec3A, Vec4};
+use glam::{Mat4, Vec3A, Vec4};
 use obvhs::{
     aabb::Aabb,
     bvh2::{Bvh2, node::Bvh2Node},
@@ -275,29 +275,47 @@ fn best_neighbours<const R: usize>(cur: &[Bvh2Node], s: usize, out: &mut [u32]) 
     let soa_len = t_len + R;
     let mut soa = vec![f32::NAN; 6 * soa_len];
     let (mins, maxs) = soa.split_at_mut(3 * soa_len);
-    for t in 0..soa_len {
-        let Some(c) = (s + t).checked_sub(R).filter(|&c| c < cur.len()) else {
-            continue;
-        };
-        let b = cur[c].aabb();
-        for axis in 0..3 {
-            mins[axis * soa_len + t] = b.min[axis];
-            maxs[axis * soa_len + t] = b.max[axis];
+    // The clusters' places: t_lo..t_hi (NaN outside), four boxes at a time turned into one
+    // row per coordinate.
+    let (t_lo, t_hi) = (R.saturating_sub(s), (cur.len() + R - s).min(soa_len));
+    let mut t = t_lo;
+    while t < t_hi {
+        let c = s + t - R;
+        if t + 4 <= t_hi {
+            let b = [0, 1, 2, 3].map(|l| cur[c + l].aabb());
+            let rows = |v: [Vec3A; 4]| {
+                Mat4::from_cols_array_2d(&v.map(|v| v.extend(0.0).to_array())).transpose()
+            };
+            let (lo, hi) = (rows(b.map(|b| b.min)), rows(b.map(|b| b.max)));
+            for axis in 0..3 {
+                lo.col(axis).write_to_slice(&mut mins[axis * soa_len + t..]);
+                hi.col(axis).write_to_slice(&mut maxs[axis * soa_len + t..]);
+            }
+            t += 4;
+        } else {
+            let b = cur[c].aabb();
+            for axis in 0..3 {
+                mins[axis * soa_len + t] = b.min[axis];
+                maxs[axis * soa_len + t] = b.max[axis];
+            }
+            t += 1;
         }
     }
     let lanes = |v: &[f32], axis: usize, t: usize| Vec4::from_slice(&v[axis * soa_len + t..]);
     // areas[(k - 1) * t_len + t]: the union of the boxes at t and t + k.
     let mut areas = vec![0.0f32; R * t_len];
-    for k in 1..=R {
-        for t in (0..t_len).step_by(4) {
+    for t in (0..t_len).step_by(4) {
+        let lo = [0, 1, 2].map(|axis| lanes(mins, axis, t));
+        let hi = [0, 1, 2].map(|axis| lanes(maxs, axis, t));
+        for k in 1..=R {
             let d = [0, 1, 2].map(|axis| {
-                let lo = lanes(mins, axis, t).min(lanes(mins, axis, t + k));
-                let hi = lanes(maxs, axis, t).max(lanes(maxs, axis, t + k));
-                hi - lo
+                hi[axis].max(lanes(maxs, axis, t + k)) - lo[axis].min(lanes(mins, axis, t + k))
             });
             let area = (d[0] + d[1]) * d[2] + d[0] * d[1];
             area.write_to_slice(&mut areas[(k - 1) * t_len + t..]);
         }
+    }
+    for k in 1..=R {
         // Pairs with a place outside the clusters get NaN here: SSE's `min` and `max` return
         // their second operand when either is NaN, so a NaN box below would be lost.
         let below = R.saturating_sub(s).min(t_len);
