@@ -591,19 +591,23 @@ mod tests {
     }
 
     fn assert_same(tris: &[Triangle], threads: usize) {
+        assert_same_leaves(tris, threads, 3);
+    }
+
+    fn assert_same_leaves(tris: &[Triangle], threads: usize, max_leaf: u32) {
         let bvh2 = bvh2_of(tris);
-        let reference = bvh2_to_cwbvh(&bvh2, 3, true, false);
-        let ours = in_pool(threads, || collapse(&bvh2, 3));
+        let reference = bvh2_to_cwbvh(&bvh2, max_leaf, true, false);
+        let ours = in_pool(threads, || collapse(&bvh2, max_leaf));
         assert_eq!(
             ours.nodes.len(),
             reference.nodes.len(),
-            "{} triangles",
+            "{} triangles, {max_leaf} per leaf",
             tris.len()
         );
         for (i, (a, b)) in ours.nodes.iter().zip(&reference.nodes).enumerate() {
             assert!(
                 a == b,
-                "node {i} of {} triangles: {a:?} != {b:?}",
+                "node {i} of {} triangles, {max_leaf} per leaf: {a:?} != {b:?}",
                 tris.len()
             );
         }
@@ -619,6 +623,11 @@ mod tests {
         assert_same(&soup(30_000, 7), 1);
         assert_same(&soup(30_000, 7), 2);
         assert_same(&room(40_000), 2);
+        // Fewer primitives per leaf: more internal nodes, other choices.
+        for max_leaf in [1, 2] {
+            assert_same_leaves(&soup(5_000, 7), 2, max_leaf);
+            assert_same_leaves(&room(20_000), 2, max_leaf);
+        }
     }
 
     #[test]
