@@ -316,8 +316,9 @@ fn best_neighbours<const R: usize>(cur: &[Bvh2Node], s: usize, out: &mut [u32]) 
         }
     }
     for k in 1..=R {
-        // Pairs with a place outside the clusters get NaN here: SSE's `min` and `max` return
-        // their second operand when either is NaN, so a NaN box below would be lost.
+        // Pairs with a place outside the clusters get NaN here, not from the NaN boxes: SSE's
+        // `min` and `max` return their second operand when either is NaN (so a NaN box below
+        // is lost), and glam's scalar fallback, `f32::min`, drops a NaN in either place.
         let below = R.saturating_sub(s).min(t_len);
         let above = (cur.len() + R).saturating_sub(s + k).clamp(below, t_len);
         let row = &mut areas[(k - 1) * t_len..k * t_len];
