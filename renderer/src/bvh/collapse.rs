@@ -225,13 +225,14 @@ impl Collapser<'_> {
         };
         let prims = pa + pb;
 
-        // i = 0: one child, a leaf or an internal node whose children split 7 ways at most.
-        // (Costs are finite: PLOC refuses boxes with a NaN.)
         // A leaf's entries are all the same, and an internal node's never increase with i
         // (nor, rounded the same way, does a sum with them), so with a leaf as the left child
         // the first k of each minimum below is k = 0: the loops shrink to it. (Half of the
         // rooms' binary nodes have a leaf on the left.)
         let left_leaf = pa == 1;
+
+        // i = 0: one child, a leaf or an internal node whose children split 7 ways at most.
+        // (Costs are finite: PLOC refuses boxes with a NaN.)
         let mut best = f32::INFINITY;
         let (mut left, mut right) = (0, 6);
         for k in 0..if left_leaf { 1 } else { 7 } {
@@ -399,8 +400,9 @@ impl Collapser<'_> {
         let mut slots = [None; 8];
         for _ in 0..children.len() {
             // The lowest score, the first (child, then slot) on ties. The rows are only
-            // read here and replaced whole: writing single scores and reading them back four
-            // at a time stalled the loads, and took 7 % of the build.
+            // read here and replaced whole: single scores written and read back four at a
+            // time stalled each read on the write before it (the collapse took 77.5 ms
+            // against 70.2 ms now).
             let masked = |c: usize| [rows[c][0].max(taken[0]), rows[c][1].max(taken[1])];
             let mut per_slot = [Vec4::INFINITY; 2];
             for c in 0..children.len() {

@@ -265,8 +265,10 @@ struct Plan {
 /// two, `R` arrays of areas by distance), and each cluster then takes its candidates in
 /// ascending order with "the last of the cheapest" as the rule. The same operations as
 /// obvhs's `Aabb::union` and `half_area`, in the same order, so the areas are the same. (On
-/// one thread, in the 1M room's rounds at R = 6: one cluster at a time, with a branch per
-/// comparison, 50-80 ns per cluster; without the branches, 39-48 ns; this way, 25-30 ns.)
+/// one thread, in the 1M room's rounds at R = 6, with the pass that counts the merges: one
+/// cluster at a time, with a branch per comparison, 50-80 ns per cluster; without the
+/// branches, 39-48 ns; four at a time, 25-30 ns. The transposed copy and loading each group's
+/// rows once then took the search alone from 16-17 to 13 ns per cluster.)
 fn best_neighbours<const R: usize>(cur: &[Bvh2Node], s: usize, out: &mut [u32]) {
     let groups = out.len().div_ceil(4);
     // Array index t is cluster s + t - R. Areas are needed from t = 0 (the first cluster's
