@@ -89,6 +89,10 @@ pub fn for_each_frame(
         let t = frame as f64 / frames_per_second;
         scene.set_time(t);
         if bvh.is_none() || !scene.animated.is_empty() {
+            // The last frame's tree goes first, so that the two are never held at once (with
+            // the 1M room rebuilt six times, the peak resident memory went from 341 MB to
+            // 252-271 MB; the builds took as long).
+            drop(bvh.take());
             let b = Bvh::build(scene);
             stats.bvh_time += b.build_time();
             bvh = Some(b);
