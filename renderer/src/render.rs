@@ -125,10 +125,22 @@ pub trait Sensor: Sync {
     /// The world ray at continuous image coordinates (pixel (i, j) is centred at
     /// (i + 0.5, j + 0.5)), `None` where the sensor sees nothing.
     fn ray(&self, x: f64, y: f64) -> Option<Ray64>;
+    /// The rays at the continuous image coordinates `points`, appended to `out`: exactly
+    /// `ray(p.x, p.y)` for each (sensors override this to overlap the work of many rays).
+    fn rays(&self, points: &[DVec2], out: &mut Vec<Option<Ray64>>) {
+        out.extend(points.iter().map(|p| self.ray(p.x, p.y)));
+    }
     /// The rays through the centres of pixels `i0..i1` of row `j`, appended to `out`: exactly
     /// `ray(i + 0.5, j + 0.5)` for each (sensors override this to share work along a row).
     fn centre_rays(&self, j: u32, i0: u32, i1: u32, out: &mut Vec<Option<Ray64>>) {
-        out.extend((i0..i1).map(|i| self.ray(i as f64 + 0.5, j as f64 + 0.5)));
+        let mut points = [DVec2::ZERO; TILE as usize];
+        for start in (i0..i1).step_by(TILE as usize) {
+            let n = (i1 - start).min(TILE) as usize;
+            for (k, p) in points[..n].iter_mut().enumerate() {
+                *p = DVec2::new((start + k as u32) as f64 + 0.5, j as f64 + 0.5);
+            }
+            self.rays(&points[..n], out);
+        }
     }
     /// The world-space unit vector along which the sensor measures depth (a camera's optical
     /// axis), if it has one: then [`render`] fills [`Film::z`] with each centre hit's distance
@@ -186,17 +198,34 @@ pub fn render(
             let mut count = RayCount::default();
             let mut px = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize);
             let mut centres = Vec::with_capacity((x1 - x0) as usize);
+            let spp = settings.spp as usize;
+            let mut streams = Vec::with_capacity((x1 - x0) as usize * spp);
+            let mut points = Vec::with_capacity(streams.capacity());
+            let mut samples = Vec::with_capacity(streams.capacity());
             for j in y0..y1 {
                 centres.clear();
                 sensor.centre_rays(j, x0, x1, &mut centres);
-                for (i, centre) in (x0..x1).zip(&centres) {
+                // Every sample's random stream and jittered position, then their rays at once.
+                streams.clear();
+                points.clear();
+                samples.clear();
+                for i in x0..x1 {
                     let index = j as u64 * w as u64 + i as u64;
+                    for s in 0..settings.spp {
+                        let mut rng = Rng::new(frame, stream, index, s);
+                        let (jx, jy) = (rng.next_f64(), rng.next_f64());
+                        points.push(DVec2::new(i as f64 + jx, j as f64 + jy));
+                        streams.push(rng);
+                    }
+                }
+                sensor.rays(&points, &mut samples);
+                for (k, centre) in centres.iter().enumerate() {
+                    let pixel = k * spp..(k + 1) * spp;
                     px.push(render_pixel(
                         integrator,
-                        sensor,
-                        (frame, stream, index),
                         settings,
-                        (i, j, centre.as_ref(), axis),
+                        (centre.as_ref(), axis),
+                        (&mut streams[pixel.clone()], &samples[pixel]),
                         &mut count,
                     ));
                 }
@@ -229,12 +258,13 @@ pub fn render(
     (film, total)
 }
 
+/// One pixel: its truth from the centre ray, and its colour from the sample rays (`None`:
+/// the sensor sees nothing there) with their random streams, continued after the jitter.
 fn render_pixel(
     integrator: &Integrator,
-    sensor: &dyn Sensor,
-    (frame, stream, index): (u32, u32, u64),
     settings: &RenderSettings,
-    (i, j, centre, axis): (u32, u32, Option<&Ray64>, Option<DVec3>),
+    (centre, axis): (Option<&Ray64>, Option<DVec3>),
+    (streams, samples): (&mut [Rng], &[Option<Ray64>]),
     count: &mut RayCount,
 ) -> Pixel {
     let mut out = Pixel {
@@ -261,13 +291,11 @@ fn render_pixel(
         out.object = truth.object;
     }
     let mut sum = [0.0f64; 3];
-    for s in 0..settings.spp {
-        let mut rng = Rng::new(frame, stream, index, s);
-        let jitter = DVec2::new(rng.next_f64(), rng.next_f64());
-        let Some(ray) = sensor.ray(i as f64 + jitter.x, j as f64 + jitter.y) else {
+    for (rng, ray) in streams.iter_mut().zip(samples) {
+        let Some(ray) = ray else {
             continue;
         };
-        let c = integrator.radiance(&ray, &mut rng, count);
+        let c = integrator.radiance(ray, rng, count);
         for k in 0..3 {
             sum[k] += c[k] as f64;
         }

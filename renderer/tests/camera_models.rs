@@ -1221,3 +1221,57 @@ fn central_pixels_are_mirror_images_about_the_axis() {
         assert!(sum[0].abs() <= 1e-12 && sum[1].abs() <= 1e-12 && sum[2] > 3.9);
     }
 }
+
+/// The renderer traces `Sensor::centre_rays` for a camera's truth passes and `Sensor::rays`
+/// for its jittered samples; both compute in stages over runs of points and must give the
+/// rays of `Camera::ray` bit for bit, `None` included. Over every test camera (both solver
+/// paths: the wide fisheye's and the limited models' edges take the safeguarded one), runs
+/// that do not start or end on a multiple of the stage length, and every row.
+#[test]
+fn staged_rays_are_the_single_rays_bit_for_bit() {
+    use rigtrace_renderer::render::Sensor;
+    for (what, cam) in all_cams() {
+        let camera = cam.build();
+        let (w, h) = (cam.size[0], cam.size[1]);
+        let mut row = Vec::new();
+        let (mut some, mut none) = (0, 0);
+        let bits = |r: Option<rigtrace_renderer::camera::Ray64>| {
+            r.map(|r| {
+                (
+                    r.origin.to_array(),
+                    r.direction.to_array().map(f64::to_bits),
+                )
+            })
+        };
+        for j in 0..h {
+            for (i0, i1) in [(0, w), (3, w - 5), (17, 18), (40, 40)] {
+                row.clear();
+                camera.centre_rays(j, i0, i1, &mut row);
+                assert_eq!(row.len() as u32, i1 - i0, "{what}");
+                for (i, got) in (i0..i1).zip(&row) {
+                    let want = camera.pixel_center_ray(i, j);
+                    assert_eq!(bits(*got), bits(want), "{what}: pixel ({i}, {j})");
+                    if want.is_some() { some += 1 } else { none += 1 }
+                }
+            }
+        }
+        // And `rays` at arbitrary points, as the renderer's jittered samples use it.
+        let mut rng = Rng(7);
+        let points: Vec<DVec2> = (0..1000)
+            .map(|_| {
+                let x = rng.uniform(-2.0, w as f64 + 2.0);
+                DVec2::new(x, rng.uniform(-2.0, h as f64 + 2.0))
+            })
+            .collect();
+        row.clear();
+        camera.rays(&points, &mut row);
+        assert_eq!(row.len(), points.len(), "{what}");
+        for (p, got) in points.iter().zip(&row) {
+            assert_eq!(bits(*got), bits(camera.ray(*p)), "{what}: point {p}");
+        }
+        assert!(some > 0, "{what}");
+        if what.starts_with("limited") {
+            assert!(none > 0, "{what}: expected pixels that see nothing");
+        }
+    }
+}

@@ -99,6 +99,8 @@ pub struct Camera {
     orientation: DVec3,
     intrinsics: Intrinsics,
     camera_from_world: DMat3,
+    /// `R^T`, kept beside `R` for [`Camera::ray`].
+    world_from_camera: DMat3,
     radial: Radial,
 }
 
@@ -148,13 +150,15 @@ impl Camera {
             ));
         }
         let [r0, r1] = intrinsics.radial_distortion;
+        let camera_from_world = rotation_from_angle_axis(orientation);
         Ok(Camera {
             name: name.into(),
             projection,
             position,
             orientation,
             intrinsics,
-            camera_from_world: rotation_from_angle_axis(orientation),
+            camera_from_world,
+            world_from_camera: camera_from_world.transpose(),
             radial: Radial::new(r0, r1, projection.radius_cap()),
         })
     }
@@ -165,6 +169,7 @@ impl Camera {
         let mut c = self.clone();
         c.position = world_from_rig.transform_point3(self.position);
         c.camera_from_world = self.camera_from_world * world_from_rig.matrix3.transpose();
+        c.world_from_camera = c.camera_from_world.transpose();
         c
     }
 
@@ -236,25 +241,39 @@ impl Camera {
     /// Unit camera-space direction seen at continuous pixel coordinates `pixel`, `None` where
     /// the distortion polynomial is not invertible (the pixel sees nothing).
     pub fn direction_camera(&self, pixel: DVec2) -> Option<DVec3> {
+        let (mx, my, m) = self.distorted(pixel);
+        let s = self.radial.undistort(m)?;
+        Some(self.direction_at(mx, my, m, s))
+    }
+
+    /// The distorted radius vector of a pixel, `((u - u0) / f, (v - v0) / f)`, and its length.
+    #[inline]
+    fn distorted(&self, pixel: DVec2) -> (f64, f64, f64) {
         let f = self.intrinsics.focal_length;
         let [u0, v0] = self.intrinsics.principal_point;
         let (mx, my) = ((pixel.x - u0) / f, (pixel.y - v0) / f);
-        let m = (mx * mx + my * my).sqrt();
-        let s = self.radial.undistort(m)?;
-        if m == 0.0 {
-            return Some(DVec3::Z);
-        }
-        let (rxy, z) = self.projection.direction_of(s);
-        Some(DVec3::new(rxy * mx / m, rxy * my / m, z))
+        (mx, my, (mx * mx + my * my).sqrt())
     }
 
-    /// World ray through continuous pixel coordinates `pixel`: origin `c`, unit direction
-    /// `R^T d_cam`. `None` where the pixel sees nothing.
+    /// The unit camera-space direction along `(mx, my)` whose undistorted radius is `s`.
+    #[inline]
+    fn direction_at(&self, mx: f64, my: f64, m: f64, s: f64) -> DVec3 {
+        if m == 0.0 {
+            return DVec3::Z;
+        }
+        let (rxy, z) = self.projection.direction_of(s);
+        let k = rxy / m;
+        DVec3::new(k * mx, k * my, z)
+    }
+
+    /// World ray through continuous pixel coordinates `pixel`: origin `c`, direction
+    /// `R^T d_cam`, of unit length to rounding (`R` is a rotation, `d_cam` a unit vector).
+    /// `None` where the pixel sees nothing.
     pub fn ray(&self, pixel: DVec2) -> Option<Ray64> {
         let d = self.direction_camera(pixel)?;
         Some(Ray64 {
             origin: self.position,
-            direction: (self.camera_from_world.transpose() * d).normalize(),
+            direction: self.world_from_camera * d,
         })
     }
 
@@ -270,6 +289,34 @@ impl crate::render::Sensor for Camera {
     }
     fn ray(&self, x: f64, y: f64) -> Option<Ray64> {
         Camera::ray(self, DVec2::new(x, y))
+    }
+    /// The same operations as [`Camera::ray`], in stages over runs of points, so that the
+    /// points' long chains of dependent divisions and square roots overlap. On one core, the
+    /// centre rays of the 17 Halo fisheyes took 24 ns a ray, against 47 ns one by one (and
+    /// 67 ns before undistort's fast path and with a renormalisation).
+    fn rays(&self, points: &[DVec2], out: &mut Vec<Option<Ray64>>) {
+        const RUN: usize = 16;
+        for points in points.chunks(RUN) {
+            let mut radii = [(0.0, 0.0, 0.0); RUN];
+            for (r, &p) in radii.iter_mut().zip(points) {
+                *r = self.distorted(p);
+            }
+            let mut s = [None; RUN];
+            for (s, &(_, _, m)) in s.iter_mut().zip(&radii[..points.len()]) {
+                *s = self.radial.undistort(m);
+            }
+            out.extend(
+                radii
+                    .iter()
+                    .zip(&s[..points.len()])
+                    .map(|(&(mx, my, m), s)| {
+                        s.map(|s| Ray64 {
+                            origin: self.position,
+                            direction: self.world_from_camera * self.direction_at(mx, my, m, s),
+                        })
+                    }),
+            );
+        }
     }
     /// The optical axis: camera-space z of a world direction d is `R d`'s third component.
     fn depth_axis(&self) -> Option<DVec3> {

@@ -55,8 +55,17 @@ impl Radial {
         self.m_max
     }
 
-    /// Solves `g(s) = m` for `s` in `[0, s_max]`: Newton's method started at `s = m`,
-    /// safeguarded by bisection. `None` when `m` is negative, not finite or above `g(s_max)`.
+    /// Solves `g(s) = m` for `s` in `[0, s_max]`. `None` when `m` is negative, not finite or
+    /// above `g(s_max)`.
+    ///
+    /// Newton's method, started at the series inverse of `g` to fifth order, `s0 = m - r0 m^3 +
+    /// (3 r0^2 - r1) m^5`, and stopped once a step moves `s` by at most 4 ulp-sized units
+    /// (`4 eps s`). The first three steps are taken without a branch, and their result is
+    /// kept when the third step was such a step and stayed in `(0, s_max]`: with the rigs'
+    /// mild distortion that is every pixel but a wide lens's corners, and a camera's pixels
+    /// then overlap in the CPU instead of waiting on a mispredicted loop exit each. Otherwise
+    /// Newton is rerun from `s0`, safeguarded by bisection on the bracket `[0, s_max]`.
+    #[inline]
     pub fn undistort(&self, m: f64) -> Option<f64> {
         if !(m >= 0.0) || m > self.m_max {
             return None;
@@ -64,6 +73,21 @@ impl Radial {
         if m == 0.0 {
             return Some(0.0);
         }
+        let m2 = m * m;
+        let start = m * (1.0 - m2 * (self.r0 - m2 * (3.0 * self.r0 * self.r0 - self.r1)));
+        let newton = |s: f64| s - (self.distort(s) - m) / self.derivative(s);
+        let prev = newton(newton(start));
+        let s = newton(prev);
+        // Every comparison is false for NaN, which so goes to the safeguarded solve.
+        if ((s - prev).abs() <= 4.0 * f64::EPSILON * prev) & (s > 0.0) & (s <= self.s_max) {
+            return Some(s);
+        }
+        self.undistort_safeguarded(m, start)
+    }
+
+    /// Newton's method from `start`, safeguarded by bisection: for `m` in `(0, m_max]`.
+    #[inline(never)]
+    fn undistort_safeguarded(&self, m: f64, start: f64) -> Option<f64> {
         // Bracket [lo, hi] with g(lo) <= m <= g(hi); g is increasing on [0, s_max].
         let (lo0, mut hi) = (0.0, self.s_max);
         if !hi.is_finite() {
@@ -73,7 +97,11 @@ impl Radial {
             }
         }
         let mut lo = lo0;
-        let mut s = m.clamp(lo, hi);
+        let mut s = if start.is_finite() {
+            start.clamp(lo, hi)
+        } else {
+            m.clamp(lo, hi)
+        };
         for _ in 0..200 {
             let err = self.distort(s) - m;
             if err == 0.0 {
@@ -161,5 +189,39 @@ mod tests {
         assert!(r.undistort(r.m_max() * (1.0 + 1e-9)).is_none());
         assert!(r.undistort(-1.0).is_none());
         assert!(r.undistort(f64::NAN).is_none());
+    }
+
+    #[test]
+    fn fast_path_agrees_with_the_safeguarded_solve_from_s_equals_m() {
+        // The fast path keeps three unguarded Newton steps when the third moved s by at most
+        // 4 eps s; the safeguarded solve, started at s = m as before the fast path existed,
+        // must land within rounding of it, on both sides of every switch between the paths.
+        let cases = [
+            (-0.01377, 0.0010445, std::f64::consts::PI),
+            (-0.02, 0.001, std::f64::consts::PI),
+            (-0.3, 0.01, std::f64::consts::PI),
+            (-0.2, 0.0, f64::INFINITY),
+            (0.1, 0.01, f64::INFINITY),
+            (-0.05, 0.004, f64::INFINITY),
+        ];
+        for (r0, r1, cap) in cases {
+            let r = Radial::new(r0, r1, cap);
+            let top = if r.m_max().is_finite() {
+                r.m_max()
+            } else {
+                20.0
+            };
+            for i in 1..=5000 {
+                let m = top * i as f64 / 5000.0;
+                let fast = r.undistort(m).unwrap();
+                let slow = r.undistort_safeguarded(m, m).unwrap();
+                // Where g' is small, g's rounding leaves s uncertain by about eps m / g'(s).
+                let tol = 8.0 * f64::EPSILON * (slow + m / r.derivative(slow));
+                assert!(
+                    (fast - slow).abs() <= tol,
+                    "r0={r0} r1={r1} m={m}: {fast} vs {slow}"
+                );
+            }
+        }
     }
 }
