@@ -66,8 +66,11 @@ pub fn capture(
                     let on_tile = || counter.tick(frame, ci);
                     let (mut film, count) =
                         render(integrator, &camera, frame, ci as u32, settings, &on_tile);
-                    // Camera-space z, from the pixel-centre rays of the render.
+                    // Camera-space z, from the pixel-centre rays of the render, and the
+                    // other passes only the EXR adds, moved rather than copied.
                     let z = std::mem::take(&mut film.z);
+                    let distance = std::mem::take(&mut film.distance);
+                    let valid = std::mem::take(&mut film.valid);
                     rendered.rays.add(count);
                     rendered.pixels += film.color.len() as u64;
                     let dir = out.join(camera.name());
@@ -79,9 +82,9 @@ pub fn capture(
                                 film.write_exr(
                                     &dir.join(format!("{frame:06}.exr")),
                                     vec![
-                                        ExrChannel::F32("distance".into(), film.distance.clone()),
+                                        ExrChannel::F32("distance".into(), distance),
                                         ExrChannel::F32("Z".into(), z),
-                                        ExrChannel::F32("valid".into(), film.valid.clone()),
+                                        ExrChannel::F32("valid".into(), valid),
                                     ],
                                     settings.exr_compression,
                                 )

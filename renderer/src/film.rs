@@ -4,6 +4,8 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
+
 use crate::error::Result;
 use crate::io::{ExrChannel, ExrCompression, write_exr_with, write_png_srgb};
 
@@ -165,8 +167,9 @@ impl Film {
     /// The colour and the shared truth channels (R, G, B, N.X, N.Y, N.Z, objectId) for
     /// [`write_exr`]; each output adds its own.
     pub fn common_channels(&self) -> Vec<ExrChannel> {
-        let ch = |i: usize| -> Vec<f32> { self.color.iter().map(|c| c[i]).collect() };
-        let nr = |i: usize| -> Vec<f32> { self.normal.iter().map(|c| c[i]).collect() };
+        // Copied on all cores: most of a copy's time is faulting in its pages.
+        let ch = |i: usize| -> Vec<f32> { self.color.par_iter().map(|c| c[i]).collect() };
+        let nr = |i: usize| -> Vec<f32> { self.normal.par_iter().map(|c| c[i]).collect() };
         vec![
             ExrChannel::F32("R".into(), ch(0)),
             ExrChannel::F32("G".into(), ch(1)),
@@ -174,7 +177,7 @@ impl Film {
             ExrChannel::F32("N.X".into(), nr(0)),
             ExrChannel::F32("N.Y".into(), nr(1)),
             ExrChannel::F32("N.Z".into(), nr(2)),
-            ExrChannel::U32("objectId".into(), self.object.clone()),
+            ExrChannel::U32("objectId".into(), self.object.par_iter().copied().collect()),
         ]
     }
 

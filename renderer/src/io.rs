@@ -200,29 +200,37 @@ fn write_zip_exr(
                 .sample_data
         })
         .collect();
+    // One block per job, so that no core waits on another's run of blocks at the end.
     let blocks: Vec<Vec<u8>> = (0..height.div_ceil(ZIP_LINES))
         .into_par_iter()
+        .with_max_len(1)
         .map(|b| {
             let rows = b * ZIP_LINES..((b + 1) * ZIP_LINES).min(height);
             // For each line, each channel's samples of that line, little-endian.
-            let mut raw = Vec::with_capacity(rows.len() * width * 4 * channels.len());
-            for y in rows {
-                let line = y * width..(y + 1) * width;
-                for samples in &channels {
-                    match samples {
-                        FlatSamples::F16(v) => v[line.clone()]
-                            .iter()
-                            .for_each(|s| raw.extend(s.to_le_bytes())),
-                        FlatSamples::F32(v) => v[line.clone()]
-                            .iter()
-                            .for_each(|s| raw.extend(s.to_le_bytes())),
-                        FlatSamples::U32(v) => v[line.clone()]
-                            .iter()
-                            .for_each(|s| raw.extend(s.to_le_bytes())),
+            let raw = || {
+                let mut raw = Vec::with_capacity(rows.len() * width * 4 * channels.len());
+                for y in rows.clone() {
+                    let line = y * width..(y + 1) * width;
+                    for samples in &channels {
+                        match samples {
+                            FlatSamples::F16(v) => v[line.clone()]
+                                .iter()
+                                .for_each(|s| raw.extend(s.to_le_bytes())),
+                            FlatSamples::F32(v) => v[line.clone()]
+                                .iter()
+                                .for_each(|s| raw.extend(s.to_le_bytes())),
+                            FlatSamples::U32(v) => v[line.clone()]
+                                .iter()
+                                .for_each(|s| raw.extend(s.to_le_bytes())),
+                        }
                     }
                 }
+                raw
+            };
+            match split_32bit(&channels, rows.clone(), width) {
+                Some(split) => pack_block(split, raw),
+                None => zip_block(raw()),
             }
-            zip_block(raw)
         })
         .collect();
     let y0 = headers[0].own_attributes.layer_position.y();
@@ -257,17 +265,58 @@ fn zip_block(raw: Vec<u8>) -> Vec<u8> {
             odd[k / 2] = byte;
         }
     }
-    let mut previous = split.first().copied().unwrap_or(0);
-    for byte in split.iter_mut().skip(1) {
-        let current = *byte;
-        *byte = current.wrapping_sub(previous).wrapping_add(128);
-        previous = current;
+    pack_block(split, || raw)
+}
+
+/// The split halves of [`zip_block`] for lines `rows` of `channels`, `None` unless every
+/// channel has 4-byte samples. Each sample then starts at an even offset, so its bytes 0 and
+/// 2 go to the even half and 1 and 3 to the odd one, without the raw bytes in between (a
+/// 1920x1440 camera's EXR spent a quarter of its time building and splitting those).
+fn split_32bit(
+    channels: &[&exr::prelude::FlatSamples],
+    rows: std::ops::Range<usize>,
+    width: usize,
+) -> Option<Vec<u8>> {
+    use exr::prelude::FlatSamples;
+    let n = rows.len() * width * 4 * channels.len();
+    let mut split = vec![0u8; n];
+    let (even, odd) = split.split_at_mut(n / 2);
+    let mut halves = even
+        .chunks_exact_mut(2 * width)
+        .zip(odd.chunks_exact_mut(2 * width));
+    for y in rows {
+        let line = y * width..(y + 1) * width;
+        for samples in channels {
+            let (even, odd) = halves.next().expect("a line of a channel per chunk");
+            fn put(even: &mut [u8], odd: &mut [u8], bits: impl Iterator<Item = u32>) {
+                let pairs = even.chunks_exact_mut(2).zip(odd.chunks_exact_mut(2));
+                for ((e, o), bits) in pairs.zip(bits) {
+                    let [b0, b1, b2, b3] = bits.to_le_bytes();
+                    (e[0], e[1], o[0], o[1]) = (b0, b2, b1, b3);
+                }
+            }
+            match samples {
+                FlatSamples::F32(v) => put(even, odd, v[line.clone()].iter().map(|s| s.to_bits())),
+                FlatSamples::U32(v) => put(even, odd, v[line.clone()].iter().copied()),
+                FlatSamples::F16(_) => return None,
+            }
+        }
+    }
+    Some(split)
+}
+
+/// The rest of [`zip_block`] on the split halves: the differences, then zlib, or `raw()`
+/// when that does not shrink.
+fn pack_block(mut split: Vec<u8>, raw: impl FnOnce() -> Vec<u8>) -> Vec<u8> {
+    // From the end, so that each byte's predecessor is still the original.
+    for k in (1..split.len()).rev() {
+        split[k] = split[k].wrapping_sub(split[k - 1]).wrapping_add(128);
     }
     let packed = miniz_oxide::deflate::compress_to_vec_zlib(&split, 1);
-    if packed.len() < raw.len() {
+    if packed.len() < split.len() {
         packed
     } else {
-        raw
+        raw()
     }
 }
 
@@ -510,6 +559,46 @@ mod tests {
         };
         assert_eq!(got, &noise_ids);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The 4-byte path builds the same block as the raw one: random F32 and U32 channels, a
+    /// block of 3 lines of 5 pixels and one of 2 lines, compressible or not.
+    #[test]
+    fn split_32bit_blocks_are_the_raw_blocks() {
+        use exr::prelude::FlatSamples;
+        let mut state = 0x1234_5678_u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as u32
+        };
+        let width = 5;
+        let noise = FlatSamples::F32((0..width * 5).map(|_| f32::from_bits(next())).collect());
+        let smooth = FlatSamples::F32((0..width * 5).map(|k| k as f32 * 0.25).collect());
+        let ids = FlatSamples::U32((0..width * 5).map(|_| next() % 3).collect());
+        for channels in [vec![&noise, &ids], vec![&smooth, &ids, &smooth]] {
+            for rows in [0..3, 3..5] {
+                let mut raw = Vec::new();
+                for y in rows.clone() {
+                    for c in &channels {
+                        match c {
+                            FlatSamples::F32(v) => v[y * width..(y + 1) * width]
+                                .iter()
+                                .for_each(|s| raw.extend(s.to_le_bytes())),
+                            FlatSamples::U32(v) => v[y * width..(y + 1) * width]
+                                .iter()
+                                .for_each(|s| raw.extend(s.to_le_bytes())),
+                            FlatSamples::F16(_) => unreachable!(),
+                        }
+                    }
+                }
+                let split = split_32bit(&channels, rows, width).unwrap();
+                assert_eq!(pack_block(split, || raw.clone()), zip_block(raw.clone()));
+            }
+        }
+        let half = FlatSamples::F16(vec![exr::prelude::f16::ONE; 10]);
+        assert!(split_32bit(&[&half], 0..1, 10).is_none());
     }
 
     /// The block transform is the format's: bytes split into even- and odd-indexed halves, then

@@ -169,7 +169,10 @@ pub fn render_panorama(
                             film.write_exr(
                                 &out.join(format!("{frame:06}.exr")),
                                 vec![
-                                    ExrChannel::F32("depth".into(), film.distance.clone()),
+                                    ExrChannel::F32(
+                                        "depth".into(),
+                                        film.distance.par_iter().copied().collect(),
+                                    ),
                                     ExrChannel::F32("disparity".into(), disparity),
                                     ExrChannel::F32("k".into(), kpass),
                                     ExrChannel::F32("coverage".into(), coverage),
