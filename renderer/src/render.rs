@@ -178,10 +178,13 @@ struct Pixel {
 /// Renders `sensor`. `frame` and `stream` (a camera index, or a panorama's own number) key the
 /// random numbers; `on_tile` is called after each tile.
 ///
-/// Pixels are rendered one after another, each with its truth ray, camera rays and their
-/// shading. Tracing a tile in passes instead (all its truth rays, then all its camera rays,
-/// then all the shading) ran no faster: the 100 k room's 2048 ODS frame took the same time to
-/// within this machine's noise, with the same instruction count.
+/// Each row of a tile first makes its rays: the centre rays and every sample's jittered ray,
+/// with [`Sensor::centre_rays`] and [`Sensor::rays`] (a camera computes those in stages, 2.7x
+/// faster than one by one). Then its pixels are rendered one after another, each with its
+/// truth ray, sample rays and their shading. Tracing a tile in passes instead (all its truth
+/// rays, then all its camera rays, then all the shading) ran no faster: the 100 k room's 2048
+/// ODS frame took the same time to within this machine's noise, with the same instruction
+/// count.
 pub fn render(
     integrator: &Integrator,
     sensor: &dyn Sensor,
@@ -254,6 +257,11 @@ type Tile = ((u32, u32, u32), Vec<Pixel>, RayCount);
 /// film's pages.
 fn gather(w: u32, h: u32, with_z: bool, tiles: &[Tile]) -> Film {
     use std::mem::MaybeUninit;
+    assert_eq!(
+        tiles.len(),
+        tile_count(w, h),
+        "one entry per tile of the image"
+    );
     let (wu, n) = (w as usize, w as usize * h as usize);
     let mut film = Film {
         width: w,
