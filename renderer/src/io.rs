@@ -206,27 +206,7 @@ fn write_zip_exr(
         .with_max_len(1)
         .map(|b| {
             let rows = b * ZIP_LINES..((b + 1) * ZIP_LINES).min(height);
-            // For each line, each channel's samples of that line, little-endian.
-            let raw = || {
-                let mut raw = Vec::with_capacity(rows.len() * width * 4 * channels.len());
-                for y in rows.clone() {
-                    let line = y * width..(y + 1) * width;
-                    for samples in &channels {
-                        match samples {
-                            FlatSamples::F16(v) => v[line.clone()]
-                                .iter()
-                                .for_each(|s| raw.extend(s.to_le_bytes())),
-                            FlatSamples::F32(v) => v[line.clone()]
-                                .iter()
-                                .for_each(|s| raw.extend(s.to_le_bytes())),
-                            FlatSamples::U32(v) => v[line.clone()]
-                                .iter()
-                                .for_each(|s| raw.extend(s.to_le_bytes())),
-                        }
-                    }
-                }
-                raw
-            };
+            let raw = || raw_block(&channels, rows.clone(), width);
             match split_32bit(&channels, rows.clone(), width) {
                 Some(split) => pack_block(split, raw),
                 None => zip_block(raw()),
@@ -249,6 +229,34 @@ fn write_zip_exr(
         }
         Ok(())
     })
+}
+
+/// The bytes of lines `rows` of `channels`, uncompressed: for each line, each channel's
+/// samples of that line, little-endian.
+fn raw_block(
+    channels: &[&exr::prelude::FlatSamples],
+    rows: std::ops::Range<usize>,
+    width: usize,
+) -> Vec<u8> {
+    use exr::prelude::FlatSamples;
+    let mut raw = Vec::with_capacity(rows.len() * width * 4 * channels.len());
+    for y in rows {
+        let line = y * width..(y + 1) * width;
+        for samples in channels {
+            match samples {
+                FlatSamples::F16(v) => v[line.clone()]
+                    .iter()
+                    .for_each(|s| raw.extend(s.to_le_bytes())),
+                FlatSamples::F32(v) => v[line.clone()]
+                    .iter()
+                    .for_each(|s| raw.extend(s.to_le_bytes())),
+                FlatSamples::U32(v) => v[line.clone()]
+                    .iter()
+                    .for_each(|s| raw.extend(s.to_le_bytes())),
+            }
+        }
+    }
+    raw
 }
 
 /// One ZIP block as the EXR format defines it: the bytes split into even- and odd-indexed
@@ -579,20 +587,7 @@ mod tests {
         let ids = FlatSamples::U32((0..width * 5).map(|_| next() % 3).collect());
         for channels in [vec![&noise, &ids], vec![&smooth, &ids, &smooth]] {
             for rows in [0..3, 3..5] {
-                let mut raw = Vec::new();
-                for y in rows.clone() {
-                    for c in &channels {
-                        match c {
-                            FlatSamples::F32(v) => v[y * width..(y + 1) * width]
-                                .iter()
-                                .for_each(|s| raw.extend(s.to_le_bytes())),
-                            FlatSamples::U32(v) => v[y * width..(y + 1) * width]
-                                .iter()
-                                .for_each(|s| raw.extend(s.to_le_bytes())),
-                            FlatSamples::F16(_) => unreachable!(),
-                        }
-                    }
-                }
+                let raw = raw_block(&channels, rows.clone(), width);
                 let split = split_32bit(&channels, rows, width).unwrap();
                 assert_eq!(pack_block(split, || raw.clone()), zip_block(raw.clone()));
             }
