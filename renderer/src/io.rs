@@ -316,15 +316,34 @@ fn split_32bit(
 /// The rest of [`zip_block`] on the split halves: the differences, then zlib, or `raw()`
 /// when that does not shrink.
 fn pack_block(mut split: Vec<u8>, raw: impl FnOnce() -> Vec<u8>) -> Vec<u8> {
-    // From the end, so that each byte's predecessor is still the original.
-    for k in (1..split.len()).rev() {
-        split[k] = split[k].wrapping_sub(split[k - 1]).wrapping_add(128);
-    }
+    differences(&mut split);
     let packed = miniz_oxide::deflate::compress_to_vec_zlib(&split, 1);
     if packed.len() < split.len() {
         packed
     } else {
         raw()
+    }
+}
+
+/// Replaces each byte but the first by its difference to the original byte before it, plus
+/// 128 (mod 256). Done from the end, so that each byte's predecessor is still the original,
+/// in runs of 64 that compile to vector code: byte by byte, this took a quarter of the 2048
+/// ODS frame's EXR time.
+fn differences(bytes: &mut [u8]) {
+    const RUN: usize = 64;
+    let mut end = bytes.len();
+    while end > RUN {
+        let start = end - RUN;
+        let mut before = [0u8; RUN + 1];
+        before.copy_from_slice(&bytes[start - 1..end]);
+        let run: &mut [u8; RUN] = (&mut bytes[start..end]).try_into().expect("RUN bytes");
+        for i in 0..RUN {
+            run[i] = before[i + 1].wrapping_sub(before[i]).wrapping_add(128);
+        }
+        end = start;
+    }
+    for k in (1..end).rev() {
+        bytes[k] = bytes[k].wrapping_sub(bytes[k - 1]).wrapping_add(128);
     }
 }
 
@@ -567,6 +586,31 @@ mod tests {
         };
         assert_eq!(got, &noise_ids);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// `differences` against its definition, d[0] = b[0], d[k] = b[k] - b[k - 1] + 128, over
+    /// lengths around its runs of 64.
+    #[test]
+    fn differences_are_the_format_s_predictor() {
+        let mut state = 99u32;
+        for len in [0, 1, 2, 63, 64, 65, 127, 128, 129, 1000] {
+            let original: Vec<u8> = (0..len)
+                .map(|_| {
+                    state = state.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                    (state >> 16) as u8
+                })
+                .collect();
+            let mut got = original.clone();
+            differences(&mut got);
+            for k in 0..len {
+                let want = if k == 0 {
+                    original[0]
+                } else {
+                    original[k].wrapping_sub(original[k - 1]).wrapping_add(128)
+                };
+                assert_eq!(got[k], want, "length {len}, byte {k}");
+            }
+        }
     }
 
     /// The 4-byte path builds the same block as the raw one: random F32 and U32 channels, a
