@@ -16,8 +16,8 @@ use crate::scene::{Environment, Light, Material, Rgb, Scene};
 const OCCLUDER_SLOTS: usize = 8;
 
 thread_local! {
-    static LAST_OCCLUDERS: std::cell::Cell<[Occluder; 2 * OCCLUDER_SLOTS]> =
-        std::cell::Cell::new([Occluder::default(); 2 * OCCLUDER_SLOTS]);
+    static LAST_OCCLUDERS: std::cell::Cell<[Occluder; OCCLUDER_SLOTS]> =
+        std::cell::Cell::new([Occluder::default(); OCCLUDER_SLOTS]);
 }
 
 /// Offset of secondary-ray origins, metres (obvhs culls nodes closer than 1e-4 anyway).
@@ -188,9 +188,26 @@ struct Surface<'s> {
     ng: Vec3,
     material: &'s Material,
     bsdf: Bsdf,
-    /// Hit by a camera ray: its shadow rays run alongside those of neighbouring pixels
-    /// (coherent), where those of bounce hits scatter.
-    camera_hit: bool,
+}
+
+/// A shadow ray of a direct-light sample: (origin, unit direction, tmin, tmax), and which
+/// light it goes to (see [`Integrator::occluded`]).
+struct ShadowRay {
+    segment: (Vec3, Vec3, f32, f32),
+    slot: usize,
+}
+
+/// The paths of one [`Integrator::radiance_batch`] call, between bounces.
+struct Path {
+    origin: DVec3,
+    dir: Vec3,
+    throughput: Vec3,
+    result: Vec3,
+    /// Solid-angle pdf of the BSDF sample that produced `dir` (None for camera rays).
+    bsdf_pdf: Option<f32>,
+    /// Shading normal of the vertex that sampled `dir` (for the environment sampler's pdf).
+    prev_normal: Vec3,
+    hit: Option<Hit>,
 }
 
 impl<'a> Integrator<'a> {
@@ -263,7 +280,7 @@ impl<'a> Integrator<'a> {
         }
     }
 
-    fn surface(&self, hit: &Hit, origin: DVec3, dir: Vec3, camera_hit: bool) -> Surface<'a> {
+    fn surface(&self, hit: &Hit, origin: DVec3, dir: Vec3) -> Surface<'a> {
         let t = &self.scene.triangles[hit.triangle as usize];
         let (u, v) = (hit.u as f32, hit.v as f32);
         let w = 1.0 - u - v;
@@ -292,14 +309,19 @@ impl<'a> Integrator<'a> {
                 albedo,
                 coat: material.glossy.map(|g| (g.roughness.max(0.02), g.specular)),
             },
-            camera_hit,
         }
+    }
+
+    /// The first hit of a camera ray ([`Bvh::closest`] with tmin 0), as
+    /// [`Integrator::radiance_from_hit`] takes it.
+    pub fn first_hit(&self, ray: &Ray64) -> Option<Hit> {
+        self.bvh.closest(self.scene, ray, 0.0)
     }
 
     /// Radiance arriving along `ray` (from the scene towards the ray origin), estimated with
     /// the random stream `rng`; `count` gets the rays traced.
     pub fn radiance(&self, ray: &Ray64, rng: &mut Rng, count: &mut RayCount) -> Rgb {
-        let hit = self.bvh.closest(self.scene, ray, 0.0);
+        let hit = self.first_hit(ray);
         self.radiance_from_hit(ray, hit, rng, count)
     }
 
@@ -312,73 +334,171 @@ impl<'a> Integrator<'a> {
         rng: &mut Rng,
         count: &mut RayCount,
     ) -> Rgb {
-        count.primary += 1;
-        let mut hit = hit;
-        let mut origin = ray.origin;
-        let mut dir = ray.direction.as_vec3();
-        let mut throughput = Vec3::ONE;
-        let mut result = Vec3::ZERO;
-        // Solid-angle pdf of the BSDF sample that produced `dir` (None for camera rays).
-        let mut bsdf_pdf: Option<f32> = None;
-        // Shading normal of the vertex that sampled `dir` (for the environment sampler's pdf).
-        let mut prev_normal = Vec3::ZERO;
+        let mut out = [[0.0; 3]];
+        self.radiance_batch(&[(*ray, hit)], std::slice::from_mut(rng), &mut out, count);
+        out[0]
+    }
+
+    /// [`Integrator::radiance_from_hit`] of many camera rays at once: `out[i]` gets the
+    /// radiance along `rays[i].0` (whose first hit is `rays[i].1`), estimated with the random
+    /// stream `rngs[i]`. Exactly the values one by one would give: each path uses its own
+    /// stream in the same order.
+    ///
+    /// The paths advance together, one vertex at a time: all are shaded, then all the shadow
+    /// rays of their vertices are traced, then all their bounces, with
+    /// [`Bvh::occluded_batch`] and [`Bvh::closest_batch`] (several rays in flight, so that
+    /// each one's cache misses overlap the others' work). The shadow rays of camera hits are
+    /// coherent and traced as they come (see [`Integrator::occluded`]).
+    pub fn radiance_batch(
+        &self,
+        rays: &[(Ray64, Option<Hit>)],
+        rngs: &mut [Rng],
+        out: &mut [Rgb],
+        count: &mut RayCount,
+    ) {
+        assert!(rays.len() == rngs.len() && rays.len() == out.len());
+        count.primary += rays.len() as u64;
+        let mut paths: Vec<Path> = rays
+            .iter()
+            .map(|(ray, hit)| Path {
+                origin: ray.origin,
+                dir: ray.direction.as_vec3(),
+                throughput: Vec3::ONE,
+                result: Vec3::ZERO,
+                bsdf_pdf: None,
+                prev_normal: Vec3::ZERO,
+                hit: *hit,
+            })
+            .collect();
+        let mut live: Vec<usize> = (0..paths.len()).collect();
+        let mut next_live = Vec::with_capacity(live.len());
+        // The direct-light samples waiting for their shadow rays: (path, throughput at the
+        // vertex, how many samples), then each sample's contribution and whether it has a ray.
+        let mut vertices: Vec<(usize, Vec3, usize)> = Vec::new();
+        let mut samples: Vec<(Vec3, bool)> = Vec::new();
+        let mut shadow_rays = Vec::new();
+        let mut blocked = Vec::new();
+        let mut bounce_rays = Vec::with_capacity(live.len());
+        let mut bounce_hits = Vec::with_capacity(live.len());
         for depth in 0..=self.bounces {
-            let Some(h) = hit else {
-                if !self.env_is_black {
-                    let env = to_v(self.scene.environment.radiance(dir));
-                    let w = match bsdf_pdf {
-                        Some(pb) => power_heuristic(
-                            pb,
-                            prev_normal.dot(dir).max(0.0) * std::f32::consts::FRAC_1_PI,
-                        ),
-                        None => 1.0,
-                    };
-                    result += throughput * env * w;
-                }
-                break;
-            };
-            let s = self.surface(&h, origin, dir, depth == 0);
-            let wo = -dir;
-            // Emission seen along the ray.
-            if s.material.is_emissive() {
-                let e = to_v(s.material.emission);
-                let w = match bsdf_pdf {
-                    None => 1.0,
-                    Some(pb) => {
-                        let pl = self.emitter_pdf_solid(h.triangle, h.t as f32, s.ng, dir);
-                        power_heuristic(pb, pl)
+            next_live.clear();
+            bounce_rays.clear();
+            for &i in &live {
+                let p = &mut paths[i];
+                let rng = &mut rngs[i];
+                let Some(h) = p.hit else {
+                    if !self.env_is_black {
+                        let env = to_v(self.scene.environment.radiance(p.dir));
+                        let w = match p.bsdf_pdf {
+                            Some(pb) => power_heuristic(
+                                pb,
+                                p.prev_normal.dot(p.dir).max(0.0) * std::f32::consts::FRAC_1_PI,
+                            ),
+                            None => 1.0,
+                        };
+                        p.result += p.throughput * env * w;
                     }
+                    continue;
                 };
-                result += throughput * e * w;
+                let s = self.surface(&h, p.origin, p.dir);
+                let wo = -p.dir;
+                // Emission seen along the ray.
+                if s.material.is_emissive() {
+                    let e = to_v(s.material.emission);
+                    let w = match p.bsdf_pdf {
+                        None => 1.0,
+                        Some(pb) => {
+                            let pl = self.emitter_pdf_solid(h.triangle, h.t as f32, s.ng, p.dir);
+                            power_heuristic(pb, pl)
+                        }
+                    };
+                    p.result += p.throughput * e * w;
+                }
+                let continues = depth < self.bounces;
+                if depth == 0 {
+                    let mut sum = Vec3::ZERO;
+                    self.direct(&s, wo, rng, continues, |shadow, c| {
+                        if let Some(r) = shadow {
+                            count.shadow += 1;
+                            let (o, d, tmin, tmax) = r.segment;
+                            if self.occluded((o, d), (tmin, tmax), r.slot) {
+                                return;
+                            }
+                        }
+                        sum += c;
+                    });
+                    p.result += p.throughput * sum;
+                } else {
+                    let first = samples.len();
+                    self.direct(&s, wo, rng, continues, |shadow, c| {
+                        samples.push((c, shadow.is_some()));
+                        if let Some(r) = shadow {
+                            shadow_rays.push(r.segment);
+                        }
+                    });
+                    vertices.push((i, p.throughput, samples.len() - first));
+                }
+                if !continues {
+                    continue;
+                }
+                let Some(wi) = s.bsdf.sample(wo, rng) else {
+                    continue;
+                };
+                let pdf = s.bsdf.pdf(wo, wi);
+                if !(pdf > 0.0) || s.ng.dot(wi) <= 0.0 {
+                    continue;
+                }
+                p.throughput *= s.bsdf.eval(wo, wi) * s.bsdf.n.dot(wi) / pdf;
+                if p.throughput.max_element() <= 0.0 || !p.throughput.is_finite() {
+                    continue;
+                }
+                p.origin = s.p.as_dvec3();
+                p.dir = wi;
+                p.bsdf_pdf = Some(pdf);
+                p.prev_normal = s.bsdf.n;
+                bounce_rays.push(Ray64 {
+                    origin: p.origin,
+                    direction: p.dir.as_dvec3(),
+                });
+                next_live.push(i);
             }
-            let continues = depth < self.bounces;
-            result += throughput * self.direct(&s, wo, rng, count, continues);
-            if !continues {
+            // The vertices' direct light, summed in the order of their samples.
+            if !vertices.is_empty() {
+                count.shadow += shadow_rays.len() as u64;
+                self.bvh.occluded_batch(&shadow_rays, &mut blocked);
+                let (mut k, mut ray) = (0, 0);
+                for &(i, throughput, n) in &vertices {
+                    let mut sum = Vec3::ZERO;
+                    for &(c, has_ray) in &samples[k..k + n] {
+                        if has_ray {
+                            ray += 1;
+                            if blocked[ray - 1] {
+                                continue;
+                            }
+                        }
+                        sum += c;
+                    }
+                    k += n;
+                    paths[i].result += throughput * sum;
+                }
+                vertices.clear();
+                samples.clear();
+                shadow_rays.clear();
+            }
+            if next_live.is_empty() {
                 break;
             }
-            let Some(wi) = s.bsdf.sample(wo, rng) else {
-                break;
-            };
-            let pdf = s.bsdf.pdf(wo, wi);
-            if !(pdf > 0.0) || s.ng.dot(wi) <= 0.0 {
-                break;
+            count.bounce += bounce_rays.len() as u64;
+            self.bvh
+                .closest_batch(self.scene, &bounce_rays, RAY_EPSILON, &mut bounce_hits);
+            for (&i, &h) in next_live.iter().zip(&bounce_hits) {
+                paths[i].hit = h;
             }
-            throughput *= s.bsdf.eval(wo, wi) * s.bsdf.n.dot(wi) / pdf;
-            if throughput.max_element() <= 0.0 || !throughput.is_finite() {
-                break;
-            }
-            origin = s.p.as_dvec3();
-            dir = wi;
-            bsdf_pdf = Some(pdf);
-            prev_normal = s.bsdf.n;
-            count.bounce += 1;
-            let next = Ray64 {
-                origin,
-                direction: dir.as_dvec3(),
-            };
-            hit = self.bvh.closest_scattered(self.scene, &next, RAY_EPSILON);
+            std::mem::swap(&mut live, &mut next_live);
         }
-        result.to_array()
+        for (o, p) in out.iter_mut().zip(&paths) {
+            *o = p.result.to_array();
+        }
     }
 
     /// Solid-angle pdf of sampling emitter triangle `tri` at distance `dist` in direction
@@ -395,52 +515,57 @@ impl<'a> Integrator<'a> {
         self.emitters.area_pdf[k].1 * dist * dist / cos_l
     }
 
-    /// Whether anything blocks the light arriving at `s` from direction `wi` (from infinitely
-    /// far). `slot`: which light (see [`occluded`]).
-    fn shadow(&self, s: &Surface, wi: Vec3, slot: usize, count: &mut RayCount) -> bool {
-        count.shadow += 1;
+    /// The shadow ray towards the light from direction `wi` (infinitely far) for `slot`.
+    fn shadow(s: &Surface, wi: Vec3, slot: usize) -> ShadowRay {
         let o = s.p + s.ng * RAY_EPSILON;
-        self.occluded(s, (o, wi), (RAY_EPSILON, f32::INFINITY), slot)
+        ShadowRay {
+            segment: (o, wi, RAY_EPSILON, f32::INFINITY),
+            slot,
+        }
     }
 
-    /// Whether anything blocks the segment from `s` to the light point `q`. The segment starts
-    /// at the offset origin and stops a relative 1e-4 short of `q`, so that an emitter does
-    /// not shadow itself.
-    fn shadow_to(&self, s: &Surface, q: Vec3, slot: usize, count: &mut RayCount) -> bool {
-        count.shadow += 1;
+    /// The shadow ray from `s` to the light point `q` for `slot`: from the offset origin to a
+    /// relative 1e-4 short of `q`, so that an emitter does not shadow itself. None if `q` is
+    /// the origin itself (nothing can block it).
+    fn shadow_to(s: &Surface, q: Vec3, slot: usize) -> Option<ShadowRay> {
         let o = s.p + s.ng * RAY_EPSILON;
         let d = q - o;
         let len = d.length();
-        len > 0.0 && self.occluded(s, (o, d / len), (RAY_EPSILON, len * (1.0 - 1e-4)), slot)
+        (len > 0.0).then(|| ShadowRay {
+            segment: (o, d / len, RAY_EPSILON, len * (1.0 - 1e-4)),
+            slot,
+        })
     }
 
-    /// The shadow ray query, remembering per thread the last occluder of each light `slot`
-    /// (lights beyond the first few share the last slots), separately for camera hits and
-    /// bounce hits. Only a speed-up: the answer never depends on what is remembered, so the
-    /// images stay the same for any thread count.
-    fn occluded(&self, s: &Surface, ray: (Vec3, Vec3), range: (f32, f32), slot: usize) -> bool {
-        let k = slot.min(OCCLUDER_SLOTS - 1) + if s.camera_hit { 0 } else { OCCLUDER_SLOTS };
+    /// The shadow ray query of a camera hit, remembering per thread the last occluder of each
+    /// light `slot` (lights beyond the first few share the last slot). Only a speed-up: the
+    /// answer never depends on what is remembered, so the images stay the same for any thread
+    /// count.
+    fn occluded(&self, ray: (Vec3, Vec3), range: (f32, f32), slot: usize) -> bool {
+        let k = slot.min(OCCLUDER_SLOTS - 1);
         LAST_OCCLUDERS.with(|cell| {
             let mut last = cell.get();
             let blocked = self
                 .bvh
-                .occluded_remembering(ray, range, !s.camera_hit, &mut last[k]);
+                .occluded_remembering(ray, range, false, &mut last[k]);
             cell.set(last);
             blocked
         })
     }
 
-    /// Direct light at surface `s` towards `wo`. `mis`: whether a BSDF continuation will also
-    /// be traced (then emitter and environment samples are MIS-weighted against it).
+    /// The samples of direct light at surface `s` towards `wo`: `sample(shadow, c)` for each,
+    /// in order, where the light adds `c` unless `shadow` (if any) is blocked. The direct
+    /// light is the sum of the unblocked ones, in this order. `mis`: whether a BSDF
+    /// continuation will also be traced (then emitter and environment samples are
+    /// MIS-weighted against it). The random numbers it takes do not depend on the shadow rays.
     fn direct(
         &self,
         s: &Surface,
         wo: Vec3,
         rng: &mut Rng,
-        count: &mut RayCount,
         mis: bool,
-    ) -> Vec3 {
-        let mut sum = Vec3::ZERO;
+        mut sample: impl FnMut(Option<ShadowRay>, Vec3),
+    ) {
         let n_lights = self.scene.lights.len();
         for (slot, light) in self.scene.lights.iter().enumerate() {
             let (wi, at, li) = match *light {
@@ -465,14 +590,14 @@ impl<'a> Integrator<'a> {
                 continue;
             }
             let f = s.bsdf.eval(wo, wi);
-            let blocked = match at {
-                Some(q) => self.shadow_to(s, q, slot, count),
-                None => self.shadow(s, wi, slot, count),
-            };
-            if f == Vec3::ZERO || blocked {
+            if f == Vec3::ZERO {
                 continue;
             }
-            sum += f * li * cos;
+            let shadow = match at {
+                Some(q) => Self::shadow_to(s, q, slot),
+                None => Some(Self::shadow(s, wi, slot)),
+            };
+            sample(shadow, f * li * cos);
         }
         // One sample on the emissive triangles.
         if self.emitters.total > 0.0 {
@@ -500,13 +625,13 @@ impl<'a> Integrator<'a> {
                     let e = to_v(self.scene.materials[tri.material as usize].emission);
                     let pdf_l = luminance(e.to_array()) / self.emitters.total * dist * dist / cos_l;
                     let f = s.bsdf.eval(wo, wi);
-                    if f != Vec3::ZERO && !self.shadow_to(s, q, n_lights, count) {
+                    if f != Vec3::ZERO {
                         let w = if mis {
                             power_heuristic(pdf_l, s.bsdf.pdf(wo, wi))
                         } else {
                             1.0
                         };
-                        sum += f * e * cos * w / pdf_l;
+                        sample(Self::shadow_to(s, q, n_lights), f * e * cos * w / pdf_l);
                     }
                 }
             }
@@ -518,16 +643,74 @@ impl<'a> Integrator<'a> {
             if cos > 0.0 && s.ng.dot(wi) > 0.0 {
                 let pdf_l = cos * std::f32::consts::FRAC_1_PI;
                 let f = s.bsdf.eval(wo, wi);
-                if f != Vec3::ZERO && !self.shadow(s, wi, n_lights + 1, count) {
+                if f != Vec3::ZERO {
                     let w = if mis {
                         power_heuristic(pdf_l, s.bsdf.pdf(wo, wi))
                     } else {
                         1.0
                     };
-                    sum += f * to_v(self.scene.environment.radiance(wi)) * cos * w / pdf_l;
+                    sample(
+                        Some(Self::shadow(s, wi, n_lights + 1)),
+                        f * to_v(self.scene.environment.radiance(wi)) * cos * w / pdf_l,
+                    );
                 }
             }
         }
-        sum
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Camera rays from points about the default scene's room (two lights, an emitter, an
+    /// environment, glossy and textured materials) in random directions, the same in batch
+    /// and one by one: every path's colour bit for bit, and the rays traced.
+    #[test]
+    fn batched_paths_are_the_paths_one_by_one() {
+        let scene = Scene::default_scene().unwrap();
+        let bvh = Bvh::build(&scene);
+        let integrator = Integrator::new(&scene, &bvh, 3);
+        let mut dirs = Rng::new(9, 8, 7, 6);
+        let rays: Vec<(Ray64, Option<Hit>)> = (0..600)
+            .map(|k| {
+                let mut u = || dirs.next_f64() * 2.0 - 1.0;
+                let origin = DVec3::new(u(), 0.5 * u(), u());
+                let d = DVec3::new(u(), u(), u()).normalize_or(DVec3::Z);
+                let ray = Ray64 {
+                    origin: origin * (k % 3) as f64,
+                    direction: d,
+                };
+                (ray, integrator.first_hit(&ray))
+            })
+            .collect();
+        let rng = |k: usize| Rng::new(1, 2, k as u64, 0);
+        let mut single = RayCount::default();
+        let one_by_one: Vec<Rgb> = rays
+            .iter()
+            .enumerate()
+            .map(|(k, (ray, hit))| {
+                integrator.radiance_from_hit(ray, *hit, &mut rng(k), &mut single)
+            })
+            .collect();
+        assert!(single.bounce > 1000 && single.shadow > 2000, "{single:?}");
+        // Batches of several sizes, the last one partial.
+        for size in [7, 100, 600] {
+            let mut batched = RayCount::default();
+            let mut out = vec![[0.0; 3]; rays.len()];
+            for (start, chunk) in (0..rays.len()).step_by(size).zip(rays.chunks(size)) {
+                let mut rngs: Vec<Rng> = (start..start + chunk.len()).map(rng).collect();
+                let o = &mut out[start..start + chunk.len()];
+                integrator.radiance_batch(chunk, &mut rngs, o, &mut batched);
+            }
+            for (k, (a, b)) in one_by_one.iter().zip(&out).enumerate() {
+                let bits = |c: &Rgb| c.map(f32::to_bits);
+                assert_eq!(bits(a), bits(b), "path {k} in batches of {size}");
+            }
+            assert_eq!(
+                (batched.primary, batched.shadow, batched.bounce),
+                (single.primary, single.shadow, single.bounce)
+            );
+        }
     }
 }

@@ -107,6 +107,10 @@ pub fn for_each_frame(
 /// Tile edge in pixels.
 pub const TILE: u32 = 32;
 
+/// Camera rays whose paths a tile advances together (see [`Integrator::radiance_batch`]):
+/// whole rows of the tile, as many as fit (at least one).
+const BATCH: usize = 1024;
+
 /// How to render.
 #[derive(Clone, Copy, Debug)]
 pub struct RenderSettings {
@@ -178,13 +182,12 @@ struct Pixel {
 /// Renders `sensor`. `frame` and `stream` (a camera index, or a panorama's own number) key the
 /// random numbers; `on_tile` is called after each tile.
 ///
-/// Each row of a tile first makes its rays: the centre rays and every sample's jittered ray,
-/// with [`Sensor::centre_rays`] and [`Sensor::rays`] (a camera computes those in stages, 2.7x
-/// faster than one by one). Then its pixels are rendered one after another, each with its
-/// truth ray, sample rays and their shading. Tracing a tile in passes instead (all its truth
-/// rays, then all its camera rays, then all the shading) ran no faster: the 100 k room's 2048
-/// ODS frame took the same time to within this machine's noise, with the same instruction
-/// count.
+/// A tile is rendered a batch of whole rows at a time (`BATCH` samples or one row): first
+/// their rays, the centre rays and every sample's jittered ray, with [`Sensor::centre_rays`]
+/// and [`Sensor::rays`] (a camera computes those in stages, 2.7x faster than one by one); then
+/// the samples' first hits one by one (neighbouring rays, coherent), then all their paths
+/// together with [`Integrator::radiance_batch`], then each pixel's truth ray. Each sample
+/// keeps its own random stream, so the images are those of one path at a time.
 pub fn render(
     integrator: &Integrator,
     sensor: &dyn Sensor,
@@ -203,38 +206,62 @@ pub fn render(
         .with_max_len(1)
         .map(|(x0, y0, x1, y1)| {
             let mut count = RayCount::default();
-            let mut px = Vec::with_capacity(((x1 - x0) * (y1 - y0)) as usize);
-            let mut centres = Vec::with_capacity((x1 - x0) as usize);
+            let tw = (x1 - x0) as usize;
             let spp = settings.spp as usize;
-            let mut streams = Vec::with_capacity((x1 - x0) as usize * spp);
-            let mut points = Vec::with_capacity(streams.capacity());
-            let mut samples = Vec::with_capacity(streams.capacity());
-            for j in y0..y1 {
+            // Rows rendered together: their paths advance as one batch.
+            let rows = (BATCH / (tw * spp)).max(1) as u32;
+            let mut px = Vec::with_capacity(tw * (y1 - y0) as usize);
+            let n = tw * rows as usize;
+            let mut centres = Vec::with_capacity(n);
+            let mut streams = Vec::with_capacity(n * spp);
+            let mut points = Vec::with_capacity(n * spp);
+            let mut samples = Vec::with_capacity(n * spp);
+            let mut paths = Vec::with_capacity(n * spp);
+            let mut colours = Vec::with_capacity(n * spp);
+            for j0 in (y0..y1).step_by(rows as usize) {
                 centres.clear();
-                sensor.centre_rays(j, x0, x1, &mut centres);
-                // Every sample's random stream and jittered position, then their rays at once.
                 streams.clear();
                 points.clear();
                 samples.clear();
-                for i in x0..x1 {
-                    let index = j as u64 * w as u64 + i as u64;
-                    for s in 0..settings.spp {
-                        let mut rng = Rng::new(frame, stream, index, s);
-                        let (jx, jy) = (rng.next_f64(), rng.next_f64());
-                        points.push(DVec2::new(i as f64 + jx, j as f64 + jy));
-                        streams.push(rng);
+                for j in j0..(j0 + rows).min(y1) {
+                    sensor.centre_rays(j, x0, x1, &mut centres);
+                    // Every sample's random stream and jittered position.
+                    for i in x0..x1 {
+                        let index = j as u64 * w as u64 + i as u64;
+                        for s in 0..settings.spp {
+                            let mut rng = Rng::new(frame, stream, index, s);
+                            let (jx, jy) = (rng.next_f64(), rng.next_f64());
+                            points.push(DVec2::new(i as f64 + jx, j as f64 + jy));
+                            streams.push(rng);
+                        }
                     }
                 }
+                // Their rays at once, their first hits one by one (neighbours, coherent),
+                // then their paths together.
                 sensor.rays(&points, &mut samples);
+                paths.clear();
+                let mut rngs = Vec::with_capacity(samples.len());
+                for (ray, rng) in samples.iter().zip(streams.drain(..)) {
+                    if let Some(ray) = ray {
+                        paths.push((*ray, integrator.first_hit(ray)));
+                        rngs.push(rng);
+                    }
+                }
+                colours.clear();
+                colours.resize(paths.len(), [0.0; 3]);
+                integrator.radiance_batch(&paths, &mut rngs, &mut colours, &mut count);
+                let mut colour = colours.iter();
                 for (k, centre) in centres.iter().enumerate() {
-                    let pixel = k * spp..(k + 1) * spp;
-                    px.push(render_pixel(
-                        integrator,
-                        settings,
-                        (centre.as_ref(), axis),
-                        (&mut streams[pixel.clone()], &samples[pixel]),
-                        &mut count,
-                    ));
+                    let mut sum = [0.0f64; 3];
+                    for _ in samples[k * spp..(k + 1) * spp].iter().flatten() {
+                        let c = colour.next().expect("a colour per sample ray");
+                        for k in 0..3 {
+                            sum[k] += c[k] as f64;
+                        }
+                    }
+                    let mut p = truth_pixel(integrator, (centre.as_ref(), axis), &mut count);
+                    p.color = sum.map(|v| (v / settings.spp as f64) as f32);
+                    px.push(p);
                 }
             }
             on_tile();
@@ -327,13 +354,11 @@ fn gather(w: u32, h: u32, with_z: bool, tiles: &[Tile]) -> Film {
     film
 }
 
-/// One pixel: its truth from the centre ray, and its colour from the sample rays (`None`:
-/// the sensor sees nothing there) with their random streams, continued after the jitter.
-fn render_pixel(
+/// A pixel's truth from its centre ray (`None`: the sensor sees nothing there); its colour
+/// is left black.
+fn truth_pixel(
     integrator: &Integrator,
-    settings: &RenderSettings,
     (centre, axis): (Option<&Ray64>, Option<DVec3>),
-    (streams, samples): (&mut [Rng], &[Option<Ray64>]),
     count: &mut RayCount,
 ) -> Pixel {
     let mut out = Pixel {
@@ -359,17 +384,6 @@ fn render_pixel(
         out.normal = truth.normal.to_array();
         out.object = truth.object;
     }
-    let mut sum = [0.0f64; 3];
-    for (rng, ray) in streams.iter_mut().zip(samples) {
-        let Some(ray) = ray else {
-            continue;
-        };
-        let c = integrator.radiance(ray, rng, count);
-        for k in 0..3 {
-            sum[k] += c[k] as f64;
-        }
-    }
-    out.color = sum.map(|v| (v / settings.spp as f64) as f32);
     out
 }
 

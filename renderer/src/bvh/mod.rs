@@ -23,6 +23,7 @@ use rayon::prelude::*;
 mod collapse;
 mod ploc;
 mod reinsert;
+mod stream;
 
 use crate::camera::Ray64;
 use crate::scene::Scene;
@@ -178,31 +179,56 @@ impl Bvh {
         ray: &Ray64,
         tmin: f32,
     ) -> Option<Hit> {
-        let (tri, t32) = self.closest_f32_as::<SCATTERED>(
+        let found = self.closest_f32_as::<SCATTERED>(
             ray.origin.as_vec3(),
             ray.direction.as_vec3(),
             tmin,
             f32::INFINITY,
         )?;
-        let p = scene.triangles[tri as usize].p.map(|v| v.as_dvec3());
-        Some(match refine(ray, p) {
-            Some((t, u, v)) => Hit {
-                triangle: tri,
-                t,
-                u,
-                v,
-            },
-            // Grazing hits where the f64 test disagrees: keep the f32 answer, clamped.
-            None => {
-                let (t, u, v) = project_barycentric(ray, p, t32 as f64);
-                Hit {
-                    triangle: tri,
-                    t,
-                    u,
-                    v,
-                }
-            }
-        })
+        Some(refined(scene, ray, found))
+    }
+
+    /// [`Bvh::closest_scattered`] of every ray of `rays`, into `out` (cleared first): several
+    /// rays in flight at once, each one's cache misses overlapping the others' work (see
+    /// the `stream` module). The same hits as one by one.
+    pub fn closest_batch(
+        &self,
+        scene: &Scene,
+        rays: &[Ray64],
+        tmin: f32,
+        out: &mut Vec<Option<Hit>>,
+    ) {
+        let f32_rays: Vec<Ray> = rays
+            .iter()
+            .map(|r| {
+                to_ray(
+                    r.origin.as_vec3(),
+                    r.direction.as_vec3(),
+                    tmin,
+                    f32::INFINITY,
+                )
+            })
+            .collect();
+        let mut found = vec![None; rays.len()];
+        stream::traverse::<false, true>(&self.bvh.nodes, &self.tris, &f32_rays, &mut found);
+        out.clear();
+        out.extend(found.iter().zip(rays).map(|(f, ray)| {
+            f.map(|(k, t)| refined(scene, ray, (self.bvh.primitive_indices[k as usize], t)))
+        }));
+    }
+
+    /// [`Bvh::occluded_scattered`] of every segment of `rays` (origin, unit direction, tmin,
+    /// tmax), into `out` (cleared first), several in flight at once as in
+    /// [`Bvh::closest_batch`].
+    pub fn occluded_batch(&self, rays: &[(Vec3, Vec3, f32, f32)], out: &mut Vec<bool>) {
+        let f32_rays: Vec<Ray> = rays
+            .iter()
+            .map(|&(o, d, a, b)| to_ray(o, d, a, b))
+            .collect();
+        let mut found = vec![None; rays.len()];
+        stream::traverse::<true, true>(&self.bvh.nodes, &self.tris, &f32_rays, &mut found);
+        out.clear();
+        out.extend(found.iter().map(Option::is_some));
     }
 
     /// Whether anything lies along `origin + t dir` for t in (tmin, tmax) (any hit, early exit).
@@ -269,6 +295,29 @@ impl Bvh {
             };
         }
         traverse_portable::<ANY, SCATTERED>(&self.bvh.nodes, &self.tris, ray, first)
+    }
+}
+
+/// The hit of `ray` on scene triangle `tri`, found in f32 at `t32`, refined in f64.
+fn refined(scene: &Scene, ray: &Ray64, (tri, t32): (u32, f32)) -> Hit {
+    let p = scene.triangles[tri as usize].p.map(|v| v.as_dvec3());
+    match refine(ray, p) {
+        Some((t, u, v)) => Hit {
+            triangle: tri,
+            t,
+            u,
+            v,
+        },
+        // Grazing hits where the f64 test disagrees: keep the f32 answer, clamped.
+        None => {
+            let (t, u, v) = project_barycentric(ray, p, t32 as f64);
+            Hit {
+                triangle: tri,
+                t,
+                u,
+                v,
+            }
+        }
     }
 }
 
@@ -645,6 +694,68 @@ mod tests {
         b.bvh
             .ray_traverse(*ray, &mut hit, |r, id| b.tris[id].intersect(r))
             .then_some((hit.primitive_id, hit.t))
+    }
+
+    /// The batch queries against the single-ray ones, bit for bit, on rays from inside and
+    /// outside the room in every direction, finite and infinite, in batches of sizes that
+    /// leave lanes empty or refill them many times.
+    #[test]
+    fn batch_queries_answer_as_single_rays_do() {
+        let scene = crate::bench::generated_room(20_000);
+        let b = Bvh::build(&scene);
+        let mut rng = crate::sampler::Rng::new(5, 6, 7, 8);
+        let mut u = || rng.next_f32() * 2.0 - 1.0;
+        let rays: Vec<(Vec3, Vec3, f32, f32)> = (0..5000)
+            .map(|k| {
+                let o = Vec3::new(u(), u(), u()) * if k % 5 == 0 { 20.0 } else { 4.0 };
+                let d = Vec3::new(u(), u(), u()).normalize_or(Vec3::X);
+                let tmax = if k % 2 == 0 {
+                    f32::INFINITY
+                } else {
+                    3.0 * (u() + 1.0)
+                };
+                (o, d, if k % 3 == 0 { 0.0 } else { 1e-3 }, tmax)
+            })
+            .collect();
+        let rays64: Vec<Ray64> = rays
+            .iter()
+            .map(|&(o, d, _, _)| Ray64 {
+                origin: o.as_dvec3(),
+                direction: d.as_dvec3(),
+            })
+            .collect();
+        let (mut hits, mut blocked) = (0, 0);
+        for size in [1, 3, 17, 1000, 5000] {
+            let (mut closest, mut occluded) = (Vec::new(), Vec::new());
+            for start in (0..rays.len()).step_by(size) {
+                let end = (start + size).min(rays.len());
+                b.closest_batch(&scene, &rays64[start..end], 1e-3, &mut closest);
+                b.occluded_batch(&rays[start..end], &mut occluded);
+                assert_eq!((closest.len(), occluded.len()), (end - start, end - start));
+                for k in start..end {
+                    let (o, d, tmin, tmax) = rays[k];
+                    let single = b.closest_scattered(&scene, &rays64[k], 1e-3);
+                    assert_eq!(closest[k - start], single, "closest hit of ray {k}");
+                    let any = b.occluded_scattered(o, d, tmin, tmax);
+                    assert_eq!(occluded[k - start], any, "any hit of ray {k}");
+                    hits += single.is_some() as u32;
+                    blocked += any as u32;
+                }
+            }
+        }
+        // Both answers occur often.
+        assert!(hits > 10_000 && hits < 24_000, "{hits}");
+        assert!(blocked > 5_000 && blocked < 24_000, "{blocked}");
+        // No rays, and a BVH of no triangles.
+        let (mut closest, mut occluded) = (vec![None], vec![true]);
+        b.closest_batch(&scene, &[], 0.0, &mut closest);
+        b.occluded_batch(&[], &mut occluded);
+        assert!(closest.is_empty() && occluded.is_empty());
+        let empty = Scene::empty("<empty>");
+        let e = Bvh::build(&empty);
+        e.closest_batch(&empty, &rays64[..5], 0.0, &mut closest);
+        e.occluded_batch(&rays[..5], &mut occluded);
+        assert_eq!((closest, occluded), (vec![None; 5], vec![false; 5]));
     }
 
     #[test]
