@@ -211,9 +211,24 @@ impl Bvh {
             .collect();
         let mut found = vec![None; rays.len()];
         stream::traverse::<false, true>(&self.bvh.nodes, &self.tris, &f32_rays, &mut found);
+        for f in found.iter_mut().flatten() {
+            f.0 = self.bvh.primitive_indices[f.0 as usize];
+        }
+        // The refinement reads each hit's scene triangle, a cache miss for scattered rays:
+        // they are prefetched a few hits ahead.
+        const AHEAD: usize = 8;
+        let prefetch = |f: &Option<(u32, f32)>| {
+            if let Some((tri, _)) = f {
+                stream::prefetch_all(&scene.triangles[*tri as usize]);
+            }
+        };
+        found.iter().take(AHEAD).for_each(prefetch);
         out.clear();
-        out.extend(found.iter().zip(rays).map(|(f, ray)| {
-            f.map(|(k, t)| refined(scene, ray, (self.bvh.primitive_indices[k as usize], t)))
+        out.extend(found.iter().zip(rays).enumerate().map(|(i, (f, ray))| {
+            if let Some(ahead) = found.get(i + AHEAD) {
+                prefetch(ahead);
+            }
+            f.map(|found| refined(scene, ray, found))
         }));
     }
 

@@ -56,7 +56,7 @@ fn prefetch(p: *const u8) {
 
 /// Prefetches every cache line of `v`.
 #[inline(always)]
-fn prefetch_all<T>(v: &T) {
+pub(super) fn prefetch_all<T>(v: &T) {
     let p = (v as *const T).cast::<u8>();
     let mut off = 0;
     while off < size_of::<T>() {
