@@ -168,31 +168,41 @@ impl SecondaryRays {
         SecondaryRays { bounce, shadow }
     }
 
-    /// Traces the bounce rays (closest hit, as bounces are traced, no shading) on all cores.
+    /// Traces the bounce rays (closest hit, no shading) on all cores, in batches of 1024 with
+    /// [`Bvh::closest_f32_batch`], as the renderer traces bounces (but for their f64
+    /// refinement).
     pub fn trace_bounces(&self, bvh: &Bvh) -> Traced {
         let eps = crate::integrate::RAY_EPSILON;
-        count_in_parallel(&self.bounce, |&(o, d)| {
-            bvh.closest_f32_scattered(o, d, eps, f32::INFINITY)
-                .is_some()
+        count_in_batches(&self.bounce, |chunk| {
+            let rays: Vec<_> = chunk
+                .iter()
+                .map(|&(o, d)| (o, d, eps, f32::INFINITY))
+                .collect();
+            let mut hits = Vec::with_capacity(rays.len());
+            bvh.closest_f32_batch(&rays, &mut hits);
+            hits.iter().filter(|h| h.is_some()).count()
         })
     }
 
-    /// Traces the shadow rays (any hit) on all cores; hits are blocked rays.
+    /// Traces the shadow rays (any hit) on all cores, in batches of 1024 with
+    /// [`Bvh::occluded_batch`], as the renderer traces those of bounce hits; hits are
+    /// blocked rays.
     pub fn trace_shadows(&self, bvh: &Bvh) -> Traced {
         let eps = crate::integrate::RAY_EPSILON;
-        count_in_parallel(&self.shadow, |&(o, d, len)| {
-            bvh.occluded_scattered(o, d, eps, len)
+        count_in_batches(&self.shadow, |chunk| {
+            let rays: Vec<_> = chunk.iter().map(|&(o, d, len)| (o, d, eps, len)).collect();
+            let mut blocked = Vec::with_capacity(rays.len());
+            bvh.occluded_batch(&rays, &mut blocked);
+            blocked.iter().filter(|&&b| b).count()
         })
     }
 }
 
-/// Runs `hits` over `rays` on all cores, timed: (rays, how many hit, wall time).
-fn count_in_parallel<T: Sync>(rays: &[T], hits: impl Fn(&T) -> bool + Sync) -> Traced {
+/// Runs `hits` over batches of 1024 of `rays` on all cores, timed: (rays, how many hit, wall
+/// time).
+fn count_in_batches<T: Sync>(rays: &[T], hits: impl Fn(&[T]) -> usize + Sync) -> Traced {
     let start = Instant::now();
-    let n: u64 = rays
-        .par_chunks(1024)
-        .map(|c| c.iter().filter(|r| hits(r)).count() as u64)
-        .sum();
+    let n: u64 = rays.par_chunks(1024).map(|c| hits(c) as u64).sum();
     (rays.len() as u64, n, start.elapsed())
 }
 

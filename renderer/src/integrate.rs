@@ -665,12 +665,20 @@ mod tests {
 
     /// Camera rays from points about the default scene's room (two lights, an emitter, an
     /// environment, glossy and textured materials) in random directions, the same in batch
-    /// and one by one: every path's colour bit for bit, and the rays traced.
+    /// and one by one: every path's colour bit for bit, and the rays traced; with the batch
+    /// queries interleaved and not.
     #[test]
     fn batched_paths_are_the_paths_one_by_one() {
         let scene = Scene::default_scene().unwrap();
-        let bvh = Bvh::build(&scene);
-        let integrator = Integrator::new(&scene, &bvh, 3);
+        let mut bvh = Bvh::build(&scene);
+        for interleave in [false, true] {
+            bvh.set_interleave(interleave);
+            compare_batched_paths(&scene, &bvh);
+        }
+    }
+
+    fn compare_batched_paths(scene: &Scene, bvh: &Bvh) {
+        let integrator = Integrator::new(scene, bvh, 3);
         let mut dirs = Rng::new(9, 8, 7, 6);
         let rays: Vec<(Ray64, Option<Hit>)> = (0..600)
             .map(|k| {

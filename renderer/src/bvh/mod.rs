@@ -35,6 +35,8 @@ pub struct Bvh {
     tris: Vec<RtTriangle>,
     build_time: Duration,
     phases: BuildPhases,
+    /// Whether the batch queries interleave their rays (see [`l2_cache_bytes`]).
+    interleave: bool,
 }
 
 /// Wall time of each step of a BVH build (see [`Bvh::build`]); they add up to nearly all of
@@ -102,12 +104,21 @@ impl Bvh {
             binary_nodes,
         );
         phases.triangles = converting.elapsed();
-        Bvh {
+        let mut bvh = Bvh {
             bvh,
             tris: ordered,
             build_time: start.elapsed(),
             phases,
-        }
+            interleave: false,
+        };
+        bvh.interleave = bvh.memory_bytes() > 2 * l2_cache_bytes();
+        bvh
+    }
+
+    /// Makes the batch queries interleave their rays or not, whatever the cache's size.
+    #[cfg(test)]
+    pub(crate) fn set_interleave(&mut self, on: bool) {
+        self.interleave = on;
     }
 
     /// Wall time the build took.
@@ -198,10 +209,10 @@ impl Bvh {
         tmin: f32,
         out: &mut Vec<Option<Hit>>,
     ) {
-        let f32_rays: Vec<Ray> = rays
+        let f32_rays: Vec<_> = rays
             .iter()
             .map(|r| {
-                to_ray(
+                (
                     r.origin.as_vec3(),
                     r.direction.as_vec3(),
                     tmin,
@@ -209,11 +220,8 @@ impl Bvh {
                 )
             })
             .collect();
-        let mut found = vec![None; rays.len()];
-        stream::traverse::<false, true>(&self.bvh.nodes, &self.tris, &f32_rays, &mut found);
-        for f in found.iter_mut().flatten() {
-            f.0 = self.bvh.primitive_indices[f.0 as usize];
-        }
+        let mut found = Vec::with_capacity(rays.len());
+        self.closest_f32_batch(&f32_rays, &mut found);
         // The refinement reads each hit's scene triangle, a cache miss for scattered rays:
         // they are prefetched a few hits ahead.
         const AHEAD: usize = 8;
@@ -232,6 +240,32 @@ impl Bvh {
         }));
     }
 
+    /// [`Bvh::closest_f32_scattered`] of every segment of `rays` (origin, unit direction,
+    /// tmin, tmax), into `out` (cleared first): (scene triangle, t). Several rays in flight at
+    /// once as in [`Bvh::closest_batch`]; the same answers as one by one.
+    pub fn closest_f32_batch(
+        &self,
+        rays: &[(Vec3, Vec3, f32, f32)],
+        out: &mut Vec<Option<(u32, f32)>>,
+    ) {
+        let f32_rays: Vec<Ray> = rays
+            .iter()
+            .map(|&(o, d, a, b)| to_ray(o, d, a, b))
+            .collect();
+        out.clear();
+        out.resize(rays.len(), None);
+        stream::traverse::<false, true>(
+            &self.bvh.nodes,
+            &self.tris,
+            &f32_rays,
+            out,
+            self.interleave,
+        );
+        for f in out.iter_mut().flatten() {
+            f.0 = self.bvh.primitive_indices[f.0 as usize];
+        }
+    }
+
     /// [`Bvh::occluded_scattered`] of every segment of `rays` (origin, unit direction, tmin,
     /// tmax), into `out` (cleared first), several in flight at once as in
     /// [`Bvh::closest_batch`].
@@ -241,7 +275,13 @@ impl Bvh {
             .map(|&(o, d, a, b)| to_ray(o, d, a, b))
             .collect();
         let mut found = vec![None; rays.len()];
-        stream::traverse::<true, true>(&self.bvh.nodes, &self.tris, &f32_rays, &mut found);
+        stream::traverse::<true, true>(
+            &self.bvh.nodes,
+            &self.tris,
+            &f32_rays,
+            &mut found,
+            self.interleave,
+        );
         out.clear();
         out.extend(found.iter().map(Option::is_some));
     }
@@ -311,6 +351,41 @@ impl Bvh {
         }
         traverse_portable::<ANY, SCATTERED>(&self.bvh.nodes, &self.tris, ray, first)
     }
+}
+
+/// The size of the CPU's L2 cache (Linux sysfs; 1 MiB where it cannot be read). A BVH of
+/// less than twice that is traced one ray at a time even in batches: its nodes and
+/// triangles are rarely missed, and interleaving costs more than it hides. Measured with the
+/// benchmark's bounce and shadow rays (2048 mono view, this machine's 2 MB L2 per core, runs
+/// alternated), interleaved against one by one: the default scene (2.1 MB) 12 and 16 M/s
+/// against 16.5 and 19.5 M/s; rooms of 33 k and 52 k triangles (2.5 and 4.4 MB) within noise
+/// overall (bounces 5-10 % slower, shadow rays up to 15 % faster); the 100 k room (6.8 MB)
+/// 1.1x and 1.25x faster, the 1M room 1.5x and 1.75x.
+fn l2_cache_bytes() -> usize {
+    static BYTES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *BYTES.get_or_init(|| {
+        let read =
+            |f: &str| std::fs::read_to_string(format!("/sys/devices/system/cpu/cpu0/cache/{f}"));
+        (0..8)
+            .find_map(|i| {
+                let level = read(&format!("index{i}/level")).ok()?;
+                let kind = read(&format!("index{i}/type")).ok()?;
+                if level.trim() != "2" || kind.trim() == "Instruction" {
+                    return None;
+                }
+                let size = read(&format!("index{i}/size")).ok()?;
+                let size = size.trim();
+                let (digits, unit) = match size.strip_suffix('K') {
+                    Some(d) => (d, 1 << 10),
+                    None => match size.strip_suffix('M') {
+                        Some(d) => (d, 1 << 20),
+                        None => (size, 1),
+                    },
+                };
+                digits.parse::<usize>().ok().map(|n| n * unit)
+            })
+            .unwrap_or(1 << 20)
+    })
 }
 
 /// The hit of `ray` on scene triangle `tri`, found in f32 at `t32`, refined in f64.
@@ -717,7 +792,7 @@ mod tests {
     #[test]
     fn batch_queries_answer_as_single_rays_do() {
         let scene = crate::bench::generated_room(20_000);
-        let b = Bvh::build(&scene);
+        let mut b = Bvh::build(&scene);
         let mut rng = crate::sampler::Rng::new(5, 6, 7, 8);
         let mut u = || rng.next_f32() * 2.0 - 1.0;
         let rays: Vec<(Vec3, Vec3, f32, f32)> = (0..5000)
@@ -740,7 +815,12 @@ mod tests {
             })
             .collect();
         let (mut hits, mut blocked) = (0, 0);
-        for size in [1, 3, 17, 1000, 5000] {
+        // Both ways of answering a batch, whatever this machine's cache.
+        for (interleave, size) in [false, true]
+            .into_iter()
+            .flat_map(|i| [1, 3, 17, 1000, 5000].map(|s| (i, s)))
+        {
+            b.interleave = interleave;
             let (mut closest, mut occluded) = (Vec::new(), Vec::new());
             for start in (0..rays.len()).step_by(size) {
                 let end = (start + size).min(rays.len());
@@ -759,15 +839,16 @@ mod tests {
             }
         }
         // Both answers occur often.
-        assert!(hits > 10_000 && hits < 24_000, "{hits}");
-        assert!(blocked > 5_000 && blocked < 24_000, "{blocked}");
+        assert!(hits > 20_000 && hits < 48_000, "{hits}");
+        assert!(blocked > 10_000 && blocked < 48_000, "{blocked}");
         // No rays, and a BVH of no triangles.
         let (mut closest, mut occluded) = (vec![None], vec![true]);
         b.closest_batch(&scene, &[], 0.0, &mut closest);
         b.occluded_batch(&[], &mut occluded);
         assert!(closest.is_empty() && occluded.is_empty());
         let empty = Scene::empty("<empty>");
-        let e = Bvh::build(&empty);
+        let mut e = Bvh::build(&empty);
+        e.interleave = true;
         e.closest_batch(&empty, &rays64[..5], 0.0, &mut closest);
         e.occluded_batch(&rays[..5], &mut occluded);
         assert_eq!((closest, occluded), (vec![None; 5], vec![false; 5]));
