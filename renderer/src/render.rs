@@ -108,8 +108,10 @@ pub fn for_each_frame(
 pub const TILE: u32 = 32;
 
 /// Camera rays whose paths a tile advances together (see [`Integrator::radiance_batch`]):
-/// whole rows of the tile, as many as fit (at least one).
-const BATCH: usize = 1024;
+/// whole rows of the tile, as many as fit (at least one). At 1 spp a tile's 1024 samples fit
+/// whole either way; at 16 spp (the 100 k room's 1024 ODS frame, 2 bounces, render only, two
+/// runs each) 4096 took 12.0-12.6 s, 1024 took 13.2-13.3 s and 16384 (a whole tile) 15.3 s.
+const BATCH: usize = 4096;
 
 /// How to render.
 #[derive(Clone, Copy, Debug)]
