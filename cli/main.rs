@@ -654,7 +654,7 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         println!(
             "{threads} threads, best/median of {}; primary = closest hit of the pixel centres, traversal only; \
              bounce/shadow = traversal only of a cosine bounce from ~2 M first hits (closest hit) and of a shadow \
-             ray from its hit to the first light (any hit), in batches of 1024 as the renderer traces them, best M/s; render = {} spp, {} bounces, shading and \
+             ray from its hit to the first light (any hit), in batches of 1024 with the renderer's batch queries, best M/s; render = {} spp, {} bounces, shading and \
              shadow rays, no files",
             a.repeat, a.spp, a.bounces
         );

@@ -169,8 +169,8 @@ impl SecondaryRays {
     }
 
     /// Traces the bounce rays (closest hit, no shading) on all cores, in batches of 1024 with
-    /// [`Bvh::closest_f32_batch`], as the renderer traces bounces (but for their f64
-    /// refinement).
+    /// [`Bvh::closest_f32_batch`], the query the renderer traces bounces with (but for their
+    /// f64 refinement).
     pub fn trace_bounces(&self, bvh: &Bvh) -> Traced {
         let eps = crate::integrate::RAY_EPSILON;
         count_in_batches(&self.bounce, |chunk| {
@@ -185,8 +185,8 @@ impl SecondaryRays {
     }
 
     /// Traces the shadow rays (any hit) on all cores, in batches of 1024 with
-    /// [`Bvh::occluded_batch`], as the renderer traces those of bounce hits; hits are
-    /// blocked rays.
+    /// [`Bvh::occluded_batch`], the query the renderer traces those of bounce hits with; hits
+    /// are blocked rays.
     pub fn trace_shadows(&self, bvh: &Bvh) -> Traced {
         let eps = crate::integrate::RAY_EPSILON;
         count_in_batches(&self.shadow, |chunk| {

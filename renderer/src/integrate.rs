@@ -197,6 +197,15 @@ struct ShadowRay {
     slot: usize,
 }
 
+/// A vertex of [`Integrator::radiance_batch`] whose direct light waits for its shadow rays.
+struct PendingVertex {
+    path: usize,
+    /// The path's throughput at the vertex.
+    throughput: Vec3,
+    /// Its light samples (indices into the batch's samples).
+    samples: std::ops::Range<usize>,
+}
+
 /// The paths of one [`Integrator::radiance_batch`] call, between bounces.
 struct Path {
     origin: DVec3,
@@ -341,14 +350,16 @@ impl<'a> Integrator<'a> {
 
     /// [`Integrator::radiance_from_hit`] of many camera rays at once: `out[i]` gets the
     /// radiance along `rays[i].0` (whose first hit is `rays[i].1`), estimated with the random
-    /// stream `rngs[i]`. Exactly the values one by one would give: each path uses its own
-    /// stream in the same order.
+    /// stream `rngs[i]`. Each value is the one tracing that path alone would give, bit for bit
+    /// (`radiance_from_hit` is a batch of one): each path draws from its own stream in the
+    /// same order, and its terms are added in the same order.
     ///
     /// The paths advance together, one vertex at a time: all are shaded, then all the shadow
     /// rays of their vertices are traced, then all their bounces, with
     /// [`Bvh::occluded_batch`] and [`Bvh::closest_batch`] (several rays in flight, so that
     /// each one's cache misses overlap the others' work). The shadow rays of camera hits are
-    /// coherent and traced as they come (see [`Integrator::occluded`]).
+    /// coherent and traced as they come, each first testing the triangle that blocked the last
+    /// one towards the same light ([`Bvh::occluded_remembering`]).
     pub fn radiance_batch(
         &self,
         rays: &[(Ray64, Option<Hit>)],
@@ -372,9 +383,9 @@ impl<'a> Integrator<'a> {
             .collect();
         let mut live: Vec<usize> = (0..paths.len()).collect();
         let mut next_live = Vec::with_capacity(live.len());
-        // The direct-light samples waiting for their shadow rays: (path, throughput at the
-        // vertex, how many samples), then each sample's contribution and whether it has a ray.
-        let mut vertices: Vec<(usize, Vec3, usize)> = Vec::new();
+        // The vertices whose direct light waits for its shadow rays, and their light samples
+        // in order: each one's contribution and whether it has a shadow ray.
+        let mut vertices: Vec<PendingVertex> = Vec::new();
         let mut samples: Vec<(Vec3, bool)> = Vec::new();
         let mut shadow_rays = Vec::new();
         let mut blocked = Vec::new();
@@ -436,7 +447,11 @@ impl<'a> Integrator<'a> {
                             shadow_rays.push(r.segment);
                         }
                     });
-                    vertices.push((i, p.throughput, samples.len() - first));
+                    vertices.push(PendingVertex {
+                        path: i,
+                        throughput: p.throughput,
+                        samples: first..samples.len(),
+                    });
                 }
                 if !continues {
                     continue;
@@ -466,20 +481,17 @@ impl<'a> Integrator<'a> {
             if !vertices.is_empty() {
                 count.shadow += shadow_rays.len() as u64;
                 self.bvh.occluded_batch(&shadow_rays, &mut blocked);
-                let (mut k, mut ray) = (0, 0);
-                for &(i, throughput, n) in &vertices {
+                // The shadow rays' answers, in the order of the samples that have one.
+                let mut answers = blocked.iter();
+                for v in &vertices {
                     let mut sum = Vec3::ZERO;
-                    for &(c, has_ray) in &samples[k..k + n] {
-                        if has_ray {
-                            ray += 1;
-                            if blocked[ray - 1] {
-                                continue;
-                            }
+                    for &(c, has_ray) in &samples[v.samples.clone()] {
+                        let blocked = has_ray && *answers.next().expect("an answer per ray");
+                        if !blocked {
+                            sum += c;
                         }
-                        sum += c;
                     }
-                    k += n;
-                    paths[i].result += throughput * sum;
+                    paths[v.path].result += v.throughput * sum;
                 }
                 vertices.clear();
                 samples.clear();
@@ -662,11 +674,12 @@ impl<'a> Integrator<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f32::consts::FRAC_1_PI;
 
     /// Camera rays from points about the default scene's room (two lights, an emitter, an
-    /// environment, glossy and textured materials) in random directions, the same in batch
-    /// and one by one: every path's colour bit for bit, and the rays traced; with the batch
-    /// queries interleaved and not.
+    /// environment, glossy and textured materials) in random directions: in batches of any
+    /// size, with the batch queries interleaved and not, every path's colour is the one the
+    /// path loop before batching (`one_path`) gives, bit for bit, with the same rays traced.
     #[test]
     fn batched_paths_are_the_paths_one_by_one() {
         let scene = Scene::default_scene().unwrap();
@@ -675,6 +688,78 @@ mod tests {
             bvh.set_interleave(interleave);
             compare_batched_paths(&scene, &bvh);
         }
+    }
+
+    /// The path loop as it was before paths were batched (commit 2282da2): one path, its
+    /// shadow rays and bounces traced as they come.
+    fn one_path(
+        integ: &Integrator,
+        ray: &Ray64,
+        hit: Option<Hit>,
+        rng: &mut Rng,
+        count: &mut RayCount,
+    ) -> Rgb {
+        count.primary += 1;
+        let (mut hit, mut origin, mut dir) = (hit, ray.origin, ray.direction.as_vec3());
+        let (mut throughput, mut result) = (Vec3::ONE, Vec3::ZERO);
+        let (mut bsdf_pdf, mut prev_normal): (Option<f32>, Vec3) = (None, Vec3::ZERO);
+        for depth in 0..=integ.bounces {
+            let Some(h) = hit else {
+                if !integ.env_is_black {
+                    let env = to_v(integ.scene.environment.radiance(dir));
+                    let w = bsdf_pdf.map_or(1.0, |pb| {
+                        power_heuristic(pb, prev_normal.dot(dir).max(0.0) * FRAC_1_PI)
+                    });
+                    result += throughput * env * w;
+                }
+                break;
+            };
+            let s = integ.surface(&h, origin, dir);
+            let wo = -dir;
+            if s.material.is_emissive() {
+                let e = to_v(s.material.emission);
+                let w = bsdf_pdf.map_or(1.0, |pb| {
+                    let pl = integ.emitter_pdf_solid(h.triangle, h.t as f32, s.ng, dir);
+                    power_heuristic(pb, pl)
+                });
+                result += throughput * e * w;
+            }
+            let continues = depth < integ.bounces;
+            let mut sum = Vec3::ZERO;
+            integ.direct(&s, wo, rng, continues, |shadow, c| {
+                if let Some(r) = shadow {
+                    count.shadow += 1;
+                    let (o, d, tmin, tmax) = r.segment;
+                    if integ.bvh.occluded(o, d, tmin, tmax) {
+                        return;
+                    }
+                }
+                sum += c;
+            });
+            result += throughput * sum;
+            if !continues {
+                break;
+            }
+            let Some(wi) = s.bsdf.sample(wo, rng) else {
+                break;
+            };
+            let pdf = s.bsdf.pdf(wo, wi);
+            if !(pdf > 0.0) || s.ng.dot(wi) <= 0.0 {
+                break;
+            }
+            throughput *= s.bsdf.eval(wo, wi) * s.bsdf.n.dot(wi) / pdf;
+            if throughput.max_element() <= 0.0 || !throughput.is_finite() {
+                break;
+            }
+            (origin, dir, bsdf_pdf, prev_normal) = (s.p.as_dvec3(), wi, Some(pdf), s.bsdf.n);
+            count.bounce += 1;
+            let next = Ray64 {
+                origin,
+                direction: dir.as_dvec3(),
+            };
+            hit = integ.bvh.closest(integ.scene, &next, RAY_EPSILON);
+        }
+        result.to_array()
     }
 
     fn compare_batched_paths(scene: &Scene, bvh: &Bvh) {
@@ -697,13 +782,11 @@ mod tests {
         let one_by_one: Vec<Rgb> = rays
             .iter()
             .enumerate()
-            .map(|(k, (ray, hit))| {
-                integrator.radiance_from_hit(ray, *hit, &mut rng(k), &mut single)
-            })
+            .map(|(k, (ray, hit))| one_path(&integrator, ray, *hit, &mut rng(k), &mut single))
             .collect();
         assert!(single.bounce > 1000 && single.shadow > 2000, "{single:?}");
         // Batches of several sizes, the last one partial.
-        for size in [7, 100, 600] {
+        for size in [1, 7, 100, 600] {
             let mut batched = RayCount::default();
             let mut out = vec![[0.0; 3]; rays.len()];
             for (start, chunk) in (0..rays.len()).step_by(size).zip(rays.chunks(size)) {

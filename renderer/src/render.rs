@@ -211,7 +211,7 @@ pub fn render(
             let tw = (x1 - x0) as usize;
             let spp = settings.spp as usize;
             // Rows rendered together: their paths advance as one batch.
-            let rows = (BATCH / (tw * spp)).max(1) as u32;
+            let rows = (BATCH / (tw * spp.max(1))).max(1) as u32;
             let mut px = Vec::with_capacity(tw * (y1 - y0) as usize);
             let n = tw * rows as usize;
             let mut centres = Vec::with_capacity(n);
@@ -220,6 +220,7 @@ pub fn render(
             let mut samples = Vec::with_capacity(n * spp);
             let mut paths = Vec::with_capacity(n * spp);
             let mut colours = Vec::with_capacity(n * spp);
+            let mut rngs = Vec::with_capacity(n * spp);
             for j0 in (y0..y1).step_by(rows as usize) {
                 centres.clear();
                 streams.clear();
@@ -242,7 +243,7 @@ pub fn render(
                 // then their paths together.
                 sensor.rays(&points, &mut samples);
                 paths.clear();
-                let mut rngs = Vec::with_capacity(samples.len());
+                rngs.clear();
                 for (ray, rng) in samples.iter().zip(streams.drain(..)) {
                     if let Some(ray) = ray {
                         paths.push((*ray, integrator.first_hit(ray)));
@@ -257,8 +258,8 @@ pub fn render(
                     let mut sum = [0.0f64; 3];
                     for _ in samples[k * spp..(k + 1) * spp].iter().flatten() {
                         let c = colour.next().expect("a colour per sample ray");
-                        for k in 0..3 {
-                            sum[k] += c[k] as f64;
+                        for (s, &c) in sum.iter_mut().zip(c) {
+                            *s += c as f64;
                         }
                     }
                     let mut p = truth_pixel(integrator, (centre.as_ref(), axis), &mut count);

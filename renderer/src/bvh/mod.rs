@@ -1,6 +1,7 @@
 //! The one place that knows obvhs: a CWBVH over every triangle of a scene, closest hit and
-//! any-hit (shadow) queries. One BVH per scene, shared by all threads (`&Bvh` is `Sync`;
-//! traversal allocates nothing).
+//! any-hit (shadow) queries, one ray at a time or in batches (`stream.rs`). One BVH per
+//! scene, shared by all threads (`&Bvh` is `Sync`; a ray's traversal allocates nothing, a
+//! batch query allocates its ray and answer buffers once per batch).
 //!
 //! Hits are refined in f64: the BVH finds the triangle in f32, then the distance and
 //! barycentrics are recomputed against that triangle with the f64 ray, so truth passes carry
@@ -146,8 +147,9 @@ impl Bvh {
         self.closest_f32_as::<false>(origin, dir, tmin, tmax)
     }
 
-    /// [`Bvh::closest_f32`] tuned for rays unrelated to the ones traced just before, as
-    /// [`Bvh::closest_scattered`] traces bounces; the same answers.
+    /// [`Bvh::closest_f32`] tuned for rays unrelated to the ones traced just before (such
+    /// as bounces; the renderer traces those in batches, [`Bvh::closest_f32_batch`]); the
+    /// same answers.
     #[inline]
     pub fn closest_f32_scattered(
         &self,
@@ -179,7 +181,8 @@ impl Bvh {
         self.closest_as::<false>(scene, ray, tmin)
     }
 
-    /// [`Bvh::closest`] tuned for rays unrelated to the ones traced just before (bounces).
+    /// [`Bvh::closest`] tuned for rays unrelated to the ones traced just before (such as
+    /// bounces; the renderer traces those in batches, [`Bvh::closest_batch`]).
     pub fn closest_scattered(&self, scene: &Scene, ray: &Ray64, tmin: f32) -> Option<Hit> {
         self.closest_as::<true>(scene, ray, tmin)
     }
@@ -294,8 +297,8 @@ impl Bvh {
             .is_some()
     }
 
-    /// [`Bvh::occluded`] tuned for rays unrelated to the ones traced just before (the shadow
-    /// rays of bounces).
+    /// [`Bvh::occluded`] tuned for rays unrelated to the ones traced just before (such as the
+    /// shadow rays of bounces; the renderer traces those in batches, [`Bvh::occluded_batch`]).
     #[inline]
     pub fn occluded_scattered(&self, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> bool {
         self.traverse::<true, true>(&to_ray(origin, dir, tmin, tmax))
@@ -360,7 +363,7 @@ impl Bvh {
 /// alternated), interleaved against one by one: the default scene (2.1 MB) 12 and 16 M/s
 /// against 16.5 and 19.5 M/s; rooms of 33 k and 52 k triangles (2.5 and 4.4 MB) within noise
 /// overall (bounces 5-10 % slower, shadow rays up to 15 % faster); the 100 k room (6.8 MB)
-/// 1.1x and 1.25x faster, the 1M room 1.5x and 1.75x.
+/// and the 1M room faster (the `stream` module gives the figures).
 fn l2_cache_bytes() -> usize {
     static BYTES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
     *BYTES.get_or_init(|| {

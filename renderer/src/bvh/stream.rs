@@ -13,7 +13,7 @@
 //! time there: which half a ray is in was a branch mispredicted at every step.
 //!
 //! Each ray visits the same nodes and tests the same triangles in the same order as
-//! [`super::traverse_nodes`] would, so the answers are the same, bit for bit.
+//! `traverse_nodes!` (in `bvh/mod.rs`) would, so the answers are the same, bit for bit.
 
 use std::mem::MaybeUninit;
 
@@ -24,7 +24,7 @@ use super::{STACK, intersect_children};
 /// Rays in flight at once.
 const LANES: usize = 16;
 
-/// One ray in flight: the state [`super::traverse_nodes`] keeps in locals.
+/// One ray in flight: the state `traverse_nodes!` (in `bvh/mod.rs`) keeps in locals.
 struct Lane {
     ray: Ray,
     neg: [bool; 3],
@@ -272,13 +272,14 @@ pub(super) fn traverse<const ANY: bool, const SCATTERED: bool>(
 ) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
-        for (o, ray) in out.iter_mut().zip(rays).filter(|_| !interleave) {
-            // SAFETY: the CPU supports AVX2 (checked just above).
-            *o = unsafe { super::traverse_avx2::<ANY, SCATTERED>(nodes, tris, ray, u32::MAX) };
-        }
         if interleave {
-            // SAFETY: as above.
+            // SAFETY: the CPU supports AVX2 (checked just above).
             unsafe { batch_avx2::<ANY, SCATTERED>(nodes, tris, rays, out) };
+        } else {
+            for (o, ray) in out.iter_mut().zip(rays) {
+                // SAFETY: as above.
+                *o = unsafe { super::traverse_avx2::<ANY, SCATTERED>(nodes, tris, ray, u32::MAX) };
+            }
         }
         return;
     }
