@@ -570,6 +570,52 @@ fn intersect_children<const SCATTERED: bool>(
     (mask, tnear)
 }
 
+/// Leaf slot `i` of node `n`: its BVH-ordered triangles.
+#[inline(always)]
+fn leaf(n: &CwBvhNode, i: usize) -> std::ops::Range<u32> {
+    let meta = n.child_meta[i];
+    let first = n.primitive_base_idx + (meta & 0b1_1111) as u32;
+    first..first + (meta >> 5).count_ones()
+}
+
+/// The internal children of node `n` hit in `mask` (entry distances `tnear`) that start
+/// before `tmax`, into the first entries of `children` (entry distance, node index), nearest
+/// first (in slot order with `ANY`: an any-hit query takes whichever blocker it meets
+/// first); returns how many.
+#[inline(always)]
+fn inner_children<const ANY: bool>(
+    n: &CwBvhNode,
+    mask: u32,
+    tnear: &[f32; 8],
+    tmax: f32,
+    children: &mut [(f32, u32); 8],
+) -> usize {
+    let mut inner = mask & n.imask as u32;
+    let mut count = 0;
+    while inner != 0 {
+        let i = inner.trailing_zeros();
+        inner &= inner - 1;
+        if tnear[i as usize] < tmax {
+            let below = (n.imask as u32) & ((1u32 << i) - 1);
+            children[count] = (tnear[i as usize], n.child_base_idx + below.count_ones());
+            count += 1;
+        }
+    }
+    if !ANY {
+        // Insertion sort of at most 8, by entry distance.
+        for a in 1..count {
+            let c = children[a];
+            let mut b = a;
+            while b > 0 && children[b - 1].0 > c.0 {
+                children[b] = children[b - 1];
+                b -= 1;
+            }
+            children[b] = c;
+        }
+    }
+    count
+}
+
 /// Closest-hit (or any-hit) traversal of obvhs's CWBVH nodes, nearest child first: leaves of a
 /// node are tested as soon as the node is, its hit internal children are visited in order of
 /// entry distance, and a popped child is skipped when it starts beyond the closest hit found.
@@ -610,9 +656,7 @@ macro_rules! traverse_nodes {
             while leaves != 0 {
                 let i = leaves.trailing_zeros() as usize;
                 leaves &= leaves - 1;
-                let meta = n.child_meta[i];
-                let first = n.primitive_base_idx + (meta & 0b1_1111) as u32;
-                for k in first..first + (meta >> 5).count_ones() {
+                for k in leaf(n, i) {
                     let t = tris[k as usize].intersect(&test);
                     if t < test.tmax {
                         test.tmax = t;
@@ -623,32 +667,9 @@ macro_rules! traverse_nodes {
                     }
                 }
             }
-            // Internal children still in front of the closest hit, nearest first.
-            let mut inner = mask & n.imask as u32;
             let mut children = [(0.0f32, 0u32); 8];
-            let mut count = 0;
-            while inner != 0 {
-                let i = inner.trailing_zeros();
-                inner &= inner - 1;
-                if tnear[i as usize] < test.tmax {
-                    let below = (n.imask as u32) & ((1u32 << i) - 1);
-                    children[count] = (tnear[i as usize], n.child_base_idx + below.count_ones());
-                    count += 1;
-                }
-            }
+            let count = inner_children::<$any>(n, mask, &tnear, test.tmax, &mut children);
             if count > 0 {
-                if !$any {
-                    // Insertion sort of at most 8, by entry distance.
-                    for a in 1..count {
-                        let c = children[a];
-                        let mut b = a;
-                        while b > 0 && children[b - 1].0 > c.0 {
-                            children[b] = children[b - 1];
-                            b -= 1;
-                        }
-                        children[b] = c;
-                    }
-                }
                 for &(t, idx) in children[1..count].iter().rev() {
                     assert!(sp < STACK, "BVH deeper than the traversal stack");
                     stack[sp].write((idx, t));

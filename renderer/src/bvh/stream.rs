@@ -19,7 +19,7 @@ use std::mem::MaybeUninit;
 
 use obvhs::{cwbvh::node::CwBvhNode, ray::Ray, rt_triangle::RtTriangle};
 
-use super::{STACK, intersect_children};
+use super::{STACK, inner_children, intersect_children, leaf};
 
 /// Rays in flight at once.
 const LANES: usize = 16;
@@ -66,14 +66,6 @@ pub(super) fn prefetch_all<T>(v: &T) {
     prefetch(p.wrapping_add(size_of::<T>() - 1));
 }
 
-/// Leaf slot `i` of node `n`: its BVH-ordered triangles.
-#[inline(always)]
-fn leaf(n: &CwBvhNode, i: usize) -> std::ops::Range<u32> {
-    let meta = n.child_meta[i];
-    let first = n.primitive_base_idx + (meta & 0b1_1111) as u32;
-    first..first + (meta >> 5).count_ones()
-}
-
 /// The first half of a step: `lane`'s node's box test; prefetches the triangles of the leaves
 /// it hits.
 #[inline(always)]
@@ -118,33 +110,9 @@ fn test_leaves<const ANY: bool>(
             }
         }
     }
-    let mut inner = mask & n.imask as u32;
     let mut children = [(0.0f32, 0u32); 8];
-    let mut count = 0;
-    while inner != 0 {
-        let i = inner.trailing_zeros();
-        inner &= inner - 1;
-        if lane.tnear[i as usize] < lane.ray.tmax {
-            let below = (n.imask as u32) & ((1u32 << i) - 1);
-            children[count] = (
-                lane.tnear[i as usize],
-                n.child_base_idx + below.count_ones(),
-            );
-            count += 1;
-        }
-    }
+    let count = inner_children::<ANY>(n, mask, &lane.tnear, lane.ray.tmax, &mut children);
     if count > 0 {
-        if !ANY {
-            for a in 1..count {
-                let c = children[a];
-                let mut b = a;
-                while b > 0 && children[b - 1].0 > c.0 {
-                    children[b] = children[b - 1];
-                    b -= 1;
-                }
-                children[b] = c;
-            }
-        }
         for &(t, idx) in children[1..count].iter().rev() {
             assert!(lane.sp < STACK, "BVH deeper than the traversal stack");
             stacks[lane.sp][l].write((idx, t));
