@@ -212,6 +212,11 @@ impl Bvh {
         tmin: f32,
         out: &mut Vec<Option<Hit>>,
     ) {
+        out.clear();
+        if !self.interleave {
+            out.extend(rays.iter().map(|r| self.closest_scattered(scene, r, tmin)));
+            return;
+        }
         let f32_rays: Vec<_> = rays
             .iter()
             .map(|r| {
@@ -234,7 +239,6 @@ impl Bvh {
             }
         };
         found.iter().take(AHEAD).for_each(prefetch);
-        out.clear();
         out.extend(found.iter().zip(rays).enumerate().map(|(i, (f, ray))| {
             if let Some(ahead) = found.get(i + AHEAD) {
                 prefetch(ahead);
@@ -251,19 +255,20 @@ impl Bvh {
         rays: &[(Vec3, Vec3, f32, f32)],
         out: &mut Vec<Option<(u32, f32)>>,
     ) {
+        out.clear();
+        if !self.interleave {
+            out.extend(
+                rays.iter()
+                    .map(|&(o, d, a, b)| self.closest_f32_scattered(o, d, a, b)),
+            );
+            return;
+        }
         let f32_rays: Vec<Ray> = rays
             .iter()
             .map(|&(o, d, a, b)| to_ray(o, d, a, b))
             .collect();
-        out.clear();
         out.resize(rays.len(), None);
-        stream::traverse::<false, true>(
-            &self.bvh.nodes,
-            &self.tris,
-            &f32_rays,
-            out,
-            self.interleave,
-        );
+        stream::traverse::<false, true>(&self.bvh.nodes, &self.tris, &f32_rays, out);
         for f in out.iter_mut().flatten() {
             f.0 = self.bvh.primitive_indices[f.0 as usize];
         }
@@ -273,19 +278,20 @@ impl Bvh {
     /// tmax), into `out` (cleared first), several in flight at once as in
     /// [`Bvh::closest_batch`].
     pub fn occluded_batch(&self, rays: &[(Vec3, Vec3, f32, f32)], out: &mut Vec<bool>) {
+        out.clear();
+        if !self.interleave {
+            out.extend(
+                rays.iter()
+                    .map(|&(o, d, a, b)| self.occluded_scattered(o, d, a, b)),
+            );
+            return;
+        }
         let f32_rays: Vec<Ray> = rays
             .iter()
             .map(|&(o, d, a, b)| to_ray(o, d, a, b))
             .collect();
         let mut found = vec![None; rays.len()];
-        stream::traverse::<true, true>(
-            &self.bvh.nodes,
-            &self.tris,
-            &f32_rays,
-            &mut found,
-            self.interleave,
-        );
-        out.clear();
+        stream::traverse::<true, true>(&self.bvh.nodes, &self.tris, &f32_rays, &mut found);
         out.extend(found.iter().map(Option::is_some));
     }
 

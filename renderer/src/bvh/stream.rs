@@ -229,33 +229,17 @@ fn batch_avx2<const ANY: bool, const SCATTERED: bool>(
     traverse_batch!(ANY, SCATTERED, nodes, tris, rays, out)
 }
 
-/// [`traverse_batch`] on the AVX2 build where the CPU has it (as [`super::Bvh::traverse`]),
-/// or with `interleave` false, the rays one at a time.
+/// [`traverse_batch`] on the AVX2 build where the CPU has it (as [`super::Bvh::traverse`]).
 pub(super) fn traverse<const ANY: bool, const SCATTERED: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
     rays: &[Ray],
     out: &mut [Option<(u32, f32)>],
-    interleave: bool,
 ) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
-        if interleave {
-            // SAFETY: the CPU supports AVX2 (checked just above).
-            unsafe { batch_avx2::<ANY, SCATTERED>(nodes, tris, rays, out) };
-        } else {
-            for (o, ray) in out.iter_mut().zip(rays) {
-                // SAFETY: as above.
-                *o = unsafe { super::traverse_avx2::<ANY, SCATTERED>(nodes, tris, ray, u32::MAX) };
-            }
-        }
-        return;
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        return unsafe { batch_avx2::<ANY, SCATTERED>(nodes, tris, rays, out) };
     }
-    if interleave {
-        batch_portable::<ANY, SCATTERED>(nodes, tris, rays, out)
-    } else {
-        for (o, ray) in out.iter_mut().zip(rays) {
-            *o = super::traverse_portable::<ANY, SCATTERED>(nodes, tris, ray, u32::MAX);
-        }
-    }
+    batch_portable::<ANY, SCATTERED>(nodes, tris, rays, out)
 }
