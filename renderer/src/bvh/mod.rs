@@ -255,20 +255,7 @@ impl Bvh {
         rays: &[(Vec3, Vec3, f32, f32)],
         out: &mut Vec<Option<(u32, f32)>>,
     ) {
-        out.clear();
-        if !self.interleave {
-            out.extend(
-                rays.iter()
-                    .map(|&(o, d, a, b)| self.closest_f32_scattered(o, d, a, b)),
-            );
-            return;
-        }
-        let f32_rays: Vec<Ray> = rays
-            .iter()
-            .map(|&(o, d, a, b)| to_ray(o, d, a, b))
-            .collect();
-        out.resize(rays.len(), None);
-        stream::traverse::<false, true>(&self.bvh.nodes, &self.tris, &f32_rays, out);
+        self.batch::<false>(rays, out);
         for f in out.iter_mut().flatten() {
             f.0 = self.bvh.primitive_indices[f.0 as usize];
         }
@@ -278,21 +265,29 @@ impl Bvh {
     /// tmax), into `out` (cleared first), several in flight at once as in
     /// [`Bvh::closest_batch`].
     pub fn occluded_batch(&self, rays: &[(Vec3, Vec3, f32, f32)], out: &mut Vec<bool>) {
+        let mut found = Vec::with_capacity(rays.len());
+        self.batch::<true>(rays, &mut found);
         out.clear();
+        out.extend(found.iter().map(Option::is_some));
+    }
+
+    /// The traversal of the batch queries: each segment's closest (or, with `ANY`, first
+    /// found) hit into `out` (cleared first), as (BVH-ordered triangle, t). Interleaved (see
+    /// the `stream` module) where the BVH is large enough for it to pay, one by one otherwise.
+    fn batch<const ANY: bool>(
+        &self,
+        rays: &[(Vec3, Vec3, f32, f32)],
+        out: &mut Vec<Option<(u32, f32)>>,
+    ) {
+        out.clear();
+        let f32_rays = rays.iter().map(|&(o, d, a, b)| to_ray(o, d, a, b));
         if !self.interleave {
-            out.extend(
-                rays.iter()
-                    .map(|&(o, d, a, b)| self.occluded_scattered(o, d, a, b)),
-            );
+            out.extend(f32_rays.map(|r| self.traverse::<ANY, true>(&r)));
             return;
         }
-        let f32_rays: Vec<Ray> = rays
-            .iter()
-            .map(|&(o, d, a, b)| to_ray(o, d, a, b))
-            .collect();
-        let mut found = vec![None; rays.len()];
-        stream::traverse::<true, true>(&self.bvh.nodes, &self.tris, &f32_rays, &mut found);
-        out.extend(found.iter().map(Option::is_some));
+        let f32_rays: Vec<Ray> = f32_rays.collect();
+        out.resize(rays.len(), None);
+        stream::traverse::<ANY, true>(&self.bvh.nodes, &self.tris, &f32_rays, out);
     }
 
     /// Whether anything lies along `origin + t dir` for t in (tmin, tmax) (any hit, early exit).
