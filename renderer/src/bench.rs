@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 
-use crate::bvh::Bvh;
+use crate::bvh::{Bvh, Segment};
 use crate::integrate::{Integrator, RayCount};
 use crate::render::Sensor;
 use crate::sampler::Rng;
@@ -80,8 +80,7 @@ pub fn primary_rays(bvh: &Bvh, sensor: &dyn Sensor) -> (u64, u64, Duration) {
             sensor.centre_rays(j, 0, w, &mut row);
             for r in row.iter().flatten() {
                 rays += 1;
-                let (o, d) = (r.origin.as_vec3(), r.direction.as_vec3());
-                hits += bvh.closest_f32(o, d, 0.0, f32::INFINITY).is_some() as u64;
+                hits += bvh.closest_f32(Segment::of(r, 0.0)).is_some() as u64;
             }
             (rays, hits)
         })
@@ -92,10 +91,10 @@ pub fn primary_rays(bvh: &Bvh, sensor: &dyn Sensor) -> (u64, u64, Duration) {
 /// Rays of the kinds a path tracer traces after the first hit, prepared from a sensor's view
 /// of a scene (see [`SecondaryRays::prepare`]) so that their traversal can be timed alone.
 pub struct SecondaryRays {
-    /// Bounce rays: (origin, unit direction), traced to the closest hit.
-    bounce: Vec<(Vec3, Vec3)>,
-    /// Shadow rays: (origin, unit direction, length), traced for any hit.
-    shadow: Vec<(Vec3, Vec3, f32)>,
+    /// Bounce rays, traced to the closest hit.
+    bounce: Vec<Segment>,
+    /// Shadow rays, traced for any hit.
+    shadow: Vec<Segment>,
 }
 
 /// What a timed batch of rays found: (rays, hits, wall time).
@@ -123,7 +122,7 @@ impl SecondaryRays {
             }
             Some((o + dir * t + n * eps, n))
         };
-        let bounce: Vec<(Vec3, Vec3)> = (0..h)
+        let bounce: Vec<Segment> = (0..h)
             .step_by(stride as usize)
             .collect::<Vec<_>>()
             .into_par_iter()
@@ -134,13 +133,12 @@ impl SecondaryRays {
                 for (i, r) in row.iter().enumerate().step_by(stride as usize) {
                     let Some(r) = r else { continue };
                     let (o, d) = (r.origin.as_vec3(), r.direction.as_vec3());
-                    let Some((p, n)) = surface(o, d, bvh.closest_f32(o, d, 0.0, f32::INFINITY))
-                    else {
+                    let Some((p, n)) = surface(o, d, bvh.closest_f32(Segment::of(r, 0.0))) else {
                         continue;
                     };
                     let mut rng = Rng::new(0, 0xbe9c, j as u64 * w as u64 + i as u64, 0);
                     let wi = crate::integrate::cosine_sample(n, rng.next_f32(), rng.next_f32());
-                    out.push((p, wi));
+                    out.push(Segment::ray(p, wi, eps));
                 }
                 out
             })
@@ -150,9 +148,8 @@ impl SecondaryRays {
             None => Vec::new(),
             Some(light) => bounce
                 .par_iter()
-                .filter_map(|&(o, d)| {
-                    let hit = bvh.closest_f32_scattered(o, d, eps, f32::INFINITY);
-                    let (p, n) = surface(o, d, hit)?;
+                .filter_map(|&b| {
+                    let (p, n) = surface(b.origin, b.dir, bvh.closest_f32_scattered(b))?;
                     let (wi, len) = match light {
                         Light::Point { position, .. } => {
                             let v = position - p;
@@ -161,7 +158,7 @@ impl SecondaryRays {
                         }
                         Light::Directional { direction, .. } => (-direction, f32::INFINITY),
                     };
-                    (n.dot(wi) > 0.0).then_some((p, wi, len))
+                    (n.dot(wi) > 0.0).then_some(Segment::new(p, wi, eps, len))
                 })
                 .collect(),
         };
@@ -172,14 +169,9 @@ impl SecondaryRays {
     /// [`Bvh::closest_f32_batch`], the query the renderer traces bounces with (but for their
     /// f64 refinement).
     pub fn trace_bounces(&self, bvh: &Bvh) -> Traced {
-        let eps = crate::integrate::RAY_EPSILON;
         count_in_batches(&self.bounce, |chunk| {
-            let rays: Vec<_> = chunk
-                .iter()
-                .map(|&(o, d)| (o, d, eps, f32::INFINITY))
-                .collect();
-            let mut hits = Vec::with_capacity(rays.len());
-            bvh.closest_f32_batch(&rays, &mut hits);
+            let mut hits = Vec::with_capacity(chunk.len());
+            bvh.closest_f32_batch(chunk, &mut hits);
             hits.iter().filter(|h| h.is_some()).count()
         })
     }
@@ -188,11 +180,9 @@ impl SecondaryRays {
     /// [`Bvh::occluded_batch`], the query the renderer traces those of bounce hits with; hits
     /// are blocked rays.
     pub fn trace_shadows(&self, bvh: &Bvh) -> Traced {
-        let eps = crate::integrate::RAY_EPSILON;
         count_in_batches(&self.shadow, |chunk| {
-            let rays: Vec<_> = chunk.iter().map(|&(o, d, len)| (o, d, eps, len)).collect();
-            let mut blocked = Vec::with_capacity(rays.len());
-            bvh.occluded_batch(&rays, &mut blocked);
+            let mut blocked = Vec::with_capacity(chunk.len());
+            bvh.occluded_batch(chunk, &mut blocked);
             blocked.iter().filter(|&&b| b).count()
         })
     }
@@ -200,7 +190,7 @@ impl SecondaryRays {
 
 /// Runs `hits` over batches of 1024 of `rays` on all cores, timed: (rays, how many hit, wall
 /// time).
-fn count_in_batches<T: Sync>(rays: &[T], hits: impl Fn(&[T]) -> usize + Sync) -> Traced {
+fn count_in_batches(rays: &[Segment], hits: impl Fn(&[Segment]) -> usize + Sync) -> Traced {
     let start = Instant::now();
     let n: u64 = rays.par_chunks(1024).map(|c| hits(c) as u64).sum();
     (rays.len() as u64, n, start.elapsed())
@@ -276,8 +266,8 @@ mod tests {
         let (n, blocked, _) = rays.trace_shadows(&bvh);
         assert_eq!((n, blocked), (20_000, 0));
         // Shadow rays end just short of the light.
-        for &(o, d, len) in &rays.shadow {
-            let end = o + d * len;
+        for s in &rays.shadow {
+            let end = s.origin + s.dir * s.tmax;
             assert!((end - Vec3::new(1.0, -1.0, 1.5)).length() < 1e-3, "{end}");
         }
     }
@@ -292,7 +282,10 @@ mod tests {
         // E[cos^2] = 1/2.
         let half = Vec3::new(2.0, 1.5, 2.5);
         let (mut c1, mut c2, mut k) = (0.0f64, 0.0f64, 0usize);
-        for &(o, d) in &rays.bounce {
+        for &Segment {
+            origin: o, dir: d, ..
+        } in &rays.bounce
+        {
             let gap = half - o.abs();
             // Points within a millimetre of an edge could belong to either wall.
             if gap.cmplt(Vec3::splat(1e-3)).bitmask().count_ones() != 1 {

@@ -32,7 +32,7 @@ use std::time::{Duration, Instant};
 use glam::DVec3;
 use rayon::prelude::*;
 
-use crate::bvh::Bvh;
+use crate::bvh::{Bvh, Segment};
 use crate::error::{Error, Result};
 use crate::integrate::{Integrator, RayCount};
 use crate::io::{ExrChannel, RgbImage, linear_to_srgb, srgb_to_linear};
@@ -680,7 +680,9 @@ impl Context<'_> {
             total += e * cos;
             count.shadow += 1;
             if !(self.bounds.meets(o, wi, dist)
-                && self.bvh.occluded(of, wi.as_vec3(), 0.0, dist as f32))
+                && self
+                    .bvh
+                    .occluded(Segment::new(of, wi.as_vec3(), 0.0, dist as f32)))
             {
                 visible += e * cos;
             }

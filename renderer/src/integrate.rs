@@ -5,7 +5,7 @@
 
 use glam::{DVec3, Vec3};
 
-use crate::bvh::{Bvh, Hit, Occluder};
+use crate::bvh::{Bvh, Hit, Occluder, Segment};
 use crate::camera::Ray64;
 use crate::sampler::Rng;
 use crate::scene::{Environment, Light, Material, Rgb, Scene};
@@ -190,10 +190,10 @@ struct Surface<'s> {
     bsdf: Bsdf,
 }
 
-/// A shadow ray of a direct-light sample: (origin, unit direction, tmin, tmax), and which
-/// light it goes to (see [`Integrator::occluded`]).
+/// A shadow ray of a direct-light sample, and which light it goes to (see
+/// [`Integrator::occluded`]).
 struct ShadowRay {
-    segment: (Vec3, Vec3, f32, f32),
+    segment: Segment,
     slot: usize,
 }
 
@@ -431,8 +431,7 @@ impl<'a> Integrator<'a> {
                     self.direct(&s, wo, rng, continues, |shadow, c| {
                         if let Some(r) = shadow {
                             count.shadow += 1;
-                            let (o, d, tmin, tmax) = r.segment;
-                            if self.occluded((o, d), (tmin, tmax), r.slot) {
+                            if self.occluded(r.segment, r.slot) {
                                 return;
                             }
                         }
@@ -531,7 +530,7 @@ impl<'a> Integrator<'a> {
     fn shadow(s: &Surface, wi: Vec3, slot: usize) -> ShadowRay {
         let o = s.p + s.ng * RAY_EPSILON;
         ShadowRay {
-            segment: (o, wi, RAY_EPSILON, f32::INFINITY),
+            segment: Segment::ray(o, wi, RAY_EPSILON),
             slot,
         }
     }
@@ -544,7 +543,7 @@ impl<'a> Integrator<'a> {
         let d = q - o;
         let len = d.length();
         (len > 0.0).then(|| ShadowRay {
-            segment: (o, d / len, RAY_EPSILON, len * (1.0 - 1e-4)),
+            segment: Segment::new(o, d / len, RAY_EPSILON, len * (1.0 - 1e-4)),
             slot,
         })
     }
@@ -553,13 +552,11 @@ impl<'a> Integrator<'a> {
     /// light `slot` (lights beyond the first few share the last slot). Only a speed-up: the
     /// answer never depends on what is remembered, so the images stay the same for any thread
     /// count.
-    fn occluded(&self, ray: (Vec3, Vec3), range: (f32, f32), slot: usize) -> bool {
+    fn occluded(&self, segment: Segment, slot: usize) -> bool {
         let k = slot.min(OCCLUDER_SLOTS - 1);
         LAST_OCCLUDERS.with(|cell| {
             let mut last = cell.get();
-            let blocked = self
-                .bvh
-                .occluded_remembering(ray, range, false, &mut last[k]);
+            let blocked = self.bvh.occluded_remembering(segment, false, &mut last[k]);
             cell.set(last);
             blocked
         })
@@ -729,8 +726,7 @@ mod tests {
             integ.direct(&s, wo, rng, continues, |shadow, c| {
                 if let Some(r) = shadow {
                     count.shadow += 1;
-                    let (o, d, tmin, tmax) = r.segment;
-                    if integ.bvh.occluded(o, d, tmin, tmax) {
+                    if integ.bvh.occluded(r.segment) {
                         return;
                     }
                 }

@@ -78,8 +78,45 @@ pub struct Hit {
     pub v: f64,
 }
 
-fn to_ray(origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Ray {
-    Ray::new(Vec3A::from(origin), Vec3A::from(dir), tmin, tmax)
+/// The stretch of a ray that an f32 query searches: the points `origin + t * dir` for t in
+/// [tmin, tmax], in world space (metres; `dir` is a unit vector, so t is a distance).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Segment {
+    pub origin: Vec3,
+    pub dir: Vec3,
+    pub tmin: f32,
+    pub tmax: f32,
+}
+
+impl Segment {
+    /// The segment from `origin + tmin * dir` to `origin + tmax * dir`.
+    pub fn new(origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Self {
+        Segment {
+            origin,
+            dir,
+            tmin,
+            tmax,
+        }
+    }
+
+    /// The ray from `origin + tmin * dir` on, without end.
+    pub fn ray(origin: Vec3, dir: Vec3, tmin: f32) -> Self {
+        Segment::new(origin, dir, tmin, f32::INFINITY)
+    }
+
+    /// The f64 ray `ray` rounded to f32, from `tmin` on.
+    pub fn of(ray: &Ray64, tmin: f32) -> Self {
+        Segment::ray(ray.origin.as_vec3(), ray.direction.as_vec3(), tmin)
+    }
+
+    fn to_ray(self) -> Ray {
+        Ray::new(
+            Vec3A::from(self.origin),
+            Vec3A::from(self.dir),
+            self.tmin,
+            self.tmax,
+        )
+    }
 }
 
 impl Bvh {
@@ -139,38 +176,24 @@ impl Bvh {
             + std::mem::size_of_val(&self.tris[..])
     }
 
-    /// Closest triangle hit in f32 along `origin + t dir`, t in [tmin, tmax]: (scene triangle,
-    /// t). Traversal only, tuned for coherent rays; used by the benchmark and by
-    /// [`Bvh::closest`].
+    /// Closest triangle hit in f32 on segment `s`: (scene triangle, t). Traversal only, tuned
+    /// for coherent rays; used by the benchmark and by [`Bvh::closest`].
     #[inline]
-    pub fn closest_f32(&self, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> Option<(u32, f32)> {
-        self.closest_f32_as::<false>(origin, dir, tmin, tmax)
+    pub fn closest_f32(&self, s: Segment) -> Option<(u32, f32)> {
+        self.closest_f32_as::<false>(s)
     }
 
     /// [`Bvh::closest_f32`] tuned for rays unrelated to the ones traced just before (such
     /// as bounces; the renderer traces those in batches, [`Bvh::closest_f32_batch`]); the
     /// same answers.
     #[inline]
-    pub fn closest_f32_scattered(
-        &self,
-        origin: Vec3,
-        dir: Vec3,
-        tmin: f32,
-        tmax: f32,
-    ) -> Option<(u32, f32)> {
-        self.closest_f32_as::<true>(origin, dir, tmin, tmax)
+    pub fn closest_f32_scattered(&self, s: Segment) -> Option<(u32, f32)> {
+        self.closest_f32_as::<true>(s)
     }
 
     #[inline]
-    fn closest_f32_as<const SCATTERED: bool>(
-        &self,
-        origin: Vec3,
-        dir: Vec3,
-        tmin: f32,
-        tmax: f32,
-    ) -> Option<(u32, f32)> {
-        let ray = to_ray(origin, dir, tmin, tmax);
-        self.traverse::<false, SCATTERED>(&ray)
+    fn closest_f32_as<const SCATTERED: bool>(&self, s: Segment) -> Option<(u32, f32)> {
+        self.traverse::<false, SCATTERED>(&s.to_ray())
             .map(|(k, t)| (self.bvh.primitive_indices[k as usize], t))
     }
 
@@ -193,12 +216,7 @@ impl Bvh {
         ray: &Ray64,
         tmin: f32,
     ) -> Option<Hit> {
-        let found = self.closest_f32_as::<SCATTERED>(
-            ray.origin.as_vec3(),
-            ray.direction.as_vec3(),
-            tmin,
-            f32::INFINITY,
-        )?;
+        let found = self.closest_f32_as::<SCATTERED>(Segment::of(ray, tmin))?;
         Some(refined(scene, ray, found))
     }
 
@@ -217,17 +235,7 @@ impl Bvh {
             out.extend(rays.iter().map(|r| self.closest_scattered(scene, r, tmin)));
             return;
         }
-        let f32_rays: Vec<_> = rays
-            .iter()
-            .map(|r| {
-                (
-                    r.origin.as_vec3(),
-                    r.direction.as_vec3(),
-                    tmin,
-                    f32::INFINITY,
-                )
-            })
-            .collect();
+        let f32_rays: Vec<_> = rays.iter().map(|r| Segment::of(r, tmin)).collect();
         let mut found = Vec::with_capacity(rays.len());
         self.closest_f32_batch(&f32_rays, &mut found);
         // The refinement reads each hit's scene triangle, a cache miss for scattered rays:
@@ -247,24 +255,19 @@ impl Bvh {
         }));
     }
 
-    /// [`Bvh::closest_f32_scattered`] of every segment of `rays` (origin, unit direction,
-    /// tmin, tmax), into `out` (cleared first): (scene triangle, t). Several rays in flight at
+    /// [`Bvh::closest_f32_scattered`] of every segment of `rays`, into `out` (cleared first):
+    /// (scene triangle, t). Several rays in flight at
     /// once as in [`Bvh::closest_batch`]; the same answers as one by one.
-    pub fn closest_f32_batch(
-        &self,
-        rays: &[(Vec3, Vec3, f32, f32)],
-        out: &mut Vec<Option<(u32, f32)>>,
-    ) {
+    pub fn closest_f32_batch(&self, rays: &[Segment], out: &mut Vec<Option<(u32, f32)>>) {
         self.batch::<false>(rays, out);
         for f in out.iter_mut().flatten() {
             f.0 = self.bvh.primitive_indices[f.0 as usize];
         }
     }
 
-    /// [`Bvh::occluded_scattered`] of every segment of `rays` (origin, unit direction, tmin,
-    /// tmax), into `out` (cleared first), several in flight at once as in
-    /// [`Bvh::closest_batch`].
-    pub fn occluded_batch(&self, rays: &[(Vec3, Vec3, f32, f32)], out: &mut Vec<bool>) {
+    /// [`Bvh::occluded_scattered`] of every segment of `rays`, into `out` (cleared first),
+    /// several in flight at once as in [`Bvh::closest_batch`].
+    pub fn occluded_batch(&self, rays: &[Segment], out: &mut Vec<bool>) {
         let mut found = Vec::with_capacity(rays.len());
         self.batch::<true>(rays, &mut found);
         out.clear();
@@ -274,13 +277,9 @@ impl Bvh {
     /// The traversal of the batch queries: each segment's closest (or, with `ANY`, first
     /// found) hit into `out` (cleared first), as (BVH-ordered triangle, t). Interleaved (see
     /// the `stream` module) where the BVH is large enough for it to pay, one by one otherwise.
-    fn batch<const ANY: bool>(
-        &self,
-        rays: &[(Vec3, Vec3, f32, f32)],
-        out: &mut Vec<Option<(u32, f32)>>,
-    ) {
+    fn batch<const ANY: bool>(&self, rays: &[Segment], out: &mut Vec<Option<(u32, f32)>>) {
         out.clear();
-        let f32_rays = rays.iter().map(|&(o, d, a, b)| to_ray(o, d, a, b));
+        let f32_rays = rays.iter().map(|s| s.to_ray());
         if !self.interleave {
             out.extend(f32_rays.map(|r| self.traverse::<ANY, true>(&r)));
             return;
@@ -290,20 +289,18 @@ impl Bvh {
         stream::traverse::<ANY, true>(&self.bvh.nodes, &self.tris, &f32_rays, out);
     }
 
-    /// Whether anything lies along `origin + t dir` for t in (tmin, tmax) (any hit, early exit).
-    /// Tuned for coherent rays (the shadow rays of neighbouring camera hits towards a light).
+    /// Whether anything lies on segment `s` (any hit, early exit). Tuned for coherent rays
+    /// (the shadow rays of neighbouring camera hits towards a light).
     #[inline]
-    pub fn occluded(&self, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> bool {
-        self.traverse::<true, false>(&to_ray(origin, dir, tmin, tmax))
-            .is_some()
+    pub fn occluded(&self, s: Segment) -> bool {
+        self.traverse::<true, false>(&s.to_ray()).is_some()
     }
 
     /// [`Bvh::occluded`] tuned for rays unrelated to the ones traced just before (such as the
     /// shadow rays of bounces; the renderer traces those in batches, [`Bvh::occluded_batch`]).
     #[inline]
-    pub fn occluded_scattered(&self, origin: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> bool {
-        self.traverse::<true, true>(&to_ray(origin, dir, tmin, tmax))
-            .is_some()
+    pub fn occluded_scattered(&self, s: Segment) -> bool {
+        self.traverse::<true, true>(&s.to_ray()).is_some()
     }
 
     /// [`Bvh::occluded`] (or, with `scattered`, [`Bvh::occluded_scattered`]) that first tests
@@ -311,14 +308,8 @@ impl Bvh {
     /// same light from neighbouring points are often blocked by the same triangle, and then
     /// one triangle test answers. The answer never depends on `last`.
     #[inline]
-    pub fn occluded_remembering(
-        &self,
-        (origin, dir): (Vec3, Vec3),
-        (tmin, tmax): (f32, f32),
-        scattered: bool,
-        last: &mut Occluder,
-    ) -> bool {
-        let ray = to_ray(origin, dir, tmin, tmax);
+    pub fn occluded_remembering(&self, s: Segment, scattered: bool, last: &mut Occluder) -> bool {
+        let ray = s.to_ray();
         let found = if scattered {
             self.traverse_from::<true, true>(&ray, last.0)
         } else {
@@ -820,7 +811,7 @@ mod tests {
         let mut b = Bvh::build(&scene);
         let mut rng = crate::sampler::Rng::new(5, 6, 7, 8);
         let mut u = || rng.next_f32() * 2.0 - 1.0;
-        let rays: Vec<(Vec3, Vec3, f32, f32)> = (0..5000)
+        let rays: Vec<Segment> = (0..5000)
             .map(|k| {
                 let o = Vec3::new(u(), u(), u()) * if k % 5 == 0 { 20.0 } else { 4.0 };
                 let d = Vec3::new(u(), u(), u()).normalize_or(Vec3::X);
@@ -829,14 +820,14 @@ mod tests {
                 } else {
                     3.0 * (u() + 1.0)
                 };
-                (o, d, if k % 3 == 0 { 0.0 } else { 1e-3 }, tmax)
+                Segment::new(o, d, if k % 3 == 0 { 0.0 } else { 1e-3 }, tmax)
             })
             .collect();
         let rays64: Vec<Ray64> = rays
             .iter()
-            .map(|&(o, d, _, _)| Ray64 {
-                origin: o.as_dvec3(),
-                direction: d.as_dvec3(),
+            .map(|s| Ray64 {
+                origin: s.origin.as_dvec3(),
+                direction: s.dir.as_dvec3(),
             })
             .collect();
         let (mut hits, mut blocked) = (0, 0);
@@ -853,10 +844,9 @@ mod tests {
                 b.occluded_batch(&rays[start..end], &mut occluded);
                 assert_eq!((closest.len(), occluded.len()), (end - start, end - start));
                 for k in start..end {
-                    let (o, d, tmin, tmax) = rays[k];
                     let single = b.closest_scattered(&scene, &rays64[k], 1e-3);
                     assert_eq!(closest[k - start], single, "closest hit of ray {k}");
-                    let any = b.occluded_scattered(o, d, tmin, tmax);
+                    let any = b.occluded_scattered(rays[k]);
                     assert_eq!(occluded[k - start], any, "any hit of ray {k}");
                     hits += single.is_some() as u32;
                     blocked += any as u32;
@@ -897,7 +887,8 @@ mod tests {
             } else {
                 f32::INFINITY
             };
-            let ray = to_ray(o, d, 1e-4, tmax);
+            let segment = Segment::new(o, d, 1e-4, tmax);
+            let ray = segment.to_ray();
             let ours = b.traverse::<false, false>(&ray);
             assert_eq!(b.traverse::<false, true>(&ray), ours, "ray {k}");
             let theirs = obvhs_closest(&b, &ray);
@@ -910,11 +901,11 @@ mod tests {
                 (None, None) => {}
                 _ => panic!("ray {k} from {o} along {d}: {ours:?} vs obvhs {theirs:?}"),
             }
-            let occluded = b.occluded(o, d, 1e-4, tmax);
-            assert_eq!(b.occluded_scattered(o, d, 1e-4, tmax), occluded, "ray {k}");
+            let occluded = b.occluded(segment);
+            assert_eq!(b.occluded_scattered(segment), occluded, "ray {k}");
             // Whatever occluder is remembered (the last ray's, or a stale one), the same answer.
             for scattered in [false, true] {
-                let remembered = b.occluded_remembering((o, d), (1e-4, tmax), scattered, &mut last);
+                let remembered = b.occluded_remembering(segment, scattered, &mut last);
                 assert_eq!(remembered, occluded, "ray {k}");
             }
             let reference = !b
@@ -973,12 +964,13 @@ mod tests {
         for k in 0..200 {
             let o = Vec3::new(4.5 * u(), 1.2 * u(), 6.0 * u());
             let d = Vec3::new(u(), u(), u()).normalize_or(Vec3::Z);
-            let ray = to_ray(o, d, 1e-4, f32::INFINITY);
+            let segment = Segment::ray(o, d, 1e-4);
+            let ray = segment.to_ray();
             let brute = all
                 .iter()
                 .map(|t| t.intersect(&ray))
                 .fold(f32::INFINITY, f32::min);
-            let ours = b.closest_f32(o, d, 1e-4, f32::INFINITY);
+            let ours = b.closest_f32(segment);
             assert_eq!(ours.map(|h| h.1), Some(brute), "ray {k}");
             // The triangle reported is one at that distance.
             let (tri, t) = ours.unwrap();
@@ -997,7 +989,7 @@ mod tests {
         let mut tests = 0;
         let mut trace = |o: Vec3, d: Vec3| {
             let mut hit = RayHit::none();
-            bvh.ray_traverse(to_ray(o, d, 1e-4, f32::INFINITY), &mut hit, |r, id| {
+            bvh.ray_traverse(Segment::ray(o, d, 1e-4).to_ray(), &mut hit, |r, id| {
                 tests += 1;
                 ordered[id].intersect(r)
             });
