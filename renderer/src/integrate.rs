@@ -206,6 +206,46 @@ struct PendingVertex {
     samples: std::ops::Range<usize>,
 }
 
+/// The direct light of the vertices of one step of [`Integrator::radiance_batch`], waiting
+/// for their shadow rays to be traced together.
+#[derive(Default)]
+struct DeferredDirect {
+    vertices: Vec<PendingVertex>,
+    /// The vertices' light samples in order: each one's contribution, and whether it has a
+    /// shadow ray.
+    samples: Vec<(Vec3, bool)>,
+    /// The shadow rays, in the order of the samples that have one.
+    rays: Vec<Segment>,
+    /// Their answers.
+    blocked: Vec<bool>,
+}
+
+impl DeferredDirect {
+    /// Traces the shadow rays ([`Bvh::occluded_batch`]) and adds each vertex's unblocked
+    /// samples, in order, times its throughput, to its path's result; then empties the queue.
+    fn resolve(&mut self, bvh: &Bvh, paths: &mut [Path], count: &mut RayCount) {
+        if self.vertices.is_empty() {
+            return;
+        }
+        count.shadow += self.rays.len() as u64;
+        bvh.occluded_batch(&self.rays, &mut self.blocked);
+        let mut answers = self.blocked.iter();
+        for v in &self.vertices {
+            let mut sum = Vec3::ZERO;
+            for &(c, has_ray) in &self.samples[v.samples.clone()] {
+                let blocked = has_ray && *answers.next().expect("an answer per ray");
+                if !blocked {
+                    sum += c;
+                }
+            }
+            paths[v.path].result += v.throughput * sum;
+        }
+        self.vertices.clear();
+        self.samples.clear();
+        self.rays.clear();
+    }
+}
+
 /// The paths of one [`Integrator::radiance_batch`] call, between bounces.
 struct Path {
     origin: DVec3,
@@ -383,12 +423,7 @@ impl<'a> Integrator<'a> {
             .collect();
         let mut live: Vec<usize> = (0..paths.len()).collect();
         let mut next_live = Vec::with_capacity(live.len());
-        // The vertices whose direct light waits for its shadow rays, and their light samples
-        // in order: each one's contribution and whether it has a shadow ray.
-        let mut vertices: Vec<PendingVertex> = Vec::new();
-        let mut samples: Vec<(Vec3, bool)> = Vec::new();
-        let mut shadow_rays = Vec::new();
-        let mut blocked = Vec::new();
+        let mut deferred = DeferredDirect::default();
         let mut bounce_rays = Vec::with_capacity(live.len());
         let mut bounce_hits = Vec::with_capacity(live.len());
         for depth in 0..=self.bounces {
@@ -396,106 +431,16 @@ impl<'a> Integrator<'a> {
             bounce_rays.clear();
             for &i in &live {
                 let p = &mut paths[i];
-                let rng = &mut rngs[i];
-                let Some(h) = p.hit else {
-                    if !self.env_is_black {
-                        let env = to_v(self.scene.environment.radiance(p.dir));
-                        let w = match p.bsdf_pdf {
-                            Some(pb) => power_heuristic(
-                                pb,
-                                p.prev_normal.dot(p.dir).max(0.0) * std::f32::consts::FRAC_1_PI,
-                            ),
-                            None => 1.0,
-                        };
-                        p.result += p.throughput * env * w;
-                    }
-                    continue;
-                };
-                let s = self.surface(&h, p.origin, p.dir);
-                let wo = -p.dir;
-                // Emission seen along the ray.
-                if s.material.is_emissive() {
-                    let e = to_v(s.material.emission);
-                    let w = match p.bsdf_pdf {
-                        None => 1.0,
-                        Some(pb) => {
-                            let pl = self.emitter_pdf_solid(h.triangle, h.t as f32, s.ng, p.dir);
-                            power_heuristic(pb, pl)
-                        }
-                    };
-                    p.result += p.throughput * e * w;
-                }
-                let continues = depth < self.bounces;
-                if depth == 0 {
-                    let mut sum = Vec3::ZERO;
-                    self.direct(&s, wo, rng, continues, |shadow, c| {
-                        if let Some(r) = shadow {
-                            count.shadow += 1;
-                            if self.occluded(r.segment, r.slot) {
-                                return;
-                            }
-                        }
-                        sum += c;
+                let queue = (depth > 0).then_some((&mut deferred, i));
+                if self.shade(p, depth, &mut rngs[i], queue, count) {
+                    bounce_rays.push(Ray64 {
+                        origin: p.origin,
+                        direction: p.dir.as_dvec3(),
                     });
-                    p.result += p.throughput * sum;
-                } else {
-                    let first = samples.len();
-                    self.direct(&s, wo, rng, continues, |shadow, c| {
-                        samples.push((c, shadow.is_some()));
-                        if let Some(r) = shadow {
-                            shadow_rays.push(r.segment);
-                        }
-                    });
-                    vertices.push(PendingVertex {
-                        path: i,
-                        throughput: p.throughput,
-                        samples: first..samples.len(),
-                    });
+                    next_live.push(i);
                 }
-                if !continues {
-                    continue;
-                }
-                let Some(wi) = s.bsdf.sample(wo, rng) else {
-                    continue;
-                };
-                let pdf = s.bsdf.pdf(wo, wi);
-                if !(pdf > 0.0) || s.ng.dot(wi) <= 0.0 {
-                    continue;
-                }
-                p.throughput *= s.bsdf.eval(wo, wi) * s.bsdf.n.dot(wi) / pdf;
-                if p.throughput.max_element() <= 0.0 || !p.throughput.is_finite() {
-                    continue;
-                }
-                p.origin = s.p.as_dvec3();
-                p.dir = wi;
-                p.bsdf_pdf = Some(pdf);
-                p.prev_normal = s.bsdf.n;
-                bounce_rays.push(Ray64 {
-                    origin: p.origin,
-                    direction: p.dir.as_dvec3(),
-                });
-                next_live.push(i);
             }
-            // The vertices' direct light, summed in the order of their samples.
-            if !vertices.is_empty() {
-                count.shadow += shadow_rays.len() as u64;
-                self.bvh.occluded_batch(&shadow_rays, &mut blocked);
-                // The shadow rays' answers, in the order of the samples that have one.
-                let mut answers = blocked.iter();
-                for v in &vertices {
-                    let mut sum = Vec3::ZERO;
-                    for &(c, has_ray) in &samples[v.samples.clone()] {
-                        let blocked = has_ray && *answers.next().expect("an answer per ray");
-                        if !blocked {
-                            sum += c;
-                        }
-                    }
-                    paths[v.path].result += v.throughput * sum;
-                }
-                vertices.clear();
-                samples.clear();
-                shadow_rays.clear();
-            }
+            deferred.resolve(self.bvh, &mut paths, count);
             if next_live.is_empty() {
                 break;
             }
@@ -510,6 +455,101 @@ impl<'a> Integrator<'a> {
         for (o, p) in out.iter_mut().zip(&paths) {
             *o = p.result.to_array();
         }
+    }
+
+    /// One vertex of path `p` at `depth` (0: the camera ray's hit): adds what the
+    /// environment or an emitter gives along its ray, and the direct light at its hit; then
+    /// samples the BSDF for the next direction, into `p.origin` and `p.dir`. Returns whether
+    /// the path goes on (a bounce ray to trace).
+    ///
+    /// The direct light's shadow rays are traced at once (coherent, with the last occluder
+    /// of each light remembered), or with `queue` = (the batch's queue, `p`'s index) left
+    /// for [`DeferredDirect::resolve`] to trace with the rest of the batch's.
+    fn shade(
+        &self,
+        p: &mut Path,
+        depth: u32,
+        rng: &mut Rng,
+        queue: Option<(&mut DeferredDirect, usize)>,
+        count: &mut RayCount,
+    ) -> bool {
+        let Some(h) = p.hit else {
+            if !self.env_is_black {
+                let env = to_v(self.scene.environment.radiance(p.dir));
+                let w = match p.bsdf_pdf {
+                    Some(pb) => power_heuristic(
+                        pb,
+                        p.prev_normal.dot(p.dir).max(0.0) * std::f32::consts::FRAC_1_PI,
+                    ),
+                    None => 1.0,
+                };
+                p.result += p.throughput * env * w;
+            }
+            return false;
+        };
+        let s = self.surface(&h, p.origin, p.dir);
+        let wo = -p.dir;
+        // Emission seen along the ray.
+        if s.material.is_emissive() {
+            let e = to_v(s.material.emission);
+            let w = match p.bsdf_pdf {
+                None => 1.0,
+                Some(pb) => {
+                    let pl = self.emitter_pdf_solid(h.triangle, h.t as f32, s.ng, p.dir);
+                    power_heuristic(pb, pl)
+                }
+            };
+            p.result += p.throughput * e * w;
+        }
+        let continues = depth < self.bounces;
+        match queue {
+            None => {
+                let mut sum = Vec3::ZERO;
+                self.direct(&s, wo, rng, continues, |shadow, c| {
+                    if let Some(r) = shadow {
+                        count.shadow += 1;
+                        if self.occluded(r.segment, r.slot) {
+                            return;
+                        }
+                    }
+                    sum += c;
+                });
+                p.result += p.throughput * sum;
+            }
+            Some((queue, path)) => {
+                let first = queue.samples.len();
+                self.direct(&s, wo, rng, continues, |shadow, c| {
+                    queue.samples.push((c, shadow.is_some()));
+                    if let Some(r) = shadow {
+                        queue.rays.push(r.segment);
+                    }
+                });
+                queue.vertices.push(PendingVertex {
+                    path,
+                    throughput: p.throughput,
+                    samples: first..queue.samples.len(),
+                });
+            }
+        }
+        if !continues {
+            return false;
+        }
+        let Some(wi) = s.bsdf.sample(wo, rng) else {
+            return false;
+        };
+        let pdf = s.bsdf.pdf(wo, wi);
+        if !(pdf > 0.0) || s.ng.dot(wi) <= 0.0 {
+            return false;
+        }
+        p.throughput *= s.bsdf.eval(wo, wi) * s.bsdf.n.dot(wi) / pdf;
+        if p.throughput.max_element() <= 0.0 || !p.throughput.is_finite() {
+            return false;
+        }
+        p.origin = s.p.as_dvec3();
+        p.dir = wi;
+        p.bsdf_pdf = Some(pdf);
+        p.prev_normal = s.bsdf.n;
+        true
     }
 
     /// Solid-angle pdf of sampling emitter triangle `tri` at distance `dist` in direction
