@@ -100,7 +100,8 @@ pub enum ExrChannel {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum ExrCompression {
     /// zlib in blocks of 16 scan lines, deflated on all cores at level 1: the default. A 2048
-    /// ODS frame's 12 channels take 0.74 s of CPU and 55 MB, about a quarter of `none`'s size.
+    /// ODS frame's 12 channels take 0.55-0.65 s of CPU and 55.6 MB, about a quarter of
+    /// `none`'s size.
     #[default]
     Zip,
     /// Wavelet and Huffman coding in blocks of 32 lines: often the smallest for noisy images.
@@ -175,9 +176,10 @@ pub fn write_exr_with(
 const ZIP_LINES: usize = 16;
 
 /// Writes a one-layer scan-line image with ZIP compression, the blocks deflated on all cores
-/// at zlib level 1. exr's own ZIP writer deflates at level 4: on a 2048 ODS frame's 12
-/// channels (201 MB raw) that took 2.2 s of CPU against 0.74 s here, for a file 6.6 % larger
-/// (55.3 MB against 51.9 MB). The file layout (header, offset table, chunks) is exr's.
+/// at zlib level 1 by zlib-rs. exr's own ZIP writer deflates at level 4 (with miniz_oxide):
+/// on a 2048 ODS frame's 12 channels (201 MB raw) that took 2.2 s of CPU. Here the whole
+/// write takes 0.55-0.65 s of CPU (0.68-0.83 s with miniz_oxide at level 1), for a file 7 %
+/// larger (55.6 MB against 51.9 MB). The file layout (header, offset table, chunks) is exr's.
 fn write_zip_exr(
     file: &Path,
     image: &exr::image::Image<exr::image::Layer<exr::image::AnyChannels<exr::image::FlatSamples>>>,
@@ -317,8 +319,11 @@ fn split_32bit(
 /// when that does not shrink.
 fn pack_block(mut split: Vec<u8>, raw: impl FnOnce() -> Vec<u8>) -> Vec<u8> {
     differences(&mut split);
-    let packed = miniz_oxide::deflate::compress_to_vec_zlib(&split, 1);
-    if packed.len() < split.len() {
+    let mut packed = vec![0u8; zlib_rs::compress_bound(split.len())];
+    let (out, rc) = zlib_rs::compress_slice(&mut packed, &split, zlib_rs::DeflateConfig::new(1));
+    let len = out.len();
+    if rc == zlib_rs::ReturnCode::Ok && len < split.len() {
+        packed.truncate(len);
         packed
     } else {
         raw()
