@@ -109,7 +109,7 @@ impl Segment {
         Segment::ray(ray.origin.as_vec3(), ray.direction.as_vec3(), tmin)
     }
 
-    fn to_ray(self) -> Ray {
+    pub(super) fn to_ray(self) -> Ray {
         Ray::new(
             Vec3A::from(self.origin),
             Vec3A::from(self.dir),
@@ -279,14 +279,12 @@ impl Bvh {
     /// the `stream` module) where the BVH is large enough for it to pay, one by one otherwise.
     fn batch<const ANY: bool>(&self, rays: &[Segment], out: &mut Vec<Option<(u32, f32)>>) {
         out.clear();
-        let f32_rays = rays.iter().map(|s| s.to_ray());
         if !self.interleave {
-            out.extend(f32_rays.map(|r| self.traverse::<ANY, true>(&r)));
+            out.extend(rays.iter().map(|s| self.traverse::<ANY, true>(&s.to_ray())));
             return;
         }
-        let f32_rays: Vec<Ray> = f32_rays.collect();
         out.resize(rays.len(), None);
-        stream::traverse::<ANY, true>(&self.bvh.nodes, &self.tris, &f32_rays, out);
+        stream::traverse::<ANY, true>(&self.bvh.nodes, &self.tris, rays, out);
     }
 
     /// Whether anything lies on segment `s` (any hit, early exit). Tuned for coherent rays

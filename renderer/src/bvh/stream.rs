@@ -19,7 +19,7 @@ use std::mem::MaybeUninit;
 
 use obvhs::{cwbvh::node::CwBvhNode, ray::Ray, rt_triangle::RtTriangle};
 
-use super::{STACK, inner_children, intersect_children, leaf};
+use super::{STACK, Segment, inner_children, intersect_children, leaf};
 
 /// Rays in flight at once.
 const LANES: usize = 16;
@@ -144,7 +144,7 @@ macro_rules! traverse_batch {
         let (nodes, tris, rays, out): (
             &[CwBvhNode],
             &[RtTriangle],
-            &[Ray],
+            &[Segment],
             &mut [Option<(u32, f32)>],
         ) = ($nodes, $tris, $rays, $out);
         assert_eq!(rays.len(), out.len());
@@ -171,7 +171,7 @@ macro_rules! traverse_batch {
                 lane.live = false;
                 return;
             }
-            let ray = rays[*next];
+            let ray = rays[*next].to_ray();
             lane.ray = ray;
             lane.neg = [
                 ray.direction.x < 0.0,
@@ -212,7 +212,7 @@ macro_rules! traverse_batch {
 fn batch_portable<const ANY: bool, const SCATTERED: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
-    rays: &[Ray],
+    rays: &[Segment],
     out: &mut [Option<(u32, f32)>],
 ) {
     traverse_batch!(ANY, SCATTERED, nodes, tris, rays, out)
@@ -223,7 +223,7 @@ fn batch_portable<const ANY: bool, const SCATTERED: bool>(
 fn batch_avx2<const ANY: bool, const SCATTERED: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
-    rays: &[Ray],
+    rays: &[Segment],
     out: &mut [Option<(u32, f32)>],
 ) {
     traverse_batch!(ANY, SCATTERED, nodes, tris, rays, out)
@@ -233,7 +233,7 @@ fn batch_avx2<const ANY: bool, const SCATTERED: bool>(
 pub(super) fn traverse<const ANY: bool, const SCATTERED: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
-    rays: &[Ray],
+    rays: &[Segment],
     out: &mut [Option<(u32, f32)>],
 ) {
     #[cfg(target_arch = "x86_64")]
