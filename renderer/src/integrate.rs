@@ -465,6 +465,10 @@ impl<'a> Integrator<'a> {
     /// The direct light's shadow rays are traced at once (coherent, with the last occluder
     /// of each light remembered), or with `queue` = (the batch's queue, `p`'s index) left
     /// for [`DeferredDirect::resolve`] to trace with the rest of the batch's.
+    ///
+    /// Inlined into its one caller: as a call, it made the 100 k room's camera at 3 bounces
+    /// take 6.7-6.9 s of CPU against 6.2-6.3 s.
+    #[inline(always)]
     fn shade(
         &self,
         p: &mut Path,
