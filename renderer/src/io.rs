@@ -319,15 +319,19 @@ fn split_32bit(
 /// when that does not shrink.
 fn pack_block(mut split: Vec<u8>, raw: impl FnOnce() -> Vec<u8>) -> Vec<u8> {
     differences(&mut split);
-    let mut packed = vec![0u8; zlib_rs::compress_bound(split.len())];
-    let (out, rc) = zlib_rs::compress_slice(&mut packed, &split, zlib_rs::DeflateConfig::new(1));
-    let len = out.len();
-    if rc == zlib_rs::ReturnCode::Ok && len < split.len() {
-        packed.truncate(len);
-        packed
-    } else {
-        raw()
+    thread_local! {
+        /// Room for the largest output zlib can make of a block, kept per thread: each block
+        /// keeps only a copy of its own bytes (a buffer per block of that size held 70 MB
+        /// more at the 2048 ODS frame's peak).
+        static OUT: std::cell::Cell<Vec<u8>> = std::cell::Cell::default();
     }
+    let mut out = OUT.take();
+    out.resize(zlib_rs::compress_bound(split.len()), 0);
+    let (packed, rc) = zlib_rs::compress_slice(&mut out, &split, zlib_rs::DeflateConfig::new(1));
+    let packed =
+        (rc == zlib_rs::ReturnCode::Ok && packed.len() < split.len()).then(|| packed.to_vec());
+    OUT.set(out);
+    packed.unwrap_or_else(raw)
 }
 
 /// Replaces each byte but the first by its difference to the original byte before it, plus

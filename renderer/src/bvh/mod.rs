@@ -82,9 +82,13 @@ pub struct Hit {
 /// [tmin, tmax], in world space (metres; `dir` is a unit vector, so t is a distance).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Segment {
+    /// Where the ray starts, metres.
     pub origin: Vec3,
+    /// Its direction, unit length.
     pub dir: Vec3,
+    /// Where the segment starts along it, metres.
     pub tmin: f32,
+    /// Where it ends (infinity: it does not).
     pub tmax: f32,
 }
 
@@ -256,8 +260,8 @@ impl Bvh {
     }
 
     /// [`Bvh::closest_f32_scattered`] of every segment of `rays`, into `out` (cleared first):
-    /// (scene triangle, t). Several rays in flight at
-    /// once as in [`Bvh::closest_batch`]; the same answers as one by one.
+    /// (scene triangle, t). Several rays in flight at once as in [`Bvh::closest_batch`]; the
+    /// same answers as one by one.
     pub fn closest_f32_batch(&self, rays: &[Segment], out: &mut Vec<Option<(u32, f32)>>) {
         self.batch::<false>(rays, out);
         for f in out.iter_mut().flatten() {
