@@ -200,10 +200,18 @@ pub fn render(
 ) -> (Film, RayCount) {
     let (w, h) = sensor.size();
     let axis = sensor.depth_axis();
+    let mut film = Film::new(w, h);
+    if axis.is_some() {
+        film.z = vec![f32::NAN; film.color.len()];
+    }
+    // Each finished tile is copied into the film at once, under the lock. Collecting every
+    // tile first and copying them after held up to 90 MB more at the 2048 ODS frame's peak
+    // and cost 25 k more page faults (27 k in a 1920x1440 camera).
+    let film = std::sync::Mutex::new(film);
     // One tile per job: rayon otherwise hands out runs of tiles that a thread renders
     // without offering any to steal, and the last run kept one core idle for 0.15 s of a
     // 1.8 s camera render.
-    let rendered: Vec<_> = tiles(w, h)
+    let total = tiles(w, h)
         .into_par_iter()
         .with_max_len(1)
         .map(|(x0, y0, x1, y1)| {
@@ -267,94 +275,39 @@ pub fn render(
                     px.push(p);
                 }
             }
+            put_tile(
+                &mut film.lock().expect("no tile panics holding the film"),
+                (x0, y0, x1),
+                &px,
+            );
             on_tile();
-            ((x0, y0, x1), px, count)
+            count
         })
-        .collect();
-    let mut total = RayCount::default();
-    for (_, _, count) in &rendered {
-        total.add(*count);
-    }
-    let film = gather(w, h, axis.is_some(), &rendered);
+        .reduce(RayCount::default, |mut a, b| {
+            a.add(b);
+            a
+        });
+    let film = film.into_inner().expect("no tile panics holding the film");
     (film, total)
 }
 
-/// A rendered tile: its `(x0, y0, x1)`, its pixels row by row, its ray counts.
-type Tile = ((u32, u32, u32), Vec<Pixel>, RayCount);
-
-/// The film of `w x h` tiles (in [`tiles`]'s order), a row per job on all cores, with a Z pass
-/// if `with_z`. A serial copy took 0.1 s for a 1920x1440 camera, most of it faulting in the
-/// film's pages.
-fn gather(w: u32, h: u32, with_z: bool, tiles: &[Tile]) -> Film {
-    use std::mem::MaybeUninit;
-    assert_eq!(
-        tiles.len(),
-        tile_count(w, h),
-        "one entry per tile of the image"
-    );
-    let (wu, n) = (w as usize, w as usize * h as usize);
-    let mut film = Film {
-        width: w,
-        height: h,
-        color: Vec::with_capacity(n),
-        distance: Vec::with_capacity(n),
-        normal: Vec::with_capacity(n),
-        object: Vec::with_capacity(n),
-        valid: Vec::with_capacity(n),
-        z: Vec::with_capacity(if with_z { n } else { 0 }),
-    };
-    type Row<'a, T> = &'a mut [MaybeUninit<T>];
-    type Rows<'a> = (
-        Row<'a, [f32; 3]>,
-        Row<'a, f32>,
-        Row<'a, [f32; 3]>,
-        Row<'a, u32>,
-        Row<'a, f32>,
-        Option<Row<'a, f32>>,
-    );
-    let mut z_rows = with_z.then(|| film.z.spare_capacity_mut()[..n].chunks_mut(wu));
-    let rows: Vec<Rows> = film.color.spare_capacity_mut()[..n]
-        .chunks_mut(wu)
-        .zip(film.distance.spare_capacity_mut()[..n].chunks_mut(wu))
-        .zip(film.normal.spare_capacity_mut()[..n].chunks_mut(wu))
-        .zip(film.object.spare_capacity_mut()[..n].chunks_mut(wu))
-        .zip(film.valid.spare_capacity_mut()[..n].chunks_mut(wu))
-        .map(|((((c, d), nr), o), v)| (c, d, nr, o, v, z_rows.as_mut().and_then(|z| z.next())))
-        .collect();
-    let tiles_per_row = w.div_ceil(TILE) as usize;
-    rows.into_par_iter()
-        .enumerate()
-        .for_each(|(j, (c, d, nr, o, v, mut z))| {
-            for ((x0, y0, x1), px, _) in
-                &tiles[j / TILE as usize * tiles_per_row..][..tiles_per_row]
-            {
-                let (x0, tw) = (*x0 as usize, (*x1 - *x0) as usize);
-                let src = &px[(j - *y0 as usize) * tw..][..tw];
-                for (k, p) in src.iter().enumerate() {
-                    c[x0 + k].write(p.color);
-                    d[x0 + k].write(p.distance);
-                    nr[x0 + k].write(p.normal);
-                    o[x0 + k].write(p.object);
-                    v[x0 + k].write(p.valid);
-                    if let Some(z) = z.as_mut() {
-                        z[x0 + k].write(p.z);
-                    }
-                }
+/// Writes the pixels of the tile from `(x0, y0)` to column `x1` (row by row, as [`render`]
+/// makes them) into `film`; its Z pass too, if the film has one.
+fn put_tile(film: &mut Film, (x0, y0, x1): (u32, u32, u32), px: &[Pixel]) {
+    let (w, tw) = (film.width as usize, (x1 - x0) as usize);
+    for (r, row) in px.chunks(tw).enumerate() {
+        let start = (y0 as usize + r) * w + x0 as usize;
+        for (k, p) in (start..start + tw).zip(row) {
+            film.color[k] = p.color;
+            film.distance[k] = p.distance;
+            film.normal[k] = p.normal;
+            film.object[k] = p.object;
+            film.valid[k] = p.valid;
+            if let Some(z) = film.z.get_mut(k) {
+                *z = p.z;
             }
-        });
-    // SAFETY: the tiles cover the image, so every slot of every row was written above (the
-    // Z pass's too when it has capacity n).
-    unsafe {
-        film.color.set_len(n);
-        film.distance.set_len(n);
-        film.normal.set_len(n);
-        film.object.set_len(n);
-        film.valid.set_len(n);
-        if with_z {
-            film.z.set_len(n);
         }
     }
-    film
 }
 
 /// A pixel's truth from its centre ray (`None`: the sensor sees nothing there); its colour
