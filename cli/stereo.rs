@@ -197,10 +197,7 @@ pub fn run(a: StereoArgs) -> Result<()> {
             &out.join("depth.exr"),
             map.width,
             map.height,
-            vec![rigtrace_renderer::io::ExrChannel::F32(
-                "depth".into(),
-                depth_m.clone(),
-            )],
+            vec![rigtrace_renderer::io::ExrChannel::f32("depth", &depth_m)],
         )?;
         depth::write_png16(
             &out.join("depth.png"),

@@ -85,11 +85,10 @@ pub fn run(a: StitchArgs) -> Result<()> {
         h,
         &result.color.pixels,
     )?;
-    let ch = |i: usize| -> Vec<f32> { result.color.pixels.iter().map(|c| c[i]).collect() };
     let mut channels = vec![
-        ExrChannel::F32("R".into(), ch(0)),
-        ExrChannel::F32("G".into(), ch(1)),
-        ExrChannel::F32("B".into(), ch(2)),
+        ExrChannel::component("R", &result.color.pixels, 0),
+        ExrChannel::component("G", &result.color.pixels, 1),
+        ExrChannel::component("B", &result.color.pixels, 2),
     ];
     if let Some(d) = &result.depth {
         depth::write_png16(
@@ -99,7 +98,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
             d,
             rig.minimum_encodable_depth(),
         )?;
-        channels.push(ExrChannel::F32("depth".into(), d.clone()));
+        channels.push(ExrChannel::f32("depth", d));
     }
     write_exr(&a.out.join(format!("{f:06}.exr")), w, h, channels)?;
     eprintln!(

@@ -82,9 +82,9 @@ pub fn capture(
                                 film.write_exr(
                                     &dir.join(format!("{frame:06}.exr")),
                                     vec![
-                                        ExrChannel::F32("distance".into(), distance),
-                                        ExrChannel::F32("Z".into(), z),
-                                        ExrChannel::F32("valid".into(), valid),
+                                        ExrChannel::f32("distance", distance),
+                                        ExrChannel::f32("Z", z),
+                                        ExrChannel::f32("valid", valid),
                                     ],
                                     settings.exr_compression,
                                 )

@@ -925,9 +925,9 @@ fn write_outputs(
             let exr = out.join("color.exr");
             let channels = (0..3)
                 .map(|c| {
-                    ExrChannel::F32(
-                        ["R", "G", "B"][c].into(),
-                        rgb.iter().map(|p| p[c]).collect(),
+                    ExrChannel::f32(
+                        ["R", "G", "B"][c],
+                        rgb.iter().map(|p| p[c]).collect::<Vec<_>>(),
                     )
                 })
                 .collect();
@@ -964,11 +964,11 @@ fn write_outputs(
             }));
         }
         DepthEncoding::Exr { channel } => {
-            let values = new_depth.iter().map(|&d| d as f32).collect();
+            let values: Vec<f32> = new_depth.iter().map(|&d| d as f32).collect();
             let path = out.join("depth.exr");
             let channel = channel.clone();
             jobs.push(Box::new(move || {
-                crate::io::write_exr(&path, w, h, vec![ExrChannel::F32(channel, values)])
+                crate::io::write_exr(&path, w, h, vec![ExrChannel::f32(&channel, values)])
             }));
         }
     }
@@ -984,17 +984,26 @@ fn write_outputs(
     }));
     let matte_exr = out.join("matte.exr");
     let channels = vec![
-        ExrChannel::F32("coverage".into(), coverage),
-        ExrChannel::F32(
-            "center".into(),
-            pixels.iter().map(|p| p.center as u8 as f32).collect(),
+        ExrChannel::f32("coverage", coverage),
+        ExrChannel::f32(
+            "center",
+            pixels
+                .iter()
+                .map(|p| p.center as u8 as f32)
+                .collect::<Vec<_>>(),
         ),
-        ExrChannel::F32("shadow".into(), pixels.iter().map(|p| p.shadow).collect()),
-        ExrChannel::F32(
-            "cgDepth".into(),
-            pixels.iter().map(|p| p.cg_depth).collect(),
+        ExrChannel::f32(
+            "shadow",
+            pixels.iter().map(|p| p.shadow).collect::<Vec<_>>(),
         ),
-        ExrChannel::U32("objectId".into(), pixels.iter().map(|p| p.object).collect()),
+        ExrChannel::f32(
+            "cgDepth",
+            pixels.iter().map(|p| p.cg_depth).collect::<Vec<_>>(),
+        ),
+        ExrChannel::u32(
+            "objectId",
+            pixels.iter().map(|p| p.object).collect::<Vec<_>>(),
+        ),
     ];
     jobs.push(Box::new(move || {
         crate::io::write_exr(&matte_exr, w, h, channels)

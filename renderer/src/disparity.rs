@@ -43,7 +43,7 @@ pub fn write_exr_map(path: &Path, map: &DisparityMap) -> Result<()> {
         path,
         map.width,
         map.height,
-        vec![ExrChannel::F32("disparity".into(), map.disparity.clone())],
+        vec![ExrChannel::f32("disparity", &map.disparity)],
     )
 }
 

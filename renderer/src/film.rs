@@ -4,8 +4,6 @@
 
 use std::path::Path;
 
-use rayon::prelude::*;
-
 use crate::error::Result;
 use crate::io::{ExrChannel, ExrCompression, write_exr_with, write_png_srgb};
 
@@ -165,19 +163,17 @@ impl Film {
     }
 
     /// The colour and the shared truth channels (R, G, B, N.X, N.Y, N.Z, objectId) for
-    /// [`write_exr`]; each output adds its own.
-    pub fn common_channels(&self) -> Vec<ExrChannel> {
-        // Copied on all cores: most of a copy's time is faulting in its pages.
-        let ch = |i: usize| -> Vec<f32> { self.color.par_iter().map(|c| c[i]).collect() };
-        let nr = |i: usize| -> Vec<f32> { self.normal.par_iter().map(|c| c[i]).collect() };
+    /// [`write_exr`], read from the film in place; each output adds its own.
+    pub fn common_channels(&self) -> Vec<ExrChannel<'_>> {
+        let (color, normal) = (&self.color, &self.normal);
         vec![
-            ExrChannel::F32("R".into(), ch(0)),
-            ExrChannel::F32("G".into(), ch(1)),
-            ExrChannel::F32("B".into(), ch(2)),
-            ExrChannel::F32("N.X".into(), nr(0)),
-            ExrChannel::F32("N.Y".into(), nr(1)),
-            ExrChannel::F32("N.Z".into(), nr(2)),
-            ExrChannel::U32("objectId".into(), self.object.par_iter().copied().collect()),
+            ExrChannel::component("R", color, 0),
+            ExrChannel::component("G", color, 1),
+            ExrChannel::component("B", color, 2),
+            ExrChannel::component("N.X", normal, 0),
+            ExrChannel::component("N.Y", normal, 1),
+            ExrChannel::component("N.Z", normal, 2),
+            ExrChannel::u32("objectId", &self.object),
         ]
     }
 
@@ -185,7 +181,7 @@ impl Film {
     pub fn write_exr(
         &self,
         path: &Path,
-        extra: Vec<ExrChannel>,
+        extra: Vec<ExrChannel<'_>>,
         compression: ExrCompression,
     ) -> Result<()> {
         let mut channels = self.common_channels();

@@ -2,6 +2,7 @@
 //! file beside the target and renames it into place. Also image readers for textures and
 //! environment maps.
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
@@ -88,12 +89,108 @@ pub fn write_png_gray16(path: &Path, width: u32, height: u32, values: Vec<u16>) 
     })
 }
 
-/// One channel of an EXR file.
-pub enum ExrChannel {
-    /// 32-bit float samples.
-    F32(String, Vec<f32>),
-    /// 32-bit unsigned integer samples.
-    U32(String, Vec<u32>),
+/// One channel of an EXR file: a name and `width * height` samples, row-major, top row first.
+/// The samples can be borrowed, so that a film's passes are written where they lie rather
+/// than copied (on a 2048 ODS frame those copies were 184 MB at the frame's peak).
+pub struct ExrChannel<'a> {
+    name: String,
+    samples: Samples<'a>,
+}
+
+/// Where an [`ExrChannel`]'s samples are.
+enum Samples<'a> {
+    F32(Cow<'a, [f32]>),
+    U32(Cow<'a, [u32]>),
+    /// Component `.1` (0, 1 or 2) of each triple.
+    Component(&'a [[f32; 3]], usize),
+    /// One value per row, the same across the row.
+    PerRow(Cow<'a, [f32]>),
+}
+
+impl<'a> ExrChannel<'a> {
+    /// 32-bit float samples, owned (`Vec<f32>`) or borrowed (`&[f32]`, `&Vec<f32>`).
+    pub fn f32(name: &str, samples: impl Into<Cow<'a, [f32]>>) -> Self {
+        Self::new(name, Samples::F32(samples.into()))
+    }
+
+    /// 32-bit unsigned integer samples, owned or borrowed.
+    pub fn u32(name: &str, samples: impl Into<Cow<'a, [u32]>>) -> Self {
+        Self::new(name, Samples::U32(samples.into()))
+    }
+
+    /// 32-bit float samples: component `index` (0, 1 or 2) of each of `triples`, as a film
+    /// stores colour and normals. Panics unless `index < 3`.
+    pub fn component(name: &str, triples: &'a [[f32; 3]], index: usize) -> Self {
+        assert!(index < 3, "component {index} of a triple");
+        Self::new(name, Samples::Component(triples, index))
+    }
+
+    /// 32-bit float samples with one value per row, `rows[y]` across all of row `y`.
+    pub fn per_row(name: &str, rows: impl Into<Cow<'a, [f32]>>) -> Self {
+        Self::new(name, Samples::PerRow(rows.into()))
+    }
+
+    fn new(name: &str, samples: Samples<'a>) -> Self {
+        ExrChannel {
+            name: name.to_owned(),
+            samples,
+        }
+    }
+
+    /// The channel's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The image size this channel's samples cover at `width` (samples for per-pixel
+    /// channels, rows times `width` for per-row ones).
+    fn covered(&self, width: usize) -> usize {
+        match &self.samples {
+            Samples::F32(v) => v.len(),
+            Samples::U32(v) => v.len(),
+            Samples::Component(v, _) => v.len(),
+            Samples::PerRow(v) => v.len() * width,
+        }
+    }
+
+    fn sample_type(&self) -> exr::prelude::SampleType {
+        match self.samples {
+            Samples::U32(_) => exr::prelude::SampleType::U32,
+            _ => exr::prelude::SampleType::F32,
+        }
+    }
+
+    /// Hands `sink` the bit patterns of row `y`'s `width` samples, in order.
+    fn row_bits(&self, y: usize, width: usize, sink: &mut impl RowSink) {
+        let line = y * width..(y + 1) * width;
+        match &self.samples {
+            Samples::F32(v) => sink.take(v[line].iter().map(|s| s.to_bits())),
+            Samples::U32(v) => sink.take(v[line].iter().copied()),
+            Samples::Component(v, i) => sink.take(v[line].iter().map(|s| s[*i].to_bits())),
+            Samples::PerRow(v) => sink.take(std::iter::repeat_n(v[y].to_bits(), width)),
+        }
+    }
+
+    /// All samples, as exr's own writer takes them.
+    fn to_flat(&self, width: usize) -> exr::prelude::FlatSamples {
+        use exr::prelude::FlatSamples;
+        match &self.samples {
+            Samples::F32(v) => FlatSamples::F32(v.to_vec()),
+            Samples::U32(v) => FlatSamples::U32(v.to_vec()),
+            Samples::Component(v, i) => FlatSamples::F32(v.iter().map(|s| s[*i]).collect()),
+            Samples::PerRow(v) => FlatSamples::F32(
+                v.iter()
+                    .flat_map(|&s| std::iter::repeat_n(s, width))
+                    .collect(),
+            ),
+        }
+    }
+}
+
+/// Takes one row of one channel's samples, as bit patterns (see [`ExrChannel::row_bits`]):
+/// generic, so that each kind of channel gets its own loop.
+trait RowSink {
+    fn take(&mut self, bits: impl Iterator<Item = u32>);
 }
 
 /// The lossless compression of the EXR files rigtrace writes.
@@ -124,49 +221,62 @@ impl ExrCompression {
     }
 }
 
-/// Writes one EXR layer with the given channels (each `width * height` samples, row-major,
-/// top row first), ZIP-compressed ([`ExrCompression::Zip`]), atomically.
+/// Writes one EXR layer with the given channels (see [`ExrChannel`]), ZIP-compressed
+/// ([`ExrCompression::Zip`]), atomically.
 pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<ExrChannel>) -> Result<()> {
     write_exr_with(path, width, height, channels, ExrCompression::Zip)
 }
 
-/// [`write_exr`] with a chosen compression.
+/// [`write_exr`] with a chosen compression. A channel whose samples do not cover the image
+/// is an error naming it, and nothing is written.
 pub fn write_exr_with(
     path: &Path,
     width: u32,
     height: u32,
-    channels: Vec<ExrChannel>,
+    mut channels: Vec<ExrChannel>,
     compression: ExrCompression,
 ) -> Result<()> {
     use exr::prelude::*;
-    let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = channels
-        .into_iter()
-        .map(|c| match c {
-            ExrChannel::F32(name, v) => AnyChannel::new(name.as_str(), FlatSamples::F32(v)),
-            ExrChannel::U32(name, v) => AnyChannel::new(name.as_str(), FlatSamples::U32(v)),
-        })
-        .collect();
-    let encoding = Encoding {
-        compression: match compression {
-            ExrCompression::Zip => Compression::ZIP16,
-            ExrCompression::Piz => Compression::PIZ,
-            ExrCompression::Rle => Compression::RLE,
-            ExrCompression::None => Compression::Uncompressed,
-        },
-        ..Encoding::SMALL_LOSSLESS
-    };
-    let layer = Layer::new(
-        (width as usize, height as usize),
-        LayerAttributes::default(),
-        encoding,
-        AnyChannels::sort(list),
-    );
-    let image = Image::from_layer(layer);
+    let (width, height) = (width as usize, height as usize);
+    for c in &channels {
+        if c.covered(width) != width * height {
+            let message = format!(
+                "channel {} covers {} samples, expected {width}x{height}",
+                c.name,
+                c.covered(width)
+            );
+            return Err(crate::error::Error::parse(path, message));
+        }
+    }
+    // The file lists its channels sorted by name, and each block stores them in that order.
+    channels.sort_by(|a, b| a.name.cmp(&b.name));
+    if let Some(pair) = channels.windows(2).find(|p| p[0].name == p[1].name) {
+        let message = format!("two channels named {}", pair[0].name);
+        return Err(crate::error::Error::parse(path, message));
+    }
     write_atomic_with(path, |tmp| {
         let written = if compression == ExrCompression::Zip {
-            write_zip_exr(tmp, &image)
+            write_zip_exr(tmp, width, height, &channels)
         } else {
-            image.write().to_file(tmp)
+            let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = channels
+                .iter()
+                .map(|c| AnyChannel::new(c.name.as_str(), c.to_flat(width)))
+                .collect();
+            let encoding = Encoding {
+                compression: match compression {
+                    ExrCompression::Piz => Compression::PIZ,
+                    ExrCompression::Rle => Compression::RLE,
+                    ExrCompression::None | ExrCompression::Zip => Compression::Uncompressed,
+                },
+                ..Encoding::SMALL_LOSSLESS
+            };
+            let layer = Layer::new(
+                (width, height),
+                LayerAttributes::default(),
+                encoding,
+                AnyChannels::sort(list),
+            );
+            Image::from_layer(layer).write().to_file(tmp)
         };
         written.map_err(|e| crate::error::Error::parse(tmp, e))
     })
@@ -175,52 +285,49 @@ pub fn write_exr_with(
 /// Scan lines per ZIP block (the EXR format's `ZIP_COMPRESSION`, exr's `ZIP16`).
 const ZIP_LINES: usize = 16;
 
-/// Writes a one-layer scan-line image with ZIP compression, the blocks deflated on all cores
-/// at zlib level 1 by zlib-rs. exr's own ZIP writer deflates at level 4 (with miniz_oxide):
+/// Writes a one-layer scan-line image of `channels` (sorted by name, each covering the image)
+/// with ZIP compression, the blocks deflated on all cores at zlib level 1 by zlib-rs, reading
+/// the samples where they are. exr's own ZIP writer deflates at level 4 (with miniz_oxide):
 /// on a 2048 ODS frame's 12 channels (201 MB raw) that took 2.2 s of CPU. Here the whole
 /// write takes 0.55-0.65 s of CPU (0.68-0.83 s with miniz_oxide at level 1), for a file 7 %
-/// larger (55.6 MB against 51.9 MB). The file layout (header, offset table, chunks) is exr's.
+/// larger (55.6 MB against 51.9 MB). The header and the file layout (offset table, chunks)
+/// are exr's, as its own writer makes them.
 fn write_zip_exr(
     file: &Path,
-    image: &exr::image::Image<exr::image::Layer<exr::image::AnyChannels<exr::image::FlatSamples>>>,
+    width: usize,
+    height: usize,
+    channels: &[ExrChannel],
 ) -> exr::error::UnitResult {
     use exr::block::chunk::{Chunk, CompressedBlock, CompressedScanLineBlock};
     use exr::block::writer::ChunksWriter;
-    use exr::prelude::{FlatSamples, WritableImage};
+    use exr::meta::{BlockDescription, header::Header};
+    use exr::prelude::*;
 
-    let headers = image.write().infer_meta_data();
-    let layer = &image.layer_data;
-    let (width, height) = (layer.size.0, layer.size.1);
-    // The samples in the header's channel order (exr sorts them by name).
-    let channels: Vec<&FlatSamples> = headers[0]
-        .channels
-        .list
+    let descriptions = channels
         .iter()
-        .map(|d| {
-            let c = layer.channel_data.list.iter().find(|c| c.name == d.name);
-            &c.expect("the header lists the layer's channels")
-                .sample_data
-        })
+        .map(|c| ChannelDescription::named(c.name.as_str(), c.sample_type()))
         .collect();
+    let mut header = Header::new(Text::default(), (width, height), descriptions).with_encoding(
+        Compression::ZIP16,
+        BlockDescription::ScanLines,
+        LineOrder::Increasing,
+    );
+    header.own_attributes = LayerAttributes::default();
     // One block per job, so that no core waits on another's run of blocks at the end.
     let blocks: Vec<Vec<u8>> = (0..height.div_ceil(ZIP_LINES))
         .into_par_iter()
         .with_max_len(1)
         .map(|b| {
             let rows = b * ZIP_LINES..((b + 1) * ZIP_LINES).min(height);
-            let raw = || raw_block(&channels, rows.clone(), width);
-            match split_32bit(&channels, rows.clone(), width) {
-                Some(split) => pack_block(split, raw),
-                None => zip_block(raw()),
-            }
+            let split = split_block(channels, rows.clone(), width);
+            pack_block(split, || raw_block(channels, rows, width))
         })
         .collect();
-    let y0 = headers[0].own_attributes.layer_position.y();
     let out = std::io::BufWriter::new(std::fs::File::create(file)?);
-    exr::block::write(out, headers, true, |_, writer| {
+    exr::block::write(out, SmallVec::from_elem(header, 1), true, |_, writer| {
         for (index, bytes) in blocks.into_iter().enumerate() {
             let block = CompressedScanLineBlock {
-                y_coordinate: y0 + (index * ZIP_LINES) as i32,
+                y_coordinate: (index * ZIP_LINES) as i32,
                 compressed_pixels_le: bytes,
             };
             let chunk = Chunk {
@@ -233,61 +340,41 @@ fn write_zip_exr(
     })
 }
 
-/// The bytes of lines `rows` of `channels`, uncompressed: for each line, each channel's
-/// samples of that line, little-endian.
-fn raw_block(
-    channels: &[&exr::prelude::FlatSamples],
-    rows: std::ops::Range<usize>,
-    width: usize,
-) -> Vec<u8> {
-    use exr::prelude::FlatSamples;
-    let mut raw = Vec::with_capacity(rows.len() * width * 4 * channels.len());
+/// The bytes of lines `rows` of `channels`, uncompressed, as a ZIP block stores them when
+/// deflating does not shrink them: for each line, each channel's samples of that line,
+/// little-endian.
+fn raw_block(channels: &[ExrChannel], rows: std::ops::Range<usize>, width: usize) -> Vec<u8> {
+    struct Raw(Vec<u8>);
+    impl RowSink for Raw {
+        fn take(&mut self, bits: impl Iterator<Item = u32>) {
+            bits.for_each(|b| self.0.extend(b.to_le_bytes()));
+        }
+    }
+    let mut raw = Raw(Vec::with_capacity(rows.len() * width * 4 * channels.len()));
     for y in rows {
-        let line = y * width..(y + 1) * width;
-        for samples in channels {
-            match samples {
-                FlatSamples::F16(v) => v[line.clone()]
-                    .iter()
-                    .for_each(|s| raw.extend(s.to_le_bytes())),
-                FlatSamples::F32(v) => v[line.clone()]
-                    .iter()
-                    .for_each(|s| raw.extend(s.to_le_bytes())),
-                FlatSamples::U32(v) => v[line.clone()]
-                    .iter()
-                    .for_each(|s| raw.extend(s.to_le_bytes())),
+        for c in channels {
+            c.row_bits(y, width, &mut raw);
+        }
+    }
+    raw.0
+}
+
+/// [`raw_block`]'s bytes split into even- and odd-indexed halves, the first step of the
+/// format's ZIP block transform (see the test module's `zip_block`). Every sample has 4
+/// bytes and starts at an even offset, so its bytes 0 and 2 go to the even half and 1 and 3
+/// to the odd one, without the raw bytes in between (a 1920x1440 camera's EXR spent a
+/// quarter of its time building and splitting those).
+fn split_block(channels: &[ExrChannel], rows: std::ops::Range<usize>, width: usize) -> Vec<u8> {
+    struct Halves<'h>(&'h mut [u8], &'h mut [u8]);
+    impl RowSink for Halves<'_> {
+        fn take(&mut self, bits: impl Iterator<Item = u32>) {
+            let pairs = self.0.chunks_exact_mut(2).zip(self.1.chunks_exact_mut(2));
+            for ((e, o), bits) in pairs.zip(bits) {
+                let [b0, b1, b2, b3] = bits.to_le_bytes();
+                (e[0], e[1], o[0], o[1]) = (b0, b2, b1, b3);
             }
         }
     }
-    raw
-}
-
-/// One ZIP block as the EXR format defines it: the bytes split into even- and odd-indexed
-/// halves, each byte replaced by its difference to the previous one plus 128 (mod 256), then
-/// zlib. A block that does not shrink is stored raw, which readers tell by its size.
-fn zip_block(raw: Vec<u8>) -> Vec<u8> {
-    let half = raw.len().div_ceil(2);
-    let mut split = vec![0u8; raw.len()];
-    let (even, odd) = split.split_at_mut(half);
-    for (k, &byte) in raw.iter().enumerate() {
-        if k % 2 == 0 {
-            even[k / 2] = byte;
-        } else {
-            odd[k / 2] = byte;
-        }
-    }
-    pack_block(split, || raw)
-}
-
-/// The split halves of [`zip_block`] for lines `rows` of `channels`, `None` unless every
-/// channel has 4-byte samples. Each sample then starts at an even offset, so its bytes 0 and
-/// 2 go to the even half and 1 and 3 to the odd one, without the raw bytes in between (a
-/// 1920x1440 camera's EXR spent a quarter of its time building and splitting those).
-fn split_32bit(
-    channels: &[&exr::prelude::FlatSamples],
-    rows: std::ops::Range<usize>,
-    width: usize,
-) -> Option<Vec<u8>> {
-    use exr::prelude::FlatSamples;
     let n = rows.len() * width * 4 * channels.len();
     let mut split = vec![0u8; n];
     let (even, odd) = split.split_at_mut(n / 2);
@@ -295,28 +382,17 @@ fn split_32bit(
         .chunks_exact_mut(2 * width)
         .zip(odd.chunks_exact_mut(2 * width));
     for y in rows {
-        let line = y * width..(y + 1) * width;
-        for samples in channels {
+        for c in channels {
             let (even, odd) = halves.next().expect("a line of a channel per chunk");
-            fn put(even: &mut [u8], odd: &mut [u8], bits: impl Iterator<Item = u32>) {
-                let pairs = even.chunks_exact_mut(2).zip(odd.chunks_exact_mut(2));
-                for ((e, o), bits) in pairs.zip(bits) {
-                    let [b0, b1, b2, b3] = bits.to_le_bytes();
-                    (e[0], e[1], o[0], o[1]) = (b0, b2, b1, b3);
-                }
-            }
-            match samples {
-                FlatSamples::F32(v) => put(even, odd, v[line.clone()].iter().map(|s| s.to_bits())),
-                FlatSamples::U32(v) => put(even, odd, v[line.clone()].iter().copied()),
-                FlatSamples::F16(_) => return None,
-            }
+            c.row_bits(y, width, &mut Halves(even, odd));
         }
     }
-    Some(split)
+    split
 }
 
-/// The rest of [`zip_block`] on the split halves: the differences, then zlib, or `raw()`
-/// when that does not shrink.
+/// The rest of the ZIP block transform on [`split_block`]'s halves: each byte replaced by
+/// its difference to the previous one plus 128 (mod 256), then zlib. A block that does not
+/// shrink is stored as `raw()`, which readers tell by its size.
 fn pack_block(mut split: Vec<u8>, raw: impl FnOnce() -> Vec<u8>) -> Vec<u8> {
     differences(&mut split);
     thread_local! {
@@ -553,11 +629,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("rigtrace-zip-{}", std::process::id()));
         let path = dir.join("t.exr");
         let channels = vec![
-            ExrChannel::F32("smooth".into(), smooth.clone()),
-            ExrChannel::F32("noise".into(), noise.clone()),
-            ExrChannel::F32("A".into(), special.clone()),
-            ExrChannel::U32("objectId".into(), ids.clone()),
-            ExrChannel::U32("noiseId".into(), noise_ids.clone()),
+            ExrChannel::f32("smooth", &smooth),
+            ExrChannel::f32("noise", noise.clone()),
+            ExrChannel::f32("A", &special),
+            ExrChannel::u32("objectId", &ids),
+            ExrChannel::u32("noiseId", noise_ids.clone()),
         ];
         write_exr(&path, w, h, channels).unwrap();
         let (compression, read) = read_back(&path);
@@ -578,13 +654,7 @@ mod tests {
         }
         // Noise alone: no block shrinks, every one is stored raw.
         let raw = dir.join("raw.exr");
-        write_exr(
-            &raw,
-            w,
-            h,
-            vec![ExrChannel::U32("n".into(), noise_ids.clone())],
-        )
-        .unwrap();
+        write_exr(&raw, w, h, vec![ExrChannel::u32("n", &noise_ids)]).unwrap();
         let file_size = std::fs::metadata(&raw).unwrap().len() as usize;
         assert!(
             file_size > n * 4,
@@ -595,6 +665,31 @@ mod tests {
         };
         assert_eq!(got, &noise_ids);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A channel that does not cover the image, or a name used twice, is an error that names
+    /// the channel, and no file is left behind.
+    #[test]
+    fn mismatched_exr_channels_are_errors() {
+        let dir = std::env::temp_dir().join(format!("rigtrace-exr-bad-{}", std::process::id()));
+        let path = dir.join("bad.exr");
+        let short = ExrChannel::f32("depth", vec![1.0; 11]);
+        let err = write_exr(&path, 4, 3, vec![short]).unwrap_err().to_string();
+        assert!(
+            err.contains("depth") && err.contains("11") && err.contains("4x3"),
+            "{err}"
+        );
+        let rows = ExrChannel::per_row("k", vec![0.5; 2]);
+        let err = write_exr(&path, 4, 3, vec![rows]).unwrap_err().to_string();
+        assert!(err.contains("channel k covers 8"), "{err}");
+        let twice = vec![
+            ExrChannel::f32("Z", vec![0.0; 12]),
+            ExrChannel::u32("Z", vec![0; 12]),
+        ];
+        let err = write_exr(&path, 4, 3, twice).unwrap_err().to_string();
+        assert!(err.contains("two channels named Z"), "{err}");
+        assert!(!path.exists());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     /// `differences` against its definition, d[0] = b[0], d[k] = b[k] - b[k - 1] + 128, over
@@ -622,11 +717,24 @@ mod tests {
         }
     }
 
-    /// The 4-byte path builds the same block as the raw one: random F32 and U32 channels, a
-    /// block of 3 lines of 5 pixels and one of 2 lines, compressible or not.
+    /// The format's ZIP block transform, written from its definition on the raw bytes: split
+    /// into even- and odd-indexed halves, differences, zlib (or the raw bytes when that does
+    /// not shrink them).
+    fn zip_block(raw: Vec<u8>) -> Vec<u8> {
+        let half = raw.len().div_ceil(2);
+        let mut split = vec![0u8; raw.len()];
+        for (k, &byte) in raw.iter().enumerate() {
+            split[if k % 2 == 0 { k / 2 } else { half + k / 2 }] = byte;
+        }
+        pack_block(split, || raw)
+    }
+
+    /// The split path builds the same block as the format's transform of the raw bytes, for
+    /// every kind of channel (owned and borrowed f32 and u32, components of triples, per-row
+    /// values): random and smooth samples, a block of 3 lines of 5 pixels and one of 2 lines,
+    /// compressible or not. The raw bytes are checked against the samples by hand.
     #[test]
-    fn split_32bit_blocks_are_the_raw_blocks() {
-        use exr::prelude::FlatSamples;
+    fn split_blocks_are_the_raw_blocks() {
         let mut state = 0x1234_5678_u64;
         let mut next = move || {
             state = state
@@ -635,18 +743,55 @@ mod tests {
             (state >> 33) as u32
         };
         let width = 5;
-        let noise = FlatSamples::F32((0..width * 5).map(|_| f32::from_bits(next())).collect());
-        let smooth = FlatSamples::F32((0..width * 5).map(|k| k as f32 * 0.25).collect());
-        let ids = FlatSamples::U32((0..width * 5).map(|_| next() % 3).collect());
-        for channels in [vec![&noise, &ids], vec![&smooth, &ids, &smooth]] {
-            for rows in [0..3, 3..5] {
-                let raw = raw_block(&channels, rows.clone(), width);
-                let split = split_32bit(&channels, rows, width).unwrap();
+        let noise: Vec<f32> = (0..width * 5).map(|_| f32::from_bits(next())).collect();
+        let smooth: Vec<f32> = (0..width * 5).map(|k| k as f32 * 0.25).collect();
+        let ids: Vec<u32> = (0..width * 5).map(|_| next() % 3).collect();
+        let triples: Vec<[f32; 3]> = (0..width * 5)
+            .map(|_| [0; 3].map(|_| f32::from_bits(next())))
+            .collect();
+        let rows: Vec<f32> = (0..5).map(|y| y as f32 - 1.5).collect();
+        let sets = [
+            vec![
+                ExrChannel::f32("n", noise.clone()),
+                ExrChannel::u32("i", &ids),
+            ],
+            vec![
+                ExrChannel::f32("s", &smooth),
+                ExrChannel::u32("i", ids.clone()),
+                ExrChannel::component("c", &triples, 1),
+                ExrChannel::per_row("r", &rows),
+            ],
+        ];
+        for channels in &sets {
+            for rows_in_block in [0..3, 3..5] {
+                let raw = raw_block(channels, rows_in_block.clone(), width);
+                let split = split_block(channels, rows_in_block.clone(), width);
                 assert_eq!(pack_block(split, || raw.clone()), zip_block(raw.clone()));
+                // Line by line, channel by channel, little-endian.
+                let mut want = Vec::new();
+                for y in rows_in_block {
+                    let line = y * width..(y + 1) * width;
+                    if channels.len() == 2 {
+                        noise[line.clone()]
+                            .iter()
+                            .for_each(|s| want.extend(s.to_le_bytes()));
+                        ids[line].iter().for_each(|s| want.extend(s.to_le_bytes()));
+                    } else {
+                        smooth[line.clone()]
+                            .iter()
+                            .for_each(|s| want.extend(s.to_le_bytes()));
+                        ids[line.clone()]
+                            .iter()
+                            .for_each(|s| want.extend(s.to_le_bytes()));
+                        triples[line]
+                            .iter()
+                            .for_each(|s| want.extend(s[1].to_le_bytes()));
+                        (0..width).for_each(|_| want.extend(rows[y].to_le_bytes()));
+                    }
+                }
+                assert_eq!(raw, want);
             }
         }
-        let half = FlatSamples::F16(vec![exr::prelude::f16::ONE; 10]);
-        assert!(split_32bit(&[&half], 0..1, 10).is_none());
     }
 
     /// The block transform is the format's: bytes split into even- and odd-indexed halves, then

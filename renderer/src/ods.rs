@@ -146,18 +146,19 @@ pub fn render_panorama(
                 let panorama = panorama.clone();
                 writer.submit(Box::new(move || {
                     let wu = w as usize;
-                    let per_row = |f: &(dyn Fn(usize, usize) -> f32 + Sync)| -> Vec<f32> {
-                        (0..film.color.len())
-                            .into_par_iter()
-                            .map(|k| f(k / wu, k))
-                            .collect()
+                    let disparity: Vec<f32> = (0..film.color.len())
+                        .into_par_iter()
+                        .map(|k| {
+                            let d = film.distance[k] as f64;
+                            panorama.disparity(rows[k / wu].0, d) as f32
+                        })
+                        .collect();
+                    let per_row = |f: fn(&(f64, f64, f32, f32)) -> f32| -> Vec<f32> {
+                        rows.iter().map(f).collect()
                     };
-                    let disparity = per_row(&|j, k| {
-                        panorama.disparity(rows[j].0, film.distance[k] as f64) as f32
-                    });
-                    let kpass = per_row(&|j, _| rows[j].1 as f32);
-                    let coverage = per_row(&|j, _| rows[j].2);
-                    let depth_coverage = per_row(&|j, _| rows[j].3);
+                    let kpass = per_row(|r| r.1 as f32);
+                    let coverage = per_row(|r| r.2);
+                    let depth_coverage = per_row(|r| r.3);
                     let film = &film;
                     crate::io::write_in_parallel(vec![
                         Box::new(|| film.write_png(&out.join(format!("color_{frame:06}.png")))),
@@ -169,14 +170,11 @@ pub fn render_panorama(
                             film.write_exr(
                                 &out.join(format!("{frame:06}.exr")),
                                 vec![
-                                    ExrChannel::F32(
-                                        "depth".into(),
-                                        film.distance.par_iter().copied().collect(),
-                                    ),
-                                    ExrChannel::F32("disparity".into(), disparity),
-                                    ExrChannel::F32("k".into(), kpass),
-                                    ExrChannel::F32("coverage".into(), coverage),
-                                    ExrChannel::F32("depthCoverage".into(), depth_coverage),
+                                    ExrChannel::f32("depth", &film.distance),
+                                    ExrChannel::f32("disparity", disparity),
+                                    ExrChannel::per_row("k", kpass),
+                                    ExrChannel::per_row("coverage", coverage),
+                                    ExrChannel::per_row("depthCoverage", depth_coverage),
                                 ],
                                 exr_compression,
                             )
