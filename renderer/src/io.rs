@@ -66,12 +66,87 @@ pub fn srgb_to_linear(x: f32) -> f32 {
     }
 }
 
+/// The 8-bit sRGB code of a linear value, `(linear_to_srgb(x) * 255.0 + 0.5) as u8` exactly
+/// (0 for NaN and below 0, 255 from 1 up), from a table rather than `powf`: two loads and a
+/// comparison. The table is built once, from that formula, on first use.
+#[inline]
+pub fn srgb8(x: f32) -> u8 {
+    static TABLE: std::sync::OnceLock<Srgb8> = std::sync::OnceLock::new();
+    TABLE.get_or_init(Srgb8::new).code(x)
+}
+
+/// Where the 8-bit sRGB codes begin, for [`srgb8`].
+struct Srgb8 {
+    /// `first[c]`: the smallest f32 whose code is `c` or more, for `c` in 1..=255; `first[0]`
+    /// is 0 and `first[256]` is +inf.
+    first: [f32; 257],
+    /// The code of the smallest value of each bucket of f32s from [`Srgb8::SMALL`] up to 1,
+    /// the buckets being runs of 2^16 bit patterns (an exponent and the top 7 bits of the
+    /// mantissa). No bucket spans more than two codes: the codes rise by at most 0.66 across one.
+    start: Vec<u8>,
+}
+
+impl Srgb8 {
+    /// Below this (2^-13) every value's code is 0.
+    const SMALL: f32 = 1.0 / 8192.0;
+
+    fn formula(x: f32) -> u8 {
+        (linear_to_srgb(x) * 255.0 + 0.5) as u8
+    }
+
+    fn bucket(x: f32) -> usize {
+        ((x.to_bits() >> 16) - (Self::SMALL.to_bits() >> 16)) as usize
+    }
+
+    fn new() -> Self {
+        let mut first = [0.0; 257];
+        first[256] = f32::INFINITY;
+        // The codes do not decrease with the value, so each start is a binary search over the
+        // bit patterns of [0, 1].
+        for (c, first) in first.iter_mut().enumerate().take(256).skip(1) {
+            let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if Self::formula(f32::from_bits(mid)) >= c as u8 {
+                    hi = mid;
+                } else {
+                    lo = mid + 1;
+                }
+            }
+            *first = f32::from_bits(lo);
+        }
+        let buckets = Self::bucket(1.0);
+        let lowest = Self::SMALL.to_bits();
+        let start: Vec<u8> = (0..buckets as u32)
+            .map(|b| Self::formula(f32::from_bits(lowest + (b << 16))))
+            .collect();
+        assert!(first[1] >= Self::SMALL, "a code above 0 below 2^-13");
+        for (b, &code) in start.iter().enumerate() {
+            let last = f32::from_bits(lowest + ((b as u32 + 1) << 16) - 1);
+            assert!(
+                Self::formula(last) <= code.saturating_add(1),
+                "bucket {b} spans three codes"
+            );
+        }
+        Srgb8 { first, start }
+    }
+
+    #[inline]
+    fn code(&self, x: f32) -> u8 {
+        if !(x >= Self::SMALL) {
+            return 0;
+        }
+        if x >= 1.0 {
+            return 255;
+        }
+        let code = self.start[Self::bucket(x)];
+        code + (x >= self.first[code as usize + 1]) as u8
+    }
+}
+
 /// Writes linear RGB (row-major, top row first) as an 8-bit sRGB PNG, clamping to [0, 1].
 pub fn write_png_srgb(path: &Path, width: u32, height: u32, rgb: &[[f32; 3]]) -> Result<()> {
-    let bytes: Vec<u8> = rgb
-        .par_iter()
-        .flat_map_iter(|p| p.map(|c| (linear_to_srgb(c) * 255.0 + 0.5) as u8))
-        .collect();
+    let bytes: Vec<u8> = rgb.par_iter().flat_map_iter(|p| p.map(srgb8)).collect();
     let img = image::RgbImage::from_raw(width, height, bytes).expect("buffer matches size");
     write_atomic_with(path, |tmp| {
         img.save_with_format(tmp, image::ImageFormat::Png)
@@ -665,6 +740,53 @@ mod tests {
         };
         assert_eq!(got, &noise_ids);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// `srgb8` against the sRGB transfer function (IEC 61966-2-1), written out here: every
+    /// 251st f32 from 0 to 1.25, each code's first value and its neighbours, and the edges
+    /// (negative, NaN, infinities). Every f32 was checked once, offline: no mismatch.
+    #[test]
+    fn srgb8_is_the_srgb_formula() {
+        let want = |x: f32| -> u8 {
+            let x = x.clamp(0.0, 1.0);
+            let e = if x <= 0.003_130_8 {
+                12.92 * x
+            } else {
+                1.055 * x.powf(1.0 / 2.4) - 0.055
+            };
+            (e * 255.0 + 0.5) as u8
+        };
+        let check = |bits: u32| {
+            let x = f32::from_bits(bits);
+            assert_eq!(srgb8(x), want(x), "{x:e} ({bits:#x})");
+        };
+        (0..1.25f32.to_bits()).step_by(251).for_each(check);
+        // Each code's first value, by bisection on the formula, and its neighbours.
+        for code in 1..=255u8 {
+            let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                (lo, hi) = if want(f32::from_bits(mid)) >= code {
+                    (lo, mid)
+                } else {
+                    (mid + 1, hi)
+                };
+            }
+            assert_eq!(want(f32::from_bits(lo - 1)), code - 1);
+            (lo - 2..=lo + 2).for_each(check);
+        }
+        for x in [
+            -0.0,
+            -1e-30,
+            -1.0,
+            f32::NEG_INFINITY,
+            f32::INFINITY,
+            f32::NAN,
+            2.0,
+        ] {
+            assert_eq!(srgb8(x), want(x), "{x}");
+        }
+        assert_eq!((srgb8(0.5), srgb8(0.2140), srgb8(0.2159)), (188, 127, 128));
     }
 
     /// A channel that does not cover the image, or a name used twice, is an error that names
