@@ -146,13 +146,17 @@ pub fn render_panorama(
                 let panorama = panorama.clone();
                 writer.submit(Box::new(move || {
                     let wu = w as usize;
-                    let disparity: Vec<f32> = (0..film.color.len())
-                        .into_par_iter()
-                        .map(|k| {
-                            let d = film.distance[k] as f64;
-                            panorama.disparity(rows[k / wu].0, d) as f32
-                        })
-                        .collect();
+                    let mut disparity = vec![0.0f32; film.color.len()];
+                    disparity
+                        .par_chunks_mut(wu)
+                        .zip(film.distance.par_chunks(wu))
+                        .zip(&rows)
+                        .for_each(|((out, depth), row)| {
+                            let at = panorama.disparity_along(row.0);
+                            for (o, &d) in out.iter_mut().zip(depth) {
+                                *o = at(d as f64) as f32;
+                            }
+                        });
                     let per_row = |f: fn(&(f64, f64, f32, f32)) -> f32| -> Vec<f32> {
                         rows.iter().map(f).collect()
                     };

@@ -378,12 +378,23 @@ impl Panorama {
     /// `phi`: `(W / pi) atan(k r / (k delta + t sin phi))`, theta_left - theta_right in pixels.
     /// 0 where k = 0 and for mono; +inf depth gives 0.
     pub fn disparity(&self, phi: f64, t: f64) -> f64 {
+        self.disparity_along(phi)(t)
+    }
+
+    /// [`Panorama::disparity`] at elevation `phi` as a function of the depth, with the row's
+    /// terms computed once (a whole row of pixels shares them); the same values.
+    pub fn disparity_along(&self, phi: f64) -> impl Fn(f64) -> f64 + use<> {
         let k = self.k(phi);
-        if k == 0.0 || self.r == 0.0 {
-            return 0.0;
+        let stereo = k != 0.0 && self.r != 0.0;
+        let scale = self.width as f64 / std::f64::consts::PI;
+        let (kr, kd, sin) = (k * self.r, k * self.delta, phi.sin());
+        move |t| {
+            if stereo {
+                scale * (kr / (kd + t * sin)).atan()
+            } else {
+                0.0
+            }
         }
-        (self.width as f64 / std::f64::consts::PI)
-            * (k * self.r / (k * self.delta + t * phi.sin())).atan()
     }
 }
 
