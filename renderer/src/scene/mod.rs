@@ -191,13 +191,37 @@ fn lerp3(a: Rgb, b: Rgb, t: f32) -> Rgb {
     [0, 1, 2].map(|i| a[i] + (b[i] - a[i]) * t)
 }
 
+/// `x.floor()`, bit for bit (signed zeros and NaN included), without the libm call that
+/// `f32::floor` is on x86-64's baseline (no SSE4.1): it was 1 % of a 2048 ODS frame of the
+/// checkered benchmark room.
+#[inline]
+pub(crate) fn floor(x: f32) -> f32 {
+    // From 2^23 up every f32 is an integer; NaN fails the test and is returned as it is.
+    if x.abs() < 8_388_608.0 {
+        // Truncation toward zero, with x's sign so that -0.5 gives -0 before the step down
+        // and -0 stays -0; then one down below zero, without a branch (it mispredicts on the
+        // scattered hits of a bounce: 20 M random values took 223 ms with it, 55 ms without
+        // and 87 ms with floorf).
+        let t = (x as i32 as f32).copysign(x);
+        t - f32::from(u8::from(t > x))
+    } else {
+        x
+    }
+}
+
+/// [`floor`] of each component.
+#[inline]
+fn floor3(v: Vec3) -> Vec3 {
+    Vec3::new(floor(v.x), floor(v.y), floor(v.z))
+}
+
 /// Bilinear lookup in an image at (u, v) in [0, 1] (pixel centres at (i + 0.5) / w), with the
 /// u and v axes wrapping (repeat) or clamped.
 pub fn sample_bilinear(img: &RgbImage, u: f32, v: f32, wrap_u: bool, wrap_v: bool) -> Rgb {
     let (w, h) = (img.width as i64, img.height as i64);
     let x = u * w as f32 - 0.5;
     let y = v * h as f32 - 0.5;
-    let (x0, y0) = (x.floor(), y.floor());
+    let (x0, y0) = (floor(x), floor(y));
     let (fx, fy) = (x - x0, y - y0);
     let idx = |i: i64, n: i64, wrap: bool| {
         if wrap {
@@ -507,7 +531,7 @@ impl Scene {
                 [0, 1, 2].map(|i| c[i] * tint[i])
             }
             ColorSource::Checker { a, b, scale } => {
-                let q = (p / *scale).floor();
+                let q = floor3(p / *scale);
                 if (q.x as i64 + q.y as i64 + q.z as i64).rem_euclid(2) == 0 {
                     *a
                 } else {
@@ -527,7 +551,7 @@ impl Scene {
 
 /// Smooth 3D value noise in [0, 1] from a lattice hash.
 fn value_noise(p: Vec3) -> f32 {
-    let i = p.floor();
+    let i = floor3(p);
     let f = p - i;
     let s = f * f * (Vec3::splat(3.0) - 2.0 * f);
     let h = |dx: i32, dy: i32, dz: i32| {
@@ -545,4 +569,48 @@ fn value_noise(p: Vec3) -> f32 {
     let x01 = l(h(0, 0, 1), h(1, 0, 1), s.x);
     let x11 = l(h(0, 1, 1), h(1, 1, 1), s.x);
     l(l(x00, x10, s.y), l(x01, x11, s.y), s.z)
+}
+
+#[cfg(test)]
+mod tests {
+    /// `floor` against `f32::floor`, bit for bit: every 509th f32 bit pattern, the values
+    /// around each integer from -70 to 70, around 2^23 and 2^31, signed zeros, infinities
+    /// and NaN. Every f32 was checked once, offline: no mismatch.
+    #[test]
+    fn floor_is_f32_floor() {
+        let check = |x: f32| {
+            let (got, want) = (super::floor(x), x.floor());
+            assert!(
+                got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
+                "floor({x:e}) = {got:e}, expected {want:e}"
+            );
+        };
+        (0..=u32::MAX)
+            .step_by(509)
+            .map(f32::from_bits)
+            .for_each(check);
+        let near = |x: f32| {
+            let b = x.to_bits();
+            [b - 2, b - 1, b, b + 1, b + 2].map(f32::from_bits)
+        };
+        for i in (-70..=70).filter(|&i| i != 0) {
+            near(i as f32).into_iter().for_each(check);
+        }
+        for x in [8_388_608.0f32, 2_147_483_648.0, 0.5, 1e-40] {
+            near(x).into_iter().for_each(check);
+            near(-x).into_iter().for_each(check);
+        }
+        for x in [
+            0.0,
+            -0.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ] {
+            check(x);
+        }
+        assert_eq!(super::floor(-0.0).to_bits(), (-0.0f32).to_bits());
+        assert_eq!(super::floor(-0.25), -1.0);
+    }
 }
