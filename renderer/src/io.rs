@@ -165,8 +165,9 @@ pub fn write_png_gray16(path: &Path, width: u32, height: u32, values: Vec<u16>) 
 }
 
 /// One channel of an EXR file: a name and `width * height` samples, row-major, top row first.
-/// The samples can be borrowed, so that a film's passes are written where they lie rather
-/// than copied (on a 2048 ODS frame those copies were 184 MB at the frame's peak).
+/// The samples can be borrowed, so that ZIP (the default) writes a film's passes where they
+/// lie rather than from copies (a 2048 ODS frame's copies were 184 MB). Per-row channels hold
+/// one value per row in memory; the file has every pixel's, as for the others.
 pub struct ExrChannel<'a> {
     name: String,
     samples: Samples<'a>,
@@ -246,13 +247,13 @@ impl<'a> ExrChannel<'a> {
         }
     }
 
-    /// All samples, as exr's own writer takes them.
-    fn to_flat(&self, width: usize) -> exr::prelude::FlatSamples {
+    /// All samples, as exr's own writer takes them (owned ones moved, not copied).
+    fn into_flat(self, width: usize) -> exr::prelude::FlatSamples {
         use exr::prelude::FlatSamples;
-        match &self.samples {
-            Samples::F32(v) => FlatSamples::F32(v.to_vec()),
-            Samples::U32(v) => FlatSamples::U32(v.to_vec()),
-            Samples::Component(v, i) => FlatSamples::F32(v.iter().map(|s| s[*i]).collect()),
+        match self.samples {
+            Samples::F32(v) => FlatSamples::F32(v.into_owned()),
+            Samples::U32(v) => FlatSamples::U32(v.into_owned()),
+            Samples::Component(v, i) => FlatSamples::F32(v.iter().map(|s| s[i]).collect()),
             Samples::PerRow(v) => FlatSamples::F32(
                 v.iter()
                     .flat_map(|&s| std::iter::repeat_n(s, width))
@@ -302,8 +303,10 @@ pub fn write_exr(path: &Path, width: u32, height: u32, channels: Vec<ExrChannel>
     write_exr_with(path, width, height, channels, ExrCompression::Zip)
 }
 
-/// [`write_exr`] with a chosen compression. A channel whose samples do not cover the image
-/// is an error naming it, and nothing is written.
+/// [`write_exr`] with a chosen compression. A channel whose samples do not cover the image,
+/// or two channels with the same name, are an error naming them, and nothing is written.
+/// Only ZIP reads borrowed samples in place; the others go through exr's own writer, which
+/// takes each channel as a vector of its own (owned ones are moved, borrowed ones copied).
 pub fn write_exr_with(
     path: &Path,
     width: u32,
@@ -311,54 +314,83 @@ pub fn write_exr_with(
     mut channels: Vec<ExrChannel>,
     compression: ExrCompression,
 ) -> Result<()> {
-    use exr::prelude::*;
+    use exr::prelude::{
+        AnyChannel, AnyChannels, Compression, Encoding, FlatSamples, Image, Layer, LayerAttributes,
+        SmallVec, WritableImage,
+    };
     let (width, height) = (width as usize, height as usize);
+    let invalid = |message: String| Error::Invalid(format!("{}: {message}", path.display()));
     for c in &channels {
         if c.covered(width) != width * height {
+            let has = match &c.samples {
+                Samples::PerRow(rows) => format!("{} rows", rows.len()),
+                _ => format!("{} samples", c.covered(width)),
+            };
             let message = format!(
-                "channel {} covers {} samples, expected {width}x{height}",
-                c.name,
-                c.covered(width)
+                "EXR channel {} has {has}, expected {width}x{height}",
+                c.name
             );
-            return Err(crate::error::Error::parse(path, message));
+            return Err(invalid(message));
         }
     }
     // The file lists its channels sorted by name, and each block stores them in that order.
     channels.sort_by(|a, b| a.name.cmp(&b.name));
     if let Some(pair) = channels.windows(2).find(|p| p[0].name == p[1].name) {
-        let message = format!("two channels named {}", pair[0].name);
-        return Err(crate::error::Error::parse(path, message));
+        return Err(invalid(format!("two EXR channels named {}", pair[0].name)));
     }
+    let compression = match compression {
+        ExrCompression::Zip => {
+            return write_atomic_with(path, |tmp| {
+                write_zip_exr(tmp, width, height, &channels).map_err(|e| Error::parse(tmp, e))
+            });
+        }
+        ExrCompression::Piz => Compression::PIZ,
+        ExrCompression::Rle => Compression::RLE,
+        ExrCompression::None => Compression::Uncompressed,
+    };
+    let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = channels
+        .into_iter()
+        .map(|c| {
+            let name = c.name.clone();
+            AnyChannel::new(name.as_str(), c.into_flat(width))
+        })
+        .collect();
+    let encoding = Encoding {
+        compression,
+        ..Encoding::SMALL_LOSSLESS
+    };
+    let layer = Layer::new(
+        (width, height),
+        LayerAttributes::default(),
+        encoding,
+        AnyChannels::sort(list),
+    );
+    let image = Image::from_layer(layer);
     write_atomic_with(path, |tmp| {
-        let written = if compression == ExrCompression::Zip {
-            write_zip_exr(tmp, width, height, &channels)
-        } else {
-            let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = channels
-                .iter()
-                .map(|c| AnyChannel::new(c.name.as_str(), c.to_flat(width)))
-                .collect();
-            let encoding = Encoding {
-                compression: match compression {
-                    ExrCompression::Piz => Compression::PIZ,
-                    ExrCompression::Rle => Compression::RLE,
-                    ExrCompression::None | ExrCompression::Zip => Compression::Uncompressed,
-                },
-                ..Encoding::SMALL_LOSSLESS
-            };
-            let layer = Layer::new(
-                (width, height),
-                LayerAttributes::default(),
-                encoding,
-                AnyChannels::sort(list),
-            );
-            Image::from_layer(layer).write().to_file(tmp)
-        };
-        written.map_err(|e| crate::error::Error::parse(tmp, e))
+        image.write().to_file(tmp).map_err(|e| Error::parse(tmp, e))
     })
 }
 
 /// Scan lines per ZIP block (the EXR format's `ZIP_COMPRESSION`, exr's `ZIP16`).
 const ZIP_LINES: usize = 16;
+
+/// The header exr's own writer makes for a one-layer ZIP16 scan-line image of `channels`
+/// (sorted by name) at (0, 0), with no name and no other attributes.
+fn zip_header(width: usize, height: usize, channels: &[ExrChannel]) -> exr::meta::header::Header {
+    use exr::meta::{BlockDescription, header::Header};
+    use exr::prelude::*;
+    let descriptions = channels
+        .iter()
+        .map(|c| ChannelDescription::named(c.name.as_str(), c.sample_type()))
+        .collect();
+    Header::new(Text::default(), (width, height), descriptions)
+        .with_encoding(
+            Compression::ZIP16,
+            BlockDescription::ScanLines,
+            LineOrder::Increasing,
+        )
+        .with_attributes(LayerAttributes::default())
+}
 
 /// Writes a one-layer scan-line image of `channels` (sorted by name, each covering the image)
 /// with ZIP compression, the blocks deflated on all cores at zlib level 1 by zlib-rs, reading
@@ -375,41 +407,37 @@ fn write_zip_exr(
 ) -> exr::error::UnitResult {
     use exr::block::chunk::{Chunk, CompressedBlock, CompressedScanLineBlock};
     use exr::block::writer::ChunksWriter;
-    use exr::meta::{BlockDescription, header::Header};
     use exr::prelude::*;
 
-    let descriptions = channels
-        .iter()
-        .map(|c| ChannelDescription::named(c.name.as_str(), c.sample_type()))
-        .collect();
-    let mut header = Header::new(Text::default(), (width, height), descriptions).with_encoding(
-        Compression::ZIP16,
-        BlockDescription::ScanLines,
-        LineOrder::Increasing,
-    );
-    header.own_attributes = LayerAttributes::default();
-    // One block per job, so that no core waits on another's run of blocks at the end.
-    let blocks: Vec<Vec<u8>> = (0..height.div_ceil(ZIP_LINES))
-        .into_par_iter()
-        .with_max_len(1)
-        .map(|b| {
-            let rows = b * ZIP_LINES..((b + 1) * ZIP_LINES).min(height);
-            let split = split_block(channels, rows.clone(), width);
-            pack_block(split, || raw_block(channels, rows, width))
-        })
-        .collect();
+    let header = zip_header(width, height, channels);
+    let blocks = height.div_ceil(ZIP_LINES);
     let out = std::io::BufWriter::new(std::fs::File::create(file)?);
     exr::block::write(out, SmallVec::from_elem(header, 1), true, |_, writer| {
-        for (index, bytes) in blocks.into_iter().enumerate() {
-            let block = CompressedScanLineBlock {
-                y_coordinate: (index * ZIP_LINES) as i32,
-                compressed_pixels_le: bytes,
-            };
-            let chunk = Chunk {
-                layer_index: 0,
-                compressed_block: CompressedBlock::ScanLine(block),
-            };
-            writer.write_chunk(index, chunk)?;
+        // The blocks are packed GROUP at a time and written in order, so that only a group's
+        // packed bytes are held at once (a 2048 ODS frame's 55 MB, all held, were 13 k page
+        // faults). One block per job within a group, so that no core waits long on another's.
+        const GROUP: usize = 32;
+        for group in (0..blocks).step_by(GROUP) {
+            let packed: Vec<Vec<u8>> = (group..(group + GROUP).min(blocks))
+                .into_par_iter()
+                .with_max_len(1)
+                .map(|b| {
+                    let rows = b * ZIP_LINES..((b + 1) * ZIP_LINES).min(height);
+                    let split = split_block(channels, rows.clone(), width);
+                    pack_block(split, || raw_block(channels, rows, width))
+                })
+                .collect();
+            for (index, bytes) in (group..).zip(packed) {
+                let block = CompressedScanLineBlock {
+                    y_coordinate: (index * ZIP_LINES) as i32,
+                    compressed_pixels_le: bytes,
+                };
+                let chunk = Chunk {
+                    layer_index: 0,
+                    compressed_block: CompressedBlock::ScanLine(block),
+                };
+                writer.write_chunk(index, chunk)?;
+            }
         }
         Ok(())
     })
@@ -790,28 +818,59 @@ mod tests {
     }
 
     /// A channel that does not cover the image, or a name used twice, is an error that names
-    /// the channel, and no file is left behind.
+    /// the channel, and nothing is written: not even the directory is created.
     #[test]
     fn mismatched_exr_channels_are_errors() {
         let dir = std::env::temp_dir().join(format!("rigtrace-exr-bad-{}", std::process::id()));
         let path = dir.join("bad.exr");
-        let short = ExrChannel::f32("depth", vec![1.0; 11]);
-        let err = write_exr(&path, 4, 3, vec![short]).unwrap_err().to_string();
-        assert!(
-            err.contains("depth") && err.contains("11") && err.contains("4x3"),
-            "{err}"
-        );
-        let rows = ExrChannel::per_row("k", vec![0.5; 2]);
-        let err = write_exr(&path, 4, 3, vec![rows]).unwrap_err().to_string();
-        assert!(err.contains("channel k covers 8"), "{err}");
-        let twice = vec![
-            ExrChannel::f32("Z", vec![0.0; 12]),
-            ExrChannel::u32("Z", vec![0; 12]),
+        for compression in [ExrCompression::Zip, ExrCompression::Piz] {
+            let write = |channels| write_exr_with(&path, 4, 3, channels, compression);
+            let short = ExrChannel::f32("depth", vec![1.0; 11]);
+            let err = write(vec![short]).unwrap_err().to_string();
+            assert!(err.contains("bad.exr"), "{err}");
+            assert!(
+                err.contains("channel depth has 11 samples, expected 4x3"),
+                "{err}"
+            );
+            let rows = ExrChannel::per_row("k", vec![0.5; 2]);
+            let err = write(vec![rows]).unwrap_err().to_string();
+            assert!(err.contains("channel k has 2 rows, expected 4x3"), "{err}");
+            let twice = vec![
+                ExrChannel::f32("Z", vec![0.0; 12]),
+                ExrChannel::u32("Z", vec![0; 12]),
+            ];
+            let err = write(twice).unwrap_err().to_string();
+            assert!(err.contains("two EXR channels named Z"), "{err}");
+            assert!(!dir.exists());
+        }
+    }
+
+    /// The ZIP writer's own header is the one exr's writer infers for the same image.
+    #[test]
+    fn zip_header_is_exr_s() {
+        use exr::prelude::*;
+        let (w, h) = (7, 40);
+        let mut ours = vec![
+            ExrChannel::u32("objectId", vec![0; w * h]),
+            ExrChannel::f32("B", vec![0.0; w * h]),
+            ExrChannel::f32("N.X", vec![0.0; w * h]),
         ];
-        let err = write_exr(&path, 4, 3, twice).unwrap_err().to_string();
-        assert!(err.contains("two channels named Z"), "{err}");
-        assert!(!path.exists());
-        let _ = std::fs::remove_dir_all(&dir);
+        ours.sort_by(|a, b| a.name.cmp(&b.name));
+        let list: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::from_vec(vec![
+            AnyChannel::new("objectId", FlatSamples::U32(vec![0; w * h])),
+            AnyChannel::new("B", FlatSamples::F32(vec![0.0; w * h])),
+            AnyChannel::new("N.X", FlatSamples::F32(vec![0.0; w * h])),
+        ]);
+        let layer = Layer::new(
+            (w, h),
+            LayerAttributes::default(),
+            Encoding::SMALL_LOSSLESS,
+            AnyChannels::sort(list),
+        );
+        let theirs = Image::from_layer(layer).write().infer_meta_data();
+        assert_eq!(theirs.len(), 1);
+        assert_eq!(zip_header(w, h, &ours), theirs[0]);
+        assert_eq!(theirs[0].compression, Compression::ZIP16);
     }
 
     /// `differences` against its definition, d[0] = b[0], d[k] = b[k] - b[k - 1] + 128, over

@@ -191,17 +191,17 @@ fn lerp3(a: Rgb, b: Rgb, t: f32) -> Rgb {
     [0, 1, 2].map(|i| a[i] + (b[i] - a[i]) * t)
 }
 
-/// `x.floor()`, bit for bit (signed zeros and NaN included), without the libm call that
-/// `f32::floor` is on x86-64's baseline (no SSE4.1): it was 1 % of a 2048 ODS frame of the
-/// checkered benchmark room.
+/// `x.floor()`, bit for bit for every number (signed zeros included; any NaN gives a NaN),
+/// without the libm call that `f32::floor` is on x86-64's baseline (no SSE4.1): it was 1 %
+/// of a 2048 ODS frame of the checkered benchmark room.
 #[inline]
-pub(crate) fn floor(x: f32) -> f32 {
+fn floor(x: f32) -> f32 {
     // From 2^23 up every f32 is an integer; NaN fails the test and is returned as it is.
     if x.abs() < 8_388_608.0 {
-        // Truncation toward zero, with x's sign so that -0.5 gives -0 before the step down
-        // and -0 stays -0; then one down below zero, without a branch (it mispredicts on the
-        // scattered hits of a bounce: 20 M random values took 223 ms with it, 55 ms without
-        // and 87 ms with floorf).
+        // Truncation toward zero, with x's sign so that -0 stays -0; then one down where
+        // that is above x, without a branch (it mispredicts on the scattered hits of a
+        // bounce: 20 M random values took 223 ms with it, 55 ms without and 87 ms with
+        // floorf).
         let t = (x as i32 as f32).copysign(x);
         t - f32::from(u8::from(t > x))
     } else {
