@@ -273,7 +273,7 @@ trait RowSink {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum ExrCompression {
     /// zlib in blocks of 16 scan lines, deflated on all cores at level 1: the default. A 2048
-    /// ODS frame's 12 channels take 0.55-0.65 s of CPU and 55.6 MB, about a quarter of
+    /// ODS frame's 12 channels take 0.43-0.59 s of CPU and 55.6 MB, about a quarter of
     /// `none`'s size.
     #[default]
     Zip,
@@ -396,8 +396,9 @@ fn zip_header(width: usize, height: usize, channels: &[ExrChannel]) -> exr::meta
 /// with ZIP compression, the blocks deflated on all cores at zlib level 1 by zlib-rs, reading
 /// the samples where they are. exr's own ZIP writer deflates at level 4 (with miniz_oxide):
 /// on a 2048 ODS frame's 12 channels (201 MB raw) that took 2.2 s of CPU. Here the whole
-/// write takes 0.55-0.65 s of CPU (0.68-0.83 s with miniz_oxide at level 1), for a file 7 %
-/// larger (55.6 MB against 51.9 MB). The header and the file layout (offset table, chunks)
+/// write takes 0.43-0.59 s of CPU (0.56-0.78 s at df70cbf, which copied the film's passes
+/// first, in the same hour; before that, 0.68-0.83 s with miniz_oxide at level 1), for a
+/// file 7 % larger (55.6 MB against 51.9 MB). The header and the file layout (offset table, chunks)
 /// are exr's, as its own writer makes them.
 fn write_zip_exr(
     file: &Path,
