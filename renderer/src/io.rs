@@ -213,11 +213,6 @@ impl<'a> ExrChannel<'a> {
         }
     }
 
-    /// The channel's name.
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-
     /// The image size this channel's samples cover at `width` (samples for per-pixel
     /// channels, rows times `width` for per-row ones).
     fn covered(&self, width: usize) -> usize {
