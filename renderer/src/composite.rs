@@ -35,7 +35,7 @@ use rayon::prelude::*;
 use crate::bvh::{Bvh, Segment};
 use crate::error::{Error, Result};
 use crate::integrate::{Integrator, RayCount};
-use crate::io::{ExrChannel, RgbImage, linear_to_srgb, srgb_to_linear};
+use crate::io::{ExrChannel, RgbImage, linear_to_srgb, srgb_to_linear, srgb8};
 use crate::metadata::RigMetadata;
 use crate::panorama::{Eye, Panorama, PanoramaKind};
 use crate::sampler::Rng;
@@ -889,14 +889,13 @@ fn write_outputs(
     let min_depth = rig.minimum_encodable_depth();
     let mut jobs: Vec<crate::io::WriteJob> = Vec::new();
     // Colour: unchanged pixels keep their codes.
-    let encode = |max_code: f32| -> Vec<u16> {
+    let encode = |code: fn(f32) -> u16| -> Vec<u16> {
         pixels
             .iter()
             .enumerate()
             .flat_map(|(k, p)| {
                 if p.changed() {
-                    p.color
-                        .map(|c| (linear_to_srgb(c) * max_code + 0.5).floor() as u16)
+                    p.color.map(code)
                 } else {
                     [0, 1, 2].map(|c| color.codes[3 * k + c])
                 }
@@ -906,14 +905,17 @@ fn write_outputs(
     let color_png = out.join("color.png");
     match color.encoding {
         ColorEncoding::Srgb8 => {
-            let bytes: Vec<u8> = encode(255.0).into_iter().map(|v| v as u8).collect();
+            let bytes: Vec<u8> = encode(|c| srgb8(c).into())
+                .into_iter()
+                .map(|v| v as u8)
+                .collect();
             jobs.push(Box::new(move || {
                 let img = image::RgbImage::from_raw(w, h, bytes).expect("buffer matches size");
                 save_png(&color_png, img)
             }));
         }
         ColorEncoding::Srgb16 => {
-            let values = encode(65535.0);
+            let values = encode(|c| (linear_to_srgb(c) * 65535.0 + 0.5).floor() as u16);
             jobs.push(Box::new(move || {
                 let img = image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, values)
                     .expect("buffer matches size");
