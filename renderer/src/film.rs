@@ -163,7 +163,7 @@ impl Film {
     }
 
     /// The colour and the shared truth channels (R, G, B, N.X, N.Y, N.Z, objectId) for
-    /// [`write_exr`], read from the film in place; each output adds its own.
+    /// [`Film::write_exr`], read from the film in place; each output adds its own.
     pub fn common_channels(&self) -> Vec<ExrChannel<'_>> {
         let (color, normal) = (&self.color, &self.normal);
         vec![

@@ -393,8 +393,8 @@ fn zip_header(width: usize, height: usize, channels: &[ExrChannel]) -> exr::meta
 /// on a 2048 ODS frame's 12 channels (201 MB raw) that took 2.2 s of CPU. Here the whole
 /// write takes 0.43-0.59 s of CPU (0.56-0.78 s at df70cbf, which copied the film's passes
 /// first, in the same hour; before that, 0.68-0.83 s with miniz_oxide at level 1), for a
-/// file 7 % larger (55.6 MB against 51.9 MB). The header and the file layout (offset table, chunks)
-/// are exr's, as its own writer makes them.
+/// file 7 % larger (55.6 MB against 51.9 MB). The header ([`zip_header`], checked against
+/// exr's in a test) and the file layout (offset table, chunks) are exr's.
 fn write_zip_exr(
     file: &Path,
     width: usize,
