@@ -887,6 +887,8 @@ fn write_outputs(
 ) -> Result<()> {
     let (w, h) = (color.width, color.height);
     let min_depth = rig.minimum_encodable_depth();
+    // The linear colour of an EXR-encoded panorama, which its EXR and its PNG both read.
+    let rgb: Vec<[f32; 3]>;
     let mut jobs: Vec<crate::io::WriteJob> = Vec::new();
     // Colour: unchanged pixels keep their codes.
     let encode = |code: fn(f32) -> u16| -> Vec<u16> {
@@ -923,19 +925,17 @@ fn write_outputs(
             }));
         }
         ColorEncoding::Exr => {
-            let rgb: Vec<[f32; 3]> = pixels.iter().map(|p| p.color).collect();
+            rgb = pixels.iter().map(|p| p.color).collect();
+            let rgb = &rgb;
             let exr = out.join("color.exr");
-            let channels = (0..3)
-                .map(|c| {
-                    ExrChannel::f32(
-                        ["R", "G", "B"][c],
-                        rgb.iter().map(|p| p[c]).collect::<Vec<_>>(),
-                    )
-                })
+            let channels = ["R", "G", "B"]
+                .iter()
+                .enumerate()
+                .map(|(c, name)| ExrChannel::component(name, rgb, c))
                 .collect();
             jobs.push(Box::new(move || crate::io::write_exr(&exr, w, h, channels)));
             jobs.push(Box::new(move || {
-                crate::io::write_png_srgb(&color_png, w, h, &rgb)
+                crate::io::write_png_srgb(&color_png, w, h, rgb)
             }));
         }
     }
