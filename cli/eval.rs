@@ -9,7 +9,10 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use rigtrace_renderer::{
     depth, disparity,
-    io::{RgbImage, read_exr_channel, read_ldr_as_linear, write_json, write_png_srgb},
+    io::{
+        ExrChannels, RgbImage, read_exr_channel, read_exr_channels, read_ldr_as_linear, write_json,
+        write_png_srgb,
+    },
     metadata::RigMetadata,
     metrics::{BAD_THRESHOLDS, ErrorStats, Plane, error_stats, psnr, ssim, ws_psnr},
     panorama::{Panorama, PanoramaKind},
@@ -258,6 +261,14 @@ fn stats_cells(s: &Option<ErrorStats>) -> Vec<String> {
     }
 }
 
+/// Takes the channel `name` out of `channels`, read from the EXR at `path`; an error names
+/// the file and the channel if it has none.
+fn take_channel(path: &Path, channels: &mut ExrChannels, name: &str) -> Result<Vec<f32>> {
+    let i = channels.iter().position(|c| c.0 == name);
+    let i = i.with_context(|| format!("{}: expected a channel named {name:?}", path.display()))?;
+    Ok(channels.swap_remove(i).1)
+}
+
 pub fn run(a: EvalArgs) -> Result<()> {
     if let Some(td) = &a.truth_disparity {
         return run_pair(td, &a.result, &a.out);
@@ -269,13 +280,15 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let f = a.frame;
     let rig = RigMetadata::read(&truth.join("rig.json"))?;
     let exr = truth.join(format!("{f:06}.exr"));
-    let ch = |name: &str| -> Result<(u32, u32, Vec<f64>)> {
-        let (w, h, v) = read_exr_channel(&exr, name)?;
-        Ok((w, h, v.into_iter().map(f64::from).collect()))
+    // The truth's EXR, decoded once.
+    let (w, h, mut truth_channels) = read_exr_channels(&exr)?;
+    let mut ch = |name: &str| -> Result<Vec<f64>> {
+        let v = take_channel(&exr, &mut truth_channels, name)?;
+        Ok(v.into_iter().map(f64::from).collect())
     };
-    let (w, h, tr) = ch("R")?;
-    let (_, _, tg) = ch("G")?;
-    let (_, _, tb) = ch("B")?;
+    let (tr, tg, tb) = (ch("R")?, ch("G")?, ch("B")?);
+    let (truth_depth, truth_disp) = (ch("depth")?, ch("disparity")?);
+    drop(truth_channels);
     let kind = if h == w {
         PanoramaKind::Ods
     } else if h * 2 == w {
@@ -291,25 +304,37 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let truth_rgb: Vec<[f32; 3]> = (0..tr.len())
         .map(|k| [tr[k] as f32, tg[k] as f32, tb[k] as f32])
         .collect();
-    // The result's colour: its EXR if it has one, else its PNG.
+    // The result's colour: its EXR if it has one (read once, with its depth channel if it
+    // has one), else its PNG.
     let rexr = a.result.join(format!("{f:06}.exr"));
-    let result_rgb: RgbImage = if rexr.exists() {
-        let r = |n| read_exr_channel(&rexr, n).map(|x| x.2);
-        let (rr, rg, rb) = (r("R")?, r("G")?, r("B")?);
-        RgbImage {
-            width: w,
-            height: h,
-            pixels: (0..rr.len()).map(|k| [rr[k], rg[k], rb[k]]).collect(),
-        }
+    let mut result_exr_depth = None;
+    let (result_rgb, result_rgb_path): (RgbImage, PathBuf) = if rexr.exists() {
+        let (rw, rh, mut channels) = read_exr_channels(&rexr)?;
+        let mut take = |name: &str| take_channel(&rexr, &mut channels, name);
+        let (rr, rg, rb) = (take("R")?, take("G")?, take("B")?);
+        result_exr_depth = take("depth").ok();
+        let pixels = rr
+            .iter()
+            .zip(&rg)
+            .zip(&rb)
+            .map(|((&r, &g), &b)| [r, g, b])
+            .collect();
+        let image = RgbImage {
+            width: rw,
+            height: rh,
+            pixels,
+        };
+        (image, rexr.clone())
     } else {
-        read_ldr_as_linear(&a.result.join(format!("color_{f:06}.png")))?
+        let png = a.result.join(format!("color_{f:06}.png"));
+        (read_ldr_as_linear(&png)?, png)
     };
     if (result_rgb.width, result_rgb.height) != (w, h)
         || result_rgb.pixels.len() != (w * h) as usize
     {
         bail!(
-            "{}: the result is {}x{}, the truth {w}x{h}",
-            a.result.display(),
+            "{}: the result is {}x{}, expected the truth's {w}x{h}",
+            result_rgb_path.display(),
             result_rgb.width,
             result_rgb.height
         );
@@ -322,26 +347,27 @@ pub fn run(a: EvalArgs) -> Result<()> {
         .collect();
     let truth_planes = Plane::srgb_channels(wu, hu, &truth_rgb);
     let result_planes = Plane::srgb_channels(wu, hu, &result_rgb.pixels);
-    // Result depth: its EXR's depth channel, else its Jump depth PNG.
-    let result_depth: Option<Vec<f64>> =
-        if rexr.exists() && read_exr_channel(&rexr, "depth").is_ok() {
-            Some(
-                read_exr_channel(&rexr, "depth")?
-                    .2
-                    .into_iter()
-                    .map(f64::from)
-                    .collect(),
-            )
-        } else {
+    // Result depth: its EXR's depth channel, else its Jump depth PNG, of the truth's size.
+    let result_depth: Option<Vec<f64>> = match result_exr_depth {
+        Some(d) => Some(d.into_iter().map(f64::from).collect()),
+        None => {
             let p = a.result.join(format!("depth_{f:06}.png"));
             if p.exists() {
-                Some(depth::read_png(&p, rig.minimum_encodable_depth())?.depth)
+                let map = depth::read_png(&p, rig.minimum_encodable_depth())?;
+                if (map.width, map.height) != (w, h) {
+                    bail!(
+                        "{}: the result's depth is {}x{}, expected the truth's {w}x{h}",
+                        p.display(),
+                        map.width,
+                        map.height
+                    );
+                }
+                Some(map.depth)
             } else {
                 None
             }
-        };
-    let (_, _, truth_depth) = ch("depth")?;
-    let (_, _, truth_disp) = ch("disparity")?;
+        }
+    };
     let eyes: Vec<(&str, usize)> = match kind {
         PanoramaKind::Ods => vec![("left", 0), ("right", eye_rows)],
         PanoramaKind::Mono => vec![("mono", 0)],
@@ -439,13 +465,18 @@ pub fn run(a: EvalArgs) -> Result<()> {
                 .map(|k| mask[k] && pano.bands().depth_covered(phi_of_row(k / wu)))
                 .collect();
             let ds = error_stats(&truth_depth, rd, &dm);
-            let result_disp: Vec<f64> = (0..wu * hu)
-                .map(|k| {
-                    if rd[k].is_finite() {
-                        pano.disparity(phi_of_row(k / wu), rd[k])
-                    } else {
-                        f64::INFINITY
-                    }
+            let result_disp: Vec<f64> = rd
+                .chunks(wu)
+                .enumerate()
+                .flat_map(|(y, row)| {
+                    let disparity = pano.disparity_along(phi_of_row(y));
+                    row.iter().map(move |&d| {
+                        if d.is_finite() {
+                            disparity(d)
+                        } else {
+                            f64::INFINITY
+                        }
+                    })
                 })
                 .collect();
             let ps = error_stats(&truth_disp, &result_disp, &dm);

@@ -1,16 +1,14 @@
 //! `rigtrace eval` on inputs whose answer is known: a truth render against itself, and a
-//! disparity map with a constant offset.
+//! disparity map with a constant offset; and results it must reject.
 
-use crate::common::{data, rigtrace_ok, temp_dir};
+use crate::common::{data, rigtrace, rigtrace_ok, temp_dir};
 
 fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
-#[test]
-fn a_truth_render_scored_against_itself_is_perfect() {
-    let dir = temp_dir("eval-self");
-    let truth = dir.join("truth");
+/// Renders the small ODS box room at `width` per eye into `out`.
+fn render_box_room(out: &std::path::Path, width: u32) {
     rigtrace_ok(&[
         "ods",
         "--scene",
@@ -18,14 +16,21 @@ fn a_truth_render_scored_against_itself_is_perfect() {
         "--rig",
         &data("small_rig.json"),
         "--out",
-        truth.to_str().unwrap(),
+        out.to_str().unwrap(),
         "--width",
-        "128",
+        &width.to_string(),
         "--spp",
         "1",
         "--bounces",
         "0",
     ]);
+}
+
+#[test]
+fn a_truth_render_scored_against_itself_is_perfect() {
+    let dir = temp_dir("eval-self");
+    let truth = dir.join("truth");
+    render_box_room(&truth, 128);
     let out = dir.join("eval");
     rigtrace_ok(&[
         "eval",
@@ -95,4 +100,55 @@ fn a_constant_disparity_offset_is_measured_exactly() {
     assert!((d["density"].as_f64().unwrap() - 39.0 / 40.0).abs() < 1e-12);
     assert_eq!(d["bad"]["1"].as_f64().unwrap(), 1.0);
     assert_eq!(d["bad"]["2"].as_f64().unwrap(), 0.0);
+}
+
+/// A result whose colour (EXR, or PNG) or depth PNG is not the truth's size is an error that
+/// names the file, both sizes, and writes nothing.
+#[test]
+fn results_of_another_size_are_rejected_naming_the_file() {
+    let dir = temp_dir("eval-size");
+    let (truth, small) = (dir.join("truth"), dir.join("small"));
+    render_box_room(&truth, 64);
+    render_box_room(&small, 32);
+    // A PNG-only result: the truth's colour PNG with the small render's depth PNG.
+    let mixed = dir.join("mixed");
+    std::fs::create_dir_all(&mixed).unwrap();
+    std::fs::copy(
+        truth.join("color_000000.png"),
+        mixed.join("color_000000.png"),
+    )
+    .unwrap();
+    std::fs::copy(
+        small.join("depth_000000.png"),
+        mixed.join("depth_000000.png"),
+    )
+    .unwrap();
+    let cases = [
+        (small.join("000000.exr"), &small, "the result is 32x32"),
+        (
+            mixed.join("depth_000000.png"),
+            &mixed,
+            "the result's depth is 32x32",
+        ),
+    ];
+    for (k, (file, result, what)) in cases.iter().enumerate() {
+        let out = dir.join(format!("eval{k}"));
+        let run = rigtrace(&[
+            "eval",
+            "--truth",
+            truth.to_str().unwrap(),
+            "--result",
+            result.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert!(!run.status.success(), "case {k} was accepted");
+        assert!(err.contains(&file.display().to_string()), "case {k}: {err}");
+        assert!(
+            err.contains(what) && err.contains("expected the truth's 64x64"),
+            "{err}"
+        );
+        assert!(!out.join("metrics.json").exists(), "case {k} wrote metrics");
+    }
 }
