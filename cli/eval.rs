@@ -14,7 +14,9 @@ use rigtrace_renderer::{
         write_png_srgb,
     },
     metadata::RigMetadata,
-    metrics::{BAD_THRESHOLDS, ErrorStats, Plane, error_stats, psnr, ssim, ws_psnr},
+    metrics::{
+        BAD_THRESHOLDS, ErrorStats, Plane, error_stats, masked_mean, psnr, ssim_map, ws_psnr,
+    },
     panorama::{Panorama, PanoramaKind},
 };
 use serde_json::{Value, json};
@@ -388,6 +390,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
         (4.0, 8.0),
         (8.0, f64::INFINITY),
     ];
+    // SSIM per pixel, once, each eye's windows within its own rows; every mask below averages
+    // it over its pixels.
+    let ssim = ssim_map(&truth_planes, &result_planes, eye_rows);
     let mut eye_json = serde_json::Map::new();
     let mut color_rows = Vec::new();
     let mut depth_rows = Vec::new();
@@ -396,7 +401,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         let mask: Vec<bool> = (0..wu * hu).map(|k| in_eye(k) && coverage[k]).collect();
         let (p, s, wp) = (
             psnr(&truth_planes, &result_planes, &mask),
-            ssim(&truth_planes, &result_planes, &mask),
+            masked_mean(&ssim, &mask),
             ws_psnr(&truth_planes, &result_planes, &mask, eye_rows),
         );
         color_rows.push((
@@ -419,7 +424,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
                 .collect();
             let (bp, bs, bw) = (
                 psnr(&truth_planes, &result_planes, &m),
-                ssim(&truth_planes, &result_planes, &m),
+                masked_mean(&ssim, &m),
                 ws_psnr(&truth_planes, &result_planes, &m, eye_rows),
             );
             color_rows.push((
@@ -447,7 +452,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
                 .collect();
             let (bp, bs) = (
                 psnr(&truth_planes, &result_planes, &m),
-                ssim(&truth_planes, &result_planes, &m),
+                masked_mean(&ssim, &m),
             );
             color_rows.push((
                 format!("{name}, depth {lo}-{hi} m"),

@@ -77,73 +77,100 @@ pub fn ws_psnr(truth: &[Plane], result: &[Plane], mask: &[bool], rows: usize) ->
     .map(psnr_of)
 }
 
-/// Mean SSIM (Wang et al. 2004: 11 x 11 Gaussian window, sigma 1.5, K1 = 0.01, K2 = 0.03,
-/// peak 1) over the pixels of `mask`, averaged over the channels. Windows are clipped at the
-/// image border. 1 for identical images.
-pub fn ssim(truth: &[Plane], result: &[Plane], mask: &[bool]) -> Option<f64> {
-    let (c1, c2) = (0.01f64.powi(2), 0.03f64.powi(2));
-    let g: Vec<f64> = (-5..=5)
-        .map(|i: i32| (-(i * i) as f64 / (2.0 * 1.5 * 1.5)).exp())
-        .collect();
+/// Per-pixel SSIM (Wang et al. 2004: 11 x 11 Gaussian window, sigma 1.5, K1 = 0.01,
+/// K2 = 0.03, peak 1) of `result` against `truth`, averaged over the channels: one value per
+/// pixel, row-major. The image is taken as blocks of `rows` rows stacked top to bottom (the
+/// eyes of an over-under panorama; `rows` = the height for one image), and windows are
+/// clipped at each block's border, so that no window mixes two eyes. Every value is 1 for
+/// identical images.
+///
+/// # Panics
+/// If `rows` is 0 or does not divide the height, or the planes differ in size.
+pub fn ssim_map(truth: &[Plane], result: &[Plane], rows: usize) -> Vec<f64> {
+    use rayon::prelude::*;
     let (w, h) = (truth[0].width, truth[0].height);
-    let blur = |v: &[f64]| -> Vec<f64> {
-        // Separable, normalised over the part of the window inside the image.
-        let mut tmp = vec![0.0; v.len()];
-        for j in 0..h {
-            for i in 0..w {
-                let (mut s, mut n) = (0.0, 0.0);
-                for (o, gk) in g.iter().enumerate() {
-                    let x = i as i64 + o as i64 - 5;
-                    if x >= 0 && (x as usize) < w {
-                        s += gk * v[j * w + x as usize];
-                        n += gk;
-                    }
-                }
-                tmp[j * w + i] = s / n;
-            }
-        }
-        let mut out = vec![0.0; v.len()];
-        for j in 0..h {
-            for i in 0..w {
-                let (mut s, mut n) = (0.0, 0.0);
-                for (o, gk) in g.iter().enumerate() {
-                    let y = j as i64 + o as i64 - 5;
-                    if y >= 0 && (y as usize) < h {
-                        s += gk * tmp[y as usize * w + i];
-                        n += gk;
-                    }
-                }
-                out[j * w + i] = s / n;
-            }
-        }
-        out
-    };
-    let count = mask.iter().filter(|m| **m).count();
-    if count == 0 {
-        return None;
-    }
-    let mut total = 0.0;
+    assert!(rows > 0 && h % rows == 0, "{rows} rows per block of {h}");
+    assert!(
+        truth.len() == result.len()
+            && truth
+                .iter()
+                .chain(result)
+                .all(|p| { (p.width, p.height) == (w, h) && p.values.len() == w * h }),
+        "planes of different sizes"
+    );
+    let (c1, c2) = (0.01f64.powi(2), 0.03f64.powi(2));
+    let g: [f64; 11] = std::array::from_fn(|o| {
+        let i = o as f64 - 5.0;
+        (-(i * i) / (2.0 * 1.5 * 1.5)).exp()
+    });
+    let mut map = vec![0.0; w * h];
+    let mut horizontal = vec![[0.0f64; 5]; w * h];
     for (a, b) in truth.iter().zip(result) {
-        let (x, y) = (&a.values, &b.values);
-        let mx = blur(x);
-        let my = blur(y);
-        let xx: Vec<f64> = x.iter().map(|v| v * v).collect();
-        let yy: Vec<f64> = y.iter().map(|v| v * v).collect();
-        let xy: Vec<f64> = x.iter().zip(y).map(|(p, q)| p * q).collect();
-        let (sxx, syy, sxy) = (blur(&xx), blur(&yy), blur(&xy));
-        let mut sum = 0.0;
-        for k in (0..w * h).filter(|&k| mask[k]) {
-            let (vx, vy) = (
-                (sxx[k] - mx[k] * mx[k]).max(0.0),
-                (syy[k] - my[k] * my[k]).max(0.0),
-            );
-            let cov = sxy[k] - mx[k] * my[k];
-            sum += ((2.0 * mx[k] * my[k] + c1) * (2.0 * cov + c2))
-                / ((mx[k] * mx[k] + my[k] * my[k] + c1) * (vx + vy + c2));
-        }
-        total += sum / count as f64;
+        // The window's weighted means of x, y, x^2, y^2 and xy, normalised over the part of
+        // the window inside the block: first along rows...
+        horizontal
+            .par_chunks_mut(w)
+            .enumerate()
+            .for_each(|(j, out)| {
+                let (x, y) = (&a.values[j * w..][..w], &b.values[j * w..][..w]);
+                for (i, o) in out.iter_mut().enumerate() {
+                    let (mut s, mut n) = ([0.0; 5], 0.0);
+                    for t in i.saturating_sub(5)..(i + 6).min(w) {
+                        let (gk, p, q) = (g[t + 5 - i], x[t], y[t]);
+                        s[0] += gk * p;
+                        s[1] += gk * q;
+                        s[2] += gk * (p * p);
+                        s[3] += gk * (q * q);
+                        s[4] += gk * (p * q);
+                        n += gk;
+                    }
+                    *o = s.map(|v| v / n);
+                }
+            });
+        // ...then down columns, within the block, and the pixel's SSIM added to the map.
+        map.par_chunks_mut(w).enumerate().for_each(|(j, out)| {
+            let top = j / rows * rows;
+            let window = j.saturating_sub(5).max(top)..(j + 6).min(top + rows);
+            let mut sums = vec![[0.0f64; 5]; w];
+            let mut n = 0.0;
+            for t in window {
+                let gk = g[t + 5 - j];
+                for (s, v) in sums.iter_mut().zip(&horizontal[t * w..][..w]) {
+                    for c in 0..5 {
+                        s[c] += gk * v[c];
+                    }
+                }
+                n += gk;
+            }
+            for (o, s) in out.iter_mut().zip(&sums) {
+                let [mx, my, sxx, syy, sxy] = s.map(|v| v / n);
+                let (vx, vy) = ((sxx - mx * mx).max(0.0), (syy - my * my).max(0.0));
+                let cov = sxy - mx * my;
+                *o += ((2.0 * mx * my + c1) * (2.0 * cov + c2))
+                    / ((mx * mx + my * my + c1) * (vx + vy + c2));
+            }
+        });
     }
-    Some(total / truth.len() as f64)
+    let channels = truth.len() as f64;
+    map.iter_mut().for_each(|v| *v /= channels);
+    map
+}
+
+/// The mean of `values` over the pixels of `mask`; `None` for an empty mask.
+pub fn masked_mean(values: &[f64], mask: &[bool]) -> Option<f64> {
+    assert_eq!(values.len(), mask.len(), "a mask value per pixel");
+    let (sum, count) = values
+        .iter()
+        .zip(mask)
+        .filter(|(_, m)| **m)
+        .fold((0.0, 0usize), |(s, n), (v, _)| (s + v, n + 1));
+    (count > 0).then(|| sum / count as f64)
+}
+
+/// Mean SSIM ([`ssim_map`] of one image) over the pixels of `mask`; 1 for identical images,
+/// `None` for an empty mask.
+pub fn ssim(truth: &[Plane], result: &[Plane], mask: &[bool]) -> Option<f64> {
+    masked_mean(&ssim_map(truth, result, truth[0].height), mask)
 }
 
 /// Errors of an estimated depth or disparity map against the truth, over a mask.
@@ -244,6 +271,86 @@ mod tests {
         let d = [plane(16, 8, |i, _| (i % 2) as f64 * 0.8 + 0.2)];
         assert!((psnr(&c, &d, &mask).unwrap() - 20.0).abs() < 1e-9);
         assert!((ws_psnr(&c, &d, &mask, 8).unwrap() - 20.0).abs() < 1e-9);
+    }
+
+    /// SSIM at pixel (i, j) written out from its definition: a 2-D Gaussian window (the
+    /// product of two sigma-1.5 Gaussians of radius 5), cut to the rows `top..bottom` and the
+    /// image's columns and renormalised, over the channels' means.
+    fn ssim_by_definition(
+        a: &[Plane],
+        b: &[Plane],
+        i: usize,
+        j: usize,
+        rows: (usize, usize),
+    ) -> f64 {
+        let (w, c1, c2) = (a[0].width, 0.0001, 0.0009);
+        let mut total = 0.0;
+        for (pa, pb) in a.iter().zip(b) {
+            let (mut m, mut wsum) = ([0.0; 5], 0.0);
+            for y in rows.0..rows.1 {
+                for x in 0..w {
+                    let (dx, dy) = (x as f64 - i as f64, y as f64 - j as f64);
+                    if dx.abs() > 5.0 || dy.abs() > 5.0 {
+                        continue;
+                    }
+                    let wt = (-(dx * dx + dy * dy) / 4.5).exp();
+                    let (p, q) = (pa.values[y * w + x], pb.values[y * w + x]);
+                    for (acc, v) in m.iter_mut().zip([p, q, p * p, q * q, p * q]) {
+                        *acc += wt * v;
+                    }
+                    wsum += wt;
+                }
+            }
+            let [mx, my, sxx, syy, sxy] = m.map(|v| v / wsum);
+            let (vx, vy, cov) = (sxx - mx * mx, syy - my * my, sxy - mx * my);
+            total += (2.0 * mx * my + c1) * (2.0 * cov + c2)
+                / ((mx * mx + my * my + c1) * (vx + vy + c2));
+        }
+        total / a.len() as f64
+    }
+
+    #[test]
+    fn ssim_matches_its_definition_inside_corners_and_at_the_seam_of_two_blocks() {
+        // Two channels of 24 x 20 pixels, stacked as two blocks of 10 rows; pseudo-random
+        // values, the result a noisy, scaled copy of the truth.
+        let noise = |i: usize, j: usize, c: usize| {
+            (((i * 73 + j * 151 + c * 37) * 2654435761usize) % 1000) as f64 / 1000.0
+        };
+        let a = [0, 1].map(|c| plane(24, 20, |i, j| noise(i, j, c)));
+        let b = [0, 1].map(|c| plane(24, 20, |i, j| 0.8 * noise(i, j, c) + 0.1 * noise(j, i, 2)));
+        let map = ssim_map(&a, &b, 10);
+        // Interior, corners, and the rows either side of the seam between the blocks.
+        for (i, j) in [(12, 5), (0, 0), (23, 19), (7, 9), (7, 10), (0, 10), (23, 9)] {
+            let block = if j < 10 { (0, 10) } else { (10, 20) };
+            let want = ssim_by_definition(&a, &b, i, j, block);
+            let got = map[j * 24 + i];
+            assert!(
+                (got - want).abs() < 1e-12,
+                "pixel ({i}, {j}): {got} against {want}"
+            );
+        }
+        // As one block of 20 rows, the seam's windows reach across.
+        let whole = ssim_map(&a, &b, 20);
+        let want = ssim_by_definition(&a, &b, 7, 9, (0, 20));
+        assert!((whole[9 * 24 + 7] - want).abs() < 1e-12);
+        assert!((whole[9 * 24 + 7] - map[9 * 24 + 7]).abs() > 1e-6);
+        // The mean over a mask is the mean of the map's values there.
+        let mask: Vec<bool> = (0..480).map(|k| k % 3 == 0).collect();
+        let mean = (0..480).filter(|k| k % 3 == 0).map(|k| map[k]).sum::<f64>() / 160.0;
+        assert!((masked_mean(&map, &mask).unwrap() - mean).abs() < 1e-12);
+        assert_eq!(masked_mean(&map, &[false; 480]), None);
+    }
+
+    #[test]
+    fn ssim_of_two_constant_images_is_the_luminance_term() {
+        // No variance, no covariance: SSIM = (2 a b + C1) / (a^2 + b^2 + C1), C1 = 0.01^2.
+        let (a, b) = (0.3, 0.5);
+        let x = [plane(16, 12, |_, _| a)];
+        let y = [plane(16, 12, |_, _| b)];
+        let want = (2.0 * a * b + 0.0001) / (a * a + b * b + 0.0001);
+        for v in ssim_map(&x, &y, 6) {
+            assert!((v - want).abs() < 1e-12, "{v} against {want}");
+        }
     }
 
     #[test]
