@@ -160,3 +160,76 @@ fn stitch_inputs_are_checked() {
     ]);
     assert!(!o.status.success());
 }
+
+/// A capture with several bad cameras: the error names the first one's file in the metadata's
+/// order (the cameras are read in parallel), and nothing is written.
+#[test]
+fn the_first_bad_camera_of_a_capture_is_named() {
+    let dir = temp_dir("stitch-bad-cameras");
+    let cap = dir.join("cap");
+    rigtrace_ok(&[
+        "capture",
+        "--scene",
+        &data("box_room.toml"),
+        "--rig",
+        &data("ring8.json"),
+        "--out",
+        cap.to_str().unwrap(),
+        "--spp",
+        "1",
+        "--bounces",
+        "0",
+    ]);
+    // The cameras in the metadata's order.
+    let rig: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cap.join("rig.json")).unwrap()).unwrap();
+    let cameras: Vec<String> = rig["cameras"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["name"].as_str().unwrap().to_owned())
+        .collect();
+    assert!(cameras.len() >= 4, "{cameras:?}");
+    let stitch = |plugin: &str, out: &str| {
+        let out = dir.join(out);
+        let o = rigtrace(&[
+            "stitch",
+            "--plugin",
+            plugin,
+            "--capture",
+            cap.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--width",
+            "64",
+        ]);
+        assert!(
+            !o.status.success() && !out.exists(),
+            "{plugin} accepted the capture"
+        );
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    // The last camera's EXR has no distance pass: depth-reproject names it.
+    let last = cap.join(&cameras[cameras.len() - 1]);
+    let exr = last.join("000000.exr");
+    std::fs::write(&exr, b"not an exr").unwrap();
+    let e = stitch("depth-reproject", "o1");
+    assert!(e.contains(&exr.display().to_string()), "{e}");
+    // Then the third camera's PNG is the wrong size and the second's is missing: the
+    // second is named, by either stitcher.
+    let third = cap.join(&cameras[2]).join("000000.png");
+    image::RgbImage::new(5, 3).save(&third).unwrap();
+    let second = cap.join(&cameras[1]).join("000000.png");
+    std::fs::remove_file(&second).unwrap();
+    for (plugin, out) in [("fixed-depth", "o2"), ("depth-reproject", "o3")] {
+        let e = stitch(plugin, out);
+        assert!(e.contains(&second.display().to_string()), "{plugin}: {e}");
+    }
+    // With the second back, the third's size is the error.
+    std::fs::copy(cap.join(&cameras[0]).join("000000.png"), &second).unwrap();
+    let e = stitch("fixed-depth", "o4");
+    assert!(
+        e.contains(&third.display().to_string()) && e.contains("found 5x3"),
+        "{e}"
+    );
+}

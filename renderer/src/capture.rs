@@ -105,15 +105,16 @@ pub fn capture(
 
 /// Reads frame `frame` of a capture directory written by [`capture`]: the metadata and, per
 /// camera, its colour PNG (decoded to linear RGB) and, with `with_depth`, the `distance` pass
-/// of its EXR. Errors name the missing or mismatched file.
+/// of its EXR. The cameras are read in parallel; an error names the missing or mismatched
+/// file (the first camera's, in the metadata's order, if several are bad).
 pub fn read_capture(
     dir: &Path,
     frame: u32,
     with_depth: bool,
 ) -> Result<(RigMetadata, Vec<crate::plugin::CaptureView>)> {
+    use rayon::prelude::*;
     let rig = RigMetadata::read(&dir.join("rig.json"))?;
-    let mut views = Vec::with_capacity(rig.cameras().len());
-    for camera in rig.cameras() {
+    let read_view = |camera: &crate::camera::Camera| -> Result<crate::plugin::CaptureView> {
         let png = dir.join(camera.name()).join(format!("{frame:06}.png"));
         let color = crate::io::read_ldr_as_linear(&png)?;
         let (w, h) = camera.size();
@@ -139,11 +140,13 @@ pub fn read_capture(
         } else {
             None
         };
-        views.push(crate::plugin::CaptureView {
+        Ok(crate::plugin::CaptureView {
             camera: camera.clone(),
             color,
             distance,
-        });
-    }
+        })
+    };
+    let views: Vec<Result<_>> = rig.cameras().par_iter().map(read_view).collect();
+    let views = views.into_iter().collect::<Result<Vec<_>>>()?;
     Ok((rig, views))
 }

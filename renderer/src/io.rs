@@ -566,20 +566,36 @@ pub fn read_ldr_as_linear(path: &Path) -> Result<RgbImage> {
     Ok(ldr_to_linear(img))
 }
 
-/// Converts a decoded image (sRGB encoded) to linear RGB.
+/// Converts a decoded image (sRGB encoded) to linear RGB: each sample `c` of `b` bits becomes
+/// `srgb_to_linear(c as f32 / (2^b - 1) as f32)`, as `image`'s conversion to f32 gives it.
+/// 8- and 16-bit RGB images, the kinds rigtrace writes, are converted through a table of those
+/// values (built once), the others through `image`'s conversion; the values are the same.
 pub fn ldr_to_linear(img: image::DynamicImage) -> RgbImage {
-    let rgb = img.to_rgb32f();
-    let (width, height) = rgb.dimensions();
-    let pixels = rgb
-        .pixels()
-        .map(|p| {
-            [
-                srgb_to_linear(p[0]),
-                srgb_to_linear(p[1]),
-                srgb_to_linear(p[2]),
-            ]
+    static TABLE_8: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    static TABLE_16: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    fn table(cell: &'static std::sync::OnceLock<Vec<f32>>, max: u16) -> &'static [f32] {
+        cell.get_or_init(|| {
+            (0..=max)
+                .map(|c| srgb_to_linear(c as f32 / max as f32))
+                .collect()
         })
-        .collect();
+    }
+    fn lookup<T: Copy + Into<usize>>(samples: &[T], table: &[f32]) -> Vec<[f32; 3]> {
+        samples
+            .chunks_exact(3)
+            .map(|p| [table[p[0].into()], table[p[1].into()], table[p[2].into()]])
+            .collect()
+    }
+    let (width, height) = (img.width(), img.height());
+    let pixels = match &img {
+        image::DynamicImage::ImageRgb8(b) => lookup(b.as_raw(), table(&TABLE_8, 255)),
+        image::DynamicImage::ImageRgb16(b) => lookup(b.as_raw(), table(&TABLE_16, 65535)),
+        other => other
+            .to_rgb32f()
+            .pixels()
+            .map(|p| p.0.map(srgb_to_linear))
+            .collect(),
+    };
     RgbImage {
         width,
         height,
@@ -671,18 +687,100 @@ fn read_exr_layer(
     Ok(image.layer_data)
 }
 
-/// Reads one float channel of an EXR file by name: (width, height, samples row-major).
+/// Reads one channel of the first layer of an EXR file by name, as floats: (width, height,
+/// samples row-major, top row first). Only that channel's samples are kept in memory.
 pub fn read_exr_channel(path: &Path, name: &str) -> Result<(u32, u32, Vec<f32>)> {
-    let (w, h, channels) = read_exr_channels(path)?;
-    let channel = channels.into_iter().find(|c| c.0 == name).ok_or_else(|| {
-        crate::error::Error::parse(path, format!("expected a channel named {name:?}"))
-    })?;
-    Ok((w, h, channel.1))
+    use exr::prelude::*;
+    let parse = |e| crate::error::Error::parse(path, e);
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(parse)?;
+    let has_channel = meta
+        .headers
+        .first()
+        .is_some_and(|h| h.channels.list.iter().any(|c| c.name == *name));
+    if !has_channel {
+        return Err(crate::error::Error::parse(
+            path,
+            format!("expected a channel named {name:?}"),
+        ));
+    }
+    type Pixels = (Vec2<usize>, Vec<f32>);
+    let image = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .specific_channels()
+        .required(name)
+        .collect_pixels(
+            |size: Vec2<usize>, _| (size, vec![0.0f32; size.area()]),
+            |(size, v): &mut Pixels, pos: Vec2<usize>, (x,): (f32,)| {
+                v[pos.y() * size.width() + pos.x()] = x
+            },
+        )
+        .first_valid_layer()
+        .all_attributes()
+        .from_file(path)
+        .map_err(parse)?;
+    let (size, samples) = image.layer_data.channel_data.pixels;
+    Ok((size.width() as u32, size.height() as u32, samples))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// 8- and 16-bit RGB PNGs holding every code: each sample decodes to the sRGB formula's
+    /// linear value of code / max (written out here), bit for bit, as through `image`'s f32
+    /// conversion; a greyscale PNG (the general path) as through `image`'s conversion.
+    #[test]
+    fn ldr_images_decode_every_code_through_the_srgb_formula() {
+        let dir = std::env::temp_dir().join(format!("rigtrace-ldr-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let formula = |v: f32| {
+            if v <= 0.04045 {
+                v / 12.92
+            } else {
+                ((v + 0.055) / 1.055).powf(2.4)
+            }
+        };
+        let rgb8 = image::RgbImage::from_fn(256, 3, |x, y| {
+            image::Rgb([x as u8, (x as u8).wrapping_add(y as u8), 255 - x as u8])
+        });
+        let rgb16 = image::ImageBuffer::<image::Rgb<u16>, _>::from_fn(256, 256, |x, y| {
+            let c = (y * 256 + x) as u16;
+            image::Rgb([c, c.wrapping_mul(7), 65535 - c])
+        });
+        let grey = image::GrayImage::from_fn(256, 1, |x, _| image::Luma([x as u8]));
+        for (name, img, max) in [
+            ("rgb8.png", image::DynamicImage::ImageRgb8(rgb8), 255.0),
+            ("rgb16.png", image::DynamicImage::ImageRgb16(rgb16), 65535.0),
+            ("grey.png", image::DynamicImage::ImageLuma8(grey), 255.0),
+        ] {
+            let path = dir.join(name);
+            img.save(&path).unwrap();
+            let got = read_ldr_as_linear(&path).unwrap();
+            let codes = image::open(&path).unwrap().into_rgb16();
+            assert_eq!((got.width, got.height), codes.dimensions());
+            let via_image = image::open(&path).unwrap().to_rgb32f();
+            for ((p, c), f) in got
+                .pixels
+                .iter()
+                .zip(codes.pixels())
+                .zip(via_image.pixels())
+            {
+                for k in 0..3 {
+                    let code = if max == 255.0 { c[k] / 257 } else { c[k] };
+                    let want = formula(code as f32 / max);
+                    if name == "grey.png" {
+                        // image spreads grey to RGB in its own arithmetic (within an ulp).
+                        assert!((p[k] - want).abs() <= 1e-6 * want.max(1e-3), "code {code}");
+                    } else {
+                        assert_eq!(p[k].to_bits(), want.to_bits(), "{name}: code {code}");
+                    }
+                    assert_eq!(p[k].to_bits(), srgb_to_linear(f[k]).to_bits(), "{name}");
+                }
+            }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
     use exr::prelude::FlatSamples;
 
     /// Reads a file back with exr's reader: (compression, channels by name).
@@ -751,6 +849,16 @@ mod tests {
             };
             assert_eq!(got, want, "{name}");
         }
+        // One channel by name, as floats: the same bits, ids converted; a missing one named.
+        let (rw, rh, got) = read_exr_channel(&path, "A").unwrap();
+        assert_eq!((rw, rh, f32_bits(&got)), (w, h, f32_bits(&special)));
+        let (_, _, got) = read_exr_channel(&path, "objectId").unwrap();
+        assert!(got.iter().zip(&ids).all(|(g, &i)| *g == i as f32));
+        let err = read_exr_channel(&path, "distance").unwrap_err().to_string();
+        assert!(
+            err.contains("t.exr") && err.contains("\"distance\""),
+            "{err}"
+        );
         // Noise alone: no block shrinks, every one is stored raw.
         let raw = dir.join("raw.exr");
         write_exr(&raw, w, h, vec![ExrChannel::u32("n", &noise_ids)]).unwrap();
