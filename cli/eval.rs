@@ -263,12 +263,28 @@ fn stats_cells(s: &Option<ErrorStats>) -> Vec<String> {
     }
 }
 
-/// Takes the channel `name` out of `channels`, read from the EXR at `path`; an error names
-/// the file and the channel if it has none.
+/// Takes the samples of channel `name` out of `channels` (read from the EXR at `path`),
+/// leaving its name; if it has none, an error names the file, the channel and the channels
+/// the file has.
 fn take_channel(path: &Path, channels: &mut ExrChannels, name: &str) -> Result<Vec<f32>> {
-    let i = channels.iter().position(|c| c.0 == name);
-    let i = i.with_context(|| format!("{}: expected a channel named {name:?}", path.display()))?;
-    Ok(channels.swap_remove(i).1)
+    let Some(i) = channels.iter().position(|c| c.0 == name) else {
+        let names: Vec<&str> = channels.iter().map(|c| c.0.as_str()).collect();
+        bail!(
+            "{}: expected a channel named {name:?}, found {}",
+            path.display(),
+            names.join(", ")
+        );
+    };
+    Ok(std::mem::take(&mut channels[i].1))
+}
+
+/// Pixels from three channels of equal length.
+fn rgb_of(r: Vec<f32>, g: Vec<f32>, b: Vec<f32>) -> Vec<[f32; 3]> {
+    r.iter()
+        .zip(&g)
+        .zip(&b)
+        .map(|((&r, &g), &b)| [r, g, b])
+        .collect()
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
@@ -284,12 +300,11 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let exr = truth.join(format!("{f:06}.exr"));
     // The truth's EXR, decoded once.
     let (w, h, mut truth_channels) = read_exr_channels(&exr)?;
-    let mut ch = |name: &str| -> Result<Vec<f64>> {
-        let v = take_channel(&exr, &mut truth_channels, name)?;
-        Ok(v.into_iter().map(f64::from).collect())
-    };
-    let (tr, tg, tb) = (ch("R")?, ch("G")?, ch("B")?);
-    let (truth_depth, truth_disp) = (ch("depth")?, ch("disparity")?);
+    let mut ch = |name: &str| take_channel(&exr, &mut truth_channels, name);
+    let truth_rgb = rgb_of(ch("R")?, ch("G")?, ch("B")?);
+    let mut ch64 =
+        |name: &str| -> Result<Vec<f64>> { Ok(ch(name)?.into_iter().map(f64::from).collect()) };
+    let (truth_depth, truth_disp) = (ch64("depth")?, ch64("disparity")?);
     drop(truth_channels);
     let kind = if h == w {
         PanoramaKind::Ods
@@ -301,11 +316,20 @@ pub fn run(a: EvalArgs) -> Result<()> {
             exr.display()
         )
     };
-    let pano = Panorama::new(kind, w, rig.ipd(), rig.distortion_delta(), rig.coverage())
-        .map_err(anyhow::Error::msg)?;
-    let truth_rgb: Vec<[f32; 3]> = (0..tr.len())
-        .map(|k| [tr[k] as f32, tg[k] as f32, tb[k] as f32])
-        .collect();
+    if w % 2 != 0 {
+        bail!(
+            "{}: a {w}x{h} panorama; expected an even width",
+            exr.display()
+        );
+    }
+    let pano =
+        Panorama::new(kind, w, rig.ipd(), rig.distortion_delta(), rig.coverage()).map_err(|e| {
+            anyhow::anyhow!(
+                "{} with {}: {e}",
+                exr.display(),
+                truth.join("rig.json").display()
+            )
+        })?;
     // The result's colour: its EXR if it has one (read once, with its depth channel if it
     // has one), else its PNG.
     let rexr = a.result.join(format!("{f:06}.exr"));
@@ -313,14 +337,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let (result_rgb, result_rgb_path): (RgbImage, PathBuf) = if rexr.exists() {
         let (rw, rh, mut channels) = read_exr_channels(&rexr)?;
         let mut take = |name: &str| take_channel(&rexr, &mut channels, name);
-        let (rr, rg, rb) = (take("R")?, take("G")?, take("B")?);
+        let pixels = rgb_of(take("R")?, take("G")?, take("B")?);
         result_exr_depth = take("depth").ok();
-        let pixels = rr
-            .iter()
-            .zip(&rg)
-            .zip(&rb)
-            .map(|((&r, &g), &b)| [r, g, b])
-            .collect();
         let image = RgbImage {
             width: rw,
             height: rh,

@@ -123,8 +123,21 @@ fn results_of_another_size_are_rejected_naming_the_file() {
         mixed.join("depth_000000.png"),
     )
     .unwrap();
+    // A colour PNG alone, of the small render.
+    let png_only = dir.join("png-only");
+    std::fs::create_dir_all(&png_only).unwrap();
+    std::fs::copy(
+        small.join("color_000000.png"),
+        png_only.join("color_000000.png"),
+    )
+    .unwrap();
     let cases = [
         (small.join("000000.exr"), &small, "the result is 32x32"),
+        (
+            png_only.join("color_000000.png"),
+            &png_only,
+            "the result is 32x32",
+        ),
         (
             mixed.join("depth_000000.png"),
             &mixed,

@@ -162,7 +162,8 @@ fn stitch_inputs_are_checked() {
 }
 
 /// A capture with several bad cameras: the error names the first one's file in the metadata's
-/// order (the cameras are read in parallel), and nothing is written.
+/// order (the cameras are read in parallel), and nothing is written. A reader that returned
+/// whichever error came first in time would fail this only by chance.
 #[test]
 fn the_first_bad_camera_of_a_capture_is_named() {
     let dir = temp_dir("stitch-bad-cameras");
@@ -209,12 +210,32 @@ fn the_first_bad_camera_of_a_capture_is_named() {
         );
         String::from_utf8_lossy(&o.stderr).into_owned()
     };
-    // The last camera's EXR has no distance pass: depth-reproject names it.
+    // The last camera's EXR is a valid EXR without a distance pass (a tiny ODS frame's):
+    // depth-reproject names the file and the channel.
+    let ods = dir.join("ods");
+    rigtrace_ok(&[
+        "ods",
+        "--scene",
+        &data("box_room.toml"),
+        "--rig",
+        &data("ring8.json"),
+        "--out",
+        ods.to_str().unwrap(),
+        "--width",
+        "16",
+        "--spp",
+        "1",
+        "--bounces",
+        "0",
+    ]);
     let last = cap.join(&cameras[cameras.len() - 1]);
     let exr = last.join("000000.exr");
-    std::fs::write(&exr, b"not an exr").unwrap();
+    std::fs::copy(ods.join("000000.exr"), &exr).unwrap();
     let e = stitch("depth-reproject", "o1");
-    assert!(e.contains(&exr.display().to_string()), "{e}");
+    assert!(
+        e.contains(&exr.display().to_string()) && e.contains("\"distance\""),
+        "{e}"
+    );
     // Then the third camera's PNG is the wrong size and the second's is missing: the
     // second is named, by either stitcher.
     let third = cap.join(&cameras[2]).join("000000.png");

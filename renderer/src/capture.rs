@@ -133,7 +133,7 @@ pub fn read_capture(
             if (ew, eh) != (w, h) {
                 return Err(crate::Error::parse(
                     &exr,
-                    format!("expected {w}x{h}, found {ew}x{eh}"),
+                    format!("expected {w}x{h} as the metadata says, found {ew}x{eh}"),
                 ));
             }
             Some(d)

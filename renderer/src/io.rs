@@ -566,10 +566,11 @@ pub fn read_ldr_as_linear(path: &Path) -> Result<RgbImage> {
     Ok(ldr_to_linear(img))
 }
 
-/// Converts a decoded image (sRGB encoded) to linear RGB: each sample `c` of `b` bits becomes
-/// `srgb_to_linear(c as f32 / (2^b - 1) as f32)`, as `image`'s conversion to f32 gives it.
-/// 8- and 16-bit RGB images, the kinds rigtrace writes, are converted through a table of those
-/// values (built once), the others through `image`'s conversion; the values are the same.
+/// Converts a decoded image (sRGB encoded) to linear RGB. 8- and 16-bit RGB images, the
+/// kinds rigtrace writes, go through a table (built once) of each code `c`'s
+/// `srgb_to_linear(c as f32 / max as f32)`: exactly what `image`'s conversion to f32 and
+/// [`srgb_to_linear`] give. Other layouts (grey, alpha) take `image`'s conversion to f32 RGB,
+/// which is within an ulp of `c / max`, then [`srgb_to_linear`].
 pub fn ldr_to_linear(img: image::DynamicImage) -> RgbImage {
     static TABLE_8: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
     static TABLE_16: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
@@ -693,14 +694,18 @@ pub fn read_exr_channel(path: &Path, name: &str) -> Result<(u32, u32, Vec<f32>)>
     use exr::prelude::*;
     let parse = |e| crate::error::Error::parse(path, e);
     let meta = exr::meta::MetaData::read_from_file(path, false).map_err(parse)?;
-    let has_channel = meta
-        .headers
-        .first()
-        .is_some_and(|h| h.channels.list.iter().any(|c| c.name == *name));
-    if !has_channel {
+    // The header is read here and again by the reader below (a few hundred bytes): exr's
+    // reader does not say which channel it missed, this check names the file's channels.
+    let names: Vec<String> = meta.headers.first().map_or_else(Vec::new, |h| {
+        h.channels.list.iter().map(|c| c.name.to_string()).collect()
+    });
+    if !names.iter().any(|n| n == name) {
         return Err(crate::error::Error::parse(
             path,
-            format!("expected a channel named {name:?}"),
+            format!(
+                "expected a channel named {name:?}, found {}",
+                names.join(", ")
+            ),
         ));
     }
     type Pixels = (Vec2<usize>, Vec<f32>);
@@ -726,6 +731,7 @@ pub fn read_exr_channel(path: &Path, name: &str) -> Result<(u32, u32, Vec<f32>)>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use exr::prelude::FlatSamples;
 
     /// 8- and 16-bit RGB PNGs holding every code: each sample decodes to the sRGB formula's
     /// linear value of code / max (written out here), bit for bit, as through `image`'s f32
@@ -759,6 +765,7 @@ mod tests {
             let got = read_ldr_as_linear(&path).unwrap();
             let codes = image::open(&path).unwrap().into_rgb16();
             assert_eq!((got.width, got.height), codes.dimensions());
+            assert_eq!(got.pixels.len(), (got.width * got.height) as usize);
             let via_image = image::open(&path).unwrap().to_rgb32f();
             for ((p, c), f) in got
                 .pixels
@@ -774,14 +781,14 @@ mod tests {
                         assert!((p[k] - want).abs() <= 1e-6 * want.max(1e-3), "code {code}");
                     } else {
                         assert_eq!(p[k].to_bits(), want.to_bits(), "{name}: code {code}");
+                        // The table path equals image's conversion, which the old path took.
+                        assert_eq!(p[k].to_bits(), srgb_to_linear(f[k]).to_bits(), "{name}");
                     }
-                    assert_eq!(p[k].to_bits(), srgb_to_linear(f[k]).to_bits(), "{name}");
                 }
             }
         }
         std::fs::remove_dir_all(&dir).unwrap();
     }
-    use exr::prelude::FlatSamples;
 
     /// Reads a file back with exr's reader: (compression, channels by name).
     fn read_back(path: &Path) -> (exr::prelude::Compression, Vec<(String, FlatSamples)>) {
@@ -853,10 +860,15 @@ mod tests {
         let (rw, rh, got) = read_exr_channel(&path, "A").unwrap();
         assert_eq!((rw, rh, f32_bits(&got)), (w, h, f32_bits(&special)));
         let (_, _, got) = read_exr_channel(&path, "objectId").unwrap();
+        assert_eq!(got.len(), n);
         assert!(got.iter().zip(&ids).all(|(g, &i)| *g == i as f32));
         let err = read_exr_channel(&path, "distance").unwrap_err().to_string();
         assert!(
             err.contains("t.exr") && err.contains("\"distance\""),
+            "{err}"
+        );
+        assert!(
+            err.contains("found A, noise, noiseId, objectId, smooth"),
             "{err}"
         );
         // Noise alone: no block shrinks, every one is stored raw.

@@ -89,14 +89,26 @@ pub fn ws_psnr(truth: &[Plane], result: &[Plane], mask: &[bool], rows: usize) ->
 pub fn ssim_map(truth: &[Plane], result: &[Plane], rows: usize) -> Vec<f64> {
     use rayon::prelude::*;
     let (w, h) = (truth[0].width, truth[0].height);
-    assert!(rows > 0 && h % rows == 0, "{rows} rows per block of {h}");
+    assert!(
+        rows > 0 && h % rows == 0,
+        "ssim_map: blocks of {rows} rows; expected a divisor of the height {h}"
+    );
     assert!(
         truth.len() == result.len()
             && truth
                 .iter()
                 .chain(result)
                 .all(|p| { (p.width, p.height) == (w, h) && p.values.len() == w * h }),
-        "planes of different sizes"
+        "ssim_map: expected {} truth and result planes of {w}x{h} each, found {:?} and {:?}",
+        truth.len(),
+        truth
+            .iter()
+            .map(|p| (p.width, p.height))
+            .collect::<Vec<_>>(),
+        result
+            .iter()
+            .map(|p| (p.width, p.height))
+            .collect::<Vec<_>>()
     );
     let (c1, c2) = (0.01f64.powi(2), 0.03f64.powi(2));
     let g: [f64; 11] = std::array::from_fn(|o| {
@@ -128,28 +140,31 @@ pub fn ssim_map(truth: &[Plane], result: &[Plane], rows: usize) -> Vec<f64> {
                 }
             });
         // ...then down columns, within the block, and the pixel's SSIM added to the map.
-        map.par_chunks_mut(w).enumerate().for_each(|(j, out)| {
-            let top = j / rows * rows;
-            let window = j.saturating_sub(5).max(top)..(j + 6).min(top + rows);
-            let mut sums = vec![[0.0f64; 5]; w];
-            let mut n = 0.0;
-            for t in window {
-                let gk = g[t + 5 - j];
-                for (s, v) in sums.iter_mut().zip(&horizontal[t * w..][..w]) {
-                    for c in 0..5 {
-                        s[c] += gk * v[c];
+        let row_sums = || vec![[0.0f64; 5]; w];
+        map.par_chunks_mut(w)
+            .enumerate()
+            .for_each_init(row_sums, |sums, (j, out)| {
+                let top = j / rows * rows;
+                let window = j.saturating_sub(5).max(top)..(j + 6).min(top + rows);
+                sums.fill([0.0; 5]);
+                let mut n = 0.0;
+                for t in window {
+                    let gk = g[t + 5 - j];
+                    for (s, v) in sums.iter_mut().zip(&horizontal[t * w..][..w]) {
+                        for c in 0..5 {
+                            s[c] += gk * v[c];
+                        }
                     }
+                    n += gk;
                 }
-                n += gk;
-            }
-            for (o, s) in out.iter_mut().zip(&sums) {
-                let [mx, my, sxx, syy, sxy] = s.map(|v| v / n);
-                let (vx, vy) = ((sxx - mx * mx).max(0.0), (syy - my * my).max(0.0));
-                let cov = sxy - mx * my;
-                *o += ((2.0 * mx * my + c1) * (2.0 * cov + c2))
-                    / ((mx * mx + my * my + c1) * (vx + vy + c2));
-            }
-        });
+                for (o, s) in out.iter_mut().zip(sums.iter()) {
+                    let [mx, my, sxx, syy, sxy] = s.map(|v| v / n);
+                    let (vx, vy) = ((sxx - mx * mx).max(0.0), (syy - my * my).max(0.0));
+                    let cov = sxy - mx * my;
+                    *o += ((2.0 * mx * my + c1) * (2.0 * cov + c2))
+                        / ((mx * mx + my * my + c1) * (vx + vy + c2));
+                }
+            });
     }
     let channels = truth.len() as f64;
     map.iter_mut().for_each(|v| *v /= channels);
@@ -311,17 +326,27 @@ mod tests {
 
     #[test]
     fn ssim_matches_its_definition_inside_corners_and_at_the_seam_of_two_blocks() {
-        // Two channels of 24 x 20 pixels, stacked as two blocks of 10 rows; pseudo-random
-        // values, the result a noisy, scaled copy of the truth.
+        // Two channels of 24 x 28 pixels, stacked as two blocks of 14 rows (taller than the
+        // window); pseudo-random values, the result a noisy, scaled copy of the truth.
         let noise = |i: usize, j: usize, c: usize| {
             (((i * 73 + j * 151 + c * 37) * 2654435761usize) % 1000) as f64 / 1000.0
         };
-        let a = [0, 1].map(|c| plane(24, 20, |i, j| noise(i, j, c)));
-        let b = [0, 1].map(|c| plane(24, 20, |i, j| 0.8 * noise(i, j, c) + 0.1 * noise(j, i, 2)));
-        let map = ssim_map(&a, &b, 10);
-        // Interior, corners, and the rows either side of the seam between the blocks.
-        for (i, j) in [(12, 5), (0, 0), (23, 19), (7, 9), (7, 10), (0, 10), (23, 9)] {
-            let block = if j < 10 { (0, 10) } else { (10, 20) };
+        let a = [0, 1].map(|c| plane(24, 28, |i, j| noise(i, j, c)));
+        let b = [0, 1].map(|c| plane(24, 28, |i, j| 0.8 * noise(i, j, c) + 0.1 * noise(j, i, 2)));
+        let map = ssim_map(&a, &b, 14);
+        // Unclipped interiors, corners, and the rows either side of the seam.
+        let pixels = [
+            (12, 6),
+            (8, 21),
+            (0, 0),
+            (23, 27),
+            (7, 13),
+            (7, 14),
+            (0, 14),
+            (23, 13),
+        ];
+        for (i, j) in pixels {
+            let block = if j < 14 { (0, 14) } else { (14, 28) };
             let want = ssim_by_definition(&a, &b, i, j, block);
             let got = map[j * 24 + i];
             assert!(
@@ -329,16 +354,16 @@ mod tests {
                 "pixel ({i}, {j}): {got} against {want}"
             );
         }
-        // As one block of 20 rows, the seam's windows reach across.
-        let whole = ssim_map(&a, &b, 20);
-        let want = ssim_by_definition(&a, &b, 7, 9, (0, 20));
-        assert!((whole[9 * 24 + 7] - want).abs() < 1e-12);
-        assert!((whole[9 * 24 + 7] - map[9 * 24 + 7]).abs() > 1e-6);
+        // As one block of 28 rows, the seam's windows reach across.
+        let whole = ssim_map(&a, &b, 28);
+        let want = ssim_by_definition(&a, &b, 7, 13, (0, 28));
+        assert!((whole[13 * 24 + 7] - want).abs() < 1e-12);
+        assert!((whole[13 * 24 + 7] - map[13 * 24 + 7]).abs() > 1e-6);
         // The mean over a mask is the mean of the map's values there.
-        let mask: Vec<bool> = (0..480).map(|k| k % 3 == 0).collect();
-        let mean = (0..480).filter(|k| k % 3 == 0).map(|k| map[k]).sum::<f64>() / 160.0;
+        let mask: Vec<bool> = (0..672).map(|k| k % 3 == 0).collect();
+        let mean = (0..672).filter(|k| k % 3 == 0).map(|k| map[k]).sum::<f64>() / 224.0;
         assert!((masked_mean(&map, &mask).unwrap() - mean).abs() < 1e-12);
-        assert_eq!(masked_mean(&map, &[false; 480]), None);
+        assert_eq!(masked_mean(&map, &[false; 672]), None);
     }
 
     #[test]
