@@ -1,7 +1,7 @@
 //! `rigtrace eval` on inputs whose answer is known: a truth render against itself, and a
 //! disparity map with a constant offset; and results it must reject.
 
-use crate::common::{data, rigtrace, rigtrace_ok, temp_dir};
+use crate::common::{data, ods_small_rig, rigtrace, rigtrace_ok, temp_dir};
 
 fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -9,21 +9,9 @@ fn json(path: &std::path::Path) -> serde_json::Value {
 
 /// Renders the small ODS box room at `width` per eye into `out`.
 fn render_box_room(out: &std::path::Path, width: u32) {
-    rigtrace_ok(&[
-        "ods",
-        "--scene",
-        &data("box_room.toml"),
-        "--rig",
-        &data("small_rig.json"),
-        "--out",
-        out.to_str().unwrap(),
-        "--width",
-        &width.to_string(),
-        "--spp",
-        "1",
-        "--bounces",
-        "0",
-    ]);
+    let width = width.to_string();
+    let extra = ["--width", &width, "--spp", "1", "--bounces", "0"];
+    ods_small_rig(&data("box_room.toml"), out, &extra);
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! `rigtrace stitch`: the built-in stitchers on a rendered capture, against the truth panorama.
 
-use crate::common::{Exr, data, rigtrace, rigtrace_ok, temp_dir};
+use crate::common::{Exr, data, render_scene, rigtrace, rigtrace_ok, temp_dir};
 
 /// Mean absolute colour error and share of pixels with depth within 5 % over the rows with
 /// full stereo (k = 1): (colour error, depth share or None).
@@ -167,24 +167,14 @@ fn stitch_inputs_are_checked() {
 #[test]
 fn the_first_bad_camera_of_a_capture_is_named() {
     let dir = temp_dir("stitch-bad-cameras");
+    let (scene, rig) = (data("box_room.toml"), data("ring8.json"));
     let cap = dir.join("cap");
-    rigtrace_ok(&[
-        "capture",
-        "--scene",
-        &data("box_room.toml"),
-        "--rig",
-        &data("ring8.json"),
-        "--out",
-        cap.to_str().unwrap(),
-        "--spp",
-        "1",
-        "--bounces",
-        "0",
-    ]);
+    let quick = ["--spp", "1", "--bounces", "0"];
+    render_scene("capture", &scene, &rig, &cap, &quick);
     // The cameras in the metadata's order.
-    let rig: serde_json::Value =
+    let metadata: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(cap.join("rig.json")).unwrap()).unwrap();
-    let cameras: Vec<String> = rig["cameras"]
+    let cameras: Vec<String> = metadata["cameras"]
         .as_array()
         .unwrap()
         .iter()
@@ -213,21 +203,13 @@ fn the_first_bad_camera_of_a_capture_is_named() {
     // The last camera's EXR is a valid EXR without a distance pass (a tiny ODS frame's):
     // depth-reproject names the file and the channel.
     let ods = dir.join("ods");
-    rigtrace_ok(&[
+    render_scene(
         "ods",
-        "--scene",
-        &data("box_room.toml"),
-        "--rig",
-        &data("ring8.json"),
-        "--out",
-        ods.to_str().unwrap(),
-        "--width",
-        "16",
-        "--spp",
-        "1",
-        "--bounces",
-        "0",
-    ]);
+        &scene,
+        &rig,
+        &ods,
+        &[&quick[..], &["--width", "16"]].concat(),
+    );
     let last = cap.join(&cameras[cameras.len() - 1]);
     let exr = last.join("000000.exr");
     std::fs::copy(ods.join("000000.exr"), &exr).unwrap();
