@@ -98,27 +98,22 @@ fn results_of_another_size_are_rejected_naming_the_file() {
     let (truth, small) = (dir.join("truth"), dir.join("small"));
     render_box_room(&truth, 64);
     render_box_room(&small, 32);
-    // A PNG-only result: the truth's colour PNG with the small render's depth PNG.
-    let mixed = dir.join("mixed");
-    std::fs::create_dir_all(&mixed).unwrap();
-    std::fs::copy(
-        truth.join("color_000000.png"),
-        mixed.join("color_000000.png"),
-    )
-    .unwrap();
-    std::fs::copy(
-        small.join("depth_000000.png"),
-        mixed.join("depth_000000.png"),
-    )
-    .unwrap();
-    // A colour PNG alone, of the small render.
-    let png_only = dir.join("png-only");
-    std::fs::create_dir_all(&png_only).unwrap();
-    std::fs::copy(
-        small.join("color_000000.png"),
-        png_only.join("color_000000.png"),
-    )
-    .unwrap();
+    // Result directories made of copied files: (directory, file) pairs.
+    let result_of = |name: &str, files: &[(&std::path::Path, &str)]| {
+        let out = dir.join(name);
+        std::fs::create_dir_all(&out).unwrap();
+        for (from, file) in files {
+            std::fs::copy(from.join(file), out.join(file)).unwrap();
+        }
+        out
+    };
+    // A PNG-only result: the truth's colour PNG with the small render's depth PNG; and the
+    // small render's colour PNG alone.
+    let mixed = result_of(
+        "mixed",
+        &[(&truth, "color_000000.png"), (&small, "depth_000000.png")],
+    );
+    let png_only = result_of("png-only", &[(&small, "color_000000.png")]);
     let cases = [
         (small.join("000000.exr"), &small, "the result is 32x32"),
         (
