@@ -1,6 +1,9 @@
 //! `rigtrace eval` on inputs whose answer is known: a truth render against itself, and a
 //! disparity map with a constant offset; and results it must reject.
 
+use std::path::Path;
+use std::process::Output;
+
 use crate::common::{data, ods_small_rig, rigtrace, rigtrace_ok, temp_dir};
 
 fn json(path: &std::path::Path) -> serde_json::Value {
@@ -14,21 +17,31 @@ fn render_box_room(out: &std::path::Path, width: u32) {
     ods_small_rig(&data("box_room.toml"), out, &extra);
 }
 
+/// Runs `rigtrace eval --truth TRUTH --result RESULT --out OUT`.
+fn eval(truth: &Path, result: &Path, out: &Path) -> Output {
+    rigtrace(&[
+        "eval",
+        "--truth",
+        truth.to_str().unwrap(),
+        "--result",
+        result.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
 #[test]
 fn a_truth_render_scored_against_itself_is_perfect() {
     let dir = temp_dir("eval-self");
     let truth = dir.join("truth");
     render_box_room(&truth, 128);
     let out = dir.join("eval");
-    rigtrace_ok(&[
-        "eval",
-        "--truth",
-        truth.to_str().unwrap(),
-        "--result",
-        truth.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let run = eval(&truth, &truth, &out);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     let m = json(&out.join("metrics.json"));
     for eye in ["left", "right"] {
         let e = &m["eyes"][eye];
@@ -129,15 +142,7 @@ fn results_of_another_size_are_rejected_naming_the_file() {
     ];
     for (k, (file, result, what)) in cases.iter().enumerate() {
         let out = dir.join(format!("eval{k}"));
-        let run = rigtrace(&[
-            "eval",
-            "--truth",
-            truth.to_str().unwrap(),
-            "--result",
-            result.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let run = eval(&truth, result, &out);
         let err = String::from_utf8_lossy(&run.stderr);
         assert!(!run.status.success(), "case {k} was accepted");
         assert!(err.contains(&file.display().to_string()), "case {k}: {err}");

@@ -1,6 +1,25 @@
 //! `rigtrace stitch`: the built-in stitchers on a rendered capture, against the truth panorama.
 
+use std::process::Output;
+
 use crate::common::{Exr, data, render_scene, rigtrace, rigtrace_ok, temp_dir};
+
+/// Runs `rigtrace stitch --plugin PLUGIN --capture CAP --out OUT --width WIDTH`.
+fn stitch(plugin: &str, cap: &std::path::Path, out: &std::path::Path, width: u32) -> Output {
+    let width = width.to_string();
+    let (cap, out) = (cap.to_str().unwrap(), out.to_str().unwrap());
+    rigtrace(&[
+        "stitch",
+        "--plugin",
+        plugin,
+        "--capture",
+        cap,
+        "--out",
+        out,
+        "--width",
+        &width,
+    ])
+}
 
 /// Mean absolute colour error and share of pixels with depth within 5 % over the rows with
 /// full stereo (k = 1): (colour error, depth share or None).
@@ -77,17 +96,12 @@ fn depth_reproject_comes_close_to_the_truth_and_beats_fixed_depth() {
     let mut errors = Vec::new();
     for plugin in ["fixed-depth", "depth-reproject"] {
         let out = dir.join(plugin);
-        rigtrace_ok(&[
-            "stitch",
-            "--plugin",
-            plugin,
-            "--capture",
-            cap.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--width",
-            "256",
-        ]);
+        let run = stitch(plugin, &cap, &out, 256);
+        assert!(
+            run.status.success(),
+            "{plugin}: {}",
+            String::from_utf8_lossy(&run.stderr)
+        );
         // The same file names as `rigtrace ods`.
         assert!(out.join("color_000000.png").exists() && out.join("rig.json").exists());
         let result = Exr::read(&out.join("000000.exr"));
@@ -181,19 +195,9 @@ fn the_first_bad_camera_of_a_capture_is_named() {
         .map(|c| c["name"].as_str().unwrap().to_owned())
         .collect();
     assert!(cameras.len() >= 4, "{cameras:?}");
-    let stitch = |plugin: &str, out: &str| {
+    let rejected = |plugin: &str, out: &str| {
         let out = dir.join(out);
-        let o = rigtrace(&[
-            "stitch",
-            "--plugin",
-            plugin,
-            "--capture",
-            cap.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--width",
-            "64",
-        ]);
+        let o = stitch(plugin, &cap, &out, 64);
         assert!(
             !o.status.success() && !out.exists(),
             "{plugin} accepted the capture"
@@ -213,7 +217,7 @@ fn the_first_bad_camera_of_a_capture_is_named() {
     let last = cap.join(&cameras[cameras.len() - 1]);
     let exr = last.join("000000.exr");
     std::fs::copy(ods.join("000000.exr"), &exr).unwrap();
-    let e = stitch("depth-reproject", "o1");
+    let e = rejected("depth-reproject", "o1");
     assert!(
         e.contains(&exr.display().to_string()) && e.contains("\"distance\""),
         "{e}"
@@ -225,12 +229,12 @@ fn the_first_bad_camera_of_a_capture_is_named() {
     let second = cap.join(&cameras[1]).join("000000.png");
     std::fs::remove_file(&second).unwrap();
     for (plugin, out) in [("fixed-depth", "o2"), ("depth-reproject", "o3")] {
-        let e = stitch(plugin, out);
+        let e = rejected(plugin, out);
         assert!(e.contains(&second.display().to_string()), "{plugin}: {e}");
     }
     // With the second back, the third's size is the error.
     std::fs::copy(cap.join(&cameras[0]).join("000000.png"), &second).unwrap();
-    let e = stitch("fixed-depth", "o4");
+    let e = rejected("fixed-depth", "o4");
     assert!(
         e.contains(&third.display().to_string()) && e.contains("found 5x3"),
         "{e}"
