@@ -396,7 +396,7 @@ pub mod sampling {
             let Some(q) = project_into(v, p) else {
                 continue;
             };
-            if v.camera.direction_camera(q).is_none() || !visible(v, q) {
+            if !v.camera.sees(q) || !visible(v, q) {
                 continue;
             }
             let w = edge_weight(v, q, margin);

@@ -1025,8 +1025,10 @@ fn check_whole_image(cam: &RefCam, seed: u64) -> (usize, usize) {
                 ray.is_none(),
                 "pixel {px:?} (m = {m} > {m_max}) gave {ray:?}"
             );
+            assert!(!camera.sees(DVec2::from_array(px)), "pixel {px:?} seen");
             invalid += 1;
         } else if m < m_max * (1.0 - 1e-9) {
+            assert!(camera.sees(DVec2::from_array(px)), "pixel {px:?} not seen");
             check_round_trip(cam, &camera, px, rng.uniform(0.05, 50.0));
             valid += 1;
         }
@@ -1124,9 +1126,14 @@ fn check_boundary(cam: &RefCam) {
         let outside = at(m_max * (1.0 + 1e-6));
         check_round_trip(cam, &camera, inside, 2.0);
         assert!(
+            camera.sees(DVec2::from_array(inside)),
+            "{inside:?} not seen"
+        );
+        assert!(
             camera.ray(DVec2::from_array(outside)).is_none(),
             "just outside at {outside:?} gave a ray"
         );
+        assert!(!camera.sees(DVec2::from_array(outside)), "{outside:?} seen");
     }
 }
 

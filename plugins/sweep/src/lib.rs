@@ -331,7 +331,9 @@ impl<'a> Matcher<'a> {
             return None;
         }
         let q = sampling::project_into(view, p)?;
-        view.camera.direction_camera(q)?;
+        if !view.camera.sees(q) {
+            return None;
+        }
         let weight = sampling::edge_weight(view, q, self.margin);
         if weight <= 0.0 {
             return None;

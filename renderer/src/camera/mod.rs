@@ -246,6 +246,15 @@ impl Camera {
         Some(self.direction_at(mx, my, m, s))
     }
 
+    /// Whether continuous pixel coordinates `pixel` see anything: their distorted radius
+    /// `|(u - u0, v - v0)| / f` is at most [`Radial::m_max`]. True exactly where
+    /// [`Camera::direction_camera`] gives a direction, without solving for it.
+    #[inline]
+    pub fn sees(&self, pixel: DVec2) -> bool {
+        // False for NaN, as `Radial::undistort`'s domain test.
+        self.distorted(pixel).2 <= self.radial.m_max()
+    }
+
     /// The distorted radius vector of a pixel, `((u - u0) / f, (v - v0) / f)`, and its length.
     #[inline]
     fn distorted(&self, pixel: DVec2) -> (f64, f64, f64) {
