@@ -1282,3 +1282,83 @@ fn staged_rays_are_the_single_rays_bit_for_bit() {
         }
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// The projection's derivative
+// ---------------------------------------------------------------------------------------------
+
+/// Checks `project_with_jacobian` at `p`: its point is `project`'s, and each row agrees with
+/// central differences of the reference projection (step `h` metres) to `tol` of its length.
+fn check_jacobian(cam: &RefCam, camera: &Camera, p: DVec3, h: f64, tol: f64, what: &str) {
+    let (q, rows) = camera
+        .project_with_jacobian(p)
+        .unwrap_or_else(|| panic!("{what}: {p} not projected"));
+    assert_eq!(Some(q), camera.project(p), "{what}: the point is project's");
+    for (k, row) in rows.iter().enumerate() {
+        let mut want = [0.0; 3];
+        for (axis, w) in want.iter_mut().enumerate() {
+            let mut e = [0.0; 3];
+            e[axis] = h;
+            let plus = cam.project(add(v3(p), e)).unwrap()[k];
+            let minus = cam.project(sub(v3(p), e)).unwrap()[k];
+            *w = (plus - minus) / (2.0 * h);
+        }
+        let err = norm(sub(v3(*row), want));
+        assert!(
+            err <= tol * norm(want),
+            "{what}: row {k} {row} against central differences {want:?}"
+        );
+    }
+}
+
+#[test]
+fn jacobian_matches_central_differences_of_the_reference() {
+    for (what, cam) in all_cams() {
+        let camera = cam.build();
+        let m_max = cam.m_max();
+        let [w, h] = cam.size;
+        let mut checked = 0;
+        for j in (0..h).step_by(37) {
+            for i in (0..w).step_by(41) {
+                let px = [i as f64 + 0.5, j as f64 + 0.5];
+                if cam.m_of(px) >= 0.99 * m_max {
+                    continue;
+                }
+                let ray = camera.ray(DVec2::from_array(px)).unwrap();
+                for t in [0.3, 2.0, 20.0] {
+                    check_jacobian(&cam, &camera, ray.at(t), 1e-5 * t, 1e-6, what);
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 200, "{what}: only {checked} points");
+    }
+}
+
+#[test]
+fn jacobian_on_the_optical_axis() {
+    // Camera frame = world frame, so (0, 0, z) has r = 0 exactly; there du/dp = (f / z) x.
+    for model in [Model::Fisheye, Model::Perspective] {
+        let cam = RefCam {
+            model,
+            c: [0.0; 3],
+            a: [0.0; 3],
+            ..fisheye_cam()
+        };
+        let camera = cam.build();
+        let (q, [du, dv]) = camera
+            .project_with_jacobian(DVec3::new(0.0, 0.0, 2.5))
+            .unwrap();
+        assert_eq!(q, DVec2::from_array(cam.pp));
+        let k = cam.f / 2.5;
+        assert!(
+            (du - DVec3::new(k, 0.0, 0.0)).length() <= 1e-12 * k,
+            "{model:?}: {du}"
+        );
+        assert!(
+            (dv - DVec3::new(0.0, k, 0.0)).length() <= 1e-12 * k,
+            "{model:?}: {dv}"
+        );
+        check_jacobian(&cam, &camera, DVec3::new(0.0, 0.0, 2.5), 1e-5, 1e-6, "axis");
+    }
+}

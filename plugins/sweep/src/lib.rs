@@ -11,11 +11,11 @@
 //!    the ray: its samples are the points `p + t s (a e1 + b e2)` (`e1`, `e2` an orthonormal
 //!    basis of that plane, `a`, `b` from `-patch/2` to `patch/2`), so every camera samples the
 //!    same surface patch whatever its orientation and distortion. Each camera maps the plane
-//!    through the affine approximation of its projection at the point (two extra
-//!    projections). The sample spacing `s` is the larger of one panorama pixel (`2 pi / W`
+//!    through the affine approximation of its projection at the point (its exact derivative,
+//!    [`Camera::project_with_jacobian`](rigtrace_renderer::camera::Camera::project_with_jacobian)). The sample spacing `s` is the larger of one panorama pixel (`2 pi / W`
 //!    radians) and one camera pixel (`1 / focal length`, the coarsest camera), so that the
 //!    patch neither collapses into one camera pixel at large `W` nor skips texture at small
-//!    `W`. A camera whose patch leaves its image does not count.
+//!    `W`. A camera whose patch leaves its image or its valid domain does not count.
 //! 2. **Cost.** Photo-consistency at a candidate is the mean over every pair of cameras that see
 //!    it of the sum of absolute luminance differences of their patches divided by the number
 //!    of samples (SAD), each pair weighted by the product of the two cameras' edge weights
@@ -330,16 +330,26 @@ impl<'a> Matcher<'a> {
         if !self.cones[c].may_see(p - view.camera.position()) {
             return None;
         }
-        let q = sampling::project_into(view, p)?;
-        if !view.camera.sees(q) {
+        let (q, [jx, jy]) = view.camera.project_with_jacobian(p)?;
+        let (w, h) = view.camera.size();
+        if !(q.x >= 0.0 && q.y >= 0.0 && q.x < w as f64 && q.y < h as f64 && view.camera.sees(q)) {
             return None;
         }
         let weight = sampling::edge_weight(view, q, self.margin);
         if weight <= 0.0 {
             return None;
         }
-        let ja = view.camera.project(p + du)? - q;
-        let jb = view.camera.project(p + dv)? - q;
+        let ja = DVec2::new(jx.dot(du), jy.dot(du));
+        let jb = DVec2::new(jx.dot(dv), jy.dot(dv));
+        // The distorted radius is convex over the patch, so it peaks at a corner: with the
+        // corners inside the valid domain every sample is.
+        let (ea, eb) = (ja * self.half as f64, jb * self.half as f64);
+        if ![q + ea + eb, q + ea - eb, q - ea + eb, q - ea - eb]
+            .into_iter()
+            .all(|corner| view.camera.sees(corner))
+        {
+            return None;
+        }
         let luma = &self.luma[c];
         let mut k = 0;
         for b in -self.half..=self.half {

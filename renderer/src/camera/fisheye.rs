@@ -28,4 +28,10 @@ impl Projection for Fisheye {
     fn direction_of(&self, s: f64) -> (f64, f64) {
         (s.sin(), s.cos())
     }
+
+    fn radius_gradient(&self, r_xy: f64, z: f64) -> (f64, f64) {
+        // d atan2(r, z) = (z dr - r dz) / (r^2 + z^2).
+        let q = r_xy * r_xy + z * z;
+        (z / q, -r_xy / q)
+    }
 }

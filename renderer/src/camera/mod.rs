@@ -33,6 +33,9 @@ pub trait Projection: Send + Sync + std::fmt::Debug {
     fn radius_of(&self, r_xy: f64, z: f64) -> Option<f64>;
     /// Inverse of `radius_of` for a unit direction: `(|(x, y)|, z)` of the direction with radius `s`.
     fn direction_of(&self, s: f64) -> (f64, f64);
+    /// Partial derivatives `(ds/dr_xy, ds/dz)` of `radius_of` at a direction it images
+    /// (`r_xy = 0` included).
+    fn radius_gradient(&self, r_xy: f64, z: f64) -> (f64, f64);
 }
 
 /// Every known projection type. Add a model here.
@@ -236,6 +239,49 @@ impl Camera {
         }
         let scale = f * m / r;
         Some(DVec2::new(scale * p.x + u0, scale * p.y + v0))
+    }
+
+    /// [`Camera::project`] together with the derivative of the pixel position with respect to
+    /// the world point: `(q, [du/dp, dv/dp])`, the rows in pixels per metre along world axes,
+    /// so that `q(p + e) = q + (du/dp . e, dv/dp . e)` to first order in `e`. `q` is the same
+    /// value as `project(world)`'s.
+    pub fn project_with_jacobian(&self, world: DVec3) -> Option<(DVec2, [DVec3; 2])> {
+        // The steps of `project_camera`, in its order, so that q has the same bits.
+        let p = self.to_camera(world);
+        let r = (p.x * p.x + p.y * p.y).sqrt();
+        if r == 0.0 && p.z <= 0.0 {
+            return None;
+        }
+        let s = self.projection.radius_of(r, p.z)?;
+        if !(s <= self.radial.s_max()) {
+            return None;
+        }
+        let m = self.radial.distort(s);
+        let f = self.intrinsics.focal_length;
+        let [u0, v0] = self.intrinsics.principal_point;
+        let (s_r, s_z) = self.projection.radius_gradient(r, p.z);
+        let (q, rows) = if r == 0.0 {
+            // On the axis g(s) / r tends to g'(0) ds/dr = ds/dr, and the z derivative vanishes.
+            (
+                DVec2::new(u0, v0),
+                [DVec3::X * (f * s_r), DVec3::Y * (f * s_r)],
+            )
+        } else {
+            // q = k (x, y) + (u0, v0) with k(r, z) = f g(s(r, z)) / r.
+            let dm = self.radial.derivative(s);
+            let k = f * m / r;
+            let q = DVec2::new(k * p.x + u0, k * p.y + v0);
+            let k_r = f * (dm * s_r * r - m) / (r * r);
+            let k_z = f * dm * s_z / r;
+            let grad_k = DVec3::new(k_r * p.x / r, k_r * p.y / r, k_z);
+            let rows = [
+                DVec3::new(k, 0.0, 0.0) + grad_k * p.x,
+                DVec3::new(0.0, k, 0.0) + grad_k * p.y,
+            ];
+            (q, rows)
+        };
+        // d q / d world = (d q / d camera) R, so each world row is R^T applied to its camera row.
+        Some((q, rows.map(|row| self.world_from_camera * row)))
     }
 
     /// Unit camera-space direction seen at continuous pixel coordinates `pixel`, `None` where

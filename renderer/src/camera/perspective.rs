@@ -29,4 +29,8 @@ impl Projection for Perspective {
         let n = (s * s + 1.0).sqrt();
         (s / n, 1.0 / n)
     }
+
+    fn radius_gradient(&self, r_xy: f64, z: f64) -> (f64, f64) {
+        (1.0 / z, -r_xy / (z * z))
+    }
 }

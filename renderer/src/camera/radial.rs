@@ -40,7 +40,7 @@ impl Radial {
 
     /// `g'(s) = 1 + 3 r0 s^2 + 5 r1 s^4`.
     #[inline]
-    fn derivative(&self, s: f64) -> f64 {
+    pub fn derivative(&self, s: f64) -> f64 {
         let s2 = s * s;
         1.0 + s2 * (3.0 * self.r0 + 5.0 * self.r1 * s2)
     }
