@@ -913,7 +913,7 @@ fn write_outputs(
                 .collect();
             jobs.push(Box::new(move || {
                 let img = image::RgbImage::from_raw(w, h, bytes).expect("buffer matches size");
-                save_png(&color_png, img)
+                crate::io::write_png(&color_png, &img)
             }));
         }
         ColorEncoding::Srgb16 => {
@@ -921,7 +921,7 @@ fn write_outputs(
             jobs.push(Box::new(move || {
                 let img = image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, values)
                     .expect("buffer matches size");
-                save_png(&color_png, img)
+                crate::io::write_png(&color_png, &img)
             }));
         }
         ColorEncoding::Exr => {
@@ -956,9 +956,9 @@ fn write_outputs(
             jobs.push(Box::new(move || {
                 if bits == 8 {
                     let bytes = codes.into_iter().map(|v| v as u8).collect();
-                    save_png(
+                    crate::io::write_png(
                         &path,
-                        image::GrayImage::from_raw(w, h, bytes).expect("buffer matches size"),
+                        &image::GrayImage::from_raw(w, h, bytes).expect("buffer matches size"),
                     )
                 } else {
                     crate::io::write_png_gray16(&path, w, h, codes)
@@ -1013,18 +1013,6 @@ fn write_outputs(
     let rig_path = out.join("rig.json");
     jobs.push(Box::new(move || rig.write(&rig_path)));
     crate::io::write_in_parallel(jobs)
-}
-
-fn save_png<P, C>(path: &Path, img: image::ImageBuffer<P, C>) -> Result<()>
-where
-    P: image::Pixel + image::PixelWithColorType,
-    [P::Subpixel]: image::EncodableLayout,
-    C: std::ops::Deref<Target = [P::Subpixel]>,
-{
-    crate::io::write_atomic_with(path, |tmp| {
-        img.save_with_format(tmp, image::ImageFormat::Png)
-            .map_err(|e| Error::parse(tmp, e))
-    })
 }
 
 #[cfg(test)]

@@ -17,7 +17,8 @@ fn temp_path(path: &Path) -> PathBuf {
 }
 
 /// Runs `write` on a temporary file beside `path`, then renames it to `path`. On failure the
-/// temporary file is removed and `path` is untouched.
+/// temporary file is removed, `path` is untouched, and an error `write` gave about the
+/// temporary file names `path` instead (the file the user asked for).
 pub fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
@@ -25,10 +26,37 @@ pub fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -
     let tmp = temp_path(path);
     let result =
         write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
-    if result.is_err() {
+    result.map_err(|mut e| {
         let _ = std::fs::remove_file(&tmp);
-    }
-    result
+        if let Error::Io { path: p, .. } | Error::Parse { path: p, .. } = &mut e
+            && *p == tmp
+        {
+            *p = path.to_path_buf();
+        }
+        e
+    })
+}
+
+/// Writes an image as a PNG, atomically. The encoder writes through a buffer that is flushed
+/// and checked before the rename, so that a full disk is an error, never a truncated file in
+/// place of the old one (`image`'s `save_with_format` drops its buffer unflushed).
+pub fn write_png<P, C>(path: &Path, img: &image::ImageBuffer<P, C>) -> Result<()>
+where
+    P: image::Pixel + image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+    C: std::ops::Deref<Target = [P::Subpixel]>,
+{
+    use std::io::Write;
+    write_atomic_with(path, |tmp| {
+        let file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
+        let mut out = std::io::BufWriter::new(file);
+        img.write_with_encoder(image::codecs::png::PngEncoder::new(&mut out))
+            .map_err(|e| match e {
+                image::ImageError::IoError(e) => Error::io(tmp, e),
+                e => Error::parse(tmp, e),
+            })?;
+        out.flush().map_err(|e| Error::io(tmp, e))
+    })
 }
 
 /// Writes `bytes` to `path` atomically.
@@ -148,20 +176,14 @@ impl Srgb8 {
 pub fn write_png_srgb(path: &Path, width: u32, height: u32, rgb: &[[f32; 3]]) -> Result<()> {
     let bytes: Vec<u8> = rgb.par_iter().flat_map_iter(|p| p.map(srgb8)).collect();
     let img = image::RgbImage::from_raw(width, height, bytes).expect("buffer matches size");
-    write_atomic_with(path, |tmp| {
-        img.save_with_format(tmp, image::ImageFormat::Png)
-            .map_err(|e| crate::error::Error::parse(tmp, e))
-    })
+    write_png(path, &img)
 }
 
 /// Writes a 16-bit greyscale PNG.
 pub fn write_png_gray16(path: &Path, width: u32, height: u32, values: Vec<u16>) -> Result<()> {
     let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(width, height, values)
         .expect("buffer matches size");
-    write_atomic_with(path, |tmp| {
-        img.save_with_format(tmp, image::ImageFormat::Png)
-            .map_err(|e| crate::error::Error::parse(tmp, e))
-    })
+    write_png(path, &img)
 }
 
 /// One channel of an EXR file: a name and `width * height` samples, row-major, top row first.
@@ -542,9 +564,34 @@ pub struct RgbImage {
     pub pixels: Vec<[f32; 3]>,
 }
 
+/// The most pixels rigtrace reads or renders in one image (2^28: a 16384 x 16384 panorama,
+/// 1 GB per f32 channel). Sizes are checked against it before anything is allocated.
+pub const MAX_IMAGE_PIXELS: u64 = 1 << 28;
+
+/// An EXR file's header, checked against [`MAX_IMAGE_PIXELS`] before its pixels are read.
+fn exr_header(path: &Path) -> Result<exr::meta::MetaData> {
+    let meta =
+        exr::meta::MetaData::read_from_file(path, false).map_err(|e| Error::parse(path, e))?;
+    for header in &meta.headers {
+        let size = header.layer_size;
+        if size.area() as u64 > MAX_IMAGE_PIXELS {
+            return Err(Error::parse(
+                path,
+                format!(
+                    "a {}x{} image; expected at most {MAX_IMAGE_PIXELS} pixels",
+                    size.width(),
+                    size.height()
+                ),
+            ));
+        }
+    }
+    Ok(meta)
+}
+
 /// Reads the RGB channels of an EXR file (linear).
 pub fn read_exr_rgb(path: &Path) -> Result<RgbImage> {
     use exr::prelude::*;
+    exr_header(path)?;
     let image = read_first_rgba_layer_from_file(
         path,
         |res, _| RgbImage {
@@ -662,6 +709,7 @@ pub type ExrChannels = Vec<(String, Vec<f32>)>;
 /// Reads every channel of the first layer of an EXR file as floats: (width, height,
 /// channels).
 pub fn read_exr_channels(path: &Path) -> Result<(u32, u32, ExrChannels)> {
+    exr_header(path)?;
     let layer = read_exr_layer(path).map_err(|e| crate::error::Error::parse(path, e))?;
     let (w, h) = (layer.size.width() as u32, layer.size.height() as u32);
     let channels = layer
@@ -693,7 +741,7 @@ fn read_exr_layer(
 pub fn read_exr_channel(path: &Path, name: &str) -> Result<(u32, u32, Vec<f32>)> {
     use exr::prelude::*;
     let parse = |e| crate::error::Error::parse(path, e);
-    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(parse)?;
+    let meta = exr_header(path)?;
     // The header is read here and again by the reader below (a few hundred bytes): exr's
     // reader does not say which channel it missed, this check names the file's channels.
     let names: Vec<String> = meta.headers.first().map_or_else(Vec::new, |h| {
