@@ -306,14 +306,18 @@ fn generated_room(path: &Path) -> Result<Option<Scene>> {
         Some('m' | 'M') => (&spec[..spec.len() - 1], 1_000_000),
         _ => (spec, 1),
     };
+    const MAX: usize = 20_000_000;
     let n: usize = digits
         .parse()
         .ok()
-        .filter(|&n: &usize| n > 0)
+        .and_then(|n: usize| n.checked_mul(scale))
+        .filter(|n| (1..=MAX).contains(n))
         .with_context(|| {
-            format!("--scene {spec:?}: expected room:N with N triangles, e.g. room:100k or room:1M")
+            format!(
+                "--scene room:{spec}: expected room:N with N from 1 to {MAX} triangles, e.g. room:100k or room:1M"
+            )
         })?;
-    Ok(Some(bench::generated_room(n * scale)))
+    Ok(Some(bench::generated_room(n)))
 }
 
 pub(crate) fn progress_bar(total: usize, unit: &str) -> ProgressBar {

@@ -61,6 +61,20 @@ fn bad_rig_files_name_the_field_and_write_nothing() {
             Box::new(|v| v["mono_top_coverage_in_degrees"] = 120.0.into()),
             vec!["overlap"],
         ),
+        // Camera names become directories: none may leave --out or be empty.
+        (
+            Box::new(|v| v["cameras"][1]["name"] = "../escaped".into()),
+            vec!["camera 1", "name", "'/'", "../escaped"],
+        ),
+        (
+            Box::new(|v| v["cameras"][0]["name"] = "".into()),
+            vec!["camera 0", "name", "non-empty"],
+        ),
+        // Sizes are refused before anything is allocated (62.5 GB here).
+        (
+            Box::new(|v| v["cameras"][0]["image_size"] = serde_json::json!([2000000, 2000000])),
+            vec!["camera 0", "image_size", "at most 268435456 pixels"],
+        ),
     ];
     for (k, (mutate, needles)) in cases.iter().enumerate() {
         let mut v = good.clone();
@@ -120,6 +134,10 @@ fn bad_scene_files_name_the_problem() {
             "[[material]]\nname = \"m\"\ntype = \"emissive\"\n",
             vec!["emission", "missing"],
         ),
+        (
+            "[[object]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1.0\nsegments = 100000000\n",
+            vec!["object 0", "segments", "8 to 4096", "100000000"],
+        ),
     ];
     for (k, (text, needles)) in cases.iter().enumerate() {
         let scene = dir.join(format!("s{k}.toml"));
@@ -154,6 +172,13 @@ fn bad_scene_files_name_the_problem() {
         dir.join("y").to_str().unwrap(),
     ]);
     assert!(err.contains("cam99") && err.contains("cam00"), "{err}");
+    for (flag, value, needle) in [
+        ("--width", "1000000", "2 to 16384"),
+        ("--scene", "room:100000000000", "1 to 20000000"),
+    ] {
+        let err = stderr_of(&["ods", flag, value, "--out", dir.join("z").to_str().unwrap()]);
+        assert!(err.contains(flag) && err.contains(needle), "{err}");
+    }
 }
 
 /// A quad in a y-up asset: above the origin (y in [0, 1]) at z = -2. After the y-up -> y-down

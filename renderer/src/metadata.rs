@@ -487,6 +487,26 @@ impl RigMetadata {
     }
 }
 
+/// A camera's name becomes its capture directory and the start of file names (an external
+/// plugin's `<name>_distance.pfm`), so it must be one plain path component.
+fn check_camera_name(name: &str) -> std::result::Result<(), &'static str> {
+    if name.is_empty() || name == "." || name == ".." {
+        return Err("expected a non-empty name other than \".\" and \"..\"");
+    }
+    if name
+        .chars()
+        .any(|c| c == '/' || c == '\\' || c.is_control())
+    {
+        return Err(
+            "expected a name without '/', '\\' or control characters (it names a directory)",
+        );
+    }
+    if name.len() > 200 {
+        return Err("expected a name of at most 200 bytes (it names a directory)");
+    }
+    Ok(())
+}
+
 fn parse_camera(v: &Value, index: usize, path: &Path) -> Result<(Camera, Map<String, Value>)> {
     let mut loc = Loc {
         path,
@@ -499,6 +519,9 @@ fn parse_camera(v: &Value, index: usize, path: &Path) -> Result<(Camera, Map<Str
         )
     })?;
     let name = loc.string(obj, "name")?;
+    if let Err(why) = check_camera_name(&name) {
+        return Err(loc.err("name", format!("{why}, found {name:?}")));
+    }
     loc.camera = Some((index, Some(name.clone())));
     let position = loc.array::<3>(obj, "position")?;
     let orientation = loc.array::<3>(obj, "orientation")?;

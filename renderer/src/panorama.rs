@@ -164,8 +164,11 @@ pub struct Panorama {
     columns: std::sync::Arc<Vec<(f64, f64)>>,
 }
 
+/// The largest eye width: an ODS panorama of it has [`crate::io::MAX_IMAGE_PIXELS`] pixels.
+pub const MAX_WIDTH: u32 = 16384;
+
 impl Panorama {
-    /// A panorama with eye images of `width x width / 2` (width even, >= 2), interpupillary
+    /// A panorama with eye images of `width x width / 2` (width even, 2 to [`MAX_WIDTH`]), interpupillary
     /// distance `ipd` and distortion delta `delta` (metres, both >= 0), and the pole bands of
     /// `coverage`.
     pub fn new(
@@ -175,9 +178,9 @@ impl Panorama {
         delta: f64,
         coverage: &Coverage,
     ) -> Result<Self, String> {
-        if width < 2 || width % 2 != 0 {
+        if !(2..=MAX_WIDTH).contains(&width) || width % 2 != 0 {
             return Err(format!(
-                "--width: expected an even number >= 2, found {width}"
+                "--width: expected an even number from 2 to {MAX_WIDTH}, found {width}"
             ));
         }
         if !(ipd.is_finite() && ipd >= 0.0) {

@@ -572,7 +572,7 @@ const AWKWARD: &str = r#"{
       "position": [-0.0, 0, 1e22],
       "orientation": [0, 0, 0],
       "projection_type": "perspective",
-      "image_size": [1, 4294967295],
+      "image_size": [1, 268435456],
       "principal_point": [-0.0, 1e-15],
       "radial_distortion": [0.1, 0.2],
       "focal_length": 1.7976931348623157e308
@@ -637,7 +637,7 @@ fn awkward_floats_are_read_exactly_and_round_trip_bit_for_bit() {
         (-0.0f64).to_bits(),
         "sign of -0.0 kept"
     );
-    assert_eq!(c1.intrinsics().image_size, [1, u32::MAX]);
+    assert_eq!(c1.intrinsics().image_size, [1, 1 << 28]);
     assert_eq!(
         bits2(c1.intrinsics().principal_point).to_vec(),
         lits(&["-0.0", "1e-15"])

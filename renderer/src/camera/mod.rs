@@ -143,11 +143,13 @@ impl Camera {
                 ),
             ));
         }
-        if intrinsics.image_size.contains(&0) {
+        let [w, h] = intrinsics.image_size;
+        if w == 0 || h == 0 || w as u64 * h as u64 > crate::io::MAX_IMAGE_PIXELS {
             return Err((
                 "image_size",
                 format!(
-                    "expected two positive integers, found {:?}",
+                    "expected two positive integers with a product of at most {} pixels, found {:?}",
+                    crate::io::MAX_IMAGE_PIXELS,
                     intrinsics.image_size
                 ),
             ));

@@ -516,12 +516,18 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                         format!("expected a positive radius, found {radius}"),
                     ));
                 }
+                let segments = o.segments.unwrap_or(96);
+                if !(8..=4096).contains(&segments) {
+                    return Err(Error::field(
+                        path,
+                        loc("segments"),
+                        format!("expected 8 to 4096 triangles around, found {segments}"),
+                    ));
+                }
                 let id = scene.add_object(&o.name);
                 let m = material_or_default(&mut scene);
-                scene.add_local_triangles(
-                    shapes::sphere(radius, o.segments.unwrap_or(96), m, id),
-                    world_from_local,
-                );
+                scene
+                    .add_local_triangles(shapes::sphere(radius, segments, m, id), world_from_local);
             }
             "mesh" => {
                 unexpected(&[
