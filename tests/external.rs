@@ -54,24 +54,31 @@ fn the_python_stereo_example_runs_through_the_protocol() {
         return;
     }
     let dir = temp_dir("ext-stereo");
-    let (l, r) = write_pair(&dir, 48, 24, 3);
+    write_pair(&dir, 48, 24, 3);
     let out = dir.join("out");
-    rigtrace_ok(&[
-        "stereo",
-        "--plugin",
-        &example("stereo/plugin.json"),
-        "--left",
-        &l,
-        "--right",
-        &r,
-        "--out",
-        out.to_str().unwrap(),
-        "--max-disparity",
-        "6",
-        "--wrap",
-        "--param",
-        "radius=1",
-    ]);
+    // Relative --left, --right and --out: the plugin runs in its manifest's directory, so the
+    // request must give it absolute paths.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_rigtrace"))
+        .current_dir(&dir)
+        .args([
+            "stereo",
+            "--plugin",
+            &example("stereo/plugin.json"),
+            "--left",
+            "left.png",
+            "--right",
+            "right.png",
+            "--out",
+            "out",
+            "--max-disparity",
+            "6",
+            "--wrap",
+            "--param",
+            "radius=1",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let d = Exr::read(&out.join("disparity.exr"));
     let right = d.channel("disparity").iter().filter(|&&v| v == 3.0).count();
     assert!(
@@ -255,4 +262,43 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
         dir.join("x").to_str().unwrap(),
     ]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("Stitcher"));
+    // A manifest whose default does not parse as its type is an error naming the file and
+    // the parameter (it was a panic), as is a parameter declared twice.
+    let param = |name: &str, default: &str| serde_json::json!({"name": name, "type": "int", "default": default, "doc": "d"});
+    for (file, params, needles) in [
+        (
+            "baddefault.json",
+            vec![param("radius", "abc")],
+            vec!["radius", "\"abc\"", "an integer"],
+        ),
+        (
+            "twice.json",
+            vec![param("radius", "1"), param("radius", "2")],
+            vec!["params[1]", "radius", "twice"],
+        ),
+    ] {
+        let m = dir.join(file);
+        std::fs::write(
+            &m,
+            serde_json::json!({"protocol": "rigtrace-plugin/1", "kind": "stereo", "name": "p", "description": "test", "command": ["true"], "params": params}).to_string(),
+        )
+        .unwrap();
+        let o = rigtrace(&[
+            "stereo",
+            "--plugin",
+            m.to_str().unwrap(),
+            "--left",
+            &l,
+            "--right",
+            &r,
+            "--out",
+            dir.join("y").to_str().unwrap(),
+        ]);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{file}: {e}");
+        assert!(e.contains(m.to_str().unwrap()), "{file}: {e}");
+        for n in needles {
+            assert!(e.contains(n), "{file}: error lacks {n:?}: {e}");
+        }
+    }
 }

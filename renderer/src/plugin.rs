@@ -24,11 +24,12 @@ pub enum ParamKind {
 }
 
 impl ParamKind {
-    fn name(self) -> &'static str {
+    /// What a value of this kind is, for messages.
+    fn expected(self) -> &'static str {
         match self {
-            ParamKind::Float => "float",
-            ParamKind::Int => "int",
-            ParamKind::Bool => "bool",
+            ParamKind::Float => "a finite number",
+            ParamKind::Int => "an integer",
+            ParamKind::Bool => "true or false",
             ParamKind::Text => "text",
         }
     }
@@ -91,9 +92,9 @@ pub struct Params {
 fn parse_value(spec: &ParamSpec, text: &str) -> Result<ParamValue, String> {
     let bad = || {
         format!(
-            "--param {}={text}: expected a {} ({})",
+            "--param {}={text}: expected {} ({})",
             spec.name,
-            spec.kind.name(),
+            spec.kind.expected(),
             spec.doc
         )
     };
@@ -117,12 +118,20 @@ fn parse_value(spec: &ParamSpec, text: &str) -> Result<ParamValue, String> {
 impl Params {
     /// The defaults of `info`, overridden by `assignments` of the form `key=value`. Unknown
     /// keys, malformed assignments and values of the wrong type are errors that name the
-    /// parameter and list the known ones.
+    /// parameter and list the known ones; so is a default that does not parse as its type
+    /// (an external plugin's manifest may declare one).
     pub fn parse(info: &PluginInfo, assignments: &[String]) -> Result<Params, String> {
         let mut values = BTreeMap::new();
         for spec in info.params {
-            let v = parse_value(spec, spec.default)
-                .unwrap_or_else(|e| panic!("plugin {}: bad default: {e}", info.name));
+            let v = parse_value(spec, spec.default).map_err(|_| {
+                format!(
+                    "plugin {}: parameter {}: its default {:?} is not {}",
+                    info.name,
+                    spec.name,
+                    spec.default,
+                    spec.kind.expected()
+                )
+            })?;
             values.insert(spec.name, v);
         }
         for a in assignments {

@@ -164,9 +164,7 @@ impl Settings {
             "census" => Cost::Census,
             "zncc" => Cost::Zncc,
             other => {
-                return Err(format!(
-                    "block-match: --param cost={other}: expected census or zncc"
-                ));
+                return Err(format!("--param cost={other}: expected census or zncc"));
             }
         };
         let window = p.int("window");
@@ -176,14 +174,14 @@ impl Settings {
         };
         if window < 3 || window > max_window || window % 2 == 0 {
             return Err(format!(
-                "block-match: --param window={window}: expected an odd number of pixels in 3..={max_window} for cost {}",
+                "--param window={window}: expected an odd number of pixels in 3..={max_window} for cost {}",
                 p.text("cost")
             ));
         }
         let lr_tolerance = p.float("lr_tolerance");
         if !(lr_tolerance >= 0.0) {
             return Err(format!(
-                "block-match: --param lr_tolerance={lr_tolerance}: expected a tolerance >= 0 pixels"
+                "--param lr_tolerance={lr_tolerance}: expected a tolerance >= 0 pixels"
             ));
         }
         Ok(Settings {

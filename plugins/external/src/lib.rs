@@ -121,8 +121,15 @@ pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
                     ));
                 }
             };
+            let name = get("name")?;
+            if params.iter().any(|q: &ParamSpec| q.name == name) {
+                return Err(format!(
+                    "{}: params[{i}]: field `name`: {name:?} is declared twice",
+                    path.display()
+                ));
+            }
             params.push(ParamSpec {
-                name: leak(get("name")?),
+                name: leak(name),
                 kind,
                 default: leak(get("default")?),
                 doc: leak(get("doc")?),
@@ -135,8 +142,7 @@ pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
         params: Box::leak(params.into_boxed_slice()),
     }));
     // The defaults must parse as their declared types.
-    Params::parse(info, &[])
-        .map_err(|e| format!("{}: a default does not parse: {e}", path.display()))?;
+    Params::parse(info, &[]).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(Manifest {
         dir: path.parent().map(Path::to_path_buf).unwrap_or_default(),
         command,
@@ -158,6 +164,14 @@ pub struct RunOptions {
     pub timeout: Duration,
 }
 
+impl RunOptions {
+    /// The run directory as an absolute path. The plugin runs in its manifest's directory, so
+    /// every path it is given must be absolute (PROTOCOL.md), whatever `dir` is relative to.
+    fn absolute_dir(&self) -> Result<PathBuf, String> {
+        std::path::absolute(&self.dir).map_err(|e| format!("{}: {e}", self.dir.display()))
+    }
+}
+
 fn params_json(params: &Params) -> Value {
     Value::Object(
         params
@@ -175,20 +189,31 @@ fn params_json(params: &Params) -> Value {
     )
 }
 
+/// The last 10 lines of a plugin's stderr, and at most their last 4000 bytes.
 fn tail(path: &Path) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
+    const MAX: usize = 4000;
+    let bytes = std::fs::read(path).unwrap_or_default();
+    let text = String::from_utf8_lossy(&bytes);
     let lines: Vec<&str> = text.lines().collect();
-    lines[lines.len().saturating_sub(10)..].join("\n")
+    let tail = lines[lines.len().saturating_sub(10)..].join("\n");
+    if tail.len() <= MAX {
+        return tail;
+    }
+    let mut start = tail.len() - MAX;
+    while !tail.is_char_boundary(start) {
+        start += 1;
+    }
+    format!("[...] {}", &tail[start..])
 }
 
 /// Writes `request`, runs the plugin on it and waits; errors say how it failed and where its
 /// stderr is.
 fn run(manifest: &Manifest, opts: &RunOptions, request: &Value) -> Result<(), String> {
-    let name = manifest.info.name;
-    let req_path = opts.dir.join("request.json");
+    let dir = opts.absolute_dir()?;
+    let req_path = dir.join("request.json");
     let text = serde_json::to_string_pretty(request).expect("plain JSON");
     rigtrace_renderer::io::write_atomic(&req_path, text.as_bytes()).map_err(|e| e.to_string())?;
-    let (out_path, err_path) = (opts.dir.join("stdout.txt"), opts.dir.join("stderr.txt"));
+    let (out_path, err_path) = (dir.join("stdout.txt"), dir.join("stderr.txt"));
     let open = |p: &Path| std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()));
     let mut child = Command::new(&manifest.command[0])
         .args(&manifest.command[1..])
@@ -200,24 +225,21 @@ fn run(manifest: &Manifest, opts: &RunOptions, request: &Value) -> Result<(), St
         .spawn()
         .map_err(|e| {
             format!(
-                "plugin {name}: cannot run {:?} (in {}): {e}",
+                "cannot run {:?} (in {}): {e}",
                 manifest.command,
                 manifest.dir.display()
             )
         })?;
     let deadline = Instant::now() + opts.timeout;
     let status = loop {
-        if let Some(s) = child
-            .try_wait()
-            .map_err(|e| format!("plugin {name}: {e}"))?
-        {
+        if let Some(s) = child.try_wait().map_err(|e| format!("{e}"))? {
             break s;
         }
         if Instant::now() >= deadline {
             let _ = child.kill();
             let _ = child.wait();
             return Err(format!(
-                "plugin {name}: killed after the timeout of {:.1} s; its stderr is kept in {}",
+                "killed after the timeout of {:.1} s; its stderr is kept in {}",
                 opts.timeout.as_secs_f64(),
                 err_path.display()
             ));
@@ -226,7 +248,7 @@ fn run(manifest: &Manifest, opts: &RunOptions, request: &Value) -> Result<(), St
     };
     if !status.success() {
         return Err(format!(
-            "plugin {name}: exited with {status}; its stderr is kept in {}:\n{}",
+            "exited with {status}; its stderr is kept in {}:\n{}",
             err_path.display(),
             tail(&err_path)
         ));
@@ -235,24 +257,17 @@ fn run(manifest: &Manifest, opts: &RunOptions, request: &Value) -> Result<(), St
 }
 
 /// Reads an output the plugin was asked to write and checks its size and channels.
-fn read_output(
-    name: &str,
-    what: &str,
-    path: &Path,
-    w: u32,
-    h: u32,
-    channels: u32,
-) -> Result<Pfm, String> {
+fn read_output(what: &str, path: &Path, w: u32, h: u32, channels: u32) -> Result<Pfm, String> {
     if !path.exists() {
         return Err(format!(
-            "plugin {name}: exited 0 but did not write its {what} ({})",
+            "exited 0 but did not write its {what} ({})",
             path.display()
         ));
     }
-    let img = pfm::read(path).map_err(|e| format!("plugin {name}: its {what}: {e}"))?;
+    let img = pfm::read(path).map_err(|e| format!("its {what}: {e}"))?;
     if (img.width, img.height, img.channels) != (w, h, channels) {
         return Err(format!(
-            "plugin {name}: its {what} {} is {}x{} with {} channel(s), expected {w}x{h} with {channels}",
+            "its {what} {} is {}x{} with {} channel(s), expected {w}x{h} with {channels}",
             path.display(),
             img.width,
             img.height,
@@ -289,7 +304,7 @@ impl StereoMatcher for ExternalStereo {
         pair: &rigtrace_renderer::plugin::StereoPair,
         params: &Params,
     ) -> Result<DisparityMap, String> {
-        let d = &self.options.dir;
+        let d = &self.options.absolute_dir()?;
         let (left, right, out) = (
             d.join("left.pfm"),
             d.join("right.pfm"),
@@ -310,7 +325,7 @@ impl StereoMatcher for ExternalStereo {
             "outputs": {"disparity": out},
         });
         run(&self.manifest, &self.options, &request)?;
-        let img = read_output(self.manifest.info.name, "disparity", &out, w, h, 1)?;
+        let img = read_output("disparity", &out, w, h, 1)?;
         Ok(DisparityMap {
             width: w,
             height: h,
@@ -337,7 +352,7 @@ impl Stitcher for ExternalStitcher {
     }
 
     fn stitch(&self, input: &StitchInput, params: &Params) -> Result<StitchOutput, String> {
-        let d = &self.options.dir;
+        let d = &self.options.absolute_dir()?;
         let mut cameras = Vec::new();
         for v in input.views {
             let c = v.camera.intrinsics();
@@ -394,10 +409,9 @@ impl Stitcher for ExternalStitcher {
             "outputs": {"color": color_out, "depth": depth_out},
         });
         run(&self.manifest, &self.options, &request)?;
-        let name = self.manifest.info.name;
-        let color = read_output(name, "colour panorama", &color_out, w, h, 3)?;
+        let color = read_output("colour panorama", &color_out, w, h, 3)?;
         let depth = if depth_out.exists() {
-            Some(read_output(name, "depth panorama", &depth_out, w, h, 1)?.data)
+            Some(read_output("depth panorama", &depth_out, w, h, 1)?.data)
         } else {
             None
         };

@@ -187,27 +187,25 @@ impl Settings {
         let window = p.int("window");
         if !(3..=15).contains(&window) || window % 2 == 0 {
             return Err(format!(
-                "sgm: --param window={window}: expected an odd number of pixels in 3..=15"
+                "--param window={window}: expected an odd number of pixels in 3..=15"
             ));
         }
         let (p1, p2) = (p.float("p1"), p.float("p2"));
         if !(p1 >= 0.0) {
-            return Err(format!("sgm: --param p1={p1}: expected a penalty >= 0"));
+            return Err(format!("--param p1={p1}: expected a penalty >= 0"));
         }
         if !(p2 >= p1) {
-            return Err(format!(
-                "sgm: --param p2={p2}: expected a penalty >= p1 ({p1})"
-            ));
+            return Err(format!("--param p2={p2}: expected a penalty >= p1 ({p1})"));
         }
         let lr_tolerance = p.float("lr_tolerance");
         if !(lr_tolerance >= 0.0) {
             return Err(format!(
-                "sgm: --param lr_tolerance={lr_tolerance}: expected a tolerance >= 0 pixels"
+                "--param lr_tolerance={lr_tolerance}: expected a tolerance >= 0 pixels"
             ));
         }
         let paths = p.int("paths");
         if paths != 4 && paths != 8 {
-            return Err(format!("sgm: --param paths={paths}: expected 4 or 8"));
+            return Err(format!("--param paths={paths}: expected 4 or 8"));
         }
         Ok(Settings {
             window: window as usize,
@@ -249,7 +247,7 @@ impl Penalties {
             }
             if scale == 1 {
                 return Err(format!(
-                    "sgm: --param p2={}: too large for 16-bit path costs (at most {} with window {} and {} paths)",
+                    "--param p2={}: too large for 16-bit path costs (at most {} with window {} and {} paths)",
                     s.p2,
                     u16::MAX as u32 / s.paths as u32 - cmax,
                     s.window,
