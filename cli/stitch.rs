@@ -37,6 +37,14 @@ pub struct StitchArgs {
 }
 
 pub fn run(a: StitchArgs) -> Result<()> {
+    if let (Ok(out), Ok(capture)) = (a.out.canonicalize(), a.capture.canonicalize())
+        && out == capture
+    {
+        bail!(
+            "--out {}: that is the capture's directory, whose rig.json the stitch would replace; expected another directory",
+            a.out.display()
+        );
+    }
     let plugin = crate::plugins::stitcher(
         &a.plugin,
         &a.out.join("plugin-run"),

@@ -173,6 +173,15 @@ fn stitch_inputs_are_checked() {
         dir.join("o").to_str().unwrap(),
     ]);
     assert!(!o.status.success());
+    // --out is the capture itself (spelled differently): refused before the capture's
+    // rig.json could be replaced.
+    let o = stitch("fixed-depth", &dir, &dir.join("."), 64);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && e.contains("capture's directory"),
+        "{e}"
+    );
+    assert!(!dir.join("rig.json").exists());
 }
 
 /// A capture with several bad cameras: the error names the first one's file in the metadata's
