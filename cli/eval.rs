@@ -69,9 +69,12 @@ fn read_disparity(path: &Path) -> Result<(u32, u32, Vec<f64>)> {
 fn stats_json(s: &Option<ErrorStats>) -> Value {
     match s {
         None => Value::Null,
+        // No valid pixel: the errors are null, not zero.
         Some(s) => json!({
-            "pixels": s.pixels, "density": s.density, "mae": s.mae, "rmse": s.rmse, "abs_rel": s.abs_rel,
-            "bad": BAD_THRESHOLDS.iter().zip(s.bad).map(|(t, b)| (format!("{t}"), json!(b))).collect::<serde_json::Map<_, _>>(),
+            "pixels": s.pixels, "density": s.density,
+            "mae": s.errors.map(|e| e.mae), "rmse": s.errors.map(|e| e.rmse),
+            "abs_rel": s.errors.map(|e| e.abs_rel),
+            "bad": BAD_THRESHOLDS.iter().enumerate().map(|(k, t)| (format!("{t}"), json!(s.errors.map(|e| e.bad[k])))).collect::<serde_json::Map<_, _>>(),
         }),
     }
 }
@@ -253,11 +256,14 @@ fn stats_cells(s: &Option<ErrorStats>) -> Vec<String> {
             let mut v = vec![
                 format!("{}", s.pixels),
                 format!("{:.1} %", 100.0 * s.density),
-                format!("{:.4}", s.mae),
-                format!("{:.4}", s.rmse),
-                format!("{:.4}", s.abs_rel),
             ];
-            v.extend(s.bad[1..].iter().map(|b| format!("{:.1} %", 100.0 * b)));
+            match s.errors {
+                Some(e) => {
+                    v.extend([e.mae, e.rmse, e.abs_rel].map(|x| format!("{x:.4}")));
+                    v.extend(e.bad[1..].iter().map(|b| format!("{:.1} %", 100.0 * b)));
+                }
+                None => v.extend(std::iter::repeat_n("-".to_owned(), 6)),
+            }
             v
         }
     }

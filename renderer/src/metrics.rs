@@ -195,6 +195,14 @@ pub struct ErrorStats {
     pub pixels: usize,
     /// Share of those where the estimate is finite (valid).
     pub density: f64,
+    /// The errors over the valid pixels; `None` where none is valid (an estimate of only
+    /// NaN has no error to report, and must not read as a perfect one).
+    pub errors: Option<Errors>,
+}
+
+/// Errors over the valid pixels of an [`ErrorStats`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Errors {
     /// Mean absolute error over valid pixels.
     pub mae: f64,
     /// Root-mean-square error over valid pixels.
@@ -238,14 +246,16 @@ pub fn error_stats(truth: &[f64], estimate: &[f64], mask: &[bool]) -> Option<Err
     if pixels == 0 {
         return None;
     }
-    let v = valid.max(1) as f64;
+    let v = valid as f64;
     Some(ErrorStats {
         pixels,
         density: valid as f64 / pixels as f64,
-        mae: abs / v,
-        rmse: (sq / v).sqrt(),
-        abs_rel: rel / v,
-        bad: bad.map(|b| b as f64 / v),
+        errors: (valid > 0).then(|| Errors {
+            mae: abs / v,
+            rmse: (sq / v).sqrt(),
+            abs_rel: rel / v,
+            bad: bad.map(|b| b as f64 / v),
+        }),
     })
 }
 
@@ -398,9 +408,18 @@ mod tests {
         let s = error_stats(&truth, &est, &mask).unwrap();
         assert_eq!(s.pixels, 100);
         assert!((s.density - 0.99).abs() < 1e-12);
-        assert!((s.mae - 1.5).abs() < 1e-12 && (s.rmse - 1.5).abs() < 1e-12);
-        assert_eq!(s.bad, [1.0, 1.0, 0.0, 0.0]);
+        let e = s.errors.unwrap();
+        assert!((e.mae - 1.5).abs() < 1e-12 && (e.rmse - 1.5).abs() < 1e-12);
+        assert_eq!(e.bad, [1.0, 1.0, 0.0, 0.0]);
         let rel: f64 = (1..100).map(|k| 1.5 / truth[k]).sum::<f64>() / 99.0;
-        assert!((s.abs_rel - rel).abs() < 1e-12);
+        assert!((e.abs_rel - rel).abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_estimate_of_only_nan_has_no_errors_rather_than_zero_ones() {
+        let truth = vec![2.0; 10];
+        let s = error_stats(&truth, &[f64::NAN; 10], &[true; 10]).unwrap();
+        assert_eq!((s.pixels, s.density, s.errors), (10, 0.0, None));
+        assert_eq!(error_stats(&truth, &[f64::NAN; 10], &[false; 10]), None);
     }
 }
