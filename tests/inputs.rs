@@ -172,6 +172,32 @@ fn bad_scene_files_name_the_problem() {
         dir.join("y").to_str().unwrap(),
     ]);
     assert!(err.contains("cam99") && err.contains("cam00"), "{err}");
+    // Meshes: one without a face of non-zero area, and a glTF whose buffer is missing.
+    let faceless = dir.join("faceless.obj");
+    std::fs::write(&faceless, "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n").unwrap();
+    let gltf = dir.join("nobin.gltf");
+    std::fs::write(
+        &gltf,
+        r#"{"asset": {"version": "2.0"}, "buffers": [{"uri": "gone.bin", "byteLength": 36}]}"#,
+    )
+    .unwrap();
+    for (mesh, needles) in [
+        (&faceless, vec!["faceless.obj", "no triangles"]),
+        (&gltf, vec!["nobin.gltf", "\"gone.bin\"", "does not exist"]),
+    ] {
+        let err = stderr_of(&[
+            "ods",
+            "--scene",
+            mesh.to_str().unwrap(),
+            "--width",
+            "16",
+            "--out",
+            dir.join("m").to_str().unwrap(),
+        ]);
+        for n in needles {
+            assert!(err.contains(n), "error lacks {n:?}: {err}");
+        }
+    }
     for (flag, value, needle) in [
         ("--width", "1000000", "2 to 16384"),
         ("--scene", "room:100000000000", "1 to 20000000"),

@@ -19,7 +19,14 @@ pub(super) fn load(
     world_from_asset: Mat4,
     material_override: Option<u32>,
 ) -> Result<()> {
-    let (doc, buffers, images) = gltf::import(path).map_err(|e| Error::parse(path, e))?;
+    let (doc, buffers, images) = gltf::import(path).map_err(|e| match e {
+        // The file itself was read (the caller checked it exists): name the missing one.
+        gltf::Error::Io(_) => match missing_reference(path) {
+            Some(why) => Error::parse(path, why),
+            None => Error::parse(path, format!("reading a buffer or image it refers to: {e}")),
+        },
+        e => Error::parse(path, e),
+    })?;
     let gscene = doc
         .default_scene()
         .or_else(|| doc.scenes().next())
@@ -213,4 +220,29 @@ fn convert_image(d: &gltf::image::Data) -> RgbImage {
             .map(|i| [sample(i, 0), sample(i, 1), sample(i, 2)])
             .collect(),
     }
+}
+
+/// Which external buffer or image a glTF file refers to that does not exist beside it, as a
+/// message; `None` if every plain (not percent-encoded, not data:) reference exists.
+fn missing_reference(path: &Path) -> Option<String> {
+    let doc = gltf::Gltf::open(path).ok()?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let buffers = doc.buffers().filter_map(|b| match b.source() {
+        gltf::buffer::Source::Uri(uri) => Some(("buffer", uri)),
+        gltf::buffer::Source::Bin => None,
+    });
+    let images = doc.images().filter_map(|i| match i.source() {
+        gltf::image::Source::Uri { uri, .. } => Some(("image", uri)),
+        gltf::image::Source::View { .. } => None,
+    });
+    buffers
+        .chain(images)
+        .filter(|(_, uri)| !uri.starts_with("data:") && !uri.contains('%'))
+        .find(|(_, uri)| !dir.join(uri).is_file())
+        .map(|(what, uri)| {
+            format!(
+                "its {what} {uri:?} ({}) does not exist; expected it beside the glTF file",
+                dir.join(uri).display()
+            )
+        })
 }

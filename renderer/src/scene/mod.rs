@@ -505,14 +505,24 @@ impl Scene {
             .map(str::to_ascii_lowercase)
             .unwrap_or_default();
         let object = self.add_object(name);
+        let before = self.triangles.len();
         match ext.as_str() {
-            "obj" => obj_load::load(self, path, object, world_from_asset, material),
-            "gltf" | "glb" => gltf_load::load(self, path, object, world_from_asset, material),
-            _ => Err(Error::Invalid(format!(
-                "{}: expected an .obj, .gltf or .glb mesh",
-                path.display()
-            ))),
+            "obj" => obj_load::load(self, path, object, world_from_asset, material)?,
+            "gltf" | "glb" => gltf_load::load(self, path, object, world_from_asset, material)?,
+            _ => {
+                return Err(Error::Invalid(format!(
+                    "{}: expected an .obj, .gltf or .glb mesh",
+                    path.display()
+                )));
+            }
         }
+        if self.triangles.len() == before {
+            return Err(Error::parse(
+                path,
+                "no triangles: expected a mesh with at least one face of non-zero area",
+            ));
+        }
+        Ok(())
     }
 
     /// The emissive triangles (indices into `triangles`).

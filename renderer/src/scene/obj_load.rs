@@ -31,7 +31,13 @@ pub(super) fn load(
         let base = match &m.diffuse_texture {
             Some(tex) => {
                 let p = dir.join(tex.replace('\\', "/"));
-                scene.textures.push(crate::io::read_ldr_as_linear(&p)?);
+                let texture = crate::io::read_ldr_as_linear(&p).map_err(|e| {
+                    Error::parse(
+                        path,
+                        format!("material '{}': its map_Kd texture: {e}", m.name),
+                    )
+                })?;
+                scene.textures.push(texture);
                 ColorSource::Texture {
                     texture: (scene.textures.len() - 1) as u32,
                     tint: [1.0; 3],
