@@ -138,6 +138,24 @@ fn bad_scene_files_name_the_problem() {
             "[[object]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1.0\nsegments = 100000000\n",
             vec!["object 0", "segments", "8 to 4096", "100000000"],
         ),
+        // [environment] and [[light]]: the line and the key of a bad value, the light's index
+        // for a missing field (they were lost to serde's buffering of tagged enums).
+        (
+            "[environment]\ntype = \"sky\"\nzenith = [1, 1, 1]\nhorizon = [1, 1, 1]\nground = \"brown\"\n",
+            vec!["line 5", "ground = \"brown\"", "array"],
+        ),
+        (
+            "[[light]]\ntype = \"point\"\nposition = [0, 0, 0]\nintensity = [1, 1, 1]\n\n[[light]]\ntype = \"point\"\nintensity = [1, 1, 1]\n",
+            vec!["light 1", "position", "missing"],
+        ),
+        (
+            "[[light]]\ntype = \"directional\"\ndirection = [0, 1, 0]\nirradiance = [1, 1, 1]\nposition = [0, 0, 0]\n",
+            vec!["light 0", "position", "a directional light takes no"],
+        ),
+        (
+            "[environment]\ntype = \"map\"\npath = \"missing.exr\"\nintensity = -1.0\n",
+            vec!["[environment]", "intensity", "non-negative", "-1"],
+        ),
     ];
     for (k, (text, needles)) in cases.iter().enumerate() {
         let scene = dir.join(format!("s{k}.toml"));

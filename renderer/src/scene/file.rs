@@ -80,24 +80,62 @@ fn track(path: &Path, loc: &str, keys: &[KeySpec]) -> Result<Track> {
     .map_err(|m| Error::field(path, format!("{loc}: field `keyframes`"), m))
 }
 
+/// `[environment]`: `type` says which of the fields it takes (checked by [`check_fields`]).
+/// A flat struct rather than an enum tagged by `type`: serde buffers a tagged enum's fields,
+/// and its errors then lose the line and the key.
 #[derive(Deserialize)]
-#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
-enum EnvSpec {
-    Constant {
-        color: Rgb,
-    },
-    Sky {
-        zenith: Rgb,
-        horizon: Rgb,
-        ground: Rgb,
-    },
-    Map {
-        path: String,
-        #[serde(default = "one")]
-        intensity: f32,
-        #[serde(default)]
-        rotation_deg: f32,
-    },
+#[serde(deny_unknown_fields)]
+struct EnvSpec {
+    #[serde(rename = "type")]
+    kind: String,
+    /// constant
+    color: Option<Rgb>,
+    /// sky
+    zenith: Option<Rgb>,
+    horizon: Option<Rgb>,
+    ground: Option<Rgb>,
+    /// map
+    path: Option<String>,
+    intensity: Option<f32>,
+    rotation_deg: Option<f32>,
+}
+
+/// Checks the fields of a section tagged by `type` (`what`, e.g. "a sky environment"):
+/// every name of `required` is present and no present field is outside `required` and
+/// `optional`. `fields` lists each field the section may hold with whether it is present.
+fn check_fields(
+    path: &Path,
+    loc: &dyn Fn(&str) -> String,
+    what: &str,
+    fields: &[(&str, bool)],
+    required: &[&str],
+    optional: &[&str],
+) -> Result<()> {
+    for (f, present) in fields {
+        if *present && !required.contains(f) && !optional.contains(f) {
+            return Err(Error::field(path, loc(f), format!("{what} takes no `{f}`")));
+        }
+        if !*present && required.contains(f) {
+            return Err(Error::field(
+                path,
+                loc(f),
+                format!("missing: {what} needs `{f}`"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The `type` of a tagged section is one of `known`.
+fn check_type(path: &Path, loc: String, kind: &str, known: &[&str]) -> Result<()> {
+    if known.contains(&kind) {
+        return Ok(());
+    }
+    Err(Error::field(
+        path,
+        loc,
+        format!("expected one of {}, found {kind:?}", known.join(", ")),
+    ))
 }
 
 fn one() -> f32 {
@@ -154,17 +192,18 @@ struct ObjectSpec {
     keyframes: Option<Vec<KeySpec>>,
 }
 
+/// `[[light]]`: `type` says which of the fields it takes, as for [`EnvSpec`].
 #[derive(Deserialize)]
-#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
-enum LightSpec {
-    Point {
-        position: [f32; 3],
-        intensity: Rgb,
-    },
-    Directional {
-        direction: [f32; 3],
-        irradiance: Rgb,
-    },
+#[serde(deny_unknown_fields)]
+struct LightSpec {
+    #[serde(rename = "type")]
+    kind: String,
+    /// point
+    position: Option<[f32; 3]>,
+    intensity: Option<Rgb>,
+    /// directional
+    direction: Option<[f32; 3]>,
+    irradiance: Option<Rgb>,
 }
 
 /// Loads a scene TOML file; relative paths in it resolve against its directory.
@@ -216,22 +255,43 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
     };
 
     if let Some(env) = spec.environment {
-        scene.environment = match env {
-            EnvSpec::Constant { color } => {
-                non_negative("environment.color".into(), &color)?;
+        let loc = |f: &str| format!("[environment]: field `{f}`");
+        check_type(path, loc("type"), &env.kind, &["constant", "sky", "map"])?;
+        let what = format!("a {} environment", env.kind);
+        let fields = [
+            ("color", env.color.is_some()),
+            ("zenith", env.zenith.is_some()),
+            ("horizon", env.horizon.is_some()),
+            ("ground", env.ground.is_some()),
+            ("path", env.path.is_some()),
+            ("intensity", env.intensity.is_some()),
+            ("rotation_deg", env.rotation_deg.is_some()),
+        ];
+        let (required, optional): (&[&str], &[&str]) = match env.kind.as_str() {
+            "constant" => (&["color"], &[]),
+            "sky" => (&["zenith", "horizon", "ground"], &[]),
+            _ => (&["path"], &["intensity", "rotation_deg"]),
+        };
+        check_fields(path, &loc, &what, &fields, required, optional)?;
+        let checked = "checked by check_fields";
+        scene.environment = match env.kind.as_str() {
+            "constant" => {
+                let color = env.color.expect(checked);
+                non_negative(loc("color"), &color)?;
                 Environment::Constant(color)
             }
-            EnvSpec::Sky {
-                zenith,
-                horizon,
-                ground,
-            } => {
+            "sky" => {
+                let (zenith, horizon, ground) = (
+                    env.zenith.expect(checked),
+                    env.horizon.expect(checked),
+                    env.ground.expect(checked),
+                );
                 for (n, c) in [
                     ("zenith", &zenith),
                     ("horizon", &horizon),
                     ("ground", &ground),
                 ] {
-                    non_negative(format!("environment.{n}"), c)?;
+                    non_negative(loc(n), c)?;
                 }
                 Environment::Sky {
                     zenith,
@@ -239,14 +299,23 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     ground,
                 }
             }
-            EnvSpec::Map {
-                path: rel,
-                intensity,
-                rotation_deg,
-            } => {
-                let p = resolve("environment.path", &rel)?;
-                let image = crate::io::read_exr_rgb(&p)?;
-                finite("environment.intensity".into(), &[intensity, rotation_deg])?;
+            _ => {
+                let (intensity, rotation_deg) = (
+                    env.intensity.unwrap_or(1.0),
+                    env.rotation_deg.unwrap_or(0.0),
+                );
+                if !(intensity.is_finite() && intensity >= 0.0) {
+                    return Err(Error::field(
+                        path,
+                        loc("intensity"),
+                        format!("expected a non-negative factor, found {intensity}"),
+                    ));
+                }
+                finite(loc("rotation_deg"), &[rotation_deg])?;
+                let p = resolve(&loc("path"), env.path.as_deref().expect(checked))?;
+                let image = crate::io::read_exr_rgb(&p).map_err(|e| {
+                    Error::field(path, loc("path"), format!("expected an OpenEXR image: {e}"))
+                })?;
                 Environment::Map {
                     image,
                     intensity,
@@ -573,34 +642,47 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
     }
 
     for (i, l) in spec.lights.iter().enumerate() {
-        let light = match l {
-            LightSpec::Point {
-                position,
-                intensity,
-            } => {
-                finite(format!("light {i}: field `position`"), position)?;
-                non_negative(format!("light {i}: field `intensity`"), intensity)?;
+        let loc = |f: &str| format!("light {i}: field `{f}`");
+        check_type(path, loc("type"), &l.kind, &["point", "directional"])?;
+        let fields = [
+            ("position", l.position.is_some()),
+            ("intensity", l.intensity.is_some()),
+            ("direction", l.direction.is_some()),
+            ("irradiance", l.irradiance.is_some()),
+        ];
+        let required: &[&str] = match l.kind.as_str() {
+            "point" => &["position", "intensity"],
+            _ => &["direction", "irradiance"],
+        };
+        let what = format!("a {} light", l.kind);
+        check_fields(path, &loc, &what, &fields, required, &[])?;
+        let checked = "checked by check_fields";
+        let light = match l.kind.as_str() {
+            "point" => {
+                let (position, intensity) =
+                    (l.position.expect(checked), l.intensity.expect(checked));
+                finite(loc("position"), &position)?;
+                non_negative(loc("intensity"), &intensity)?;
                 Light::Point {
-                    position: Vec3::from_array(*position),
-                    intensity: *intensity,
+                    position: Vec3::from_array(position),
+                    intensity,
                 }
             }
-            LightSpec::Directional {
-                direction,
-                irradiance,
-            } => {
-                let d = Vec3::from_array(*direction);
+            _ => {
+                let (direction, irradiance) =
+                    (l.direction.expect(checked), l.irradiance.expect(checked));
+                let d = Vec3::from_array(direction);
                 if !(d.is_finite() && d.length() > 0.0) {
                     return Err(Error::field(
                         path,
-                        format!("light {i}: field `direction`"),
+                        loc("direction"),
                         format!("expected a non-zero direction, found {direction:?}"),
                     ));
                 }
-                non_negative(format!("light {i}: field `irradiance`"), irradiance)?;
+                non_negative(loc("irradiance"), &irradiance)?;
                 Light::Directional {
                     direction: d.normalize(),
-                    irradiance: *irradiance,
+                    irradiance,
                 }
             }
         };
