@@ -149,8 +149,13 @@ pub fn run(a: StereoArgs) -> Result<()> {
     };
     if pair.max_disparity >= pair.left.width {
         bail!(
-            "--max-disparity {}: expected less than the image width {}",
+            "--max-disparity {}{}: expected less than the image width {}",
             pair.max_disparity,
+            if a.max_disparity.is_none() {
+                " (the default; set it with --max-disparity)"
+            } else {
+                ""
+            },
             pair.left.width
         );
     }

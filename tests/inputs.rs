@@ -153,10 +153,15 @@ fn bad_scene_files_name_the_problem() {
             vec!["light 0", "position", "a directional light takes no"],
         ),
         (
+            "[[material]]\nname = \"m\"\ntype = \"diffuse\"\ntexture = \"notimage.png\"\n",
+            vec!["material 0", "texture", "expected a PNG or JPEG image"],
+        ),
+        (
             "[environment]\ntype = \"map\"\npath = \"missing.exr\"\nintensity = -1.0\n",
             vec!["[environment]", "intensity", "non-negative", "-1"],
         ),
     ];
+    std::fs::write(dir.join("notimage.png"), "not a PNG").unwrap();
     for (k, (text, needles)) in cases.iter().enumerate() {
         let scene = dir.join(format!("s{k}.toml"));
         std::fs::write(&scene, text).unwrap();
@@ -190,6 +195,25 @@ fn bad_scene_files_name_the_problem() {
         dir.join("y").to_str().unwrap(),
     ]);
     assert!(err.contains("cam99") && err.contains("cam00"), "{err}");
+    let err = stderr_of(&[
+        "capture",
+        "--cameras",
+        "cam00,cam01,cam00",
+        "--out",
+        dir.join("y").to_str().unwrap(),
+    ]);
+    assert!(err.contains("\"cam00\" is named twice"), "{err}");
+    // --out is a file, or below one.
+    let file = dir.join("a-file");
+    std::fs::write(&file, "keep").unwrap();
+    for out in [file.clone(), file.join("sub")] {
+        let err = stderr_of(&["ods", "--width", "16", "--out", out.to_str().unwrap()]);
+        assert!(
+            err.contains(&format!("{}: expected a directory", file.display())),
+            "{err}"
+        );
+    }
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "keep");
     // Meshes: one without a face of non-zero area, and a glTF whose buffer is missing.
     let faceless = dir.join("faceless.obj");
     std::fs::write(&faceless, "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n").unwrap();

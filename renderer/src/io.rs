@@ -21,7 +21,17 @@ fn temp_path(path: &Path) -> PathBuf {
 /// temporary file names `path` instead (the file the user asked for).
 pub fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        std::fs::create_dir_all(dir).map_err(|e| {
+            // An output directory (or one above it) that is a file: say so, rather than
+            // 'File exists' or 'Not a directory'.
+            match dir.ancestors().find(|a| a.exists() && !a.is_dir()) {
+                Some(file) => Error::Invalid(format!(
+                    "{}: expected a directory for the output, found a file",
+                    file.display()
+                )),
+                None => Error::io(dir, e),
+            }
+        })?;
     }
     let tmp = temp_path(path);
     let result =

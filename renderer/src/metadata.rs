@@ -467,7 +467,12 @@ impl RigMetadata {
         let mut out = self.clone();
         out.cameras.clear();
         out.camera_extra.clear();
-        for name in names {
+        for (k, name) in names.iter().enumerate() {
+            if names[..k].contains(name) {
+                return Err(Error::Invalid(format!(
+                    "--cameras: {name:?} is named twice; expected each camera once"
+                )));
+            }
             let i = self
                 .cameras
                 .iter()

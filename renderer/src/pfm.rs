@@ -77,7 +77,19 @@ pub fn read(path: &Path) -> Result<Pfm> {
     let scale: f32 = tokens[3]
         .parse()
         .map_err(|_| bad(format!("scale {:?}", tokens[3])))?;
-    let n = (width * height * channels) as usize;
+    if !(scale.is_finite() && scale != 0.0) {
+        return Err(bad(format!(
+            "scale {scale}: expected a finite non-zero number (its sign gives the byte order)"
+        )));
+    }
+    let pixels = width as u64 * height as u64;
+    if pixels > crate::io::MAX_IMAGE_PIXELS {
+        return Err(bad(format!(
+            "a {width}x{height} image; expected at most {} pixels",
+            crate::io::MAX_IMAGE_PIXELS
+        )));
+    }
+    let n = (pixels * channels as u64) as usize;
     if bytes.len() < pos + 4 * n {
         return Err(bad(format!(
             "{width}x{height}x{channels} needs {} bytes of samples, found {}",
@@ -109,4 +121,33 @@ pub fn read(path: &Path) -> Result<Pfm> {
         channels,
         data,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Headers that would overflow the sample count or give no byte order are refused by
+    /// name, before any sample is read.
+    #[test]
+    fn oversized_and_scale_zero_headers_are_refused() {
+        let dir = std::env::temp_dir().join(format!("rigtrace-pfm-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (name, header, needle) in [
+            (
+                "huge.pfm",
+                "Pf\n4000000000 4000000000\n-1.0\n",
+                "at most 268435456 pixels",
+            ),
+            ("zero.pfm", "Pf\n2 2\n0.0\n", "scale 0"),
+        ] {
+            let path = dir.join(name);
+            let mut bytes = header.as_bytes().to_vec();
+            bytes.extend([0u8; 16]);
+            std::fs::write(&path, bytes).unwrap();
+            let e = read(&path).unwrap_err().to_string();
+            assert!(e.contains(name) && e.contains(needle), "{e}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -351,7 +351,14 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
         }
         let base = if let Some(tex) = &m.texture {
             let p = resolve(&loc("texture"), tex)?;
-            scene.textures.push(crate::io::read_ldr_as_linear(&p)?);
+            let image = crate::io::read_ldr_as_linear(&p).map_err(|e| {
+                Error::field(
+                    path,
+                    loc("texture"),
+                    format!("expected a PNG or JPEG image: {e}"),
+                )
+            })?;
+            scene.textures.push(image);
             ColorSource::Texture {
                 texture: (scene.textures.len() - 1) as u32,
                 tint: m.color.unwrap_or([1.0; 3]),
@@ -499,10 +506,14 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 Error::field(
                     path,
                     loc("material"),
-                    format!(
-                        "expected the name of a [[material]] ({}), found {name:?}",
-                        known.join(", ")
-                    ),
+                    if known.is_empty() {
+                        format!("found {name:?}, but the file declares no [[material]]")
+                    } else {
+                        format!(
+                            "expected the name of a [[material]] ({}), found {name:?}",
+                            known.join(", ")
+                        )
+                    },
                 )
             })?),
             None => None,
