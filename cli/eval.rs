@@ -79,9 +79,10 @@ fn stats_json(s: &Option<ErrorStats>) -> Value {
     }
 }
 
-/// Inline PNG for the report.
+/// An image this run wrote (staged, not yet in place), inline for the report.
 fn png_data_uri(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let bytes = std::fs::read(rigtrace_renderer::io::OutputSet::readable(path))
+        .with_context(|| format!("reading {}", path.display()))?;
     Ok(format!("data:image/png;base64,{}", base64(&bytes)))
 }
 
@@ -294,9 +295,18 @@ fn rgb_of(r: Vec<f32>, g: Vec<f32>, b: Vec<f32>) -> Vec<[f32; 3]> {
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
-    if let Some(td) = &a.truth_disparity {
-        return run_pair(td, &a.result, &a.out);
+    // Every output replaces its old version together, or none does.
+    let outputs = rigtrace_renderer::io::OutputSet::begin(&a.out);
+    match &a.truth_disparity {
+        Some(td) => run_pair(td, &a.result, &a.out)?,
+        None => run_panorama(&a)?,
     }
+    outputs.commit()?;
+    Ok(())
+}
+
+/// Scores a panorama result directory against a `rigtrace ods` truth.
+fn run_panorama(a: &EvalArgs) -> Result<()> {
     let truth = a
         .truth
         .as_ref()

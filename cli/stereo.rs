@@ -177,6 +177,8 @@ pub fn run(a: StereoArgs) -> Result<()> {
         );
     }
     let out = &a.out;
+    // Every output replaces its old version together, or none does.
+    let outputs = rigtrace_renderer::io::OutputSet::begin(out);
     disparity::write_pfm(&out.join("disparity.pfm"), &map)?;
     disparity::write_exr_map(&out.join("disparity.exr"), &map)?;
     disparity::write_color_png(
@@ -212,6 +214,7 @@ pub fn run(a: StereoArgs) -> Result<()> {
             rig.minimum_encodable_depth(),
         )?;
     }
+    outputs.commit()?;
     eprintln!(
         "{}: {}x{} pair, disparities {}..{}, {:.1} % valid, in {:.2} s; wrote {}",
         plugin.info().name,

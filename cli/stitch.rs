@@ -86,6 +86,8 @@ pub fn run(a: StitchArgs) -> Result<()> {
         );
     }
     let f = a.frame;
+    // Every output replaces its old version together, or none does.
+    let outputs = rigtrace_renderer::io::OutputSet::begin(&a.out);
     rig.write(&a.out.join("rig.json"))?;
     write_png_srgb(
         &a.out.join(format!("color_{f:06}.png")),
@@ -109,6 +111,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
         channels.push(ExrChannel::f32("depth", d));
     }
     write_exr(&a.out.join(format!("{f:06}.exr")), w, h, channels)?;
+    outputs.commit()?;
     eprintln!(
         "{}: stitched {} cameras into a {w}x{h} {} panorama in {secs:.2} s{}; wrote {}",
         plugin.info().name,

@@ -486,3 +486,53 @@ fn bench_reports_every_figure_as_json() {
         assert!(s > 0 && s <= b, "{s} shadow rays for {b} bounces");
     }
 }
+
+/// A run that fails after writing some of its files replaces none of the old ones: the
+/// outputs of one frame (and the metadata) are renamed into place together, after all of
+/// them are written. Here the second run's depth PNG cannot replace a directory.
+#[test]
+fn a_failed_run_keeps_the_old_outputs_whole() {
+    let dir = temp_dir("keep-old");
+    let out = dir.join("out");
+    let run = |width: &str| {
+        rigtrace(&[
+            "ods",
+            "--scene",
+            &data("box_room.toml"),
+            "--rig",
+            &data("small_rig.json"),
+            "--width",
+            width,
+            "--spp",
+            "1",
+            "--bounces",
+            "0",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    assert!(run("16").status.success());
+    let read = |name: &str| std::fs::read(out.join(name)).unwrap();
+    let kept = ["rig.json", "truth.json", "color_000000.png", "000000.exr"];
+    let before: Vec<Vec<u8>> = kept.iter().map(|n| read(n)).collect();
+    let depth = out.join("depth_000000.png");
+    std::fs::remove_file(&depth).unwrap();
+    std::fs::create_dir(&depth).unwrap();
+    std::fs::write(depth.join("occupant"), "x").unwrap();
+    let o = run("32");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "the second run should fail");
+    assert!(
+        err.contains("depth_000000.png") && err.contains("no output was replaced"),
+        "{err}"
+    );
+    for (name, old) in kept.iter().zip(&before) {
+        assert!(read(name) == *old, "{name} was replaced by the failed run");
+    }
+    let left: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".tmp"))
+        .collect();
+    assert!(left.is_empty(), "temporary files left: {left:?}");
+}

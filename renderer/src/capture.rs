@@ -17,7 +17,8 @@ use crate::scene::Scene;
 /// `out/truth.json`, `out/trajectory.json` and per camera `out/<camera>/<frame>.png` and
 /// `.exr` (frame as six digits). The scene is posed at time `frame / frames_per_second`
 /// (moving objects, and the rig along its track). Files are written while the next image
-/// renders, each to a temporary file that is then renamed.
+/// renders, each to a temporary file; a frame's files (the first frame's with the metadata)
+/// are renamed into place once all of them are written ([`crate::io::OutputSet`]).
 pub fn capture(
     scene: &mut Scene,
     rig: &RigMetadata,
@@ -27,6 +28,8 @@ pub fn capture(
     on_progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Stats> {
     let start = Instant::now();
+    // The metadata and each frame's images replace the old ones together, frame by frame.
+    let outputs = crate::io::OutputSet::begin(out);
     rig.write(&out.join("rig.json"))?;
     crate::truth::write_truth(
         &out.join("truth.json"),
@@ -92,7 +95,7 @@ pub fn capture(
                         ])
                     }))?;
                 }
-                Ok(())
+                writer.submit(Box::new(|| outputs.commit()))
             },
         )?;
         stats.rays = rendered.rays;

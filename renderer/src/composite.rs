@@ -843,6 +843,8 @@ pub fn composite(
     }
     stats.cg_pixels = pixels.iter().filter(|p| p.coverage > 0.0).count() as u64;
     stats.shadowed_pixels = pixels.iter().filter(|p| p.shadow < 1.0).count() as u64;
+    // Every output replaces its old version together, or none does.
+    let outputs = crate::io::OutputSet::begin(out);
     write_outputs(rig, color, depth, &pixels, out)?;
     stats.time = start.elapsed();
     crate::io::write_json(
@@ -875,6 +877,7 @@ pub fn composite(
             "objects": scene.objects,
         }),
     )?;
+    outputs.commit()?;
     Ok(stats)
 }
 

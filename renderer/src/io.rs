@@ -16,9 +16,113 @@ fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(name)
 }
 
-/// Runs `write` on a temporary file beside `path`, then renames it to `path`. On failure the
-/// temporary file is removed, `path` is untouched, and an error `write` gave about the
-/// temporary file names `path` instead (the file the user asked for).
+/// The output sets being staged: each one's directory (absolute) and the files written under
+/// it and not yet renamed into place, as (temporary, target).
+type Staged = Vec<(PathBuf, Vec<(PathBuf, PathBuf)>)>;
+static STAGED: std::sync::Mutex<Staged> = std::sync::Mutex::new(Vec::new());
+
+fn staged() -> std::sync::MutexGuard<'static, Staged> {
+    STAGED.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The outputs of one run in one directory, replaced together rather than file by file.
+/// While the set lives, every file [`write_atomic_with`] writes under its directory stays at
+/// its temporary name; [`OutputSet::commit`] renames them all into place. Dropped with files
+/// uncommitted (a write failed, the run stopped on an error), it removes their temporary
+/// files, so the directory keeps the outputs it had. A render of several frames commits after
+/// each frame, so that the frames it finished are kept.
+#[derive(Debug)]
+pub struct OutputSet {
+    dir: PathBuf,
+}
+
+impl OutputSet {
+    /// Starts staging the outputs written under `dir`.
+    pub fn begin(dir: &Path) -> OutputSet {
+        let dir = std::path::absolute(dir).unwrap_or_else(|_| dir.to_path_buf());
+        staged().push((dir.clone(), Vec::new()));
+        OutputSet { dir }
+    }
+
+    /// Takes this set's staged files out of the registry.
+    fn take(&self) -> Vec<(PathBuf, PathBuf)> {
+        let mut sets = staged();
+        sets.iter_mut()
+            .rev()
+            .find(|(d, _)| *d == self.dir)
+            .map(|(_, files)| std::mem::take(files))
+            .unwrap_or_default()
+    }
+
+    /// Renames every file staged so far into place, in the order they were written. It first
+    /// checks that no target is a directory, so that a commit fails, if it does, before it
+    /// has replaced anything; the temporary files are then removed.
+    pub fn commit(&self) -> Result<()> {
+        let files = self.take();
+        let remove_all = |files: &[(PathBuf, PathBuf)]| {
+            for (tmp, _) in files {
+                let _ = std::fs::remove_file(tmp);
+            }
+        };
+        if let Some((_, target)) = files.iter().find(|(_, t)| t.is_dir()) {
+            remove_all(&files);
+            return Err(Error::Invalid(format!(
+                "{}: expected a file or nothing there, found a directory; no output was replaced",
+                target.display()
+            )));
+        }
+        for (k, (tmp, target)) in files.iter().enumerate() {
+            if let Err(e) = std::fs::rename(tmp, target) {
+                remove_all(&files[k..]);
+                return Err(Error::io(target, e));
+            }
+        }
+        Ok(())
+    }
+
+    /// Where a staged output can be read before the commit: its temporary file if `path` has
+    /// been written under a staging set, else `path` itself.
+    pub fn readable(path: &Path) -> PathBuf {
+        let sets = staged();
+        sets.iter()
+            .flat_map(|(_, files)| files)
+            .find(|(_, target)| target == path)
+            .map_or_else(|| path.to_path_buf(), |(tmp, _)| tmp.clone())
+    }
+}
+
+impl Drop for OutputSet {
+    fn drop(&mut self) {
+        for (tmp, _) in self.take() {
+            let _ = std::fs::remove_file(tmp);
+        }
+        let mut sets = staged();
+        if let Some(k) = sets.iter().rposition(|(d, _)| *d == self.dir) {
+            sets.remove(k);
+        }
+    }
+}
+
+/// If `path` lies under a staging [`OutputSet`], records `(tmp, path)` there (once per
+/// target) and returns true: the rename is left to the set's commit.
+fn stage(tmp: &Path, path: &Path) -> bool {
+    let Ok(abs) = std::path::absolute(path) else {
+        return false;
+    };
+    let mut sets = staged();
+    let Some((_, files)) = sets.iter_mut().rev().find(|(d, _)| abs.starts_with(d)) else {
+        return false;
+    };
+    if !files.iter().any(|(_, t)| t == path) {
+        files.push((tmp.to_path_buf(), path.to_path_buf()));
+    }
+    true
+}
+
+/// Runs `write` on a temporary file beside `path`, then renames it to `path` (or, under a
+/// staging [`OutputSet`], leaves the rename to its commit). On failure the temporary file is
+/// removed, `path` is untouched, and an error `write` gave about the temporary file names
+/// `path` instead (the file the user asked for).
 pub fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| {
@@ -34,8 +138,12 @@ pub fn write_atomic_with(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -
         })?;
     }
     let tmp = temp_path(path);
-    let result =
-        write(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
+    let result = write(&tmp).and_then(|()| {
+        if stage(&tmp, path) {
+            return Ok(());
+        }
+        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    });
     result.map_err(|mut e| {
         let _ = std::fs::remove_file(&tmp);
         if let Error::Io { path: p, .. } | Error::Parse { path: p, .. } = &mut e

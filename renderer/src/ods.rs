@@ -69,6 +69,8 @@ pub fn render_panorama(
     on_progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Stats> {
     let start = Instant::now();
+    // The metadata and each frame's files replace the old ones together, frame by frame.
+    let outputs = crate::io::OutputSet::begin(out);
     rig.write(&out.join("rig.json"))?;
     let layout = match panorama.kind() {
         PanoramaKind::Ods => {
@@ -184,7 +186,8 @@ pub fn render_panorama(
                             )
                         }),
                     ])
-                }))
+                }))?;
+                writer.submit(Box::new(|| outputs.commit()))
             },
         )?;
         stats.rays = rendered.rays;
