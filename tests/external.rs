@@ -248,6 +248,49 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
             "{name}: stderr not kept"
         );
     }
+    // A plugin that runs its work as a child process: the timeout kills the child too
+    // (`Child::kill` alone left it running, orphaned).
+    #[cfg(target_os = "linux")]
+    {
+        let pid_file = dir.join("grandchild.pid");
+        let code = format!(
+            "import subprocess\np = subprocess.Popen(['sleep', '30'])\nopen({:?}, 'w').write(str(p.pid))\np.wait()\n",
+            pid_file.to_str().unwrap()
+        );
+        let m = manifest(&dir, "parent", "stereo", &code);
+        let o = rigtrace(&[
+            "stereo",
+            "--plugin",
+            &m,
+            "--left",
+            &l,
+            "--right",
+            &r,
+            "--out",
+            dir.join("out-parent").to_str().unwrap(),
+            "--max-disparity",
+            "4",
+            "--timeout",
+            "2",
+        ]);
+        assert!(String::from_utf8_lossy(&o.stderr).contains("timeout"));
+        let pid = std::fs::read_to_string(&pid_file).expect("the plugin started its child");
+        // Killed, then reaped by init: gone, or at worst a zombie for a moment.
+        let alive = |pid: &str| {
+            std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| {
+                !s.rsplit_once(')')
+                    .is_some_and(|(_, r)| r.trim_start().starts_with('Z'))
+            })
+        };
+        let start = std::time::Instant::now();
+        while alive(&pid) && start.elapsed().as_secs() < 5 {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        assert!(
+            !alive(&pid),
+            "the plugin's child {pid} outlived the timeout"
+        );
+    }
     // A stitcher manifest given to `rigtrace stereo` is refused.
     let m = manifest(&dir, "stitchy", "stitcher", "pass\n");
     let o = rigtrace(&[

@@ -236,8 +236,7 @@ fn run(manifest: &Manifest, opts: &RunOptions, request: &Value) -> Result<(), St
             break s;
         }
         if Instant::now() >= deadline {
-            let _ = child.kill();
-            let _ = child.wait();
+            kill_tree(&mut child);
             return Err(format!(
                 "killed after the timeout of {:.1} s; its stderr is kept in {}",
                 opts.timeout.as_secs_f64(),
@@ -254,6 +253,57 @@ fn run(manifest: &Manifest, opts: &RunOptions, request: &Value) -> Result<(), St
         ));
     }
     Ok(())
+}
+
+/// Kills a timed-out plugin and, on Linux, every process descended from it (a plugin that is
+/// a shell script runs its program as a grandchild, which `Child::kill` does not reach). A
+/// process that left the tree (a double fork re-parents it to init) is not found.
+fn kill_tree(child: &mut std::process::Child) {
+    #[cfg(target_os = "linux")]
+    for pid in descendants(child.id()) {
+        // SAFETY: kill(2) takes plain integers and touches no memory of ours; a pid that has
+        // already exited gives ESRCH, which is ignored.
+        unsafe {
+            libc::kill(pid as libc::pid_t, libc::SIGKILL);
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// Every process below `root` in the parent tree of /proc, children before grandchildren.
+#[cfg(target_os = "linux")]
+fn descendants(root: u32) -> Vec<u32> {
+    let mut parent_of = Vec::new();
+    for entry in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Some(pid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|s| s.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(entry.path().join("stat")) else {
+            continue;
+        };
+        // "pid (comm) state ppid ...": comm may hold spaces and parentheses, so the fields
+        // are counted from the last ')'.
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<u32>().ok());
+        if let Some(ppid) = ppid {
+            parent_of.push((pid, ppid));
+        }
+    }
+    let mut found = vec![root];
+    let mut k = 0;
+    while k < found.len() {
+        let p = found[k];
+        found.extend(parent_of.iter().filter(|(_, pp)| *pp == p).map(|(c, _)| *c));
+        k += 1;
+    }
+    found.split_off(1)
 }
 
 /// Reads an output the plugin was asked to write and checks its size and channels.
