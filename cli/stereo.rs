@@ -176,6 +176,27 @@ pub fn run(a: StereoArgs) -> Result<()> {
             pair.left.height
         );
     }
+    // Finite values are disparities in the searched range (with a pixel of slack for
+    // subpixel refinement); +inf and NaN mark no match.
+    let (lo, hi) = (
+        pair.min_disparity as f32 - 1.0,
+        pair.max_disparity as f32 + 1.0,
+    );
+    if let Some((k, d)) = map
+        .disparity
+        .iter()
+        .enumerate()
+        .find(|(_, d)| (d.is_finite() && !(lo..=hi).contains(*d)) || **d == f32::NEG_INFINITY)
+    {
+        bail!(
+            "plugin {} returned a disparity of {d} at pixel ({}, {}); expected {} to {} pixels, or +inf where there is no match",
+            plugin.info().name,
+            k % map.width as usize,
+            k / map.width as usize,
+            pair.min_disparity,
+            pair.max_disparity
+        );
+    }
     let out = &a.out;
     // Every output replaces its old version together, or none does.
     let outputs = rigtrace_renderer::io::OutputSet::begin(out);

@@ -85,6 +85,29 @@ pub fn run(a: StitchArgs) -> Result<()> {
             plugin.info().name
         );
     }
+    let name = plugin.info().name;
+    let at = |k: usize| (k % w as usize, k / w as usize);
+    if let Some(k) = result
+        .color
+        .pixels
+        .iter()
+        .position(|c| !c.iter().all(|v| v.is_finite()))
+    {
+        bail!(
+            "plugin {name} returned colour {:?} at pixel {:?}; expected finite linear RGB",
+            result.color.pixels[k],
+            at(k)
+        );
+    }
+    if let Some((k, d)) = result.depth.iter().flatten().enumerate().find(|(_, d)| {
+        // +inf (and NaN) mark unknown depth; anything else must be a distance.
+        !(**d > 0.0 || d.is_nan())
+    }) {
+        bail!(
+            "plugin {name} returned a depth of {d} at pixel {:?}; expected metres > 0, or +inf where unknown",
+            at(k)
+        );
+    }
     let f = a.frame;
     // Every output replaces its old version together, or none does.
     let outputs = rigtrace_renderer::io::OutputSet::begin(&a.out);

@@ -171,6 +171,40 @@ fn the_python_stitcher_example_runs_through_the_protocol() {
         diff < 0.25 * mean,
         "external vs built-in fixed-depth differ by {diff} (mean {mean})"
     );
+    // A stitcher whose depth is negative at one pixel, or whose colour is NaN at one: an error
+    // naming the value and the pixel, and no output.
+    for (name, depth, color, needles) in [
+        ("negdepth", "-1.0", "0.5", vec!["depth of -1", "(47, 0)"]),
+        (
+            "nancolor",
+            "2.0",
+            "float('nan')",
+            vec!["colour", "NaN", "(47, 0)"],
+        ),
+    ] {
+        let code = format!(
+            "import json, struct, sys\nreq = json.load(open(sys.argv[1]))\nw, h = req['panorama']['width'], req['panorama']['height']\nopen(req['outputs']['color'], 'wb').write(b'PF\\n%d %d\\n-1.0\\n' % (w, h) + struct.pack('<%df' % (3 * w * h), *([0.5] * (3 * w * h - 1) + [{color}])))\nopen(req['outputs']['depth'], 'wb').write(b'Pf\\n%d %d\\n-1.0\\n' % (w, h) + struct.pack('<%df' % (w * h), *([2.0] * (w * h - 1) + [{depth}])))\n"
+        );
+        let m = manifest(&dir, name, "stitcher", &code);
+        let out = dir.join(name);
+        let o = rigtrace(&[
+            "stitch",
+            "--plugin",
+            &m,
+            "--capture",
+            cap.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--width",
+            "48",
+        ]);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{name} accepted");
+        for n in needles {
+            assert!(e.contains(n), "{name}: error lacks {n:?}: {e}");
+        }
+        assert!(!out.join("rig.json").exists(), "{name}: outputs written");
+    }
 }
 
 fn manifest(dir: &Path, name: &str, kind: &str, code: &str) -> String {
@@ -210,6 +244,12 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
             "wrong",
             "import json, sys\nsys.path.insert(0, sys.argv[0].rsplit('/', 1)[0])\nreq = json.load(open(sys.argv[1]))\nopen(req['outputs']['disparity'], 'wb').write(b'Pf\\n2 2\\n-1.0\\n' + bytes(16))\n",
             vec!["2x2", "16x8"],
+            "10",
+        ),
+        (
+            "negative",
+            "import json, struct, sys\nreq = json.load(open(sys.argv[1]))\nopen(req['outputs']['disparity'], 'wb').write(b'Pf\\n16 8\\n-1.0\\n' + struct.pack('<128f', *([2.0] * 127 + [-5.0])))\n",
+            vec!["disparity of -5", "(15, 0)", "0 to 4"],
             "10",
         ),
     ];

@@ -138,6 +138,16 @@ impl Stitcher for DepthReproject {
         if !(1..=100_000).contains(&steps) {
             return Err(format!("steps: expected 1 to 100000, found {steps}"));
         }
+        if !(tol >= 0.0) {
+            return Err(format!(
+                "tolerance: expected a relative depth agreement >= 0, found {tol}"
+            ));
+        }
+        if !(margin > 0.0 && margin <= 0.5) {
+            return Err(format!(
+                "margin: expected a fraction in (0, 0.5], found {margin}"
+            ));
+        }
         if input.views.iter().any(|v| v.distance.is_none()) {
             return Err("needs per-camera depth (the `distance` pass of the capture)".into());
         }
