@@ -138,7 +138,7 @@ impl Stitcher for DepthReproject {
         if !(1..=100_000).contains(&steps) {
             return Err(format!("steps: expected 1 to 100000, found {steps}"));
         }
-        if !(tol >= 0.0) {
+        if tol.is_nan() || tol < 0.0 {
             return Err(format!(
                 "tolerance: expected a relative depth agreement >= 0, found {tol}"
             ));
