@@ -223,8 +223,21 @@ fn bad_scene_files_name_the_problem() {
         r#"{"asset": {"version": "2.0"}, "buffers": [{"uri": "gone.bin", "byteLength": 36}]}"#,
     )
     .unwrap();
+    let badface = dir.join("badface.obj");
+    std::fs::write(
+        &badface,
+        "v 0 0 0\nv 1 0 0\n# a comment\nv 0 1 0\nf 1 2 3\nf 1 2 7\n",
+    )
+    .unwrap();
+    let glb = dir.join("short.glb");
+    std::fs::write(&glb, b"glTF\x02\x00\x00\x00\xff\x00\x00\x00").unwrap();
     for (mesh, needles) in [
         (&faceless, vec!["faceless.obj", "no triangles"]),
+        (
+            &badface,
+            vec!["badface.obj", "line 6", "out of bounds", "`f 1 2 7`"],
+        ),
+        (&glb, vec!["short.glb", "expected a complete GLB file"]),
         (&gltf, vec!["nobin.gltf", "\"gone.bin\"", "does not exist"]),
     ] {
         let err = stderr_of(&[

@@ -709,7 +709,23 @@ fn exr_header(path: &Path) -> Result<exr::meta::MetaData> {
 /// Reads the RGB channels of an EXR file (linear).
 pub fn read_exr_rgb(path: &Path) -> Result<RgbImage> {
     use exr::prelude::*;
-    exr_header(path)?;
+    let meta = exr_header(path)?;
+    let names: Vec<String> = meta.headers.first().map_or_else(Vec::new, |h| {
+        h.channels.list.iter().map(|c| c.name.to_string()).collect()
+    });
+    if !["R", "G", "B"].iter().all(|c| names.iter().any(|n| n == c)) {
+        return Err(crate::error::Error::parse(
+            path,
+            format!(
+                "expected channels R, G and B, found {}",
+                if names.is_empty() {
+                    "none".to_owned()
+                } else {
+                    names.join(", ")
+                }
+            ),
+        ));
+    }
     let image = read_first_rgba_layer_from_file(
         path,
         |res, _| RgbImage {

@@ -19,13 +19,17 @@ pub(super) fn load(
     world_from_asset: Mat4,
     material_override: Option<u32>,
 ) -> Result<()> {
-    let (doc, buffers, images) = gltf::import(path).map_err(|e| match e {
-        // The file itself was read (the caller checked it exists): name the missing one.
-        gltf::Error::Io(_) => match missing_reference(path) {
+    let (doc, buffers, images) = gltf::import(path).map_err(|e| {
+        let glb = path
+            .extension()
+            .is_some_and(|x| x.eq_ignore_ascii_case("glb"));
+        // A file it refers to that is missing is named; a short GLB said only 'failed to
+        // fill whole buffer'.
+        match missing_reference(path) {
             Some(why) => Error::parse(path, why),
-            None => Error::parse(path, format!("reading a buffer or image it refers to: {e}")),
-        },
-        e => Error::parse(path, e),
+            None if glb => Error::parse(path, format!("expected a complete GLB file: {e}")),
+            None => Error::parse(path, e),
+        }
     })?;
     let gscene = doc
         .default_scene()

@@ -21,7 +21,22 @@ pub(super) fn load(
         triangulate: true,
         ..Default::default()
     };
-    let (models, materials) = tobj::load_obj(path, &opts).map_err(|e| Error::parse(path, e))?;
+    if path.is_dir() {
+        return Err(Error::parse(
+            path,
+            "expected an OBJ file, found a directory",
+        ));
+    }
+    let (models, materials) = tobj::load_obj(path, &opts).map_err(|e| {
+        // tobj names the kind of error but not the line: find it.
+        match std::fs::read_to_string(path)
+            .ok()
+            .and_then(|t| locate(&t, &e))
+        {
+            Some((n, line)) => Error::parse(path, format!("line {n}: {e}: `{line}`")),
+            None => Error::parse(path, e),
+        }
+    })?;
     let dir = path.parent().unwrap_or(Path::new("."));
     // A missing or broken MTL file is not fatal: the mesh renders with the default material.
     let materials = materials.unwrap_or_default();
@@ -124,4 +139,67 @@ pub(super) fn load(
         scene.add_local_triangles(tris, world_from_asset);
     }
     Ok(())
+}
+
+/// The first line (1-based, and its text) of `text` that gives tobj's `error`, for the errors
+/// that come from one line: an unparsable `v`, `vn`, `vt` or `f` line, or a face index out of
+/// the elements defined before it (negative indices count back from them).
+fn locate(text: &str, error: &tobj::LoadError) -> Option<(usize, String)> {
+    use tobj::LoadError as E;
+    let numbers = |rest: &[&str], at_least: usize| {
+        rest.len() >= at_least && rest.iter().all(|t| t.parse::<f32>().is_ok())
+    };
+    let mut counts = [0usize; 3]; // v, vt, vn
+    for (k, raw) in text.lines().enumerate() {
+        let tokens: Vec<&str> = raw.split_whitespace().collect();
+        let Some((&tag, rest)) = tokens.split_first() else {
+            continue;
+        };
+        let bad = match (tag, error) {
+            ("v", E::PositionParseError) => !numbers(rest, 3),
+            ("vn", E::NormalParseError) => !numbers(rest, 3),
+            ("vt", E::TexcoordParseError) => !numbers(rest, 1),
+            ("f", E::FaceParseError | E::InvalidPolygon) => {
+                rest.len() < 3
+                    || rest.iter().any(|v| {
+                        v.split('/')
+                            .next()
+                            .is_none_or(|i| i.parse::<i64>().is_err())
+                    })
+            }
+            (
+                "f",
+                E::FaceVertexOutOfBounds | E::FaceTexCoordOutOfBounds | E::FaceNormalOutOfBounds,
+            ) => {
+                let slot = match error {
+                    E::FaceVertexOutOfBounds => 0,
+                    E::FaceTexCoordOutOfBounds => 1,
+                    _ => 2,
+                };
+                let count = counts[slot] as i64;
+                rest.iter().any(|v| {
+                    v.split('/')
+                        .nth(slot)
+                        .filter(|i| !i.is_empty())
+                        .is_some_and(|i| {
+                            i.parse::<i64>().is_ok_and(|i| {
+                                let i = if i < 0 { count + i + 1 } else { i };
+                                !(1..=count).contains(&i)
+                            })
+                        })
+                })
+            }
+            _ => false,
+        };
+        if bad {
+            return Some((k + 1, raw.trim().to_owned()));
+        }
+        match tag {
+            "v" => counts[0] += 1,
+            "vt" => counts[1] += 1,
+            "vn" => counts[2] += 1,
+            _ => {}
+        }
+    }
+    None
 }
