@@ -375,6 +375,17 @@ fn run_panorama(a: &EvalArgs) -> Result<()> {
             result_rgb.height
         );
     }
+    let not_finite = result_rgb
+        .pixels
+        .iter()
+        .filter(|c| !c.iter().all(|v| v.is_finite()))
+        .count();
+    if not_finite > 0 {
+        eprintln!(
+            "warning: {}: {not_finite} pixels of the result's colour are NaN or infinite; the PSNR and SSIM of any region holding one are null",
+            result_rgb_path.display()
+        );
+    }
     let (wu, hu) = (w as usize, h as usize);
     let eye_rows = pano.eye_height() as usize;
     let phi_of_row = |j: usize| pano.angles(0.0, (j % eye_rows) as f64 + 0.5).1;

@@ -147,10 +147,15 @@ pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
         dir: path.parent().map(Path::to_path_buf).unwrap_or_default(),
         command,
         kind,
-        needs_depth: v
-            .get("needs_depth")
-            .and_then(Value::as_bool)
-            .unwrap_or(false),
+        needs_depth: match v.get("needs_depth") {
+            None => false,
+            Some(b) => b.as_bool().ok_or_else(|| {
+                format!(
+                    "{}: field `needs_depth`: expected true or false, found {b}",
+                    path.display()
+                )
+            })?,
+        },
         info,
     })
 }
