@@ -263,7 +263,11 @@ fn stats_cells(s: &Option<ErrorStats>) -> Vec<String> {
                     v.extend([e.mae, e.rmse, e.abs_rel].map(|x| format!("{x:.4}")));
                     v.extend(e.bad[1..].iter().map(|b| format!("{:.1} %", 100.0 * b)));
                 }
-                None => v.extend(std::iter::repeat_n("-".to_owned(), 6)),
+                // MAE, RMSE, AbsRel and the shares of the headers.
+                None => v.extend(std::iter::repeat_n(
+                    "-".to_owned(),
+                    3 + BAD_THRESHOLDS.len() - 1,
+                )),
             }
             v
         }
@@ -274,14 +278,9 @@ fn stats_cells(s: &Option<ErrorStats>) -> Vec<String> {
 /// leaving its name; if it has none, an error names the file, the channel and the channels
 /// the file has.
 fn take_channel(path: &Path, channels: &mut ExrChannels, name: &str) -> Result<Vec<f32>> {
-    let Some(i) = channels.iter().position(|c| c.0 == name) else {
-        let names: Vec<&str> = channels.iter().map(|c| c.0.as_str()).collect();
-        bail!(
-            "{}: expected a channel named {name:?}, found {}",
-            path.display(),
-            names.join(", ")
-        );
-    };
+    let names: Vec<&str> = channels.iter().map(|c| c.0.as_str()).collect();
+    rigtrace_renderer::io::check_exr_channels(path, &names, &[name])?;
+    let i = channels.iter().position(|c| c.0 == name).expect("checked");
     Ok(std::mem::take(&mut channels[i].1))
 }
 
@@ -295,7 +294,7 @@ fn rgb_of(r: Vec<f32>, g: Vec<f32>, b: Vec<f32>) -> Vec<[f32; 3]> {
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
-    // Every output replaces its old version together, or none does.
+    // The outputs are put in place together once all are written (io::OutputSet).
     let outputs = rigtrace_renderer::io::OutputSet::begin(&a.out);
     match &a.truth_disparity {
         Some(td) => run_pair(td, &a.result, &a.out)?,
@@ -689,7 +688,8 @@ fn run_panorama(a: &EvalArgs) -> Result<()> {
         ("result", &result_png),
         ("colour error", &a.out.join("color_error.png")),
     ] {
-        if p.exists() {
+        // This run's heatmap is staged, not yet at its name.
+        if rigtrace_renderer::io::OutputSet::readable(p).exists() {
             let _ = write!(
                 html,
                 "<img alt='{label}' title='{label}' src='{}'>",

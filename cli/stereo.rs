@@ -189,7 +189,7 @@ pub fn run(a: StereoArgs) -> Result<()> {
         .find(|(_, d)| (d.is_finite() && !(lo..=hi).contains(*d)) || **d == f32::NEG_INFINITY)
     {
         bail!(
-            "plugin {} returned a disparity of {d} at pixel ({}, {}); expected {} to {} pixels, or +inf where there is no match",
+            "plugin {} returned a disparity of {d} at pixel ({}, {}); expected {} to {} pixels (give or take one), or +inf or NaN where there is no match",
             plugin.info().name,
             k % map.width as usize,
             k / map.width as usize,
@@ -198,7 +198,7 @@ pub fn run(a: StereoArgs) -> Result<()> {
         );
     }
     let out = &a.out;
-    // Every output replaces its old version together, or none does.
+    // The outputs are put in place together once all are written (io::OutputSet).
     let outputs = rigtrace_renderer::io::OutputSet::begin(out);
     disparity::write_pfm(&out.join("disparity.pfm"), &map)?;
     disparity::write_exr_map(&out.join("disparity.exr"), &map)?;
@@ -209,6 +209,12 @@ pub fn run(a: StereoArgs) -> Result<()> {
         pair.max_disparity as f32,
     )?;
     let valid = map.disparity.iter().filter(|d| d.is_finite()).count();
+    if panorama.is_none() {
+        // Depth of an earlier --ods run would pass for this pair's.
+        for name in ["depth.exr", "depth.png"] {
+            outputs.remove_at_commit(&out.join(name));
+        }
+    }
     if let Some((pano, rig)) = panorama {
         // Depth of the left eye from the inverse of spec 4.3.
         let w = map.width as usize;

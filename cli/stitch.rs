@@ -109,7 +109,7 @@ pub fn run(a: StitchArgs) -> Result<()> {
         );
     }
     let f = a.frame;
-    // Every output replaces its old version together, or none does.
+    // The outputs are put in place together once all are written (io::OutputSet).
     let outputs = rigtrace_renderer::io::OutputSet::begin(&a.out);
     rig.write(&a.out.join("rig.json"))?;
     write_png_srgb(
@@ -123,6 +123,10 @@ pub fn run(a: StitchArgs) -> Result<()> {
         ExrChannel::component("G", &result.color.pixels, 1),
         ExrChannel::component("B", &result.color.pixels, 2),
     ];
+    if result.depth.is_none() {
+        // A depth PNG of an earlier stitch with depth would pass for this one's.
+        outputs.remove_at_commit(&a.out.join(format!("depth_{f:06}.png")));
+    }
     if let Some(d) = &result.depth {
         depth::write_png16(
             &a.out.join(format!("depth_{f:06}.png")),

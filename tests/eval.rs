@@ -55,6 +55,13 @@ fn a_truth_render_scored_against_itself_is_perfect() {
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     // Self-contained: plots inline, images as data URIs, nothing fetched.
     assert!(html.contains("<svg") && html.contains("data:image/png;base64,"));
+    // Every image of a fresh --out, the heatmaps this run wrote included.
+    for label in ["truth", "result", "colour error", "depth error"] {
+        assert!(
+            html.contains(&format!("<img alt='{label}'")),
+            "the report lacks the {label} image"
+        );
+    }
     assert!(!html.contains("src='http") && !html.contains("href=") && !html.contains("<script"));
     assert!(out.join("color_error.png").exists() && out.join("depth_error.png").exists());
 }

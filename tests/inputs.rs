@@ -70,6 +70,10 @@ fn bad_rig_files_name_the_field_and_write_nothing() {
             Box::new(|v| v["cameras"][0]["name"] = "".into()),
             vec!["camera 0", "name", "non-empty"],
         ),
+        (
+            Box::new(|v| v["cameras"][2]["name"] = "rig.json".into()),
+            vec!["camera 2", "name", "rigtrace's own files"],
+        ),
         // Sizes are refused before anything is allocated (62.5 GB here).
         (
             Box::new(|v| v["cameras"][0]["image_size"] = serde_json::json!([2000000, 2000000])),
@@ -154,7 +158,11 @@ fn bad_scene_files_name_the_problem() {
         ),
         (
             "[[material]]\nname = \"m\"\ntype = \"diffuse\"\ntexture = \"notimage.png\"\n",
-            vec!["material 0", "texture", "expected a PNG or JPEG image"],
+            vec![
+                "material 0",
+                "texture",
+                "could not be read as a PNG or JPEG image",
+            ],
         ),
         (
             "[environment]\ntype = \"map\"\npath = \"missing.exr\"\nintensity = -1.0\n",
@@ -237,7 +245,10 @@ fn bad_scene_files_name_the_problem() {
             &badface,
             vec!["badface.obj", "line 6", "out of bounds", "`f 1 2 7`"],
         ),
-        (&glb, vec!["short.glb", "expected a complete GLB file"]),
+        (
+            &glb,
+            vec!["short.glb", "truncated GLB", "255 bytes", "has 12"],
+        ),
         (&gltf, vec!["nobin.gltf", "\"gone.bin\"", "does not exist"]),
     ] {
         let err = stderr_of(&[
@@ -536,7 +547,8 @@ fn a_failed_run_keeps_the_old_outputs_whole() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "the second run should fail");
     assert!(
-        err.contains("depth_000000.png") && err.contains("no output was replaced"),
+        err.contains("depth_000000.png")
+            && err.contains("none of the files written with it was put in place"),
         "{err}"
     );
     for (name, old) in kept.iter().zip(&before) {

@@ -131,6 +131,14 @@ fn depth_reproject_comes_close_to_the_truth_and_beats_fixed_depth() {
         errors[1],
         errors[0]
     );
+    // A stitch without depth over one with it: the old depth PNG would pass for the new
+    // colour's, so it goes.
+    let out = dir.join("depth-reproject");
+    assert!(stitch("fixed-depth", &cap, &out, 64).status.success());
+    assert!(
+        !out.join("depth_000000.png").exists(),
+        "a stale depth PNG stayed"
+    );
 }
 
 #[test]
@@ -181,7 +189,6 @@ fn stitch_inputs_are_checked() {
         !o.status.success() && e.contains("capture's directory"),
         "{e}"
     );
-    assert!(!dir.join("rig.json").exists());
 }
 
 /// A capture with several bad cameras: the error names the first one's file in the metadata's

@@ -843,7 +843,7 @@ pub fn composite(
     }
     stats.cg_pixels = pixels.iter().filter(|p| p.coverage > 0.0).count() as u64;
     stats.shadowed_pixels = pixels.iter().filter(|p| p.shadow < 1.0).count() as u64;
-    // Every output replaces its old version together, or none does.
+    // The outputs are put in place together once all are written (io::OutputSet).
     let outputs = crate::io::OutputSet::begin(out);
     write_outputs(rig, color, depth, &pixels, out)?;
     stats.time = start.elapsed();

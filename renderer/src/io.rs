@@ -9,56 +9,95 @@ use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 
-/// A temporary path beside `path` (same directory, so the rename is atomic).
+/// A temporary path beside `path` (same directory, so the rename is atomic), unique within
+/// the process: two writes of one target never share a temporary file.
 fn temp_path(path: &Path) -> PathBuf {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(format!(".{}.tmp", std::process::id()));
+    name.push(format!(".{}.{n}.tmp", std::process::id()));
     path.with_file_name(name)
 }
 
-/// The output sets being staged: each one's directory (absolute) and the files written under
-/// it and not yet renamed into place, as (temporary, target).
-type Staged = Vec<(PathBuf, Vec<(PathBuf, PathBuf)>)>;
-static STAGED: std::sync::Mutex<Staged> = std::sync::Mutex::new(Vec::new());
+/// One staging [`OutputSet`]: its id, its directory (absolute), the files written under it
+/// and not yet in place as (temporary, absolute target), and the targets to remove at commit.
+struct StagedSet {
+    id: u64,
+    dir: PathBuf,
+    files: Vec<(PathBuf, PathBuf)>,
+    removals: Vec<PathBuf>,
+}
 
-fn staged() -> std::sync::MutexGuard<'static, Staged> {
+/// Every live [`OutputSet`], oldest first.
+static STAGED: std::sync::Mutex<Vec<StagedSet>> = std::sync::Mutex::new(Vec::new());
+
+fn staged() -> std::sync::MutexGuard<'static, Vec<StagedSet>> {
     STAGED.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// The outputs of one run in one directory, replaced together rather than file by file.
-/// While the set lives, every file [`write_atomic_with`] writes under its directory stays at
+fn absolute(path: &Path) -> PathBuf {
+    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
+}
+
+/// The outputs of one command (or one frame of a render) in one directory, put in place
+/// together rather than file by file. While the set lives, every file that
+/// [`write_atomic_with`] writes under its directory, from any thread of the process, stays at
 /// its temporary name; [`OutputSet::commit`] renames them all into place. Dropped with files
-/// uncommitted (a write failed, the run stopped on an error), it removes their temporary
-/// files, so the directory keeps the outputs it had. A render of several frames commits after
-/// each frame, so that the frames it finished are kept.
+/// uncommitted (a write failed, the run stopped on an error), it removes them, so the
+/// directory keeps the outputs it had. Where sets' directories nest, a file belongs to the
+/// newest set whose directory holds it.
+///
+/// What it does not promise: a rename that fails midway through a commit (the disk vanished)
+/// leaves the files renamed before it in place; and a process killed outright leaves the
+/// temporary files of the uncommitted set behind (`<name>.<pid>.<n>.tmp`).
 #[derive(Debug)]
 pub struct OutputSet {
-    dir: PathBuf,
+    id: u64,
 }
 
 impl OutputSet {
     /// Starts staging the outputs written under `dir`.
     pub fn begin(dir: &Path) -> OutputSet {
-        let dir = std::path::absolute(dir).unwrap_or_else(|_| dir.to_path_buf());
-        staged().push((dir.clone(), Vec::new()));
-        OutputSet { dir }
+        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let id = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        staged().push(StagedSet {
+            id,
+            dir: absolute(dir),
+            files: Vec::new(),
+            removals: Vec::new(),
+        });
+        OutputSet { id }
     }
 
-    /// Takes this set's staged files out of the registry.
-    fn take(&self) -> Vec<(PathBuf, PathBuf)> {
+    /// Removes `path` at the next commit, if it is there: an optional output an earlier run
+    /// wrote and this one does not (a stitch without depth after one with it).
+    pub fn remove_at_commit(&self, path: &Path) {
+        let mut sets = staged();
+        if let Some(set) = sets.iter_mut().find(|s| s.id == self.id) {
+            set.removals.push(absolute(path));
+        }
+    }
+
+    /// Takes this set's staged files and removals out of the registry.
+    fn take(&self) -> (Vec<(PathBuf, PathBuf)>, Vec<PathBuf>) {
         let mut sets = staged();
         sets.iter_mut()
-            .rev()
-            .find(|(d, _)| *d == self.dir)
-            .map(|(_, files)| std::mem::take(files))
+            .find(|s| s.id == self.id)
+            .map(|s| {
+                (
+                    std::mem::take(&mut s.files),
+                    std::mem::take(&mut s.removals),
+                )
+            })
             .unwrap_or_default()
     }
 
-    /// Renames every file staged so far into place, in the order they were written. It first
-    /// checks that no target is a directory, so that a commit fails, if it does, before it
-    /// has replaced anything; the temporary files are then removed.
+    /// Renames every file staged since the last commit into place, in the order they were
+    /// first written, then removes the targets of [`OutputSet::remove_at_commit`]. It first
+    /// checks that no target is a directory, so that such a commit fails before it has
+    /// replaced anything, and then removes the set's temporary files.
     pub fn commit(&self) -> Result<()> {
-        let files = self.take();
+        let (files, removals) = self.take();
         let remove_all = |files: &[(PathBuf, PathBuf)]| {
             for (tmp, _) in files {
                 let _ = std::fs::remove_file(tmp);
@@ -67,7 +106,8 @@ impl OutputSet {
         if let Some((_, target)) = files.iter().find(|(_, t)| t.is_dir()) {
             remove_all(&files);
             return Err(Error::Invalid(format!(
-                "{}: expected a file or nothing there, found a directory; no output was replaced",
+                "{}: expected a file or nothing there, found a directory; none of the files \
+                 written with it was put in place",
                 target.display()
             )));
         }
@@ -77,44 +117,50 @@ impl OutputSet {
                 return Err(Error::io(target, e));
             }
         }
+        for path in removals.iter().filter(|p| p.is_file()) {
+            std::fs::remove_file(path).map_err(|e| Error::io(path, e))?;
+        }
         Ok(())
     }
 
-    /// Where a staged output can be read before the commit: its temporary file if `path` has
-    /// been written under a staging set, else `path` itself.
+    /// Where an output written under a staging set can be read before the commit: its
+    /// temporary file if `path` is staged, else `path` itself.
     pub fn readable(path: &Path) -> PathBuf {
+        let abs = absolute(path);
         let sets = staged();
         sets.iter()
-            .flat_map(|(_, files)| files)
-            .find(|(_, target)| target == path)
+            .flat_map(|s| &s.files)
+            .find(|(_, target)| *target == abs)
             .map_or_else(|| path.to_path_buf(), |(tmp, _)| tmp.clone())
     }
 }
 
 impl Drop for OutputSet {
     fn drop(&mut self) {
-        for (tmp, _) in self.take() {
-            let _ = std::fs::remove_file(tmp);
-        }
         let mut sets = staged();
-        if let Some(k) = sets.iter().rposition(|(d, _)| *d == self.dir) {
-            sets.remove(k);
+        if let Some(k) = sets.iter().position(|s| s.id == self.id) {
+            for (tmp, _) in sets.remove(k).files {
+                let _ = std::fs::remove_file(tmp);
+            }
         }
     }
 }
 
-/// If `path` lies under a staging [`OutputSet`], records `(tmp, path)` there (once per
-/// target) and returns true: the rename is left to the set's commit.
+/// If `path` lies under a staging [`OutputSet`], records `tmp` as its file there (replacing,
+/// and removing, an earlier write of the same target) and returns true: the rename is left
+/// to the set's commit.
 fn stage(tmp: &Path, path: &Path) -> bool {
-    let Ok(abs) = std::path::absolute(path) else {
-        return false;
-    };
+    let abs = absolute(path);
     let mut sets = staged();
-    let Some((_, files)) = sets.iter_mut().rev().find(|(d, _)| abs.starts_with(d)) else {
+    let Some(set) = sets.iter_mut().rev().find(|s| abs.starts_with(&s.dir)) else {
         return false;
     };
-    if !files.iter().any(|(_, t)| t == path) {
-        files.push((tmp.to_path_buf(), path.to_path_buf()));
+    match set.files.iter_mut().find(|(_, t)| *t == abs) {
+        Some((old, _)) => {
+            let _ = std::fs::remove_file(&*old);
+            *old = tmp.to_path_buf();
+        }
+        None => set.files.push((tmp.to_path_buf(), abs)),
     }
     true
 }
@@ -683,7 +729,9 @@ pub struct RgbImage {
 }
 
 /// The most pixels rigtrace reads or renders in one image (2^28: a 16384 x 16384 panorama,
-/// 1 GB per f32 channel). Sizes are checked against it before anything is allocated.
+/// 1 GB per f32 channel). Panorama widths, camera image sizes and the headers of EXR and PFM
+/// files are checked against it before their pixels are allocated; PNG and JPEG reads are
+/// bounded by `image`'s own memory limit.
 pub const MAX_IMAGE_PIXELS: u64 = 1 << 28;
 
 /// An EXR file's header, checked against [`MAX_IMAGE_PIXELS`] before its pixels are read.
@@ -706,26 +754,48 @@ fn exr_header(path: &Path) -> Result<exr::meta::MetaData> {
     Ok(meta)
 }
 
+/// The channel names of an EXR header's first layer.
+fn exr_channel_names(meta: &exr::meta::MetaData) -> Vec<String> {
+    meta.headers.first().map_or_else(Vec::new, |h| {
+        h.channels.list.iter().map(|c| c.name.to_string()).collect()
+    })
+}
+
+/// Checks that an EXR (`path`, for the message) whose channels are `names` has every channel
+/// of `wanted`; the error lists what it has.
+pub fn check_exr_channels<S: AsRef<str>>(path: &Path, names: &[S], wanted: &[&str]) -> Result<()> {
+    if wanted
+        .iter()
+        .all(|w| names.iter().any(|n| n.as_ref() == *w))
+    {
+        return Ok(());
+    }
+    let found: Vec<&str> = names.iter().map(AsRef::as_ref).collect();
+    let want = match wanted {
+        [one] => format!("a channel named {one:?}"),
+        many => format!("channels {}", many.join(", ")),
+    };
+    Err(Error::parse(
+        path,
+        format!(
+            "expected {want}, found {}",
+            if found.is_empty() {
+                "none".to_owned()
+            } else {
+                found.join(", ")
+            }
+        ),
+    ))
+}
+
 /// Reads the RGB channels of an EXR file (linear).
 pub fn read_exr_rgb(path: &Path) -> Result<RgbImage> {
     use exr::prelude::*;
-    let meta = exr_header(path)?;
-    let names: Vec<String> = meta.headers.first().map_or_else(Vec::new, |h| {
-        h.channels.list.iter().map(|c| c.name.to_string()).collect()
-    });
-    if !["R", "G", "B"].iter().all(|c| names.iter().any(|n| n == c)) {
-        return Err(crate::error::Error::parse(
-            path,
-            format!(
-                "expected channels R, G and B, found {}",
-                if names.is_empty() {
-                    "none".to_owned()
-                } else {
-                    names.join(", ")
-                }
-            ),
-        ));
-    }
+    check_exr_channels(
+        path,
+        &exr_channel_names(&exr_header(path)?),
+        &["R", "G", "B"],
+    )?;
     let image = read_first_rgba_layer_from_file(
         path,
         |res, _| RgbImage {
@@ -875,21 +945,9 @@ fn read_exr_layer(
 pub fn read_exr_channel(path: &Path, name: &str) -> Result<(u32, u32, Vec<f32>)> {
     use exr::prelude::*;
     let parse = |e| crate::error::Error::parse(path, e);
-    let meta = exr_header(path)?;
     // The header is read here and again by the reader below (a few hundred bytes): exr's
     // reader does not say which channel it missed, this check names the file's channels.
-    let names: Vec<String> = meta.headers.first().map_or_else(Vec::new, |h| {
-        h.channels.list.iter().map(|c| c.name.to_string()).collect()
-    });
-    if !names.iter().any(|n| n == name) {
-        return Err(crate::error::Error::parse(
-            path,
-            format!(
-                "expected a channel named {name:?}, found {}",
-                names.join(", ")
-            ),
-        ));
-    }
+    check_exr_channels(path, &exr_channel_names(&exr_header(path)?), &[name])?;
     type Pixels = (Vec2<usize>, Vec<f32>);
     let image = read()
         .no_deep_data()

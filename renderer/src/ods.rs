@@ -58,7 +58,9 @@ pub const PANORAMA_STREAM: u32 = 0x0D5_0000;
 /// Renders the panorama for every frame of `frames` and writes, in `out`: `rig.json` (the
 /// metadata with the IPD, delta and coverage used), `truth.json`, `trajectory.json`, and per
 /// frame `color_<frame>.png` (8-bit sRGB), `<frame>.exr` (every pass) and `depth_<frame>.png`
-/// (16-bit Jump inverse depth), frames as six digits.
+/// (16-bit Jump inverse depth), frames as six digits. A frame's files (the first frame's with
+/// the metadata) are renamed into place once all of them are written
+/// ([`crate::io::OutputSet`]).
 pub fn render_panorama(
     scene: &mut Scene,
     rig: &RigMetadata,
