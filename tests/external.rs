@@ -226,6 +226,22 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
     }
     let dir = temp_dir("ext-bad");
     let (l, r) = write_pair(&dir, 16, 8, 1);
+    // `rigtrace stereo` of the pair with `manifest` into `out`, then `extra`.
+    let stereo = |manifest: &str, out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "stereo",
+            "--plugin",
+            manifest,
+            "--left",
+            &l,
+            "--right",
+            &r,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        rigtrace(&args)
+    };
     let cases = [
         (
             "crash",
@@ -257,21 +273,7 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
         let m = manifest(&dir, name, "stereo", code);
         let out = dir.join(format!("out-{name}"));
         let start = std::time::Instant::now();
-        let o = rigtrace(&[
-            "stereo",
-            "--plugin",
-            &m,
-            "--left",
-            &l,
-            "--right",
-            &r,
-            "--out",
-            out.to_str().unwrap(),
-            "--max-disparity",
-            "4",
-            "--timeout",
-            timeout,
-        ]);
+        let o = stereo(&m, &out, &["--max-disparity", "4", "--timeout", timeout]);
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{name} should fail");
         for n in needles {
@@ -298,21 +300,11 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
             pid_file.to_str().unwrap()
         );
         let m = manifest(&dir, "parent", "stereo", &code);
-        let o = rigtrace(&[
-            "stereo",
-            "--plugin",
+        let o = stereo(
             &m,
-            "--left",
-            &l,
-            "--right",
-            &r,
-            "--out",
-            dir.join("out-parent").to_str().unwrap(),
-            "--max-disparity",
-            "4",
-            "--timeout",
-            "2",
-        ]);
+            &dir.join("out-parent"),
+            &["--max-disparity", "4", "--timeout", "2"],
+        );
         assert!(String::from_utf8_lossy(&o.stderr).contains("timeout"));
         let pid = std::fs::read_to_string(&pid_file).expect("the plugin started its child");
         // Killed, then reaped by init: gone, or at worst a zombie for a moment.
@@ -333,17 +325,7 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
     }
     // A stitcher manifest given to `rigtrace stereo` is refused.
     let m = manifest(&dir, "stitchy", "stitcher", "pass\n");
-    let o = rigtrace(&[
-        "stereo",
-        "--plugin",
-        &m,
-        "--left",
-        &l,
-        "--right",
-        &r,
-        "--out",
-        dir.join("x").to_str().unwrap(),
-    ]);
+    let o = stereo(&m, &dir.join("x"), &[]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("Stitcher"));
     // A manifest whose default does not parse as its type is an error naming the file and
     // the parameter (it was a panic), as is a parameter declared twice.
@@ -366,17 +348,7 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
             serde_json::json!({"protocol": "rigtrace-plugin/1", "kind": "stereo", "name": "p", "description": "test", "command": ["true"], "params": params}).to_string(),
         )
         .unwrap();
-        let o = rigtrace(&[
-            "stereo",
-            "--plugin",
-            m.to_str().unwrap(),
-            "--left",
-            &l,
-            "--right",
-            &r,
-            "--out",
-            dir.join("y").to_str().unwrap(),
-        ]);
+        let o = stereo(m.to_str().unwrap(), &dir.join("y"), &[]);
         let e = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "{file}: {e}");
         assert!(e.contains(m.to_str().unwrap()), "{file}: {e}");

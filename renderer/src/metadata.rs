@@ -506,6 +506,9 @@ fn check_camera_name(name: &str) -> std::result::Result<(), &'static str> {
             "expected a name without '/', '\\' or control characters (it names a directory)",
         );
     }
+    if ["rig.json", "truth.json", "trajectory.json", "plugin-run"].contains(&name) {
+        return Err("expected a name other than those of rigtrace's own files in --out");
+    }
     if name.len() > 200 {
         return Err("expected a name of at most 200 bytes (it names a directory)");
     }

@@ -265,11 +265,33 @@ fn run(manifest: &Manifest, opts: &RunOptions, request: &Value) -> Result<(), St
 /// process that left the tree (a double fork re-parents it to init) is not found.
 fn kill_tree(child: &mut std::process::Child) {
     #[cfg(target_os = "linux")]
-    for pid in descendants(child.id()) {
-        // SAFETY: kill(2) takes plain integers and touches no memory of ours; a pid that has
-        // already exited gives ESRCH, which is ignored.
-        unsafe {
-            libc::kill(pid as libc::pid_t, libc::SIGKILL);
+    {
+        let signal = |pid: u32, sig: libc::c_int| {
+            // SAFETY: kill(2) takes plain integers and touches no memory of ours; a pid that
+            // has already exited gives ESRCH, which is ignored.
+            unsafe {
+                libc::kill(pid as libc::pid_t, sig);
+            }
+        };
+        // Stop the tree first, rescanning until no new process appears, so that none can
+        // start another between the scan and the kill.
+        let mut stopped = vec![child.id()];
+        signal(child.id(), libc::SIGSTOP);
+        loop {
+            let new: Vec<u32> = descendants(child.id())
+                .into_iter()
+                .filter(|p| !stopped.contains(p))
+                .collect();
+            if new.is_empty() {
+                break;
+            }
+            for &pid in &new {
+                signal(pid, libc::SIGSTOP);
+            }
+            stopped.extend(new);
+        }
+        for &pid in stopped.iter().rev() {
+            signal(pid, libc::SIGKILL);
         }
     }
     let _ = child.kill();

@@ -341,8 +341,8 @@ impl<'a> Matcher<'a> {
         }
         let ja = DVec2::new(jx.dot(du), jy.dot(du));
         let jb = DVec2::new(jx.dot(dv), jy.dot(dv));
-        // The distorted radius is convex over the patch, so it peaks at a corner: with the
-        // corners inside the valid domain every sample is.
+        // The valid domain is a disk about the principal point (distorted radius at most
+        // m_max), so convex: with the patch's four corners in it, every sample is.
         let (ea, eb) = (ja * self.half as f64, jb * self.half as f64);
         if ![q + ea + eb, q + ea - eb, q - ea + eb, q - ea - eb]
             .into_iter()

@@ -223,8 +223,12 @@ impl Camera {
         self.project_camera(self.to_camera(world))
     }
 
-    /// [`Camera::project`] for a point already in camera space.
-    pub fn project_camera(&self, p: DVec3) -> Option<DVec2> {
+    /// The radii of a camera-space point: `(r, s, g(s))`, `r = |(x, y)|`, `s` the model's
+    /// undistorted radius and `g(s)` the distorted one; `None` where the model cannot image
+    /// the point. Shared by [`Camera::project_camera`] and [`Camera::project_with_jacobian`],
+    /// so that both give the same pixel.
+    #[inline]
+    fn radii(&self, p: DVec3) -> Option<(f64, f64, f64)> {
         let r = (p.x * p.x + p.y * p.y).sqrt(); // not hypot: libm's is slow, and no overflow here
         if r == 0.0 && p.z <= 0.0 {
             return None;
@@ -233,7 +237,12 @@ impl Camera {
         if !(s <= self.radial.s_max()) {
             return None;
         }
-        let m = self.radial.distort(s);
+        Some((r, s, self.radial.distort(s)))
+    }
+
+    /// [`Camera::project`] for a point already in camera space.
+    pub fn project_camera(&self, p: DVec3) -> Option<DVec2> {
+        let (r, _, m) = self.radii(p)?;
         let f = self.intrinsics.focal_length;
         let [u0, v0] = self.intrinsics.principal_point;
         if r == 0.0 {
@@ -248,17 +257,8 @@ impl Camera {
     /// so that `q(p + e) = q + (du/dp . e, dv/dp . e)` to first order in `e`. `q` is the same
     /// value as `project(world)`'s.
     pub fn project_with_jacobian(&self, world: DVec3) -> Option<(DVec2, [DVec3; 2])> {
-        // The steps of `project_camera`, in its order, so that q has the same bits.
         let p = self.to_camera(world);
-        let r = (p.x * p.x + p.y * p.y).sqrt();
-        if r == 0.0 && p.z <= 0.0 {
-            return None;
-        }
-        let s = self.projection.radius_of(r, p.z)?;
-        if !(s <= self.radial.s_max()) {
-            return None;
-        }
-        let m = self.radial.distort(s);
+        let (r, s, m) = self.radii(p)?;
         let f = self.intrinsics.focal_length;
         let [u0, v0] = self.intrinsics.principal_point;
         let (s_r, s_z) = self.projection.radius_gradient(r, p.z);
@@ -269,7 +269,8 @@ impl Camera {
                 [DVec3::X * (f * s_r), DVec3::Y * (f * s_r)],
             )
         } else {
-            // q = k (x, y) + (u0, v0) with k(r, z) = f g(s(r, z)) / r.
+            // q = k (x, y) + (u0, v0) with k(r, z) = f g(s(r, z)) / r: project_camera's
+            // expression, so that q has its bits.
             let dm = self.radial.derivative(s);
             let k = f * m / r;
             let q = DVec2::new(k * p.x + u0, k * p.y + v0);

@@ -314,7 +314,11 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 finite(loc("rotation_deg"), &[rotation_deg])?;
                 let p = resolve(&loc("path"), env.path.as_deref().expect(checked))?;
                 let image = crate::io::read_exr_rgb(&p).map_err(|e| {
-                    Error::field(path, loc("path"), format!("expected an OpenEXR image: {e}"))
+                    Error::field(
+                        path,
+                        loc("path"),
+                        format!("could not be read as an OpenEXR colour image: {e}"),
+                    )
                 })?;
                 Environment::Map {
                     image,
@@ -355,7 +359,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 Error::field(
                     path,
                     loc("texture"),
-                    format!("expected a PNG or JPEG image: {e}"),
+                    format!("could not be read as a PNG or JPEG image: {e}"),
                 )
             })?;
             scene.textures.push(image);

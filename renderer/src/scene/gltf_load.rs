@@ -20,16 +20,10 @@ pub(super) fn load(
     material_override: Option<u32>,
 ) -> Result<()> {
     let (doc, buffers, images) = gltf::import(path).map_err(|e| {
-        let glb = path
-            .extension()
-            .is_some_and(|x| x.eq_ignore_ascii_case("glb"));
-        // A file it refers to that is missing is named; a short GLB said only 'failed to
-        // fill whole buffer'.
-        match missing_reference(path) {
-            Some(why) => Error::parse(path, why),
-            None if glb => Error::parse(path, format!("expected a complete GLB file: {e}")),
-            None => Error::parse(path, e),
-        }
+        // A missing file it refers to is named; a short GLB said only 'failed to fill whole
+        // buffer'.
+        let why = missing_reference(path).or_else(|| truncated_glb(path));
+        Error::parse(path, why.unwrap_or_else(|| e.to_string()))
     })?;
     let gscene = doc
         .default_scene()
@@ -249,4 +243,19 @@ fn missing_reference(path: &Path) -> Option<String> {
                 dir.join(uri).display()
             )
         })
+}
+
+/// Whether `path` is a GLB shorter than its header says, as a message.
+fn truncated_glb(path: &Path) -> Option<String> {
+    let bytes = std::fs::read(path).ok()?;
+    if bytes.len() < 12 || &bytes[..4] != b"glTF" {
+        return None;
+    }
+    let declared = u32::from_le_bytes(bytes[8..12].try_into().ok()?) as usize;
+    (declared > bytes.len()).then(|| {
+        format!(
+            "a truncated GLB: its header gives {declared} bytes, the file has {}",
+            bytes.len()
+        )
+    })
 }

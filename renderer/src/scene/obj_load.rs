@@ -141,51 +141,62 @@ pub(super) fn load(
     Ok(())
 }
 
-/// The first line (1-based, and its text) of `text` that gives tobj's `error`, for the errors
-/// that come from one line: an unparsable `v`, `vn`, `vt` or `f` line, or a face index out of
-/// the elements defined before it (negative indices count back from them).
+/// The first line (1-based, and its text) of `text` that gives tobj's `error`, read by
+/// tobj's rules: a `v` or `vn` line needs 3 numbers and a `vt` line 2 (more are ignored); a
+/// face or line element's indices must parse, and each must name an element of the file
+/// (negative ones count back from the elements before the line). `None` for other errors.
 fn locate(text: &str, error: &tobj::LoadError) -> Option<(usize, String)> {
     use tobj::LoadError as E;
-    let numbers = |rest: &[&str], at_least: usize| {
-        rest.len() >= at_least && rest.iter().all(|t| t.parse::<f32>().is_ok())
+    let numbers = |rest: &[&str], n: usize| {
+        rest.len() >= n && rest[..n].iter().all(|t| t.parse::<f32>().is_ok())
     };
-    let mut counts = [0usize; 3]; // v, vt, vn
+    let tag_of = |raw: &str| raw.split_whitespace().next().unwrap_or("").to_owned();
+    // Elements in the whole file, for positive indices (tobj checks them when it closes a
+    // model, against every element read by then).
+    let mut total = [0i64; 3];
+    for raw in text.lines() {
+        match tag_of(raw).as_str() {
+            "v" => total[0] += 1,
+            "vt" => total[1] += 1,
+            "vn" => total[2] += 1,
+            _ => {}
+        }
+    }
+    let slot = match error {
+        E::FaceVertexOutOfBounds => Some(0),
+        E::FaceTexCoordOutOfBounds => Some(1),
+        E::FaceNormalOutOfBounds => Some(2),
+        _ => None,
+    };
+    let mut before = [0i64; 3];
     for (k, raw) in text.lines().enumerate() {
         let tokens: Vec<&str> = raw.split_whitespace().collect();
         let Some((&tag, rest)) = tokens.split_first() else {
             continue;
         };
+        let element = tag == "f" || tag == "l";
         let bad = match (tag, error) {
             ("v", E::PositionParseError) => !numbers(rest, 3),
             ("vn", E::NormalParseError) => !numbers(rest, 3),
-            ("vt", E::TexcoordParseError) => !numbers(rest, 1),
-            ("f", E::FaceParseError | E::InvalidPolygon) => {
-                rest.len() < 3
-                    || rest.iter().any(|v| {
-                        v.split('/')
-                            .next()
-                            .is_none_or(|i| i.parse::<i64>().is_err())
-                    })
-            }
-            (
-                "f",
-                E::FaceVertexOutOfBounds | E::FaceTexCoordOutOfBounds | E::FaceNormalOutOfBounds,
-            ) => {
-                let slot = match error {
-                    E::FaceVertexOutOfBounds => 0,
-                    E::FaceTexCoordOutOfBounds => 1,
-                    _ => 2,
-                };
-                let count = counts[slot] as i64;
+            ("vt", E::TexcoordParseError) => !numbers(rest, 2),
+            (_, E::FaceParseError) if element => rest.iter().any(|v| {
+                v.split('/')
+                    .filter(|i| !i.is_empty())
+                    .any(|i| i.parse::<i64>().is_err())
+            }),
+            _ if element && slot.is_some() => {
+                let s = slot.unwrap_or(0);
                 rest.iter().any(|v| {
                     v.split('/')
-                        .nth(slot)
+                        .nth(s)
                         .filter(|i| !i.is_empty())
+                        .and_then(|i| i.parse::<i64>().ok())
                         .is_some_and(|i| {
-                            i.parse::<i64>().is_ok_and(|i| {
-                                let i = if i < 0 { count + i + 1 } else { i };
-                                !(1..=count).contains(&i)
-                            })
+                            if i < 0 {
+                                before[s] + i < 0
+                            } else {
+                                !(1..=total[s]).contains(&i)
+                            }
                         })
                 })
             }
@@ -195,9 +206,9 @@ fn locate(text: &str, error: &tobj::LoadError) -> Option<(usize, String)> {
             return Some((k + 1, raw.trim().to_owned()));
         }
         match tag {
-            "v" => counts[0] += 1,
-            "vt" => counts[1] += 1,
-            "vn" => counts[2] += 1,
+            "v" => before[0] += 1,
+            "vt" => before[1] += 1,
+            "vn" => before[2] += 1,
             _ => {}
         }
     }
