@@ -973,6 +973,61 @@ mod tests {
     use super::*;
     use exr::prelude::FlatSamples;
 
+    /// Files written under a staging set stay out of place until its commit, can be read
+    /// back before it, vanish if it is dropped, and belong to the newest of two sets on one
+    /// directory; files elsewhere are written at once.
+    #[test]
+    fn output_sets_stage_commit_and_drop() {
+        let root = std::env::temp_dir().join(format!("rigtrace-outset-{}", std::process::id()));
+        let (dir, other) = (root.join("out"), root.join("elsewhere"));
+        let read = |p: &Path| std::fs::read_to_string(p).ok();
+        let temporaries = |d: &Path| {
+            std::fs::read_dir(d)
+                .map(|r| {
+                    r.flatten()
+                        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+                        .count()
+                })
+                .unwrap_or(0)
+        };
+        let (x, y, old) = (dir.join("x.txt"), other.join("y.txt"), dir.join("old.txt"));
+        write_atomic(&old, b"stale").unwrap();
+        // Staged, readable, committed.
+        let set = OutputSet::begin(&dir);
+        write_atomic(&x, b"one").unwrap();
+        write_atomic(&y, b"at once").unwrap();
+        assert_eq!(read(&x), None, "x was put in place before the commit");
+        assert_eq!(read(&OutputSet::readable(&x)).as_deref(), Some("one"));
+        assert_eq!(
+            read(&y).as_deref(),
+            Some("at once"),
+            "a file outside the set waited"
+        );
+        set.remove_at_commit(&old);
+        set.commit().unwrap();
+        assert_eq!(read(&x).as_deref(), Some("one"));
+        assert_eq!(read(&old), None, "remove_at_commit left the file");
+        drop(set);
+        // Dropped uncommitted: the old file stays, no temporary file is left.
+        let set = OutputSet::begin(&dir);
+        write_atomic(&x, b"two").unwrap();
+        write_atomic(&x, b"three").unwrap();
+        drop(set);
+        assert_eq!(read(&x).as_deref(), Some("one"));
+        assert_eq!(temporaries(&dir), 0);
+        // Two sets on one directory: a file goes to the newer, and dropping the older
+        // leaves it staged.
+        let (older, newer) = (OutputSet::begin(&dir), OutputSet::begin(&dir));
+        write_atomic(&x, b"four").unwrap();
+        drop(older);
+        assert_eq!(read(&OutputSet::readable(&x)).as_deref(), Some("four"));
+        newer.commit().unwrap();
+        assert_eq!(read(&x).as_deref(), Some("four"));
+        drop(newer);
+        assert_eq!(temporaries(&dir), 0);
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
     /// 8- and 16-bit RGB PNGs holding every code: each sample decodes to the sRGB formula's
     /// linear value of code / max (written out here), bit for bit, as through `image`'s f32
     /// conversion; a greyscale PNG (the general path) as through `image`'s conversion.
