@@ -126,33 +126,34 @@ fn the_python_stitcher_example_runs_through_the_protocol() {
         "--bounces",
         "0",
     ]);
+    // `rigtrace stitch` of the capture at width 48 with `plugin` into `out`, then `extra`.
+    let stitch = |plugin: &str, out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "stitch",
+            "--plugin",
+            plugin,
+            "--capture",
+            cap.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--width",
+            "48",
+        ];
+        args.extend_from_slice(extra);
+        rigtrace(&args)
+    };
     let (ext, builtin) = (dir.join("ext"), dir.join("builtin"));
-    rigtrace_ok(&[
-        "stitch",
-        "--plugin",
-        &example("stitcher/plugin.json"),
-        "--capture",
-        cap.to_str().unwrap(),
-        "--out",
-        ext.to_str().unwrap(),
-        "--width",
-        "48",
-        "--param",
-        "depth=2.5",
-    ]);
-    rigtrace_ok(&[
-        "stitch",
-        "--plugin",
-        "fixed-depth",
-        "--capture",
-        cap.to_str().unwrap(),
-        "--out",
-        builtin.to_str().unwrap(),
-        "--width",
-        "48",
-        "--param",
-        "depth=2.5",
-    ]);
+    for (plugin, out) in [
+        (example("stitcher/plugin.json"), &ext),
+        ("fixed-depth".into(), &builtin),
+    ] {
+        let o = stitch(&plugin, out, &["--param", "depth=2.5"]);
+        assert!(
+            o.status.success(),
+            "{plugin}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
     // The same files as a built-in stitcher; and the same picture as the built-in fixed-depth
     // stitch (its blend differs: nearest pixels, other weights), within a loose tolerance.
     assert!(ext.join("color_000000.png").exists() && ext.join("rig.json").exists());
@@ -187,17 +188,7 @@ fn the_python_stitcher_example_runs_through_the_protocol() {
         );
         let m = manifest(&dir, name, "stitcher", &code);
         let out = dir.join(name);
-        let o = rigtrace(&[
-            "stitch",
-            "--plugin",
-            &m,
-            "--capture",
-            cap.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--width",
-            "48",
-        ]);
+        let o = stitch(&m, &out, &[]);
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{name} accepted");
         for n in needles {

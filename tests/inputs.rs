@@ -184,33 +184,27 @@ fn bad_scene_files_name_the_problem() {
         }
         assert!(!out.exists(), "case {k}: a failed run wrote output");
     }
-    let err = stderr_of(&[
-        "capture",
-        "--rig",
-        "nonexistent-rig",
-        "--out",
-        dir.join("x").to_str().unwrap(),
-    ]);
-    assert!(
-        err.contains("odyssey") && err.contains("nonexistent-rig"),
-        "{err}"
-    );
-    let err = stderr_of(&[
-        "capture",
-        "--cameras",
-        "cam99",
-        "--out",
-        dir.join("y").to_str().unwrap(),
-    ]);
-    assert!(err.contains("cam99") && err.contains("cam00"), "{err}");
-    let err = stderr_of(&[
-        "capture",
-        "--cameras",
-        "cam00,cam01,cam00",
-        "--out",
-        dir.join("y").to_str().unwrap(),
-    ]);
-    assert!(err.contains("\"cam00\" is named twice"), "{err}");
+    // Flags of `rigtrace capture`: an unknown rig lists the known ones, an unknown camera
+    // the rig's, and a camera named twice is refused.
+    for (flag, value, needles) in [
+        (
+            "--rig",
+            "nonexistent-rig",
+            vec!["odyssey", "nonexistent-rig"],
+        ),
+        ("--cameras", "cam99", vec!["cam99", "cam00"]),
+        (
+            "--cameras",
+            "cam00,cam01,cam00",
+            vec!["\"cam00\" is named twice"],
+        ),
+    ] {
+        let out = dir.join("x");
+        let err = stderr_of(&["capture", flag, value, "--out", out.to_str().unwrap()]);
+        for n in needles {
+            assert!(err.contains(n), "{flag} {value}: error lacks {n:?}: {err}");
+        }
+    }
     // --out is a file, or below one.
     let file = dir.join("a-file");
     std::fs::write(&file, "keep").unwrap();
