@@ -68,21 +68,20 @@ pub fn generated_room(target_triangles: usize) -> Scene {
 }
 
 /// Traversal-only throughput: one closest-hit ray through every pixel centre of `sensor`, no
-/// shading, rows in parallel. Returns (rays, hits, wall time).
+/// shading, rows in parallel, each row's rays in packets as the renderer traces its camera
+/// rays ([`Bvh::closest_f32_packets`]). Returns (rays, hits, wall time).
 pub fn primary_rays(bvh: &Bvh, sensor: &dyn Sensor) -> (u64, u64, Duration) {
     let (w, h) = sensor.size();
     let start = Instant::now();
     let (rays, hits) = (0..h)
         .into_par_iter()
         .map(|j| {
-            let (mut rays, mut hits) = (0u64, 0u64);
             let mut row = Vec::with_capacity(w as usize);
             sensor.centre_rays(j, 0, w, &mut row);
-            for r in row.iter().flatten() {
-                rays += 1;
-                hits += bvh.closest_f32(Segment::of(r, 0.0)).is_some() as u64;
-            }
-            (rays, hits)
+            let segs: Vec<_> = row.iter().flatten().map(|r| Segment::of(r, 0.0)).collect();
+            let mut found = Vec::with_capacity(segs.len());
+            bvh.closest_f32_packets(&segs, &mut found);
+            (segs.len() as u64, found.iter().flatten().count() as u64)
         })
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
     (rays, hits, start.elapsed())

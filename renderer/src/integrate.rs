@@ -301,7 +301,14 @@ impl<'a> Integrator<'a> {
 
     /// The truth of a ray: distance to the first hit, its normal and object.
     pub fn truth(&self, ray: &Ray64) -> (Option<Hit>, Truth) {
-        match self.bvh.closest(self.scene, ray, 0.0) {
+        let hit = self.first_hit(ray);
+        (hit, self.truth_of_hit(ray, hit))
+    }
+
+    /// [`Integrator::truth`] of a ray whose first hit `hit` ([`Integrator::first_hit`]) is
+    /// already known.
+    pub fn truth_of_hit(&self, ray: &Ray64, hit: Option<Hit>) -> Truth {
+        match hit {
             Some(hit) => {
                 let t = &self.scene.triangles[hit.triangle as usize];
                 let p = t.p.map(|v| v.as_dvec3());
@@ -309,23 +316,17 @@ impl<'a> Integrator<'a> {
                 if n.dot(ray.direction) > 0.0 {
                     n = -n;
                 }
-                (
-                    Some(hit),
-                    Truth {
-                        distance: hit.t,
-                        normal: n.as_vec3(),
-                        object: t.object,
-                    },
-                )
-            }
-            None => (
-                None,
                 Truth {
-                    distance: f64::INFINITY,
-                    normal: Vec3::ZERO,
-                    object: 0,
-                },
-            ),
+                    distance: hit.t,
+                    normal: n.as_vec3(),
+                    object: t.object,
+                }
+            }
+            None => Truth {
+                distance: f64::INFINITY,
+                normal: Vec3::ZERO,
+                object: 0,
+            },
         }
     }
 
@@ -365,6 +366,13 @@ impl<'a> Integrator<'a> {
     /// [`Integrator::radiance_from_hit`] takes it.
     pub fn first_hit(&self, ray: &Ray64) -> Option<Hit> {
         self.bvh.closest(self.scene, ray, 0.0)
+    }
+
+    /// [`Integrator::first_hit`] of every ray of `rays` into `out` (cleared first), for
+    /// neighbouring camera rays in order ([`Bvh::closest_packets`]: the same hits, but where
+    /// two triangles are hit at exactly the same distance).
+    pub fn first_hits(&self, rays: &[Ray64], out: &mut Vec<Option<Hit>>) {
+        self.bvh.closest_packets(self.scene, rays, 0.0, out);
     }
 
     /// Radiance arriving along `ray` (from the scene towards the ray origin), estimated with

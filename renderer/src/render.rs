@@ -10,7 +10,7 @@ use std::time::Duration;
 use glam::{DAffine3, DVec2, DVec3};
 use rayon::prelude::*;
 
-use crate::bvh::Bvh;
+use crate::bvh::{Bvh, Hit};
 use crate::camera::Ray64;
 use crate::error::Result;
 use crate::film::Film;
@@ -227,6 +227,8 @@ pub fn render(
             let mut points = Vec::with_capacity(n * spp);
             let mut samples = Vec::with_capacity(n * spp);
             let mut paths = Vec::with_capacity(n * spp);
+            let mut traced = Vec::with_capacity(n * spp);
+            let mut hits = Vec::with_capacity(n * spp);
             let mut colours = Vec::with_capacity(n * spp);
             let mut rngs = Vec::with_capacity(n * spp);
             for j0 in (y0..y1).step_by(rows as usize) {
@@ -247,17 +249,25 @@ pub fn render(
                         }
                     }
                 }
-                // Their rays at once, their first hits one by one (neighbours, coherent),
+                // Their rays at once, their first hits in packets of neighbours (coherent),
                 // then their paths together.
                 sensor.rays(&points, &mut samples);
-                paths.clear();
+                traced.clear();
                 rngs.clear();
                 for (ray, rng) in samples.iter().zip(streams.drain(..)) {
                     if let Some(ray) = ray {
-                        paths.push((*ray, integrator.first_hit(ray)));
+                        traced.push(*ray);
                         rngs.push(rng);
                     }
                 }
+                integrator.first_hits(&traced, &mut hits);
+                paths.clear();
+                paths.extend(traced.iter().copied().zip(hits.iter().copied()));
+                // The pixel centres' first hits, for the truth passes.
+                traced.clear();
+                traced.extend(centres.iter().flatten());
+                integrator.first_hits(&traced, &mut hits);
+                let mut centre_hits = hits.iter();
                 colours.clear();
                 colours.resize(paths.len(), [0.0; 3]);
                 integrator.radiance_batch(&paths, &mut rngs, &mut colours, &mut count);
@@ -270,7 +280,11 @@ pub fn render(
                             *s += c as f64;
                         }
                     }
-                    let mut p = truth_pixel(integrator, (centre.as_ref(), axis), &mut count);
+                    let centre = centre.as_ref().map(|ray| {
+                        let hit = centre_hits.next().expect("a hit or none per centre ray");
+                        (ray, *hit)
+                    });
+                    let mut p = truth_pixel(integrator, (centre, axis), &mut count);
                     p.color = sum.map(|v| (v / settings.spp as f64) as f32);
                     px.push(p);
                 }
@@ -310,11 +324,11 @@ fn put_tile(film: &mut Film, (x0, y0, x1): (u32, u32, u32), px: &[Pixel]) {
     }
 }
 
-/// A pixel's truth from its centre ray (`None`: the sensor sees nothing there); its colour
-/// is left black.
+/// A pixel's truth from its centre ray and that ray's first hit (`None`: the sensor sees
+/// nothing there); its colour is left black.
 fn truth_pixel(
     integrator: &Integrator,
-    (centre, axis): (Option<&Ray64>, Option<DVec3>),
+    (centre, axis): (Option<(&Ray64, Option<Hit>)>, Option<DVec3>),
     count: &mut RayCount,
 ) -> Pixel {
     let mut out = Pixel {
@@ -325,9 +339,9 @@ fn truth_pixel(
         object: 0,
         valid: 0.0,
     };
-    if let Some(ray) = centre {
+    if let Some((ray, hit)) = centre {
         count.primary += 1;
-        let (_, truth) = integrator.truth(ray);
+        let truth = integrator.truth_of_hit(ray, hit);
         out.valid = 1.0;
         out.distance = truth.distance as f32;
         if let Some(a) = axis {

@@ -1,7 +1,8 @@
 //! The one place that knows obvhs: a CWBVH over every triangle of a scene, closest hit and
-//! any-hit (shadow) queries, one ray at a time or in batches (`stream.rs`). One BVH per
-//! scene, shared by all threads (`&Bvh` is `Sync`; a ray's traversal allocates nothing, a
-//! batch query allocates its ray and answer buffers once per batch).
+//! any-hit (shadow) queries, one ray at a time, in batches of scattered rays (`stream.rs`)
+//! or in packets of coherent ones (`packet.rs`). One BVH per scene, shared by all threads
+//! (`&Bvh` is `Sync`; a ray's traversal allocates nothing, a batch or packet query allocates
+//! its ray and answer buffers once per call).
 //!
 //! Hits are refined in f64: the BVH finds the triangle in f32, then the distance and
 //! barycentrics are recomputed against that triangle with the f64 ray, so truth passes carry
@@ -22,6 +23,7 @@ use obvhs::{
 use rayon::prelude::*;
 
 mod collapse;
+mod packet;
 mod ploc;
 mod reinsert;
 mod stream;
@@ -224,6 +226,29 @@ impl Bvh {
         Some(refined(scene, ray, found))
     }
 
+    /// [`Bvh::closest`] of every ray of `rays`, into `out` (cleared first), for coherent rays
+    /// (neighbouring camera rays, in order): traced in packets ([`Bvh::closest_f32_packets`]),
+    /// then refined. The same hits as one by one, but where two triangles are hit at exactly
+    /// the same f32 distance.
+    pub fn closest_packets(
+        &self,
+        scene: &Scene,
+        rays: &[Ray64],
+        tmin: f32,
+        out: &mut Vec<Option<Hit>>,
+    ) {
+        let segments: Vec<_> = rays.iter().map(|r| Segment::of(r, tmin)).collect();
+        let mut found = Vec::with_capacity(rays.len());
+        self.closest_f32_packets(&segments, &mut found);
+        out.clear();
+        out.extend(
+            found
+                .iter()
+                .zip(rays)
+                .map(|(f, ray)| f.map(|found| refined(scene, ray, found))),
+        );
+    }
+
     /// [`Bvh::closest_scattered`] of every ray of `rays`, into `out` (cleared first): several
     /// rays in flight at once, each one's cache misses overlapping the others' work (see
     /// the `stream` module). The same hits as one by one.
@@ -257,6 +282,19 @@ impl Bvh {
             }
             f.map(|found| refined(scene, ray, found))
         }));
+    }
+
+    /// [`Bvh::closest_f32`] of every segment of `rays`, into `out` (cleared first): (scene
+    /// triangle, t). For coherent rays, such as a row of neighbouring camera rays: they are
+    /// traced in packets of 8 (see the `packet` module). The same hits as one by one, but
+    /// where two triangles are hit at exactly the same t.
+    pub fn closest_f32_packets(&self, rays: &[Segment], out: &mut Vec<Option<(u32, f32)>>) {
+        out.clear();
+        out.resize(rays.len(), None);
+        packet::closest(&self.bvh.nodes, &self.tris, rays, out);
+        for f in out.iter_mut().flatten() {
+            f.0 = self.bvh.primitive_indices[f.0 as usize];
+        }
     }
 
     /// [`Bvh::closest_f32_scattered`] of every segment of `rays`, into `out` (cleared first):
@@ -869,6 +907,103 @@ mod tests {
         e.closest_batch(&empty, &rays64[..5], 0.0, &mut closest);
         e.occluded_batch(&rays[..5], &mut occluded);
         assert_eq!((closest, occluded), (vec![None; 5], vec![false; 5]));
+    }
+
+    /// The packet query against single rays: the same t, bit for bit, and the same triangle
+    /// or one hit at exactly that t. Rows of an equirect (coherent, their directions' signs
+    /// changing within packets) from points inside and outside the room, finite and infinite,
+    /// with tmin 0 and above; random rays (a packet of unrelated rays); rows whose length is
+    /// no multiple of 8; and brute force over every triangle for some of them.
+    #[test]
+    fn packets_answer_as_single_rays_do() {
+        let scene = crate::bench::generated_room(20_000);
+        let b = Bvh::build(&scene);
+        let all: Vec<RtTriangle> = fixtures::obvhs_triangles(&scene)
+            .iter()
+            .map(RtTriangle::from)
+            .collect();
+        let mut rng = crate::sampler::Rng::new(3, 1, 4, 1);
+        let mut u = || rng.next_f32() * 2.0 - 1.0;
+        let mut rows: Vec<Vec<Segment>> = Vec::new();
+        for (o, tmin, tmax) in [
+            (Vec3::new(0.0, 0.1, 0.0), 0.0, f32::INFINITY),
+            (Vec3::new(1.3, -0.4, 2.2), 1e-3, f32::INFINITY),
+            (Vec3::new(-2.0, 0.5, -3.1), 0.0, 2.5),
+            (Vec3::new(0.0, 0.0, 30.0), 0.0, f32::INFINITY),
+        ] {
+            let (w, h) = (203, 61);
+            for y in 0..h {
+                rows.push(
+                    (0..w)
+                        .map(|x| {
+                            let lon = (x as f32 + 0.5) / w as f32 * std::f32::consts::TAU;
+                            let lat = (0.5 - (y as f32 + 0.5) / h as f32) * std::f32::consts::PI;
+                            let d =
+                                Vec3::new(lat.cos() * lon.sin(), lat.sin(), lat.cos() * lon.cos());
+                            Segment::new(o, d, tmin, tmax)
+                        })
+                        .collect(),
+                );
+            }
+        }
+        rows.push(
+            (0..4001)
+                .map(|k| {
+                    let o = Vec3::new(5.0 * u(), 1.5 * u(), 6.5 * u());
+                    let d = Vec3::new(u(), u(), u()).normalize_or(Vec3::Y);
+                    let tmax = if k % 3 == 0 {
+                        4.0 * (u() + 1.0)
+                    } else {
+                        f32::INFINITY
+                    };
+                    Segment::new(o, d, if k % 2 == 0 { 0.0 } else { 1e-4 }, tmax)
+                })
+                .collect(),
+        );
+        let (mut hits, mut rays, mut ties) = (0, 0, 0);
+        let mut found = vec![Some((0, 0.0))];
+        for (r, row) in rows.iter().enumerate() {
+            b.closest_f32_packets(row, &mut found);
+            assert_eq!(found.len(), row.len());
+            for (k, (s, packet)) in row.iter().zip(&found).enumerate() {
+                let single = b.closest_f32(*s);
+                rays += 1;
+                match (packet, single) {
+                    (Some((tri, t)), Some((tri1, t1))) => {
+                        assert_eq!(t.to_bits(), t1.to_bits(), "row {r} ray {k}");
+                        if *tri != tri1 {
+                            // A tie: the packet's triangle is hit at the same t.
+                            assert_eq!(
+                                all[*tri as usize].intersect(&s.to_ray()),
+                                *t,
+                                "row {r} ray {k}"
+                            );
+                            ties += 1;
+                        }
+                        hits += 1;
+                    }
+                    (None, None) => {}
+                    _ => panic!("row {r} ray {k}: {packet:?} against {single:?}"),
+                }
+                if k % 97 == 0 {
+                    let ray = s.to_ray();
+                    let brute = all
+                        .iter()
+                        .map(|t| t.intersect(&ray))
+                        .fold(f32::INFINITY, f32::min);
+                    let want = (brute < ray.tmax).then_some(brute);
+                    assert_eq!(packet.map(|p| p.1), want, "row {r} ray {k}, brute force");
+                }
+            }
+        }
+        assert!(hits > rays / 2 && hits < rays, "{hits} hits of {rays}");
+        assert!(ties < rays / 1000, "{ties} ties");
+        // No rays, and a BVH of no triangles.
+        b.closest_f32_packets(&[], &mut found);
+        assert!(found.is_empty());
+        let empty = Bvh::build(&Scene::empty("<empty>"));
+        empty.closest_f32_packets(&rows[0][..11], &mut found);
+        assert_eq!(found, vec![None; 11]);
     }
 
     #[test]
