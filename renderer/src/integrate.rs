@@ -369,8 +369,8 @@ impl<'a> Integrator<'a> {
     }
 
     /// [`Integrator::first_hit`] of every ray of `rays` into `out` (cleared first), for
-    /// neighbouring camera rays in order ([`Bvh::closest_packets`]: the same hits, but where
-    /// two triangles are hit at exactly the same distance).
+    /// neighbouring camera rays in order ([`Bvh::closest_packets`]: the same hits but for
+    /// ties between triangles hit at the same distance).
     pub fn first_hits(&self, rays: &[Ray64], out: &mut Vec<Option<Hit>>) {
         self.bvh.closest_packets(self.scene, rays, 0.0, out);
     }

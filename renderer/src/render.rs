@@ -187,9 +187,10 @@ struct Pixel {
 /// A tile is rendered a batch of whole rows at a time (`BATCH` samples or one row): first
 /// their rays, the centre rays and every sample's jittered ray, with [`Sensor::centre_rays`]
 /// and [`Sensor::rays`] (a camera computes those in stages, 2.7x faster than one by one); then
-/// the samples' first hits one by one (neighbouring rays, coherent), then all their paths
-/// together with [`Integrator::radiance_batch`], then each pixel's truth ray. Each sample
-/// keeps its own random stream, so the images are those of one path at a time.
+/// the samples' first hits and the centre rays' in packets of neighbours
+/// ([`Integrator::first_hits`]), then all the paths together with
+/// [`Integrator::radiance_batch`], then each pixel's truth from its centre ray's hit. Each
+/// sample keeps its own random stream, so the images are those of one path at a time.
 pub fn render(
     integrator: &Integrator,
     sensor: &dyn Sensor,

@@ -228,8 +228,7 @@ impl Bvh {
 
     /// [`Bvh::closest`] of every ray of `rays`, into `out` (cleared first), for coherent rays
     /// (neighbouring camera rays, in order): traced in packets ([`Bvh::closest_f32_packets`]),
-    /// then refined. The same hits as one by one, but where two triangles are hit at exactly
-    /// the same f32 distance.
+    /// then refined. The same hits as one by one but for ties (see the `packet` module).
     pub fn closest_packets(
         &self,
         scene: &Scene,
@@ -286,8 +285,9 @@ impl Bvh {
 
     /// [`Bvh::closest_f32`] of every segment of `rays`, into `out` (cleared first): (scene
     /// triangle, t). For coherent rays, such as a row of neighbouring camera rays: they are
-    /// traced in packets of 8 (see the `packet` module). The same hits as one by one, but
-    /// where two triangles are hit at exactly the same t.
+    /// traced in packets of 8 (see the `packet` module). The same hits as one by one but for
+    /// ties: where two triangles are hit at the same t, or within rounding of it, either
+    /// may be answered.
     pub fn closest_f32_packets(&self, rays: &[Segment], out: &mut Vec<Option<(u32, f32)>>) {
         out.clear();
         out.resize(rays.len(), None);

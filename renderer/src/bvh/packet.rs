@@ -7,19 +7,28 @@
 //!
 //! Each lane's box and triangle tests are its ray's own (`intersect_children` in
 //! `bvh/mod.rs`, obvhs's `RtTriangle::intersect`), operation for operation, and it accepts
-//! a triangle under the same rule (tmin <= t < tmax). So a ray's closest hit is the one its
-//! own traversal finds, with the same t. Only the order it meets the triangles in can
-//! differ: where two triangles are hit at exactly the same t, each traversal keeps the one it
-//! met first, and these can differ.
+//! a triangle under the same rule (tmin <= t < tmax). Only the order in which a ray meets
+//! the nodes can differ from its own traversal's, and with it which of two ties it keeps:
+//! two triangles hit at exactly the same t, or (since a box's entry distance and a
+//! triangle's t round differently) a triangle on a box's face hit within rounding of
+//! another. Which one wins then can depend on the packet's other rays, and so on the tile's
+//! width and the samples per pixel, never on the thread count. On the benchmark's rays and
+//! the test's, every ray got its own traversal's t, bit for bit, and the images stayed
+//! byte-identical.
+//!
+//! The lanes' arithmetic is unfused, as glam's and obvhs's is in a build without FMA (the
+//! default). A build with FMA enabled (`-C target-cpu=native`) fuses glam's cross product
+//! but not the lanes', and their t can then differ in the last bits (which the packet test
+//! checks).
 //!
 //! Camera rays of a row are coherent enough that the packet's rays mostly visit the same
 //! nodes, and it saves their repeated work: the per-node control flow (children ordered,
 //! pushed and popped once), the triangle test (one SIMD test for eight) and the box test's
 //! setup. Measured with `rigtrace bench --scene room:100k --projection mono --no-render
 //! --threads 1` (4096 x 2048 rays from the room's centre), runs alternated: one ray at a
-//! time 8.4-9.2 M rays/s; packets with each ray's own box test 11.8-12.7 M; with the box
-//! test across the lanes (kept) 12.6-13.7 M, against 11.0-11.8 M in the same runs. Packets
-//! of 4 and 16 rays were no faster than 8.
+//! time 8.4-9.2 M rays/s against 11.8-12.7 M in packets with each lane's own box test; in
+//! later runs, that packet 11.0-11.8 M against 12.6-13.7 M with the box test across the
+//! lanes (kept). Packets of 4 and 16 rays were no faster than 8.
 
 use std::mem::MaybeUninit;
 
