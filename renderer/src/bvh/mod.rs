@@ -634,18 +634,24 @@ fn inner_children<const ANY: bool>(
         }
     }
     if !ANY {
-        // Insertion sort of at most 8, by entry distance.
-        for a in 1..count {
-            let c = children[a];
-            let mut b = a;
-            while b > 0 && children[b - 1].0 > c.0 {
-                children[b] = children[b - 1];
-                b -= 1;
-            }
-            children[b] = c;
-        }
+        nearest_first(&mut children[..count], |c| c.0);
     }
     count
+}
+
+/// Sorts a node's children (at most 8) by their entry distance `key`, nearest first, in
+/// place; equal distances keep their order (an insertion sort).
+#[inline(always)]
+fn nearest_first<T: Copy>(children: &mut [T], key: impl Fn(&T) -> f32) {
+    for a in 1..children.len() {
+        let c = children[a];
+        let mut b = a;
+        while b > 0 && key(&children[b - 1]) > key(&c) {
+            children[b] = children[b - 1];
+            b -= 1;
+        }
+        children[b] = c;
+    }
 }
 
 /// Closest-hit (or any-hit) traversal of obvhs's CWBVH nodes, nearest child first: leaves of a

@@ -34,7 +34,7 @@ use std::mem::MaybeUninit;
 
 use obvhs::{cwbvh::node::CwBvhNode, ray::Ray, rt_triangle::RtTriangle};
 
-use super::{STACK, Segment, fmax, fmin, leaf};
+use super::{STACK, Segment, fmax, fmin, leaf, nearest_first};
 
 /// Rays per packet: one per f32 lane of an AVX register.
 pub(super) const WIDTH: usize = 8;
@@ -235,15 +235,7 @@ fn packet(
                 count += 1;
             }
         }
-        for a in 1..count {
-            let c = children[a];
-            let mut b = a;
-            while b > 0 && children[b - 1].0 > c.0 {
-                children[b] = children[b - 1];
-                b -= 1;
-            }
-            children[b] = c;
-        }
+        nearest_first(&mut children[..count], |c| c.0);
         let index = |slot: u32| {
             let below = (n.imask as u32) & ((1u32 << slot) - 1);
             n.child_base_idx + below.count_ones()
@@ -284,7 +276,9 @@ fn packet(
     }
 }
 
-fn packets_portable(
+/// Every [`WIDTH`] rays of `rays` as a packet.
+#[inline(always)]
+fn packets(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
     rays: &[Segment],
@@ -303,9 +297,7 @@ fn packets_avx2(
     rays: &[Segment],
     out: &mut [Option<(u32, f32)>],
 ) {
-    for (r, o) in rays.chunks(WIDTH).zip(out.chunks_mut(WIDTH)) {
-        packet(nodes, tris, r, o);
-    }
+    packets(nodes, tris, rays, out)
 }
 
 /// The closest hit of every ray of `rays` into `out` (as long): (BVH-ordered triangle, t),
@@ -322,5 +314,5 @@ pub(super) fn closest(
         // SAFETY: the CPU supports AVX2 (checked just above).
         return unsafe { packets_avx2(nodes, tris, rays, out) };
     }
-    packets_portable(nodes, tris, rays, out)
+    packets(nodes, tris, rays, out)
 }
