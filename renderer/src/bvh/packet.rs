@@ -48,7 +48,9 @@ struct Entry {
     tnear: [f32; WIDTH],
 }
 
-/// The packet's rays, one per lane, in columns for the triangle test.
+/// The packet's rays, one per lane, in columns (axis, then lane) for the lane-wise box and
+/// triangle tests, and each lane's closest hit so far (`tmax`, and `best`, the BVH-ordered
+/// triangle; u32::MAX for none).
 struct Lanes {
     /// Per axis: each ray's inverse direction (obvhs's `Ray::inv_direction`) and whether
     /// its direction is negative.
