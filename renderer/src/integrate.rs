@@ -299,14 +299,8 @@ impl<'a> Integrator<'a> {
         }
     }
 
-    /// The truth of a ray: distance to the first hit, its normal and object.
-    pub fn truth(&self, ray: &Ray64) -> (Option<Hit>, Truth) {
-        let hit = self.first_hit(ray);
-        (hit, self.truth_of_hit(ray, hit))
-    }
-
-    /// [`Integrator::truth`] of a ray whose first hit `hit` ([`Integrator::first_hit`]) is
-    /// already known.
+    /// The truth of a ray whose first hit is `hit` ([`Integrator::first_hit`] or
+    /// [`Integrator::first_hits`]): the distance to it, its normal and object.
     pub fn truth_of_hit(&self, ray: &Ray64, hit: Option<Hit>) -> Truth {
         match hit {
             Some(hit) => {
