@@ -10,7 +10,7 @@ use crate::camera::Ray64;
 use crate::sampler::Rng;
 use crate::scene::{Environment, Light, Material, Rgb, Scene};
 
-/// Lights whose last occluder is remembered apart (see [`Integrator::occluded`]): the first
+/// Lights whose last occluder is remembered apart (see [`DeferredDirect::resolve`]): the first
 /// lights of the scene, then one slot shared by the rest, the emitter sample and the
 /// environment sample.
 const OCCLUDER_SLOTS: usize = 8;
@@ -190,8 +190,8 @@ struct Surface<'s> {
     bsdf: Bsdf,
 }
 
-/// A shadow ray of a direct-light sample, and which light it goes to (see
-/// [`Integrator::occluded`]).
+/// A shadow ray of a direct-light sample, and which light it goes to (its slot among the
+/// remembered occluders, see [`DeferredDirect::resolve`]).
 struct ShadowRay {
     segment: Segment,
     slot: usize,
@@ -216,19 +216,31 @@ struct DeferredDirect {
     samples: Vec<(Vec3, bool)>,
     /// The shadow rays, in the order of the samples that have one.
     rays: Vec<Segment>,
+    /// Each one's light slot, below [`OCCLUDER_SLOTS`] (the lights beyond share the last).
+    slots: Vec<u8>,
     /// Their answers.
     blocked: Vec<bool>,
 }
 
 impl DeferredDirect {
-    /// Traces the shadow rays ([`Bvh::occluded_batch`]) and adds each vertex's unblocked
-    /// samples, in order, times its throughput, to its path's result; then empties the queue.
-    fn resolve(&mut self, bvh: &Bvh, paths: &mut [Path], count: &mut RayCount) {
+    /// Traces the shadow rays and adds each vertex's unblocked samples, in order, times its
+    /// throughput, to its path's result; then empties the queue.
+    ///
+    /// `coherent`: the vertices are camera hits in order of neighbouring pixels, so each
+    /// light's shadow rays are traced in packets ([`Bvh::occluded_packets`]), remembering per
+    /// thread the last occluder of each light slot. Only a speed-up: the answers never depend
+    /// on what is remembered, so the images stay the same for any thread count. Otherwise
+    /// they scatter and are traced with [`Bvh::occluded_batch`].
+    fn resolve(&mut self, bvh: &Bvh, paths: &mut [Path], count: &mut RayCount, coherent: bool) {
         if self.vertices.is_empty() {
             return;
         }
         count.shadow += self.rays.len() as u64;
-        bvh.occluded_batch(&self.rays, &mut self.blocked);
+        if coherent {
+            self.trace_coherent(bvh);
+        } else {
+            bvh.occluded_batch(&self.rays, &mut self.blocked);
+        }
         let mut answers = self.blocked.iter();
         for v in &self.vertices {
             let mut sum = Vec3::ZERO;
@@ -243,6 +255,41 @@ impl DeferredDirect {
         self.vertices.clear();
         self.samples.clear();
         self.rays.clear();
+        self.slots.clear();
+    }
+
+    /// The coherent case of [`DeferredDirect::resolve`]: each light slot's rays in packets,
+    /// in order, into `blocked`.
+    fn trace_coherent(&mut self, bvh: &Bvh) {
+        LAST_OCCLUDERS.with(|cell| {
+            let mut last = cell.get();
+            let one = self.slots[..].first().copied().unwrap_or(0);
+            if self.slots.iter().all(|&s| s == one) {
+                bvh.occluded_packets(&self.rays, &mut last[one as usize], &mut self.blocked);
+            } else {
+                self.blocked.clear();
+                self.blocked.resize(self.rays.len(), false);
+                let (mut rays, mut answers) = (Vec::new(), Vec::new());
+                for (slot, last) in last.iter_mut().enumerate() {
+                    let which = || {
+                        self.slots
+                            .iter()
+                            .enumerate()
+                            .filter(|e| *e.1 as usize == slot)
+                    };
+                    rays.clear();
+                    rays.extend(which().map(|(i, _)| self.rays[i]));
+                    if rays.is_empty() {
+                        continue;
+                    }
+                    bvh.occluded_packets(&rays, last, &mut answers);
+                    for ((i, _), &a) in which().zip(&answers) {
+                        self.blocked[i] = a;
+                    }
+                }
+            }
+            cell.set(last);
+        });
     }
 }
 
@@ -400,8 +447,8 @@ impl<'a> Integrator<'a> {
     /// rays of their vertices are traced, then all their bounces, with
     /// [`Bvh::occluded_batch`] and [`Bvh::closest_batch`] (several rays in flight, so that
     /// each one's cache misses overlap the others' work). The shadow rays of camera hits are
-    /// coherent and traced as they come, each first testing the triangle that blocked the last
-    /// one towards the same light ([`Bvh::occluded_remembering`]).
+    /// coherent and traced in packets, each packet first testing the triangle that blocked the
+    /// last ray towards the same light ([`Bvh::occluded_packets`]).
     pub fn radiance_batch(
         &self,
         rays: &[(Ray64, Option<Hit>)],
@@ -433,8 +480,7 @@ impl<'a> Integrator<'a> {
             bounce_rays.clear();
             for &i in &live {
                 let p = &mut paths[i];
-                let queue = (depth > 0).then_some((&mut deferred, i));
-                if self.shade(p, depth, &mut rngs[i], queue, count) {
+                if self.shade(p, depth, &mut rngs[i], (&mut deferred, i)) {
                     bounce_rays.push(Ray64 {
                         origin: p.origin,
                         direction: p.dir.as_dvec3(),
@@ -442,7 +488,7 @@ impl<'a> Integrator<'a> {
                     next_live.push(i);
                 }
             }
-            deferred.resolve(self.bvh, &mut paths, count);
+            deferred.resolve(self.bvh, &mut paths, count, depth == 0);
             if next_live.is_empty() {
                 break;
             }
@@ -464,8 +510,7 @@ impl<'a> Integrator<'a> {
     /// samples the BSDF for the next direction, into `p.origin` and `p.dir`. Returns whether
     /// the path goes on (a bounce ray to trace).
     ///
-    /// The direct light's shadow rays are traced at once (coherent, with the last occluder
-    /// of each light remembered), or with `queue` = (the batch's queue, `p`'s index) left
+    /// The direct light's shadow rays are left in `queue` = (the batch's queue, `p`'s index)
     /// for [`DeferredDirect::resolve`] to trace with the rest of the batch's.
     ///
     /// Inlined into its one caller: as a call, it made the 100 k room's camera at 3 bounces
@@ -476,8 +521,7 @@ impl<'a> Integrator<'a> {
         p: &mut Path,
         depth: u32,
         rng: &mut Rng,
-        queue: Option<(&mut DeferredDirect, usize)>,
-        count: &mut RayCount,
+        (queue, path): (&mut DeferredDirect, usize),
     ) -> bool {
         let Some(h) = p.hit else {
             if !self.env_is_black {
@@ -508,35 +552,19 @@ impl<'a> Integrator<'a> {
             p.result += p.throughput * e * w;
         }
         let continues = depth < self.bounces;
-        match queue {
-            None => {
-                let mut sum = Vec3::ZERO;
-                self.direct(&s, wo, rng, continues, |shadow, c| {
-                    if let Some(r) = shadow {
-                        count.shadow += 1;
-                        if self.occluded(r.segment, r.slot) {
-                            return;
-                        }
-                    }
-                    sum += c;
-                });
-                p.result += p.throughput * sum;
+        let first = queue.samples.len();
+        self.direct(&s, wo, rng, continues, |shadow, c| {
+            queue.samples.push((c, shadow.is_some()));
+            if let Some(r) = shadow {
+                queue.rays.push(r.segment);
+                queue.slots.push(r.slot.min(OCCLUDER_SLOTS - 1) as u8);
             }
-            Some((queue, path)) => {
-                let first = queue.samples.len();
-                self.direct(&s, wo, rng, continues, |shadow, c| {
-                    queue.samples.push((c, shadow.is_some()));
-                    if let Some(r) = shadow {
-                        queue.rays.push(r.segment);
-                    }
-                });
-                queue.vertices.push(PendingVertex {
-                    path,
-                    throughput: p.throughput,
-                    samples: first..queue.samples.len(),
-                });
-            }
-        }
+        });
+        queue.vertices.push(PendingVertex {
+            path,
+            throughput: p.throughput,
+            samples: first..queue.samples.len(),
+        });
         if !continues {
             return false;
         }
@@ -591,20 +619,6 @@ impl<'a> Integrator<'a> {
         (len > 0.0).then(|| ShadowRay {
             segment: Segment::new(o, d / len, RAY_EPSILON, len * (1.0 - 1e-4)),
             slot,
-        })
-    }
-
-    /// The shadow ray query of a camera hit, remembering per thread the last occluder of each
-    /// light `slot` (lights beyond the first few share the last slot). Only a speed-up: the
-    /// answer never depends on what is remembered, so the images stay the same for any thread
-    /// count.
-    fn occluded(&self, segment: Segment, slot: usize) -> bool {
-        let k = slot.min(OCCLUDER_SLOTS - 1);
-        LAST_OCCLUDERS.with(|cell| {
-            let mut last = cell.get();
-            let blocked = self.bvh.occluded_remembering(segment, false, &mut last[k]);
-            cell.set(last);
-            blocked
         })
     }
 

@@ -56,7 +56,7 @@ pub struct BuildPhases {
     pub triangles: Duration,
 }
 
-/// The triangle that blocked a previous shadow ray (see [`Bvh::occluded_remembering`]); the
+/// The triangle that blocked a previous shadow ray (see [`Bvh::occluded_packets`]); the
 /// default remembers none.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Occluder(u32);
@@ -343,22 +343,18 @@ impl Bvh {
         self.traverse::<true, true>(&s.to_ray()).is_some()
     }
 
-    /// [`Bvh::occluded`] (or, with `scattered`, [`Bvh::occluded_scattered`]) that first tests
-    /// the occluder `last` remembers, and remembers the one it finds. Shadow rays towards the
-    /// same light from neighbouring points are often blocked by the same triangle, and then
-    /// one triangle test answers. The answer never depends on `last`.
-    #[inline]
-    pub fn occluded_remembering(&self, s: Segment, scattered: bool, last: &mut Occluder) -> bool {
-        let ray = s.to_ray();
-        let found = if scattered {
-            self.traverse_from::<true, true>(&ray, last.0)
-        } else {
-            self.traverse_from::<true, false>(&ray, last.0)
-        };
-        if let Some((k, _)) = found {
-            last.0 = k;
-        }
-        found.is_some()
+    /// [`Bvh::occluded`] of every segment of `rays`, into `out` (cleared first), for coherent
+    /// rays (the shadow rays of neighbouring camera hits towards one light, in order): traced
+    /// in packets of 8 (see the `packet` module). Each packet first tests the occluder `last`
+    /// remembers on all its rays, then `last` remembers the one that blocked its last blocked
+    /// ray: shadow rays towards the same light from neighbouring points are often blocked by
+    /// the same triangle, and then one triangle test answers. The same answers as one by one;
+    /// they never depend on `last`.
+    pub fn occluded_packets(&self, rays: &[Segment], last: &mut Occluder, out: &mut Vec<bool>) {
+        let mut found = vec![None; rays.len()];
+        packet::any(&self.bvh.nodes, &self.tris, rays, &mut last.0, &mut found);
+        out.clear();
+        out.extend(found.iter().map(Option::is_some));
     }
 
     /// Closest (or, with `ANY`, the first found) hit of `ray`: (index into the BVH-ordered
@@ -367,24 +363,12 @@ impl Bvh {
     /// answers).
     #[inline]
     fn traverse<const ANY: bool, const SCATTERED: bool>(&self, ray: &Ray) -> Option<(u32, f32)> {
-        self.traverse_from::<ANY, SCATTERED>(ray, u32::MAX)
-    }
-
-    /// [`Bvh::traverse`], testing BVH-ordered triangle `first` (if any) before the tree.
-    #[inline]
-    fn traverse_from<const ANY: bool, const SCATTERED: bool>(
-        &self,
-        ray: &Ray,
-        first: u32,
-    ) -> Option<(u32, f32)> {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe {
-                traverse_avx2::<ANY, SCATTERED>(&self.bvh.nodes, &self.tris, ray, first)
-            };
+            return unsafe { traverse_avx2::<ANY, SCATTERED>(&self.bvh.nodes, &self.tris, ray) };
         }
-        traverse_portable::<ANY, SCATTERED>(&self.bvh.nodes, &self.tris, ray, first)
+        traverse_portable::<ANY, SCATTERED>(&self.bvh.nodes, &self.tris, ray)
     }
 }
 
@@ -658,9 +642,8 @@ fn nearest_first<T: Copy>(children: &mut [T], key: impl Fn(&T) -> f32) {
 /// node are tested as soon as the node is, its hit internal children are visited in order of
 /// entry distance, and a popped child is skipped when it starts beyond the closest hit found.
 macro_rules! traverse_nodes {
-    ($any:ident, $scattered:ident, $nodes:expr, $tris:expr, $ray:expr, $first:expr) => {{
+    ($any:ident, $scattered:ident, $nodes:expr, $tris:expr, $ray:expr) => {{
         let (nodes, tris, ray): (&[CwBvhNode], &[RtTriangle], &Ray) = ($nodes, $tris, $ray);
-        let first: u32 = $first;
         if nodes.is_empty() {
             return None;
         }
@@ -674,17 +657,6 @@ macro_rules! traverse_nodes {
         let mut sp = 0usize;
         let mut test = *ray;
         let mut best = u32::MAX;
-        // A triangle to test before the tree (u32::MAX: none).
-        if let Some(tri) = tris.get(first as usize) {
-            let t = tri.intersect(&test);
-            if t < test.tmax {
-                test.tmax = t;
-                best = first;
-                if $any {
-                    return Some((best, t));
-                }
-            }
-        }
         let mut node = 0u32;
         'nodes: loop {
             let n = &nodes[node as usize];
@@ -737,9 +709,8 @@ fn traverse_portable<const ANY: bool, const SCATTERED: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
     ray: &Ray,
-    first: u32,
 ) -> Option<(u32, f32)> {
-    traverse_nodes!(ANY, SCATTERED, nodes, tris, ray, first)
+    traverse_nodes!(ANY, SCATTERED, nodes, tris, ray)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -748,9 +719,8 @@ fn traverse_avx2<const ANY: bool, const SCATTERED: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
     ray: &Ray,
-    first: u32,
 ) -> Option<(u32, f32)> {
-    traverse_nodes!(ANY, SCATTERED, nodes, tris, ray, first)
+    traverse_nodes!(ANY, SCATTERED, nodes, tris, ray)
 }
 
 /// Möller-Trumbore in f64: (t, u, v) if the ray's line meets the triangle.
@@ -1012,6 +982,91 @@ mod tests {
         assert_eq!(found, vec![None; 11]);
     }
 
+    /// Any-hit packets against one ray at a time and brute force: shadow rays from the hits of
+    /// rows of an equirect towards a light (coherent, about one in ten blocked), and random
+    /// segments (unrelated rays in a packet); remembering no occluder, the last one found, and
+    /// a stale one.
+    #[test]
+    fn occlusion_packets_answer_as_single_rays_do() {
+        let scene = crate::bench::generated_room(20_000);
+        let b = Bvh::build(&scene);
+        let all: Vec<RtTriangle> = fixtures::obvhs_triangles(&scene)
+            .iter()
+            .map(RtTriangle::from)
+            .collect();
+        let mut rows: Vec<Vec<Segment>> = Vec::new();
+        let (o, light) = (Vec3::new(0.0, 0.1, 0.0), Vec3::new(0.5, -1.0, 0.5));
+        let (w, h) = (203, 61);
+        let mut found = Vec::new();
+        for y in 0..h {
+            let row: Vec<Segment> = (0..w)
+                .map(|x| {
+                    let lon = (x as f32 + 0.5) / w as f32 * std::f32::consts::TAU;
+                    let lat = (0.5 - (y as f32 + 0.5) / h as f32) * std::f32::consts::PI;
+                    let d = Vec3::new(lat.cos() * lon.sin(), lat.sin(), lat.cos() * lon.cos());
+                    Segment::ray(o, d, 0.0)
+                })
+                .collect();
+            b.closest_f32_packets(&row, &mut found);
+            rows.push(
+                row.iter()
+                    .zip(&found)
+                    .map(|(s, f)| {
+                        let p = s.origin + s.dir * (f.expect("a closed room").1 - 1e-3);
+                        let d = light - p;
+                        Segment::new(p, d.normalize(), 2e-4, d.length() * (1.0 - 1e-4))
+                    })
+                    .collect(),
+            );
+        }
+        let mut rng = crate::sampler::Rng::new(5, 1, 4, 1);
+        let mut u = || rng.next_f32() * 2.0 - 1.0;
+        rows.push(
+            (0..4001)
+                .map(|k| {
+                    let o = Vec3::new(5.0 * u(), 1.5 * u(), 6.5 * u());
+                    let d = Vec3::new(u(), u(), u()).normalize_or(Vec3::Y);
+                    let tmax = if k % 4 == 0 {
+                        f32::INFINITY
+                    } else {
+                        3.0 * (u() + 1.0)
+                    };
+                    Segment::new(o, d, if k % 2 == 0 { 0.0 } else { 1e-4 }, tmax)
+                })
+                .collect(),
+        );
+        let (mut rays, mut blocked) = (0, 0);
+        let mut answers = vec![true; 3];
+        let mut last = Occluder::default();
+        for (r, row) in rows.iter().enumerate() {
+            let single: Vec<bool> = row.iter().map(|s| b.occluded(*s)).collect();
+            // No occluder remembered, the last row's last one, and one from another row.
+            let stale = Occluder((r as u32 * 7919) % all.len() as u32);
+            for mut remember in [Occluder::default(), last, stale] {
+                b.occluded_packets(row, &mut remember, &mut answers);
+                assert_eq!(answers, single, "row {r}, remembering {remember:?}");
+            }
+            b.occluded_packets(row, &mut last, &mut answers);
+            for (k, s) in row.iter().enumerate().step_by(97) {
+                let ray = s.to_ray();
+                let brute = all.iter().any(|t| t.intersect(&ray) < ray.tmax);
+                assert_eq!(answers[k], brute, "row {r} ray {k}, brute force");
+            }
+            rays += row.len();
+            blocked += single.iter().filter(|&&x| x).count();
+        }
+        assert!(
+            blocked > rays / 20 && blocked < rays / 2,
+            "{blocked} blocked of {rays}"
+        );
+        // No rays, and a BVH of no triangles.
+        b.occluded_packets(&[], &mut last, &mut answers);
+        assert!(answers.is_empty());
+        let empty = Bvh::build(&Scene::empty("<empty>"));
+        empty.occluded_packets(&rows[0][..11], &mut Occluder::default(), &mut answers);
+        assert_eq!(answers, vec![false; 11]);
+    }
+
     #[test]
     fn traversal_agrees_with_obvhs_on_random_rays() {
         let scene = crate::bench::generated_room(20_000);
@@ -1019,7 +1074,6 @@ mod tests {
         let mut rng = crate::sampler::Rng::new(1, 2, 3, 4);
         let mut u = || rng.next_f32() * 2.0 - 1.0;
         let (mut hits, mut blocked) = (0, 0);
-        let mut last = Occluder::default();
         for k in 0..20_000 {
             // Origins inside the room (and some outside it), directions all over the sphere,
             // finite and infinite segments.
@@ -1046,11 +1100,6 @@ mod tests {
             }
             let occluded = b.occluded(segment);
             assert_eq!(b.occluded_scattered(segment), occluded, "ray {k}");
-            // Whatever occluder is remembered (the last ray's, or a stale one), the same answer.
-            for scattered in [false, true] {
-                let remembered = b.occluded_remembering(segment, scattered, &mut last);
-                assert_eq!(remembered, occluded, "ray {k}");
-            }
             let reference = !b
                 .bvh
                 .ray_traverse_miss(ray, |r, id| b.tris[id].intersect(r));

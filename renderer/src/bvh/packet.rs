@@ -154,13 +154,20 @@ fn test_children(n: &CwBvhNode, l: &Lanes, active: u32) -> ChildHits {
 }
 
 /// Closest hits of `rays` (at most [`WIDTH`]) into `out`: (BVH-ordered triangle, t).
+///
+/// With `ANY`, each ray's first hit found instead (an any-hit query: a ray stops at the first
+/// triangle it hits, and children are visited in slot order, as in the one-ray any-hit
+/// traversal), after testing BVH-ordered triangle `first` (if any) on every ray. Returns the
+/// triangle that blocked the packet's last blocked ray (u32::MAX for none), for the next
+/// packet's `first`.
 #[inline(always)]
-fn packet(
+fn packet<const ANY: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
     rays: &[Segment],
+    first: u32,
     out: &mut [Option<(u32, f32)>],
-) {
+) -> u32 {
     debug_assert!(rays.len() <= WIDTH && rays.len() == out.len());
     let mut l = Lanes {
         inv: [[1.0; WIDTH]; 3],
@@ -191,7 +198,33 @@ fn packet(
     } else {
         (1u32 << rays.len()) - 1
     };
-    while active != 0 {
+    // With `ANY`: the t of each lane's hit. A lane that has found one gets tmax = -infinity,
+    // so that every box and triangle test fails for it from then on.
+    let mut found = [f32::INFINITY; WIDTH];
+    let mut take = |l: &mut Lanes, j: usize, k: u32, t: f32| {
+        l.best[j] = k;
+        if ANY {
+            found[j] = t;
+            l.tmax[j] = f32::NEG_INFINITY;
+        } else {
+            l.tmax[j] = t;
+        }
+    };
+    if ANY && active != 0 {
+        if let Some(tri) = tris.get(first as usize) {
+            let t = intersect_lanes(tri, &l);
+            for (j, &t) in t.iter().enumerate() {
+                if active >> j & 1 != 0 && t < l.tmax[j] {
+                    take(&mut l, j, first, t);
+                    active &= !(1 << j);
+                }
+            }
+        }
+    }
+    // The lanes without a hit yet (only tracked with `ANY`: when none is left, the packet is
+    // done).
+    let mut pending = active;
+    'nodes: while active != 0 {
         let n = &nodes[node as usize];
         let boxes = test_children(n, &l, active);
         let union = boxes
@@ -210,9 +243,14 @@ fn packet(
                 let t = intersect_lanes(&tris[k as usize], &l);
                 for (j, &t) in t.iter().enumerate() {
                     if lanes >> j & 1 != 0 && t < l.tmax[j] {
-                        l.tmax[j] = t;
-                        l.best[j] = k;
+                        take(&mut l, j, k, t);
+                        if ANY {
+                            pending &= !(1 << j);
+                        }
                     }
+                }
+                if ANY && pending == 0 {
+                    break 'nodes;
                 }
             }
         }
@@ -237,7 +275,9 @@ fn packet(
                 count += 1;
             }
         }
-        nearest_first(&mut children[..count], |c| c.0);
+        if !ANY {
+            nearest_first(&mut children[..count], |c| c.0);
+        }
         let index = |slot: u32| {
             let below = (n.imask as u32) & ((1u32 << slot) - 1);
             n.child_base_idx + below.count_ones()
@@ -273,48 +313,87 @@ fn packet(
             }
         }
     }
+    let mut remember = u32::MAX;
     for (k, o) in out.iter_mut().enumerate() {
-        *o = (l.best[k] != u32::MAX).then_some((l.best[k], l.tmax[k]));
+        let t = if ANY { found[k] } else { l.tmax[k] };
+        *o = (l.best[k] != u32::MAX).then_some((l.best[k], t));
+        if l.best[k] != u32::MAX {
+            remember = l.best[k];
+        }
     }
+    remember
 }
 
-/// Every [`WIDTH`] rays of `rays` as a packet.
+/// Every [`WIDTH`] rays of `rays` as a packet; with `ANY`, each packet first tests the
+/// triangle that blocked the last blocked ray before it (`*first` at the start; left at the
+/// last one found).
 #[inline(always)]
-fn packets(
+fn packets<const ANY: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
     rays: &[Segment],
+    first: &mut u32,
     out: &mut [Option<(u32, f32)>],
 ) {
     for (r, o) in rays.chunks(WIDTH).zip(out.chunks_mut(WIDTH)) {
-        packet(nodes, tris, r, o);
+        let blocker = packet::<ANY>(nodes, tris, r, *first, o);
+        if ANY && blocker != u32::MAX {
+            *first = blocker;
+        }
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn packets_avx2(
+fn packets_avx2<const ANY: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
     rays: &[Segment],
+    first: &mut u32,
     out: &mut [Option<(u32, f32)>],
 ) {
-    packets(nodes, tris, rays, out)
+    packets::<ANY>(nodes, tris, rays, first, out)
 }
 
-/// The closest hit of every ray of `rays` into `out` (as long): (BVH-ordered triangle, t),
-/// [`WIDTH`] neighbouring rays at a time, on the AVX2 build where the CPU has it.
-pub(super) fn closest(
+/// [`packets`] on the AVX2 build where the CPU has it.
+fn dispatch<const ANY: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
     rays: &[Segment],
+    first: &mut u32,
     out: &mut [Option<(u32, f32)>],
 ) {
     assert_eq!(rays.len(), out.len());
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked just above).
-        return unsafe { packets_avx2(nodes, tris, rays, out) };
+        return unsafe { packets_avx2::<ANY>(nodes, tris, rays, first, out) };
     }
-    packets(nodes, tris, rays, out)
+    packets::<ANY>(nodes, tris, rays, first, out)
+}
+
+/// The closest hit of every ray of `rays` into `out` (as long): (BVH-ordered triangle, t),
+/// [`WIDTH`] neighbouring rays at a time.
+pub(super) fn closest(
+    nodes: &[CwBvhNode],
+    tris: &[RtTriangle],
+    rays: &[Segment],
+    out: &mut [Option<(u32, f32)>],
+) {
+    let mut none = u32::MAX;
+    dispatch::<false>(nodes, tris, rays, &mut none, out)
+}
+
+/// A hit on every ray of `rays` that has one, into `out` (as long): (BVH-ordered triangle,
+/// t), the first one found; [`WIDTH`] neighbouring rays at a time, each packet first testing
+/// BVH-ordered triangle `*last` on all its rays, which is left at the last blocker found.
+/// Whether a ray has a hit never depends on `*last`.
+pub(super) fn any(
+    nodes: &[CwBvhNode],
+    tris: &[RtTriangle],
+    rays: &[Segment],
+    last: &mut u32,
+    out: &mut [Option<(u32, f32)>],
+) {
+    dispatch::<true>(nodes, tris, rays, last, out)
 }
