@@ -52,10 +52,50 @@ fn leak(s: &str) -> &'static str {
     Box::leak(s.to_owned().into_boxed_str())
 }
 
-/// Reads a manifest (`plugin.json`, see PROTOCOL.md). Errors name the file and the field.
+/// The fields a manifest may have (PROTOCOL.md), and those of each of its `params`.
+const FIELDS: [&str; 7] = [
+    "protocol",
+    "kind",
+    "name",
+    "description",
+    "command",
+    "needs_depth",
+    "params",
+];
+const PARAM_FIELDS: [&str; 4] = ["name", "type", "default", "doc"];
+
+/// Whether a manifest's `protocol` is [`PROTOCOL`] or one of its minor versions
+/// (`rigtrace-plugin/1.N`): the major version is what counts.
+fn speaks_protocol(protocol: &str) -> bool {
+    let Some(version) = protocol.strip_prefix("rigtrace-plugin/") else {
+        return false;
+    };
+    let mut parts = version.split('.');
+    let number = |p: &str| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit());
+    parts.next() == Some("1") && parts.all(number)
+}
+
+/// Reads a manifest (`plugin.json`, see PROTOCOL.md). Errors name the file and the field; a
+/// field the protocol does not have is an error too (a misspelt optional one would otherwise
+/// be ignored).
 pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let v: Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+    let Some(fields) = v.as_object() else {
+        return Err(format!(
+            "{}: expected a JSON object with the fields {} (see plugins/PROTOCOL.md)",
+            path.display(),
+            FIELDS.join(", ")
+        ));
+    };
+    // A misspelt optional field would otherwise be silently ignored.
+    if let Some(k) = fields.keys().find(|k| !FIELDS.contains(&k.as_str())) {
+        return Err(format!(
+            "{}: field `{k}`: not a manifest field of {PROTOCOL} (expected one of {})",
+            path.display(),
+            FIELDS.join(", ")
+        ));
+    }
     let field = |name: &str| -> Result<&Value, String> {
         v.get(name)
             .ok_or_else(|| format!("{}: field `{name}`: missing", path.display()))
@@ -67,11 +107,10 @@ pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
             .ok_or_else(|| format!("{}: field `{name}`: expected a string", path.display()))
     };
     let protocol = string("protocol")?;
-    if protocol.split('/').next() != PROTOCOL.split('/').next()
-        || !protocol.starts_with("rigtrace-plugin/1")
-    {
+    if !speaks_protocol(&protocol) {
         return Err(format!(
-            "{}: field `protocol`: expected {PROTOCOL:?}, found {protocol:?}",
+            "{}: field `protocol`: expected {PROTOCOL:?} (or a minor version of it, such as \
+             \"{PROTOCOL}.1\"), found {protocol:?}",
             path.display()
         ));
     }
@@ -101,6 +140,20 @@ pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
             .as_array()
             .ok_or_else(|| format!("{}: field `params`: expected an array", path.display()))?;
         for (i, p) in list.iter().enumerate() {
+            let Some(p) = p.as_object() else {
+                return Err(format!(
+                    "{}: params[{i}]: expected an object with the fields {}",
+                    path.display(),
+                    PARAM_FIELDS.join(", ")
+                ));
+            };
+            if let Some(k) = p.keys().find(|k| !PARAM_FIELDS.contains(&k.as_str())) {
+                return Err(format!(
+                    "{}: params[{i}]: field `{k}`: not a parameter field (expected one of {})",
+                    path.display(),
+                    PARAM_FIELDS.join(", ")
+                ));
+            }
             let get = |k: &str| {
                 p.get(k).and_then(|x| x.as_str()).ok_or_else(|| {
                     format!(
@@ -143,19 +196,27 @@ pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
     }));
     // The defaults must parse as their declared types.
     Params::parse(info, &[]).map_err(|e| format!("{}: {e}", path.display()))?;
+    let needs_depth = match v.get("needs_depth") {
+        None => false,
+        Some(b) => b.as_bool().ok_or_else(|| {
+            format!(
+                "{}: field `needs_depth`: expected true or false, found {b}",
+                path.display()
+            )
+        })?,
+    };
+    if needs_depth && kind != Kind::Stitcher {
+        return Err(format!(
+            "{}: field `needs_depth`: only a stitcher's request carries depth, and this \
+             manifest's `kind` is \"stereo\"",
+            path.display()
+        ));
+    }
     Ok(Manifest {
         dir: path.parent().map(Path::to_path_buf).unwrap_or_default(),
         command,
         kind,
-        needs_depth: match v.get("needs_depth") {
-            None => false,
-            Some(b) => b.as_bool().ok_or_else(|| {
-                format!(
-                    "{}: field `needs_depth`: expected true or false, found {b}",
-                    path.display()
-                )
-            })?,
-        },
+        needs_depth,
         info,
     })
 }
@@ -505,5 +566,116 @@ impl Stitcher for ExternalStitcher {
             },
             depth,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Writes `json` as a manifest in a fresh directory and loads it.
+    fn load(name: &str, json: &str) -> (String, Result<Manifest, String>) {
+        let dir =
+            std::env::temp_dir().join(format!("rigtrace-manifest-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("plugin.json");
+        std::fs::write(&path, json).unwrap();
+        let loaded = load_manifest(&path);
+        std::fs::remove_dir_all(&dir).unwrap();
+        (path.display().to_string(), loaded)
+    }
+
+    fn manifest(extra: &str) -> String {
+        format!(
+            r#"{{"protocol": "rigtrace-plugin/1", "kind": "stitcher", "name": "n",
+                "description": "d", "command": ["true"]{extra}}}"#
+        )
+    }
+
+    #[test]
+    fn a_manifest_with_every_field_loads() {
+        let json = manifest(
+            r#", "needs_depth": true,
+               "params": [{"name": "r", "type": "int", "default": "2", "doc": "radius"}]"#,
+        );
+        let (_, m) = load("full", &json);
+        let m = m.unwrap();
+        assert_eq!((m.kind, m.needs_depth), (Kind::Stitcher, true));
+        assert_eq!(m.command, vec!["true".to_string()]);
+        assert_eq!(m.info.params.len(), 1);
+        assert_eq!(
+            (m.info.params[0].name, m.info.params[0].default),
+            ("r", "2")
+        );
+    }
+
+    /// Each bad manifest is refused with an error that names the file and what is wrong.
+    #[test]
+    fn unknown_fields_and_wrong_versions_are_refused() {
+        let stereo = manifest("").replace("stitcher", "stereo");
+        let cases = [
+            (
+                "typo",
+                manifest(r#", "needs_dpeth": true"#),
+                "field `needs_dpeth`",
+            ),
+            (
+                "param-typo",
+                manifest(
+                    r#", "params": [{"name": "r", "type": "int", "default": "2", "docs": "x"}]"#,
+                ),
+                "params[0]: field `docs`",
+            ),
+            (
+                "param-not-object",
+                manifest(r#", "params": ["r"]"#),
+                "params[0]: expected an object",
+            ),
+            ("not-object", "[1, 2]".to_string(), "expected a JSON object"),
+            (
+                "major-10",
+                manifest("").replace("rigtrace-plugin/1", "rigtrace-plugin/10"),
+                "\"rigtrace-plugin/10\"",
+            ),
+            (
+                "major-2",
+                manifest("").replace("rigtrace-plugin/1", "rigtrace-plugin/2.0"),
+                "\"rigtrace-plugin/2.0\"",
+            ),
+            (
+                "trailing-dot",
+                manifest("").replace("rigtrace-plugin/1", "rigtrace-plugin/1."),
+                "\"rigtrace-plugin/1.\"",
+            ),
+            (
+                "stereo-depth",
+                stereo.replace("[\"true\"]", "[\"true\"], \"needs_depth\": true"),
+                "field `needs_depth`",
+            ),
+        ];
+        for (name, json, needle) in cases {
+            let (path, m) = load(name, &json);
+            let e = m.err().unwrap_or_else(|| panic!("{name}: accepted"));
+            assert!(e.starts_with(&path), "{name}: {e}");
+            assert!(e.contains(needle), "{name}: {e} lacks {needle:?}");
+        }
+    }
+
+    #[test]
+    fn minor_versions_of_the_protocol_are_spoken() {
+        for (protocol, ok) in [
+            ("rigtrace-plugin/1", true),
+            ("rigtrace-plugin/1.0", true),
+            ("rigtrace-plugin/1.12", true),
+            ("rigtrace-plugin/10", false),
+            ("rigtrace-plugin/1a", false),
+            ("rigtrace-plugin/1.x", false),
+            ("rigtrace-plugin/", false),
+            ("rigtrace/1", false),
+        ] {
+            assert_eq!(speaks_protocol(protocol), ok, "{protocol}");
+        }
+        let (_, m) = load("minor", &manifest("").replace("plugin/1", "plugin/1.3"));
+        assert!(m.is_ok(), "{m:?}");
     }
 }
