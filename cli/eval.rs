@@ -242,6 +242,25 @@ fn table(rows: &[(String, Vec<String>)], header: &[&str]) -> String {
     s
 }
 
+/// A result's depth channel (read from `path`) as metres, with the values that are no depth
+/// (zero or negative: the protocol's depth is a positive distance along each ray, +inf where
+/// unknown) turned into NaN, so that they count as invalid pixels as NaN does, with a warning
+/// that says how many there were. Scored as they are, a stitcher's sign error would read as
+/// a large but plausible error.
+fn positive_depth(path: &Path, depth: Vec<f32>) -> Vec<f64> {
+    let bad = depth.iter().filter(|&&d| d <= 0.0).count();
+    if bad > 0 {
+        eprintln!(
+            "warning: {}: {bad} pixels of the result's depth are zero or negative (expected metres > 0, or +inf where unknown); they count as invalid, as NaN does",
+            path.display()
+        );
+    }
+    depth
+        .into_iter()
+        .map(|d| if d <= 0.0 { f64::NAN } else { f64::from(d) })
+        .collect()
+}
+
 fn fmt_db(v: Option<f64>) -> String {
     match v {
         Some(x) if x.is_infinite() => "inf".into(),
@@ -395,7 +414,7 @@ fn run_panorama(a: &EvalArgs) -> Result<()> {
     let result_planes = Plane::srgb_channels(wu, hu, &result_rgb.pixels);
     // Result depth: its EXR's depth channel, else its Jump depth PNG, of the truth's size.
     let result_depth: Option<Vec<f64>> = match result_exr_depth {
-        Some(d) => Some(d.into_iter().map(f64::from).collect()),
+        Some(d) => Some(positive_depth(&rexr, d)),
         None => {
             let p = a.result.join(format!("depth_{f:06}.png"));
             if p.exists() {

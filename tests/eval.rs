@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::process::Output;
 
-use crate::common::{data, ods_small_rig, rigtrace, rigtrace_ok, temp_dir};
+use crate::common::{Exr, data, ods_small_rig, rigtrace, rigtrace_ok, temp_dir};
 
 fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -64,6 +64,64 @@ fn a_truth_render_scored_against_itself_is_perfect() {
     }
     assert!(!html.contains("src='http") && !html.contains("href=") && !html.contains("<script"));
     assert!(out.join("color_error.png").exists() && out.join("depth_error.png").exists());
+}
+
+/// A result whose depth is negative in some pixels (a stitcher's sign error): those pixels are
+/// invalid, with a warning naming the file and their count, and the rest score as they are.
+#[test]
+fn negative_depth_counts_as_invalid_with_a_warning() {
+    let dir = temp_dir("eval-negative");
+    let truth = dir.join("truth");
+    render_box_room(&truth, 64);
+    let t = Exr::read(&truth.join("000000.exr"));
+    // The truth's own colour and depth, the depth negated in every 7th pixel.
+    let f32s = |name: &str| -> Vec<f32> { t.channel(name).iter().map(|&v| v as f32).collect() };
+    let mut depth = f32s("depth");
+    let mut negated = 0;
+    for d in depth.iter_mut().step_by(7) {
+        if d.is_finite() {
+            *d = -*d;
+            negated += 1;
+        }
+    }
+    let result = dir.join("result");
+    std::fs::create_dir_all(&result).unwrap();
+    {
+        use exr::prelude::*;
+        let channel = |name: &str, v: Vec<f32>| AnyChannel::new(name, FlatSamples::F32(v));
+        let channels = AnyChannels::sort(
+            vec![
+                channel("R", f32s("R")),
+                channel("G", f32s("G")),
+                channel("B", f32s("B")),
+                channel("depth", depth),
+            ]
+            .into(),
+        );
+        Image::from_channels((t.width, t.height), channels)
+            .write()
+            .to_file(result.join("000000.exr"))
+            .unwrap();
+    }
+    let out = dir.join("eval");
+    let run = eval(&truth, &result, &out);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{err}");
+    let file = result.join("000000.exr").display().to_string();
+    assert!(
+        err.contains(&format!(
+            "{file}: {negated} pixels of the result's depth are zero or negative"
+        )),
+        "{err}"
+    );
+    let m = json(&out.join("metrics.json"));
+    for eye in ["left", "right"] {
+        let d = &m["eyes"][eye]["depth_m"];
+        // The other pixels are the truth's: no error, but not every pixel is valid.
+        assert_eq!(d["mae"].as_f64().unwrap(), 0.0, "{eye}: {d}");
+        let density = d["density"].as_f64().unwrap();
+        assert!(density > 0.8 && density < 0.9, "{eye}: {d}");
+    }
 }
 
 #[test]
