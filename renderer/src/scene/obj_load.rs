@@ -142,9 +142,11 @@ pub(super) fn load(
 }
 
 /// The first line (1-based, and its text) of `text` that gives tobj's `error`, read by
-/// tobj's rules: a `v` or `vn` line needs 3 numbers and a `vt` line 2 (more are ignored); a
-/// face or line element's indices must parse, and each must name an element of the file
-/// (negative ones count back from the elements before the line). `None` for other errors.
+/// tobj's rules: a `v` line needs 3 numbers, then nothing more, a non-zero w, or 3 colour
+/// values; a `vn` line needs 3 numbers and a `vt` line 2 (more are ignored); a face or line
+/// element needs an index, each index must parse and name an element of the file (negative
+/// ones count back from the elements before the line); `usemtl` needs a name after a space.
+/// `None` for other errors (tobj's reading and option errors, which have no line).
 fn locate(text: &str, error: &tobj::LoadError) -> Option<(usize, String)> {
     use tobj::LoadError as E;
     let numbers = |rest: &[&str], n: usize| {
@@ -175,8 +177,18 @@ fn locate(text: &str, error: &tobj::LoadError) -> Option<(usize, String)> {
             continue;
         };
         let element = tag == "f" || tag == "l";
+        let w = || rest.get(3).map(|w| w.parse::<f32>());
         let bad = match (tag, error) {
-            ("v", E::PositionParseError) => !numbers(rest, 3),
+            ("v", E::PositionParseError) => {
+                !numbers(rest, 3) || (rest.len() == 4 && w().is_some_and(|w| w.is_err()))
+            }
+            ("v", E::ScalingByZeroError) => rest.len() == 4 && w() == Some(Ok(0.0)),
+            ("v", E::ColorParseError) => rest.len() == 5 || rest.len() > 6,
+            ("usemtl", E::MaterialParseError) => raw
+                .split_once(' ')
+                .map_or("", |(_, name)| name.trim())
+                .is_empty(),
+            (_, E::InvalidPolygon) => element && rest.is_empty(),
             ("vn", E::NormalParseError) => !numbers(rest, 3),
             ("vt", E::TexcoordParseError) => !numbers(rest, 2),
             (_, E::FaceParseError) if element => rest.iter().any(|v| {
@@ -213,4 +225,45 @@ fn locate(text: &str, error: &tobj::LoadError) -> Option<(usize, String)> {
         }
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each bad OBJ gets tobj's own error, and `locate` finds the line that gave it.
+    #[test]
+    fn every_error_of_an_obj_line_is_located() {
+        let v = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
+        for (text, line) in [
+            (format!("{v}v 1 2\n"), 4),
+            (format!("{v}v 1 2 3 w\n"), 4),
+            (format!("{v}v 1 2 3 0\n"), 4),
+            (format!("{v}v 1 2 3 0.5 0.5\n"), 4),
+            (format!("{v}v 1 2 3 0.5 0.5 0.5 1\n"), 4),
+            (format!("{v}vn 0 1\n"), 4),
+            (format!("{v}vt 0.5\n"), 4),
+            (format!("{v}f 1 2 3\nf 1 x 3\n"), 5),
+            (format!("{v}f 1 2 3\nf 1 2 9\n"), 5),
+            (format!("{v}f 1 2 -4\n"), 4),
+            (format!("{v}vt 0 0\nf 1/1 2/2 3/1\n"), 5),
+            (format!("{v}vn 0 0 1\nf 1//1 2//1 3//2\n"), 5),
+            (format!("{v}f\nf 1 2 3\n"), 4),
+            (format!("{v}usemtl\nf 1 2 3\n"), 4),
+        ] {
+            let opts = tobj::LoadOptions {
+                single_index: true,
+                triangulate: true,
+                ..Default::default()
+            };
+            let err = tobj::load_obj_buf(&mut text.as_bytes(), &opts, |_| {
+                Err(tobj::LoadError::OpenFileFailed)
+            })
+            .err()
+            .unwrap_or_else(|| panic!("tobj loaded {text:?}"));
+            let found = locate(&text, &err);
+            let want = text.lines().nth(line - 1).unwrap().trim().to_owned();
+            assert_eq!(found, Some((line, want)), "{text:?}: {err}");
+        }
+    }
 }
