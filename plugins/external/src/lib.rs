@@ -64,6 +64,25 @@ const FIELDS: [&str; 7] = [
 ];
 const PARAM_FIELDS: [&str; 4] = ["name", "type", "default", "doc"];
 
+/// Checks that `v` is an object whose fields are all in `allowed` (a misspelt optional field
+/// would otherwise be silently ignored); the error names the first other one.
+fn known_fields(v: &Value, allowed: &[&str]) -> Result<(), String> {
+    let expected = || allowed.join(", ");
+    let Some(fields) = v.as_object() else {
+        return Err(format!(
+            "expected a JSON object with the fields {} (see plugins/PROTOCOL.md)",
+            expected()
+        ));
+    };
+    match fields.keys().find(|k| !allowed.contains(&k.as_str())) {
+        Some(k) => Err(format!(
+            "field `{k}`: not a field of {PROTOCOL} here (expected one of {})",
+            expected()
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Whether a manifest's `protocol` is [`PROTOCOL`] or one of its minor versions
 /// (`rigtrace-plugin/1.N`): the major version is what counts.
 fn speaks_protocol(protocol: &str) -> bool {
@@ -81,21 +100,7 @@ fn speaks_protocol(protocol: &str) -> bool {
 pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let v: Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    let Some(fields) = v.as_object() else {
-        return Err(format!(
-            "{}: expected a JSON object with the fields {} (see plugins/PROTOCOL.md)",
-            path.display(),
-            FIELDS.join(", ")
-        ));
-    };
-    // A misspelt optional field would otherwise be silently ignored.
-    if let Some(k) = fields.keys().find(|k| !FIELDS.contains(&k.as_str())) {
-        return Err(format!(
-            "{}: field `{k}`: not a manifest field of {PROTOCOL} (expected one of {})",
-            path.display(),
-            FIELDS.join(", ")
-        ));
-    }
+    known_fields(&v, &FIELDS).map_err(|e| format!("{}: {e}", path.display()))?;
     let field = |name: &str| -> Result<&Value, String> {
         v.get(name)
             .ok_or_else(|| format!("{}: field `{name}`: missing", path.display()))
@@ -140,20 +145,8 @@ pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
             .as_array()
             .ok_or_else(|| format!("{}: field `params`: expected an array", path.display()))?;
         for (i, p) in list.iter().enumerate() {
-            let Some(p) = p.as_object() else {
-                return Err(format!(
-                    "{}: params[{i}]: expected an object with the fields {}",
-                    path.display(),
-                    PARAM_FIELDS.join(", ")
-                ));
-            };
-            if let Some(k) = p.keys().find(|k| !PARAM_FIELDS.contains(&k.as_str())) {
-                return Err(format!(
-                    "{}: params[{i}]: field `{k}`: not a parameter field (expected one of {})",
-                    path.display(),
-                    PARAM_FIELDS.join(", ")
-                ));
-            }
+            known_fields(p, &PARAM_FIELDS)
+                .map_err(|e| format!("{}: params[{i}]: {e}", path.display()))?;
             let get = |k: &str| {
                 p.get(k).and_then(|x| x.as_str()).ok_or_else(|| {
                     format!(
@@ -629,7 +622,7 @@ mod tests {
             (
                 "param-not-object",
                 manifest(r#", "params": ["r"]"#),
-                "params[0]: expected an object",
+                "params[0]: expected a JSON object",
             ),
             ("not-object", "[1, 2]".to_string(), "expected a JSON object"),
             (

@@ -885,6 +885,30 @@ mod tests {
         assert_eq!((closest, occluded), (vec![None; 5], vec![false; 5]));
     }
 
+    /// The 20 k room's BVH, and its triangles as obvhs tests them, in scene order.
+    fn room_20k() -> (Bvh, Vec<RtTriangle>) {
+        let scene = crate::bench::generated_room(20_000);
+        let all = fixtures::obvhs_triangles(&scene)
+            .iter()
+            .map(RtTriangle::from)
+            .collect();
+        (Bvh::build(&scene), all)
+    }
+
+    /// Row `y` of a 203 x 61 equirect from `o`, pixel centres, as segments from `tmin` to
+    /// `tmax`: a row's directions change sign within packets.
+    fn equirect_row(o: Vec3, y: u32, tmin: f32, tmax: f32) -> Vec<Segment> {
+        let (w, h) = (203, 61);
+        (0..w)
+            .map(|x| {
+                let lon = (x as f32 + 0.5) / w as f32 * std::f32::consts::TAU;
+                let lat = (0.5 - (y as f32 + 0.5) / h as f32) * std::f32::consts::PI;
+                let d = Vec3::new(lat.cos() * lon.sin(), lat.sin(), lat.cos() * lon.cos());
+                Segment::new(o, d, tmin, tmax)
+            })
+            .collect()
+    }
+
     /// The packet query against single rays: the same t, bit for bit, and the same triangle
     /// or one hit at exactly that t. Rows of an equirect (coherent, their directions' signs
     /// changing within packets) from points inside and outside the room, finite and infinite,
@@ -892,12 +916,7 @@ mod tests {
     /// no multiple of 8; and brute force over every triangle for some of them.
     #[test]
     fn packets_answer_as_single_rays_do() {
-        let scene = crate::bench::generated_room(20_000);
-        let b = Bvh::build(&scene);
-        let all: Vec<RtTriangle> = fixtures::obvhs_triangles(&scene)
-            .iter()
-            .map(RtTriangle::from)
-            .collect();
+        let (b, all) = room_20k();
         let mut rng = crate::sampler::Rng::new(3, 1, 4, 1);
         let mut u = || rng.next_f32() * 2.0 - 1.0;
         let mut rows: Vec<Vec<Segment>> = Vec::new();
@@ -907,20 +926,7 @@ mod tests {
             (Vec3::new(-2.0, 0.5, -3.1), 0.0, 2.5),
             (Vec3::new(0.0, 0.0, 30.0), 0.0, f32::INFINITY),
         ] {
-            let (w, h) = (203, 61);
-            for y in 0..h {
-                rows.push(
-                    (0..w)
-                        .map(|x| {
-                            let lon = (x as f32 + 0.5) / w as f32 * std::f32::consts::TAU;
-                            let lat = (0.5 - (y as f32 + 0.5) / h as f32) * std::f32::consts::PI;
-                            let d =
-                                Vec3::new(lat.cos() * lon.sin(), lat.sin(), lat.cos() * lon.cos());
-                            Segment::new(o, d, tmin, tmax)
-                        })
-                        .collect(),
-                );
-            }
+            rows.extend((0..61).map(|y| equirect_row(o, y, tmin, tmax)));
         }
         rows.push(
             (0..4001)
@@ -988,25 +994,12 @@ mod tests {
     /// a stale one.
     #[test]
     fn occlusion_packets_answer_as_single_rays_do() {
-        let scene = crate::bench::generated_room(20_000);
-        let b = Bvh::build(&scene);
-        let all: Vec<RtTriangle> = fixtures::obvhs_triangles(&scene)
-            .iter()
-            .map(RtTriangle::from)
-            .collect();
+        let (b, all) = room_20k();
         let mut rows: Vec<Vec<Segment>> = Vec::new();
         let (o, light) = (Vec3::new(0.0, 0.1, 0.0), Vec3::new(0.5, -1.0, 0.5));
-        let (w, h) = (203, 61);
         let mut found = Vec::new();
-        for y in 0..h {
-            let row: Vec<Segment> = (0..w)
-                .map(|x| {
-                    let lon = (x as f32 + 0.5) / w as f32 * std::f32::consts::TAU;
-                    let lat = (0.5 - (y as f32 + 0.5) / h as f32) * std::f32::consts::PI;
-                    let d = Vec3::new(lat.cos() * lon.sin(), lat.sin(), lat.cos() * lon.cos());
-                    Segment::ray(o, d, 0.0)
-                })
-                .collect();
+        for y in 0..61 {
+            let row = equirect_row(o, y, 0.0, f32::INFINITY);
             b.closest_f32_packets(&row, &mut found);
             rows.push(
                 row.iter()
