@@ -620,8 +620,10 @@ impl Context<'_> {
             self.real_normal(eye, i, ey, p, centre.direction)
         });
         let spp = self.settings.spp;
-        let mut cg_sum = [0.0f64; 3];
-        let mut n_cg = 0u32;
+        // The samples that hit CG before the real surface, and their random streams: their
+        // paths are traced together below (each as it would be alone).
+        let mut cg_paths = Vec::new();
+        let mut cg_rngs = Vec::new();
         let (mut e_total, mut e_visible) = (0.0f64, 0.0f64);
         for s in 0..spp {
             let mut rng = Rng::new(
@@ -634,13 +636,8 @@ impl Context<'_> {
             let ray = self.panorama.ray(i as f64 + jx, j as f64 + jy);
             let hit = self.closest(&ray);
             if let Some(h) = hit.filter(|h| h.t < real_t) {
-                let c = self
-                    .integrator
-                    .radiance_from_hit(&ray, Some(h), &mut rng, count);
-                for k in 0..3 {
-                    cg_sum[k] += c[k] as f64;
-                }
-                n_cg += 1;
+                cg_paths.push((ray, Some(h)));
+                cg_rngs.push(rng);
                 continue;
             }
             count.primary += 1;
@@ -651,6 +648,16 @@ impl Context<'_> {
             e_visible += ev;
             e_total += et;
         }
+        let mut colours = vec![[0.0f32; 3]; cg_paths.len()];
+        self.integrator
+            .radiance_batch(&cg_paths, &mut cg_rngs, &mut colours, count);
+        let mut cg_sum = [0.0f64; 3];
+        for c in &colours {
+            for k in 0..3 {
+                cg_sum[k] += c[k] as f64;
+            }
+        }
+        let n_cg = cg_paths.len() as u32;
         let n_bg = spp - n_cg;
         if e_total > 0.0 && n_bg > 0 {
             out.shadow = (e_visible / e_total).clamp(0.0, 1.0) as f32;

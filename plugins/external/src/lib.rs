@@ -83,15 +83,18 @@ fn known_fields(v: &Value, allowed: &[&str]) -> Result<(), String> {
     }
 }
 
-/// Whether a manifest's `protocol` is [`PROTOCOL`] or one of its minor versions
-/// (`rigtrace-plugin/1.N`): the major version is what counts.
-fn speaks_protocol(protocol: &str) -> bool {
-    let Some(version) = protocol.strip_prefix("rigtrace-plugin/") else {
-        return false;
-    };
-    let mut parts = version.split('.');
-    let number = |p: &str| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit());
-    parts.next() == Some("1") && parts.all(number)
+/// The minor version of a manifest's `protocol` if it is [`PROTOCOL`] (0) or one of its minor
+/// versions (`rigtrace-plugin/1.N`: N); `None` otherwise. The major version is what counts.
+fn protocol_minor(protocol: &str) -> Option<u32> {
+    match protocol.strip_prefix(PROTOCOL)? {
+        "" => Some(0),
+        minor => {
+            let n = minor.strip_prefix('.')?;
+            (!n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+                .then(|| n.parse().ok())
+                .flatten()
+        }
+    }
 }
 
 /// Reads a manifest (`plugin.json`, see PROTOCOL.md). Errors name the file and the field; a
@@ -100,7 +103,13 @@ fn speaks_protocol(protocol: &str) -> bool {
 pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let v: Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
-    known_fields(&v, &FIELDS).map_err(|e| format!("{}: {e}", path.display()))?;
+    if !v.is_object() {
+        return Err(format!(
+            "{}: expected a JSON object with the fields {} (see plugins/PROTOCOL.md)",
+            path.display(),
+            FIELDS.join(", ")
+        ));
+    }
     let field = |name: &str| -> Result<&Value, String> {
         v.get(name)
             .ok_or_else(|| format!("{}: field `{name}`: missing", path.display()))
@@ -112,13 +121,25 @@ pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
             .ok_or_else(|| format!("{}: field `{name}`: expected a string", path.display()))
     };
     let protocol = string("protocol")?;
-    if !speaks_protocol(&protocol) {
+    let Some(minor) = protocol_minor(&protocol) else {
         return Err(format!(
             "{}: field `protocol`: expected {PROTOCOL:?} (or a minor version of it, such as \
              \"{PROTOCOL}.1\"), found {protocol:?}",
             path.display()
         ));
-    }
+    };
+    known_fields(&v, &FIELDS).map_err(|e| {
+        // A later minor version may add fields: say so rather than suggest a typo only.
+        let newer = if minor > 0 {
+            format!(
+                "; the manifest asks for {protocol}, and this rigtrace knows only {PROTOCOL}'s \
+                 fields: a newer rigtrace may know this one"
+            )
+        } else {
+            String::new()
+        };
+        format!("{}: {e}{newer}", path.display())
+    })?;
     let kind = match string("kind")?.as_str() {
         "stitcher" => Kind::Stitcher,
         "stereo" => Kind::Stereo,
@@ -657,18 +678,30 @@ mod tests {
     #[test]
     fn minor_versions_of_the_protocol_are_spoken() {
         for (protocol, ok) in [
-            ("rigtrace-plugin/1", true),
-            ("rigtrace-plugin/1.0", true),
-            ("rigtrace-plugin/1.12", true),
-            ("rigtrace-plugin/10", false),
-            ("rigtrace-plugin/1a", false),
-            ("rigtrace-plugin/1.x", false),
-            ("rigtrace-plugin/", false),
-            ("rigtrace/1", false),
+            ("rigtrace-plugin/1", Some(0)),
+            ("rigtrace-plugin/1.0", Some(0)),
+            ("rigtrace-plugin/1.12", Some(12)),
+            ("rigtrace-plugin/1.2.3", None),
+            ("rigtrace-plugin/10", None),
+            ("rigtrace-plugin/1a", None),
+            ("rigtrace-plugin/1.x", None),
+            ("rigtrace-plugin/1.", None),
+            ("rigtrace-plugin/", None),
+            ("rigtrace/1", None),
         ] {
-            assert_eq!(speaks_protocol(protocol), ok, "{protocol}");
+            assert_eq!(protocol_minor(protocol), ok, "{protocol}");
         }
         let (_, m) = load("minor", &manifest("").replace("plugin/1", "plugin/1.3"));
         assert!(m.is_ok(), "{m:?}");
+        // A field this rigtrace does not know, in a manifest of a later minor version: the
+        // error says that a newer rigtrace may know it.
+        let json = manifest(r#", "needs_normals": true"#).replace("plugin/1", "plugin/1.3");
+        let (path, m) = load("minor-field", &json);
+        let e = m.unwrap_err();
+        assert!(e.starts_with(&path), "{e}");
+        assert!(
+            e.contains("field `needs_normals`") && e.contains("a newer rigtrace may know"),
+            "{e}"
+        );
     }
 }

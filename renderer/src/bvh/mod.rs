@@ -329,8 +329,9 @@ impl Bvh {
         stream::traverse::<ANY, true>(&self.bvh.nodes, &self.tris, rays, out);
     }
 
-    /// Whether anything lies on segment `s` (any hit, early exit). Tuned for coherent rays
-    /// (the shadow rays of neighbouring camera hits towards a light).
+    /// Whether anything lies on segment `s` (any hit, early exit). Tuned for rays related to
+    /// the ones traced just before (the composite's shadow rays towards a light from
+    /// neighbouring points; the renderer traces such rays in packets, [`Bvh::occluded_packets`]).
     #[inline]
     pub fn occluded(&self, s: Segment) -> bool {
         self.traverse::<true, false>(&s.to_ray()).is_some()
@@ -351,10 +352,14 @@ impl Bvh {
     /// the same triangle, and then one triangle test answers. The same answers as one by one;
     /// they never depend on `last`.
     pub fn occluded_packets(&self, rays: &[Segment], last: &mut Occluder, out: &mut Vec<bool>) {
-        let mut found = vec![None; rays.len()];
-        packet::any(&self.bvh.nodes, &self.tris, rays, &mut last.0, &mut found);
         out.clear();
-        out.extend(found.iter().map(Option::is_some));
+        // A packet at a time, so that nothing is allocated for the answers.
+        let mut found = [None; packet::WIDTH];
+        for chunk in rays.chunks(packet::WIDTH) {
+            let found = &mut found[..chunk.len()];
+            packet::any(&self.bvh.nodes, &self.tris, chunk, &mut last.0, found);
+            out.extend(found.iter().map(Option::is_some));
+        }
     }
 
     /// Closest (or, with `ANY`, the first found) hit of `ray`: (index into the BVH-ordered
@@ -705,6 +710,9 @@ macro_rules! traverse_nodes {
     }};
 }
 
+/// The traversal for CPUs without AVX2: out of line, so that inlining it (a cold path on
+/// most machines) does not change how its callers are compiled.
+#[inline(never)]
 fn traverse_portable<const ANY: bool, const SCATTERED: bool>(
     nodes: &[CwBvhNode],
     tris: &[RtTriangle],
@@ -1040,6 +1048,10 @@ mod tests {
                 assert_eq!(answers, single, "row {r}, remembering {remember:?}");
             }
             b.occluded_packets(row, &mut last, &mut answers);
+            if answers.contains(&true) {
+                // A blocked ray leaves its blocker remembered.
+                assert_ne!(last, Occluder::default(), "row {r}");
+            }
             for (k, s) in row.iter().enumerate().step_by(97) {
                 let ray = s.to_ray();
                 let brute = all.iter().any(|t| t.intersect(&ray) < ray.tmax);

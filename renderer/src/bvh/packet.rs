@@ -1,9 +1,11 @@
-//! Closest-hit traversal of packets of [`WIDTH`] coherent rays (neighbouring camera rays):
-//! the packet walks the tree once. At each node the child boxes are tested one child at a
-//! time across the lanes (one ray per SIMD lane, `test_children`), and each triangle of a
-//! leaf that any ray hits is tested against all the lanes at once (`intersect_lanes`). The
-//! children are visited nearest first by their nearest ray; a ray drops out of a subtree
-//! that its box test missed or that starts beyond its closest hit.
+//! Closest-hit and any-hit traversal of packets of [`WIDTH`] coherent rays (neighbouring
+//! camera rays, and their shadow rays towards one light): the packet walks the tree once. At
+//! each node the child boxes are tested one child at a time across the lanes (one ray per
+//! SIMD lane, `test_children`), and each triangle of a leaf that any ray hits is tested
+//! against all the lanes at once (`intersect_lanes`). For closest hits the children are
+//! visited nearest first by their nearest ray, and a ray drops out of a subtree that its box
+//! test missed or that starts beyond its closest hit. An any-hit packet visits them in slot
+//! order (as the one-ray any-hit traversal does), and a ray leaves it at its first hit.
 //!
 //! Each lane's box and triangle tests are its ray's own (`intersect_children` in
 //! `bvh/mod.rs`, obvhs's `RtTriangle::intersect`), operation for operation, and it accepts
@@ -50,7 +52,8 @@ struct Entry {
 
 /// The packet's rays, one per lane, in columns (axis, then lane) for the lane-wise box and
 /// triangle tests, and each lane's closest hit so far (`tmax`, and `best`, the BVH-ordered
-/// triangle; u32::MAX for none).
+/// triangle; u32::MAX for none). In an any-hit packet a lane's `tmax` becomes -infinity at
+/// its first hit, so that it takes no part from then on.
 struct Lanes {
     /// Per axis: each ray's inverse direction (obvhs's `Ray::inv_direction`) and whether
     /// its direction is negative.

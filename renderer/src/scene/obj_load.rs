@@ -144,9 +144,15 @@ pub(super) fn load(
 /// The first line (1-based, and its text) of `text` that gives tobj's `error`, read by
 /// tobj's rules: a `v` line needs 3 numbers, then nothing more, a non-zero w, or 3 colour
 /// values; a `vn` line needs 3 numbers and a `vt` line 2 (more are ignored); a face or line
-/// element needs an index, each index must parse and name an element of the file (negative
-/// ones count back from the elements before the line); `usemtl` needs a name after a space.
-/// `None` for other errors (tobj's reading and option errors, which have no line).
+/// element needs an index, each index must parse (at most 3 parts) and name an element of
+/// the file (negative ones count back from the elements before the line), and once any
+/// vertex has a colour, each vertex a face names must have one; `usemtl` needs a name after a
+/// space. `None` for other errors (tobj's reading and option errors, which have no line).
+///
+/// Positive indices are checked against the whole file's elements; tobj checks them when it
+/// closes a model (at `o`, `g`, a new material or the end), against the elements read by
+/// then. So a face that names a vertex defined only after a later `o` line fails in tobj and
+/// is not located here (the error then names the file only).
 fn locate(text: &str, error: &tobj::LoadError) -> Option<(usize, String)> {
     use tobj::LoadError as E;
     let numbers = |rest: &[&str], n: usize| {
@@ -156,18 +162,32 @@ fn locate(text: &str, error: &tobj::LoadError) -> Option<(usize, String)> {
     // Elements in the whole file, for positive indices (tobj checks them when it closes a
     // model, against every element read by then).
     let mut total = [0i64; 3];
+    // Colour components: a `v` line with 3 colour values adds those that parse, up to the
+    // first that does not.
+    let mut colours = 0i64;
     for raw in text.lines() {
         match tag_of(raw).as_str() {
-            "v" => total[0] += 1,
+            "v" => {
+                total[0] += 1;
+                let rest: Vec<&str> = raw.split_whitespace().skip(1).collect();
+                if rest.len() == 6 {
+                    colours += rest[3..]
+                        .iter()
+                        .take_while(|c| c.parse::<f32>().is_ok())
+                        .count() as i64;
+                }
+            }
             "vt" => total[1] += 1,
             "vn" => total[2] += 1,
             _ => {}
         }
     }
+    // Which part of a face's index is out of bounds, and whether against the colours.
     let slot = match error {
-        E::FaceVertexOutOfBounds => Some(0),
-        E::FaceTexCoordOutOfBounds => Some(1),
-        E::FaceNormalOutOfBounds => Some(2),
+        E::FaceVertexOutOfBounds => Some((0, false)),
+        E::FaceTexCoordOutOfBounds => Some((1, false)),
+        E::FaceNormalOutOfBounds => Some((2, false)),
+        E::FaceColorOutOfBounds => Some((0, true)),
         _ => None,
     };
     let mut before = [0i64; 3];
@@ -192,22 +212,27 @@ fn locate(text: &str, error: &tobj::LoadError) -> Option<(usize, String)> {
             ("vn", E::NormalParseError) => !numbers(rest, 3),
             ("vt", E::TexcoordParseError) => !numbers(rest, 2),
             (_, E::FaceParseError) if element => rest.iter().any(|v| {
-                v.split('/')
-                    .filter(|i| !i.is_empty())
-                    .any(|i| i.parse::<i64>().is_err())
+                v.split('/').count() > 3
+                    || v.split('/')
+                        .filter(|i| !i.is_empty())
+                        .any(|i| i.parse::<i64>().is_err())
             }),
             _ if element && slot.is_some() => {
-                let s = slot.unwrap_or(0);
+                let (s, colour) = slot.unwrap_or((0, false));
                 rest.iter().any(|v| {
                     v.split('/')
                         .nth(s)
                         .filter(|i| !i.is_empty())
                         .and_then(|i| i.parse::<i64>().ok())
                         .is_some_and(|i| {
-                            if i < 0 {
-                                before[s] + i < 0
+                            // The element's 0-based index.
+                            let e = if i < 0 { before[s] + i } else { i - 1 };
+                            if colour {
+                                e >= 0 && e * 3 + 2 >= colours
+                            } else if i < 0 {
+                                e < 0
                             } else {
-                                !(1..=total[s]).contains(&i)
+                                e >= total[s]
                             }
                         })
                 })
@@ -250,6 +275,13 @@ mod tests {
             (format!("{v}vn 0 0 1\nf 1//1 2//1 3//2\n"), 5),
             (format!("{v}f\nf 1 2 3\n"), 4),
             (format!("{v}usemtl\nf 1 2 3\n"), 4),
+            (format!("{v}f 1 2 3/1/1/1\n"), 4),
+            // Colours on some vertices only, or cut short by one that does not parse.
+            (
+                format!("v 0 0 1 1 0 0\nv 1 0 1 0 1 0\n{v}f 1 2 1\nf 1 2 5\n"),
+                7,
+            ),
+            (format!("v 0 0 1 1 0 0\nv 1 0 1 0 x 0\n{v}f 1 3 2\n"), 6),
         ] {
             let opts = tobj::LoadOptions {
                 single_index: true,
