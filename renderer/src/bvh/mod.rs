@@ -917,6 +917,26 @@ mod tests {
             .collect()
     }
 
+    /// 4001 unrelated segments (a packet of them is as incoherent as it gets) from random stream
+    /// `seed`: origins in and around the room, directions all over the sphere, a third of them
+    /// finite, tmin 0 or 1e-4.
+    fn random_segments(seed: u32) -> Vec<Segment> {
+        let mut rng = crate::sampler::Rng::new(seed, 1, 4, 1);
+        let mut u = || rng.next_f32() * 2.0 - 1.0;
+        (0..4001)
+            .map(|k| {
+                let o = Vec3::new(5.0 * u(), 1.5 * u(), 6.5 * u());
+                let d = Vec3::new(u(), u(), u()).normalize_or(Vec3::Y);
+                let tmax = if k % 3 == 0 {
+                    4.0 * (u() + 1.0)
+                } else {
+                    f32::INFINITY
+                };
+                Segment::new(o, d, if k % 2 == 0 { 0.0 } else { 1e-4 }, tmax)
+            })
+            .collect()
+    }
+
     /// The packet query against single rays: the same t, bit for bit, and the same triangle
     /// or one hit at exactly that t. Rows of an equirect (coherent, their directions' signs
     /// changing within packets) from points inside and outside the room, finite and infinite,
@@ -925,8 +945,6 @@ mod tests {
     #[test]
     fn packets_answer_as_single_rays_do() {
         let (b, all) = room_20k();
-        let mut rng = crate::sampler::Rng::new(3, 1, 4, 1);
-        let mut u = || rng.next_f32() * 2.0 - 1.0;
         let mut rows: Vec<Vec<Segment>> = Vec::new();
         for (o, tmin, tmax) in [
             (Vec3::new(0.0, 0.1, 0.0), 0.0, f32::INFINITY),
@@ -936,20 +954,7 @@ mod tests {
         ] {
             rows.extend((0..61).map(|y| equirect_row(o, y, tmin, tmax)));
         }
-        rows.push(
-            (0..4001)
-                .map(|k| {
-                    let o = Vec3::new(5.0 * u(), 1.5 * u(), 6.5 * u());
-                    let d = Vec3::new(u(), u(), u()).normalize_or(Vec3::Y);
-                    let tmax = if k % 3 == 0 {
-                        4.0 * (u() + 1.0)
-                    } else {
-                        f32::INFINITY
-                    };
-                    Segment::new(o, d, if k % 2 == 0 { 0.0 } else { 1e-4 }, tmax)
-                })
-                .collect(),
-        );
+        rows.push(random_segments(3));
         let (mut hits, mut rays, mut ties) = (0, 0, 0);
         let mut found = vec![Some((0, 0.0))];
         for (r, row) in rows.iter().enumerate() {
@@ -1020,22 +1025,7 @@ mod tests {
                     .collect(),
             );
         }
-        let mut rng = crate::sampler::Rng::new(5, 1, 4, 1);
-        let mut u = || rng.next_f32() * 2.0 - 1.0;
-        rows.push(
-            (0..4001)
-                .map(|k| {
-                    let o = Vec3::new(5.0 * u(), 1.5 * u(), 6.5 * u());
-                    let d = Vec3::new(u(), u(), u()).normalize_or(Vec3::Y);
-                    let tmax = if k % 4 == 0 {
-                        f32::INFINITY
-                    } else {
-                        3.0 * (u() + 1.0)
-                    };
-                    Segment::new(o, d, if k % 2 == 0 { 0.0 } else { 1e-4 }, tmax)
-                })
-                .collect(),
-        );
+        rows.push(random_segments(5));
         let (mut rays, mut blocked) = (0, 0);
         let mut answers = vec![true; 3];
         let mut last = Occluder::default();
