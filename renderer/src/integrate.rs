@@ -15,11 +15,6 @@ use crate::scene::{Environment, Light, Material, Rgb, Scene};
 /// environment sample.
 const OCCLUDER_SLOTS: usize = 8;
 
-thread_local! {
-    static LAST_OCCLUDERS: std::cell::Cell<[Occluder; OCCLUDER_SLOTS]> =
-        std::cell::Cell::new([Occluder::default(); OCCLUDER_SLOTS]);
-}
-
 /// Offset of secondary-ray origins, metres (obvhs culls nodes closer than 1e-4 anyway).
 pub(crate) const RAY_EPSILON: f32 = 2e-4;
 
@@ -220,6 +215,8 @@ struct DeferredDirect {
     slots: Vec<u8>,
     /// Their answers.
     blocked: Vec<bool>,
+    /// The last occluder of each light slot's coherent shadow rays in this batch.
+    last: [Occluder; OCCLUDER_SLOTS],
 }
 
 impl DeferredDirect {
@@ -227,10 +224,13 @@ impl DeferredDirect {
     /// throughput, to its path's result; then empties the queue.
     ///
     /// `coherent`: the vertices are camera hits in order of neighbouring pixels, so each
-    /// light's shadow rays are traced in packets ([`Bvh::occluded_packets`]), remembering per
-    /// thread the last occluder of each light slot. Only a speed-up: the answers never depend
-    /// on what is remembered, so the images stay the same for any thread count. Otherwise
-    /// they scatter and are traced with [`Bvh::occluded_batch`].
+    /// light's shadow rays are traced in packets ([`Bvh::occluded_packets`]), remembering the
+    /// last occluder of each light slot from one call to the next. Only a speed-up: the
+    /// answers should not depend on what is remembered. And since it is remembered per batch
+    /// (one [`Integrator::radiance_batch`] call), not per thread, even a disagreement in the
+    /// last bit between a remembered triangle's direct test and the box tests that lead to it
+    /// could not make an image depend on the thread count. Otherwise the rays scatter and are
+    /// traced with [`Bvh::occluded_batch`].
     fn resolve(&mut self, bvh: &Bvh, paths: &mut [Path], count: &mut RayCount, coherent: bool) {
         if self.vertices.is_empty() {
             return;
@@ -261,35 +261,32 @@ impl DeferredDirect {
     /// The coherent case of [`DeferredDirect::resolve`]: each light slot's rays in packets,
     /// in order, into `blocked`.
     fn trace_coherent(&mut self, bvh: &Bvh) {
-        LAST_OCCLUDERS.with(|cell| {
-            let mut last = cell.get();
-            let one = self.slots[..].first().copied().unwrap_or(0);
-            if self.slots.iter().all(|&s| s == one) {
-                bvh.occluded_packets(&self.rays, &mut last[one as usize], &mut self.blocked);
-            } else {
-                self.blocked.clear();
-                self.blocked.resize(self.rays.len(), false);
-                let (mut rays, mut answers) = (Vec::new(), Vec::new());
-                for (slot, last) in last.iter_mut().enumerate() {
-                    let which = || {
-                        self.slots
-                            .iter()
-                            .enumerate()
-                            .filter(|e| *e.1 as usize == slot)
-                    };
-                    rays.clear();
-                    rays.extend(which().map(|(i, _)| self.rays[i]));
-                    if rays.is_empty() {
-                        continue;
-                    }
-                    bvh.occluded_packets(&rays, last, &mut answers);
-                    for ((i, _), &a) in which().zip(&answers) {
-                        self.blocked[i] = a;
-                    }
-                }
+        let one = self.slots[..].first().copied().unwrap_or(0);
+        if self.slots.iter().all(|&s| s == one) {
+            let last = &mut self.last[one as usize];
+            bvh.occluded_packets(&self.rays, last, &mut self.blocked);
+            return;
+        }
+        self.blocked.clear();
+        self.blocked.resize(self.rays.len(), false);
+        let (mut rays, mut answers) = (Vec::new(), Vec::new());
+        for (slot, last) in self.last.iter_mut().enumerate() {
+            let which = || {
+                self.slots
+                    .iter()
+                    .enumerate()
+                    .filter(|e| *e.1 as usize == slot)
+            };
+            rays.clear();
+            rays.extend(which().map(|(i, _)| self.rays[i]));
+            if rays.is_empty() {
+                continue;
             }
-            cell.set(last);
-        });
+            bvh.occluded_packets(&rays, last, &mut answers);
+            for ((i, _), &a) in which().zip(&answers) {
+                self.blocked[i] = a;
+            }
+        }
     }
 }
 
