@@ -27,17 +27,17 @@ pub(super) fn load(
             "expected an OBJ file, found a directory",
         ));
     }
+    let dir = path.parent().unwrap_or(Path::new("."));
     let (models, materials) = tobj::load_obj(path, &opts).map_err(|e| {
         // tobj names the kind of error but not the line: find it.
         match std::fs::read_to_string(path)
             .ok()
-            .and_then(|t| locate(&t, &e))
+            .and_then(|t| locate(&t, |mtl| tobj::load_mtl(dir.join(mtl)), &e))
         {
             Some((n, line)) => Error::parse(path, format!("line {n}: {e}: `{line}`")),
             None => Error::parse(path, e),
         }
     })?;
-    let dir = path.parent().unwrap_or(Path::new("."));
     // A missing or broken MTL file is not fatal: the mesh renders with the default material.
     let materials = materials.unwrap_or_default();
     let mut mat_ids = Vec::with_capacity(materials.len());
@@ -144,44 +144,74 @@ pub(super) fn load(
 /// The first line (1-based, and its text) of `text` that gives tobj's `error`, read by
 /// tobj's rules: a `v` line needs 3 numbers, then nothing more, a non-zero w, or 3 colour
 /// values; a `vn` line needs 3 numbers and a `vt` line 2 (more are ignored); a face or line
-/// element needs an index, each index must parse (at most 3 parts) and name an element of
-/// the file (negative ones count back from the elements before the line), and once any
-/// vertex has a colour, each vertex a face names must have one; `usemtl` needs a name after a
-/// space. `None` for other errors (tobj's reading and option errors, which have no line).
+/// element needs an index, each index must parse (at most 3 parts) and name an element, and
+/// once any vertex has a colour, each vertex a face names must have one; `usemtl` needs a
+/// name after a space. `None` for other errors (tobj's reading and option errors, which have
+/// no line).
 ///
-/// Positive indices are checked against the whole file's elements; tobj checks them when it
-/// closes a model (at `o`, `g`, a new material or the end), against the elements read by
-/// then. So a face that names a vertex defined only after a later `o` line fails in tobj and
-/// is not located here (the error then names the file only).
-fn locate(text: &str, error: &tobj::LoadError) -> Option<(usize, String)> {
+/// A negative index counts back from the elements before its line. A positive one (and a
+/// colour) is checked, as tobj does, when the face's model is closed: at the next `o` or `g`
+/// line, the next `usemtl` that changes the material, or the end of the file, against the
+/// elements read by then. Whether a `usemtl` changes the material depends on the names its
+/// `mtllib` files define, so those are read through `load_mtl` (tobj's material loader).
+fn locate(
+    text: &str,
+    load_mtl: impl Fn(&Path) -> tobj::MTLLoadResult,
+    error: &tobj::LoadError,
+) -> Option<(usize, String)> {
     use tobj::LoadError as E;
     let numbers = |rest: &[&str], n: usize| {
         rest.len() >= n && rest[..n].iter().all(|t| t.parse::<f32>().is_ok())
     };
     let tag_of = |raw: &str| raw.split_whitespace().next().unwrap_or("").to_owned();
-    // Elements in the whole file, for positive indices (tobj checks them when it closes a
-    // model, against every element read by then).
-    let mut total = [0i64; 3];
-    // Colour components: a `v` line with 3 colour values adds those that parse, up to the
-    // first that does not.
-    let mut colours = 0i64;
+    // What tobj has read when it closes each model: positions, texture coordinates, normals
+    // and colour components (a `v` line with 3 colour values adds those that parse, up to
+    // the first that does not); and the model each line's faces go to.
+    let mut read = [0i64; 4];
+    let mut closed: Vec<[i64; 4]> = Vec::new();
+    let mut model_of_line = Vec::new();
+    let (mut has_faces, mut material) = (false, None);
+    let mut names = std::collections::HashMap::new();
+    let mut materials = 0;
     for raw in text.lines() {
-        match tag_of(raw).as_str() {
+        let tag = tag_of(raw);
+        let rest = || raw.split_once(' ').map_or("", |(_, rest)| rest.trim());
+        let mut close = false;
+        match tag.as_str() {
             "v" => {
-                total[0] += 1;
-                let rest: Vec<&str> = raw.split_whitespace().skip(1).collect();
-                if rest.len() == 6 {
-                    colours += rest[3..]
+                read[0] += 1;
+                let values: Vec<&str> = raw.split_whitespace().skip(1).collect();
+                if values.len() == 6 {
+                    read[3] += values[3..]
                         .iter()
                         .take_while(|c| c.parse::<f32>().is_ok())
                         .count() as i64;
                 }
             }
-            "vt" => total[1] += 1,
-            "vn" => total[2] += 1,
+            "vt" => read[1] += 1,
+            "vn" => read[2] += 1,
+            "f" | "l" => has_faces = true,
+            "o" | "g" => close = has_faces,
+            "mtllib" => {
+                if let Ok((loaded, map)) = load_mtl(Path::new(rest())) {
+                    names.extend(map.into_iter().map(|(name, i)| (name, i + materials)));
+                    materials += loaded.len();
+                }
+            }
+            "usemtl" if !rest().is_empty() => {
+                let new = names.get(rest()).copied();
+                close = has_faces && new != material;
+                material = new;
+            }
             _ => {}
         }
+        if close {
+            closed.push(read);
+            has_faces = false;
+        }
+        model_of_line.push(closed.len());
     }
+    closed.push(read);
     // Which part of a face's index is out of bounds, and whether against the colours.
     let slot = match error {
         E::FaceVertexOutOfBounds => Some((0, false)),
@@ -225,14 +255,16 @@ fn locate(text: &str, error: &tobj::LoadError) -> Option<(usize, String)> {
                         .filter(|i| !i.is_empty())
                         .and_then(|i| i.parse::<i64>().ok())
                         .is_some_and(|i| {
-                            // The element's 0-based index.
+                            // The element's 0-based index, and what tobj has read when
+                            // it checks it.
                             let e = if i < 0 { before[s] + i } else { i - 1 };
+                            let read = closed[model_of_line[k]];
                             if colour {
-                                e >= 0 && e * 3 + 2 >= colours
+                                e >= 0 && e * 3 + 2 >= read[3]
                             } else if i < 0 {
                                 e < 0
                             } else {
-                                e >= total[s]
+                                e >= read[s]
                             }
                         })
                 })
@@ -260,6 +292,20 @@ mod tests {
     #[test]
     fn every_error_of_an_obj_line_is_located() {
         let v = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
+        // An MTL of two materials.
+        let m = "mtllib m.mtl\n";
+        let mtl = |p: &Path| match p.to_str() {
+            Some("m.mtl") => tobj::load_mtl_buf(&mut "newmtl red\nnewmtl blue\n".as_bytes()),
+            _ => Err(tobj::LoadError::OpenFileFailed),
+        };
+        let load = |text: &str| {
+            let opts = tobj::LoadOptions {
+                single_index: true,
+                triangulate: true,
+                ..Default::default()
+            };
+            tobj::load_obj_buf(&mut text.as_bytes(), &opts, mtl)
+        };
         for (text, line) in [
             (format!("{v}v 1 2\n"), 4),
             (format!("{v}v 1 2 3 w\n"), 4),
@@ -282,20 +328,29 @@ mod tests {
                 7,
             ),
             (format!("v 0 0 1 1 0 0\nv 1 0 1 0 x 0\n{v}f 1 3 2\n"), 6),
+            // A vertex defined after the face's model is closed: by `o`, or by a change to a
+            // material the MTL defines.
+            (format!("{v}f 1 2 3\nf 1 2 4\no b\nv 1 1 1\nf 1 2 4\n"), 5),
+            (
+                format!("{m}{v}usemtl red\nf 1 2 4\nusemtl blue\nv 1 1 1\n"),
+                6,
+            ),
         ] {
-            let opts = tobj::LoadOptions {
-                single_index: true,
-                triangulate: true,
-                ..Default::default()
-            };
-            let err = tobj::load_obj_buf(&mut text.as_bytes(), &opts, |_| {
-                Err(tobj::LoadError::OpenFileFailed)
-            })
-            .err()
-            .unwrap_or_else(|| panic!("tobj loaded {text:?}"));
-            let found = locate(&text, &err);
+            let err = load(&text)
+                .err()
+                .unwrap_or_else(|| panic!("tobj loaded {text:?}"));
+            let found = locate(&text, mtl, &err);
             let want = text.lines().nth(line - 1).unwrap().trim().to_owned();
             assert_eq!(found, Some((line, want)), "{text:?}: {err}");
+        }
+        // A vertex defined after its face but before the model is closed is no error: nor is
+        // `usemtl` of a name the MTL lacks, as the material stays none.
+        for text in [
+            format!("{v}f 1 2 4\nv 1 1 1\no b\n"),
+            format!("{m}{v}usemtl x\nf 1 2 4\nusemtl y\nv 1 1 1\n"),
+            format!("{m}{v}usemtl red\nf 1 2 4\nusemtl red\nv 1 1 1\n"),
+        ] {
+            assert!(load(&text).is_ok(), "{text:?}");
         }
     }
 }
