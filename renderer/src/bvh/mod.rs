@@ -917,13 +917,13 @@ mod tests {
             .collect()
     }
 
-    /// 4001 unrelated segments (a packet of them is as incoherent as it gets) from random stream
-    /// `seed`: origins in and around the room, directions all over the sphere, a third of them
-    /// finite, tmin 0 or 1e-4.
-    fn random_segments(seed: u32) -> Vec<Segment> {
+    /// `count` unrelated segments (a packet of them is as incoherent as it gets) from random
+    /// stream `seed`: origins in and around the room, directions all over the sphere, a third
+    /// of them finite, tmin 0 or 1e-4.
+    fn random_segments(seed: u32, count: usize) -> Vec<Segment> {
         let mut rng = crate::sampler::Rng::new(seed, 1, 4, 1);
         let mut u = || rng.next_f32() * 2.0 - 1.0;
-        (0..4001)
+        (0..count)
             .map(|k| {
                 let o = Vec3::new(5.0 * u(), 1.5 * u(), 6.5 * u());
                 let d = Vec3::new(u(), u(), u()).normalize_or(Vec3::Y);
@@ -954,7 +954,7 @@ mod tests {
         ] {
             rows.extend((0..61).map(|y| equirect_row(o, y, tmin, tmax)));
         }
-        rows.push(random_segments(3));
+        rows.push(random_segments(3, 4001));
         let (mut hits, mut rays, mut ties) = (0, 0, 0);
         let mut found = vec![Some((0, 0.0))];
         for (r, row) in rows.iter().enumerate() {
@@ -1025,7 +1025,7 @@ mod tests {
                     .collect(),
             );
         }
-        rows.push(random_segments(5));
+        rows.push(random_segments(5, 4001));
         let (mut rays, mut blocked) = (0, 0);
         let mut answers = vec![true; 3];
         let mut last = Occluder::default();
@@ -1066,20 +1066,8 @@ mod tests {
     fn traversal_agrees_with_obvhs_on_random_rays() {
         let scene = crate::bench::generated_room(20_000);
         let b = Bvh::build(&scene);
-        let mut rng = crate::sampler::Rng::new(1, 2, 3, 4);
-        let mut u = || rng.next_f32() * 2.0 - 1.0;
         let (mut hits, mut blocked) = (0, 0);
-        for k in 0..20_000 {
-            // Origins inside the room (and some outside it), directions all over the sphere,
-            // finite and infinite segments.
-            let o = Vec3::new(5.5 * u(), 1.7 * u(), 7.0 * u());
-            let d = Vec3::new(u(), u(), u()).normalize_or(Vec3::Z);
-            let tmax = if k % 3 == 0 {
-                2.0 * (u() + 1.0)
-            } else {
-                f32::INFINITY
-            };
-            let segment = Segment::new(o, d, 1e-4, tmax);
+        for (k, segment) in random_segments(7, 20_000).into_iter().enumerate() {
             let ray = segment.to_ray();
             let ours = b.traverse::<false, false>(&ray);
             assert_eq!(b.traverse::<false, true>(&ray), ours, "ray {k}");
@@ -1091,7 +1079,7 @@ mod tests {
                     hits += 1;
                 }
                 (None, None) => {}
-                _ => panic!("ray {k} from {o} along {d}: {ours:?} vs obvhs {theirs:?}"),
+                _ => panic!("ray {k}, {segment:?}: {ours:?} vs obvhs {theirs:?}"),
             }
             let occluded = b.occluded(segment);
             assert_eq!(b.occluded_scattered(segment), occluded, "ray {k}");
