@@ -5,7 +5,7 @@
 use rayon::prelude::*;
 
 use crate::io::RgbImage;
-use crate::plugin::StereoPair;
+use crate::plugin::{ParamKind, ParamSpec, Params, StereoPair};
 
 /// Linear luminance (Rec. 709 weights) of every pixel, row-major.
 pub fn luminance(img: &RgbImage) -> Vec<f32> {
@@ -15,10 +15,10 @@ pub fn luminance(img: &RgbImage) -> Vec<f32> {
         .collect()
 }
 
-/// Copies `src` (one image row of width `src.len()`) into `dst`, so that
-/// `dst[k] = src[column(k - left)]`, where columns past either edge repeat the edge value or,
-/// with `wrap`, continue on the other side.
-pub fn pad_row(src: &[f32], left: usize, wrap: bool, dst: &mut [f32]) {
+/// Copies `src` (one image row of width `src.len()`: luminance, census strings) into `dst`,
+/// so that `dst[k] = src[column(k - left)]`, where columns past either edge repeat the edge
+/// value or, with `wrap`, continue on the other side.
+pub fn pad_row<T: Copy>(src: &[T], left: usize, wrap: bool, dst: &mut [T]) {
     let w = src.len() as isize;
     for (k, v) in dst.iter_mut().enumerate() {
         let u = k as isize - left as isize;
@@ -217,14 +217,54 @@ pub fn pick(
 }
 
 /// How a matcher turns costs into disparities.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Selection {
     /// Whether to keep only disparities that the right-to-left map confirms.
     pub lr_check: bool,
-    /// Largest left-right difference kept, pixels.
+    /// Largest left-right difference kept, pixels (>= 0).
     pub lr_tolerance: f32,
     /// Whether to refine disparities to subpixel precision.
     pub subpixel: bool,
+}
+
+impl Selection {
+    /// The parameters a matcher declares for its selection (in its `PluginInfo`), which
+    /// [`Selection::from_params`] reads.
+    pub const PARAMS: [ParamSpec; 3] = [
+        ParamSpec {
+            name: "lr_check",
+            kind: ParamKind::Bool,
+            default: "true",
+            doc: "invalidate pixels whose left and right disparities disagree",
+        },
+        ParamSpec {
+            name: "lr_tolerance",
+            kind: ParamKind::Float,
+            default: "1.0",
+            doc: "largest accepted left-right disagreement, pixels",
+        },
+        ParamSpec {
+            name: "subpixel",
+            kind: ParamKind::Bool,
+            default: "true",
+            doc: "refine disparities by a parabola through the costs at d-1, d, d+1",
+        },
+    ];
+
+    /// Reads and checks [`Selection::PARAMS`] from `p`: an error for a negative tolerance.
+    pub fn from_params(p: &Params) -> Result<Selection, String> {
+        let lr_tolerance = p.float("lr_tolerance");
+        if !(lr_tolerance >= 0.0) {
+            return Err(format!(
+                "--param lr_tolerance={lr_tolerance}: expected a tolerance >= 0 pixels"
+            ));
+        }
+        Ok(Selection {
+            lr_check: p.flag("lr_check"),
+            lr_tolerance: lr_tolerance as f32,
+            subpixel: p.flag("subpixel"),
+        })
+    }
 }
 
 /// Turns one row of a cost volume (`cost[x * nd + i]` is the cost of left pixel x at

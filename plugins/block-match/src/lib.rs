@@ -85,24 +85,9 @@ pub static INFO: PluginInfo = PluginInfo {
             default: "census",
             doc: "matching cost: census (Hamming distance of census transforms) or zncc",
         },
-        ParamSpec {
-            name: "lr_check",
-            kind: ParamKind::Bool,
-            default: "true",
-            doc: "invalidate pixels whose left and right disparities disagree",
-        },
-        ParamSpec {
-            name: "lr_tolerance",
-            kind: ParamKind::Float,
-            default: "1.0",
-            doc: "largest accepted left-right disagreement, pixels",
-        },
-        ParamSpec {
-            name: "subpixel",
-            kind: ParamKind::Bool,
-            default: "true",
-            doc: "refine disparities by a parabola through the costs at d-1, d, d+1",
-        },
+        Selection::PARAMS[0],
+        Selection::PARAMS[1],
+        Selection::PARAMS[2],
     ],
 };
 
@@ -139,24 +124,12 @@ pub struct Settings {
     pub window: usize,
     /// The matching cost.
     pub cost: Cost,
-    /// Whether to run the left-right consistency check.
-    pub lr_check: bool,
-    /// Largest accepted left-right disagreement, pixels (>= 0).
-    pub lr_tolerance: f32,
-    /// Whether to refine disparities to subpixel precision.
-    pub subpixel: bool,
+    /// How disparities are picked from the costs: the left-right check and subpixel
+    /// refinement.
+    pub selection: Selection,
 }
 
 impl Settings {
-    /// The winner-take-all selection these settings ask for.
-    pub fn selection(&self) -> Selection {
-        Selection {
-            lr_check: self.lr_check,
-            lr_tolerance: self.lr_tolerance,
-            subpixel: self.subpixel,
-        }
-    }
-
     /// Reads and checks the parameters declared in [`INFO`]. Errors for an even or
     /// out-of-range window, an unknown cost name or a negative tolerance.
     pub fn from_params(p: &Params) -> Result<Settings, String> {
@@ -178,18 +151,10 @@ impl Settings {
                 p.text("cost")
             ));
         }
-        let lr_tolerance = p.float("lr_tolerance");
-        if !(lr_tolerance >= 0.0) {
-            return Err(format!(
-                "--param lr_tolerance={lr_tolerance}: expected a tolerance >= 0 pixels"
-            ));
-        }
         Ok(Settings {
             window: window as usize,
             cost,
-            lr_check: p.flag("lr_check"),
-            lr_tolerance: lr_tolerance as f32,
-            subpixel: p.flag("subpixel"),
+            selection: Selection::from_params(p)?,
         })
     }
 }
@@ -296,7 +261,7 @@ fn census_match<const N: usize>(
                         }
                     }
                 }
-                select_row(cost, &g, &s.selection(), &mut sc.right, row);
+                select_row(cost, &g, &s.selection, &mut sc.right, row);
                 sc.remove_row(win, y - r);
             }
         },
@@ -330,8 +295,8 @@ impl<const N: usize> CensusScratch<N> {
         let r = win / 2;
         let dmax = g.dmax();
         let yy = t.clamp(0, g.h as isize - 1) as usize;
-        pad_census(&cl[yy * w..(yy + 1) * w], r, g.wrap, &mut self.pl);
-        pad_census(&cr[yy * w..(yy + 1) * w], r + dmax, g.wrap, &mut self.pr);
+        pad_row(&cl[yy * w..(yy + 1) * w], r, g.wrap, &mut self.pl);
+        pad_row(&cr[yy * w..(yy + 1) * w], r + dmax, g.wrap, &mut self.pr);
         let lw = self.pl.len();
         let slot = t.rem_euclid(win as isize) as usize;
         let ring = &mut self.ring[slot * lw * nd..(slot + 1) * lw * nd];
@@ -357,20 +322,6 @@ impl<const N: usize> CensusScratch<N> {
         {
             *c -= v as u32;
         }
-    }
-}
-
-/// Copies one row of census strings into `dst` as [`pad_row`] does for luminance.
-fn pad_census<const N: usize>(src: &[[u64; N]], left: usize, wrap: bool, dst: &mut [[u64; N]]) {
-    let w = src.len() as isize;
-    for (k, v) in dst.iter_mut().enumerate() {
-        let u = k as isize - left as isize;
-        let u = if wrap {
-            u.rem_euclid(w)
-        } else {
-            u.clamp(0, w - 1)
-        };
-        *v = src[u as usize];
     }
 }
 
@@ -495,7 +446,7 @@ fn zncc_match(left: &[f32], right: &[f32], g: Geometry, s: &Settings) -> Vec<f32
                     };
                 }
             }
-            select_row(cost, &g, &s.selection(), rscratch, row);
+            select_row(cost, &g, &s.selection, rscratch, row);
             for (o, &i) in row.iter_mut().zip(il) {
                 if i == 0.0 {
                     *o = f32::INFINITY; // flat window: no defined correlation

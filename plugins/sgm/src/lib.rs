@@ -107,24 +107,9 @@ pub static INFO: PluginInfo = PluginInfo {
             default: "32",
             doc: "penalty for a disparity change of more than 1 px, census-Hamming units (>= p1)",
         },
-        ParamSpec {
-            name: "lr_check",
-            kind: ParamKind::Bool,
-            default: "true",
-            doc: "invalidate pixels whose left and right disparities disagree",
-        },
-        ParamSpec {
-            name: "lr_tolerance",
-            kind: ParamKind::Float,
-            default: "1.0",
-            doc: "largest accepted left-right disagreement, pixels",
-        },
-        ParamSpec {
-            name: "subpixel",
-            kind: ParamKind::Bool,
-            default: "true",
-            doc: "refine disparities by a parabola through the costs at d-1, d, d+1",
-        },
+        Selection::PARAMS[0],
+        Selection::PARAMS[1],
+        Selection::PARAMS[2],
         ParamSpec {
             name: "paths",
             kind: ParamKind::Int,
@@ -160,26 +145,14 @@ pub struct Settings {
     pub p1: f64,
     /// Penalty for larger changes, census-Hamming units (>= p1).
     pub p2: f64,
-    /// Whether to run the left-right consistency check.
-    pub lr_check: bool,
-    /// Largest accepted left-right disagreement, pixels (>= 0).
-    pub lr_tolerance: f32,
-    /// Whether to refine disparities to subpixel precision.
-    pub subpixel: bool,
+    /// How disparities are picked from the costs: the left-right check and subpixel
+    /// refinement.
+    pub selection: Selection,
     /// Number of aggregation directions, 4 or 8.
     pub paths: usize,
 }
 
 impl Settings {
-    /// The winner-take-all selection these settings ask for.
-    pub fn selection(&self) -> Selection {
-        Selection {
-            lr_check: self.lr_check,
-            lr_tolerance: self.lr_tolerance,
-            subpixel: self.subpixel,
-        }
-    }
-
     /// Reads and checks the parameters declared in [`INFO`]. Errors for an even or
     /// out-of-range window, negative penalties, `p2 < p1`, a negative tolerance or a path count
     /// other than 4 and 8.
@@ -197,12 +170,6 @@ impl Settings {
         if !(p2 >= p1) {
             return Err(format!("--param p2={p2}: expected a penalty >= p1 ({p1})"));
         }
-        let lr_tolerance = p.float("lr_tolerance");
-        if !(lr_tolerance >= 0.0) {
-            return Err(format!(
-                "--param lr_tolerance={lr_tolerance}: expected a tolerance >= 0 pixels"
-            ));
-        }
         let paths = p.int("paths");
         if paths != 4 && paths != 8 {
             return Err(format!("--param paths={paths}: expected 4 or 8"));
@@ -211,9 +178,7 @@ impl Settings {
             window: window as usize,
             p1,
             p2,
-            lr_check: p.flag("lr_check"),
-            lr_tolerance: lr_tolerance as f32,
-            subpixel: p.flag("subpixel"),
+            selection: Selection::from_params(p)?,
             paths: paths as usize,
         })
     }
@@ -283,7 +248,7 @@ pub fn sgm(pair: &StereoPair, settings: &Settings) -> Result<DisparityMap, Strin
         .zip(total.par_chunks(g.w * g.nd))
         .for_each_init(
             || vec![0f32; g.w],
-            |right, (row, s)| select_row(s, &g, &settings.selection(), right, row),
+            |right, (row, s)| select_row(s, &g, &settings.selection, right, row),
         );
     Ok(DisparityMap {
         width: pair.left.width,
