@@ -1,11 +1,9 @@
 //! Block matching on synthetic pairs with known disparity: a random texture shifted row by row.
 
 use rigtrace_block_match::{BlockMatch, INFO};
-use rigtrace_renderer::io::RgbImage;
 use rigtrace_renderer::plugin::{DisparityMap, Params, StereoMatcher, StereoPair};
 use rigtrace_stereo_testkit::{
-    self as testkit, BORDER, Score, Texture, W, constant_pair, image, interior, pair, rotated_pair,
-    score,
+    self as testkit, Score, Texture, W, constant_pair, image, interior, pair, rotated_pair, score,
 };
 
 fn run(p: &StereoPair, params: &[&str]) -> DisparityMap {
@@ -59,30 +57,8 @@ fn slanted_plane_subpixel_zncc() {
 
 #[test]
 fn wrap_around() {
-    for cost in ["census", "zncc"] {
-        let param = format!("cost={cost}");
-        let m = run(&rotated_pair(true), &[&param]);
-        let seam = score(&m, |_, _| 5.0, |x, _| x < 5);
-        let all = score(&m, |_, _| 5.0, |_, _| true);
-        println!("wrap {cost}: seam columns {seam:?}, all {all:?}");
-        assert!(
-            seam.valid > 0.9 && seam.within_half > 0.9,
-            "{cost}: {seam:?}"
-        );
-        assert!(all.valid > 0.9 && all.within_half > 0.95, "{cost}: {all:?}");
-
-        let m = run(&rotated_pair(false), &[&param]);
-        let seam = score(&m, |_, _| 5.0, |x, _| x < 5);
-        println!("no wrap {cost}: seam columns {seam:?}");
-        assert_eq!(
-            seam.valid, 0.0,
-            "{cost}: columns x < 5 must be invalid without wrap"
-        );
-        let inside = score(&m, |_, _| 5.0, |x, _| x >= 5 + BORDER);
-        assert!(
-            inside.valid > 0.9 && inside.within_half > 0.95,
-            "{cost}: {inside:?}"
-        );
+    for cost in ["cost=census", "cost=zncc"] {
+        testkit::check_wrap_around(&BlockMatch, &[cost]);
     }
 }
 
@@ -93,18 +69,9 @@ fn wrap_is_rotation_invariant() {
     let p = rotated_pair(true);
     let (w, h) = (p.left.width as usize, p.left.height as usize);
     let k = 100;
-    let rot = |img: &RgbImage| {
-        let mut out = img.clone();
-        for y in 0..h {
-            for x in 0..w {
-                out.pixels[y * w + x] = img.pixels[y * w + (x + k) % w];
-            }
-        }
-        out
-    };
     let q = StereoPair {
-        left: rot(&p.left),
-        right: rot(&p.right),
+        left: testkit::rotate(&p.left, k),
+        right: testkit::rotate(&p.right, k),
         ..p.clone()
     };
     for cost in ["cost=census", "cost=zncc"] {

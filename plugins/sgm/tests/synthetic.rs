@@ -1,7 +1,6 @@
 //! Semi-global matching on synthetic pairs with known disparity: a random texture shifted
 //! row by row.
 
-use rigtrace_renderer::io::RgbImage;
 use rigtrace_renderer::plugin::{DisparityMap, Params, StereoMatcher, StereoPair};
 use rigtrace_sgm::{INFO, Sgm};
 use rigtrace_stereo_testkit::{
@@ -61,31 +60,7 @@ fn slanted_plane_subpixel_four_paths() {
 #[test]
 fn wrap_around() {
     for paths in ["paths=8", "paths=4"] {
-        let m = run(&rotated_pair(true), &[paths]);
-        let seam = score(&m, |_, _| 5.0, |x, _| x < 5);
-        let all = score(&m, |_, _| 5.0, |_, _| true);
-        println!("wrap {paths}: seam columns {seam:?}, all {all:?}");
-        assert!(
-            seam.valid > 0.9 && seam.within_half > 0.9,
-            "{paths}: {seam:?}"
-        );
-        assert!(
-            all.valid > 0.9 && all.within_half > 0.95,
-            "{paths}: {all:?}"
-        );
-
-        let m = run(&rotated_pair(false), &[paths]);
-        let seam = score(&m, |_, _| 5.0, |x, _| x < 5);
-        println!("no wrap {paths}: seam columns {seam:?}");
-        assert_eq!(
-            seam.valid, 0.0,
-            "{paths}: columns x < 5 must be invalid without wrap"
-        );
-        let inside = score(&m, |_, _| 5.0, |x, _| x >= 5 + BORDER);
-        assert!(
-            inside.valid > 0.9 && inside.within_half > 0.95,
-            "{paths}: {inside:?}"
-        );
+        testkit::check_wrap_around(&Sgm, &[paths]);
     }
 }
 
@@ -97,18 +72,9 @@ fn wrap_is_rotation_invariant() {
     let p = rotated_pair(true);
     let (w, h) = (p.left.width as usize, p.left.height as usize);
     let k = 100;
-    let rot = |img: &RgbImage| {
-        let mut out = img.clone();
-        for y in 0..h {
-            for x in 0..w {
-                out.pixels[y * w + x] = img.pixels[y * w + (x + k) % w];
-            }
-        }
-        out
-    };
     let q = StereoPair {
-        left: rot(&p.left),
-        right: rot(&p.right),
+        left: testkit::rotate(&p.left, k),
+        right: testkit::rotate(&p.right, k),
         ..p.clone()
     };
     for paths in ["paths=8", "paths=4"] {
@@ -149,18 +115,9 @@ fn wrap_is_rotation_invariant() {
 fn wrap_step_across_the_seam() {
     let p = step_pair();
     let s = W / 2 - 40; // the step lands at x = 40, the step pair's edges at x = W - s
-    let rot = |img: &RgbImage| {
-        let mut out = img.clone();
-        for y in 0..H {
-            for x in 0..W {
-                out.pixels[y * W + x] = img.pixels[y * W + (x + s) % W];
-            }
-        }
-        out
-    };
     let rp = StereoPair {
-        left: rot(&p.left),
-        right: rot(&p.right),
+        left: testkit::rotate(&p.left, s),
+        right: testkit::rotate(&p.right, s),
         wrap: true,
         ..p
     };

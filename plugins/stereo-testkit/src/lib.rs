@@ -10,7 +10,7 @@ use rigtrace_renderer::plugin::{DisparityMap, Params, StereoMatcher, StereoPair}
 pub struct Rng(pub u64);
 
 impl Rng {
-    pub fn next(&mut self) -> u64 {
+    pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -20,7 +20,7 @@ impl Rng {
 
     /// Uniform in [0, 1).
     pub fn unit(&mut self) -> f32 {
-        (self.next() >> 40) as f32 / (1u64 << 24) as f32
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
     }
 }
 
@@ -286,6 +286,37 @@ pub fn rotated_pair(wrap: bool) -> StereoPair {
         32,
         wrap,
     )
+}
+
+/// Matches [`rotated_pair`] with `params`: with wrap, the columns at the seam (x < 5) match as
+/// well as the rest; without it they are invalid, and the columns clear of the border still
+/// match.
+pub fn check_wrap_around(matcher: &dyn StereoMatcher, params: &[&str]) {
+    let m = run(matcher, &rotated_pair(true), params);
+    let seam = score(&m, |_, _| 5.0, |x, _| x < 5);
+    let all = score(&m, |_, _| 5.0, |_, _| true);
+    println!("wrap {params:?}: seam columns {seam:?}, all {all:?}");
+    assert!(
+        seam.valid > 0.9 && seam.within_half > 0.9,
+        "{params:?}: {seam:?}"
+    );
+    assert!(
+        all.valid > 0.9 && all.within_half > 0.95,
+        "{params:?}: {all:?}"
+    );
+
+    let m = run(matcher, &rotated_pair(false), params);
+    let seam = score(&m, |_, _| 5.0, |x, _| x < 5);
+    println!("no wrap {params:?}: seam columns {seam:?}");
+    assert_eq!(
+        seam.valid, 0.0,
+        "{params:?}: columns x < 5 must be invalid without wrap"
+    );
+    let inside = score(&m, |_, _| 5.0, |x, _| x >= 5 + BORDER);
+    assert!(
+        inside.valid > 0.9 && inside.within_half > 0.95,
+        "{params:?}: {inside:?}"
+    );
 }
 
 /// `img` rotated left by `k` columns (column x shows the old column (x + k) mod width).
