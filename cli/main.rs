@@ -477,6 +477,10 @@ struct BenchRow {
     bounce: (u64, f64, f64),
     shadow: Option<(u64, f64, f64)>,
     render: Option<(f64, f64)>,
+    /// Peak resident memory of the case's measurements, with its scene and BVH resident.
+    peak: Option<u64>,
+    /// Peak resident memory of loading the case's scene and building its BVH.
+    build_peak: Option<u64>,
 }
 
 /// Best and median of `repeat` runs of `f` (which returns rays and time): (rays, best M/s,
@@ -496,12 +500,27 @@ fn measure(repeat: u32, mut f: impl FnMut() -> (u64, Duration)) -> (u64, f64, f6
 fn run_bench(a: BenchArgs) -> Result<()> {
     set_threads(a.threads)?;
     let rig = rigs::load(&a.rig)?;
-    let cases: Vec<(String, Scene)> = match &a.scene {
-        Some(p) => vec![(p.display().to_string(), load_scene(Some(p))?)],
+    // Each scene is made only when its turn comes, so that its cases' peak memory holds it
+    // alone.
+    type MakeScene<'a> = Box<dyn Fn() -> Result<Scene> + 'a>;
+    let cases: Vec<(String, MakeScene)> = match &a.scene {
+        Some(p) => vec![(
+            p.display().to_string(),
+            Box::new(|| load_scene(Some(p.as_path()))),
+        )],
         None => vec![
-            ("default scene".into(), Scene::default_scene()?),
-            ("room 100k".into(), bench::generated_room(100_000)),
-            ("room 1M".into(), bench::generated_room(1_000_000)),
+            (
+                "default scene".into(),
+                Box::new(|| Ok(Scene::default_scene()?)),
+            ),
+            (
+                "room 100k".into(),
+                Box::new(|| Ok(bench::generated_room(100_000))),
+            ),
+            (
+                "room 1M".into(),
+                Box::new(|| Ok(bench::generated_room(1_000_000))),
+            ),
         ],
     };
     let projections: Vec<&str> = match &a.projection {
@@ -530,7 +549,11 @@ fn run_bench(a: BenchArgs) -> Result<()> {
     )
     .map_err(anyhow::Error::msg)?;
     let mut rows = Vec::new();
-    for (name, scene) in &cases {
+    // The peak of what `reset_peak_rss` last reset, if it could.
+    let peak_since = |reset: bool| if reset { bench::peak_rss_bytes() } else { None };
+    for (name, make_scene) in &cases {
+        let reset = bench::reset_peak_rss();
+        let scene = &make_scene()?;
         let mut builds = Vec::new();
         let mut bvh = None;
         for _ in 0..a.repeat {
@@ -540,8 +563,10 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         }
         let bvh = bvh.expect("repeat >= 1");
         builds.sort_by(|x, y| x.0.total_cmp(&y.0));
+        let build_peak = peak_since(reset);
         let bpt = bvh.memory_bytes() as f64 / scene.triangles.len().max(1) as f64;
         for &proj in &projections {
+            let reset = bench::reset_peak_rss();
             let sensors: Vec<Box<dyn Sensor + '_>> = match proj {
                 "mono" => vec![Box::new(ods::PanoramaSensor {
                     panorama: &mono,
@@ -626,12 +651,21 @@ fn run_bench(a: BenchArgs) -> Result<()> {
                 bounce,
                 shadow,
                 render,
+                peak: peak_since(reset),
+                build_peak,
             });
         }
     }
     let threads = rayon::current_num_threads();
-    let peak = bench::peak_rss_bytes();
+    // The process's peak: the largest of the pieces' peaks where they were measured apart.
+    let peak = rows
+        .iter()
+        .flat_map(|r| [r.peak, r.build_peak])
+        .flatten()
+        .max()
+        .or_else(bench::peak_rss_bytes);
     let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    let mb = |bytes: u64| format!("{:.0}", bytes as f64 / 1e6);
     if a.json {
         let v: Vec<_> = rows
             .iter()
@@ -649,6 +683,7 @@ fn run_bench(a: BenchArgs) -> Result<()> {
                     "shadow_rays": r.shadow.map(|x| x.0), "shadow_mrays_per_s_best": r.shadow.map(|x| x.1),
                     "shadow_mrays_per_s_median": r.shadow.map(|x| x.2),
                     "render_seconds": r.render.map(|x| x.0), "render_mrays_per_s": r.render.map(|x| x.1),
+                    "peak_rss_bytes": r.peak, "bvh_build_peak_rss_bytes": r.build_peak,
                 })
             })
             .collect();
@@ -659,11 +694,11 @@ fn run_bench(a: BenchArgs) -> Result<()> {
             "{threads} threads, best/median of {}; primary = closest hit of the pixel centres, traversal only; \
              bounce/shadow = traversal only of a cosine bounce from ~2 M first hits (closest hit) and of a shadow \
              ray from its hit to the first light (any hit), in batches of 1024 with the renderer's batch queries, best M/s; render = {} spp, {} bounces, shading and \
-             shadow rays, no files",
+             shadow rays, no files; peak MB = peak resident memory of the case, its scene and BVH included",
             a.repeat, a.spp, a.bounces
         );
         println!(
-            "{:<40} {:>9} {:>9} {:>6} {:>10} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "{:<40} {:>9} {:>9} {:>6} {:>10} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}",
             "case",
             "triangles",
             "build ms",
@@ -674,15 +709,17 @@ fn run_bench(a: BenchArgs) -> Result<()> {
             "bounce",
             "shadow",
             "render s",
-            "rnd M/s"
+            "rnd M/s",
+            "peak MB"
         );
         for r in &rows {
             let (rs, rm) = r.render.map_or(("-".into(), "-".into()), |(s, m)| {
                 (format!("{s:.2}"), format!("{m:.2}"))
             });
             let shadow = r.shadow.map_or("-".into(), |s| format!("{:.2}", s.1));
+            let peak = r.peak.map_or("-".into(), mb);
             println!(
-                "{:<40} {:>9} {:>9.1} {:>6.1} {:>10} {:>9.2} {:>9.2} {:>9.2} {:>9} {:>9} {:>9}",
+                "{:<40} {:>9} {:>9.1} {:>6.1} {:>10} {:>9.2} {:>9.2} {:>9.2} {:>9} {:>9} {:>9} {:>8}",
                 r.case,
                 r.triangles,
                 r.build_ms,
@@ -693,7 +730,8 @@ fn run_bench(a: BenchArgs) -> Result<()> {
                 r.bounce.1,
                 shadow,
                 rs,
-                rm
+                rm,
+                peak
             );
         }
         println!("BVH build steps (the fastest build):");
@@ -705,8 +743,11 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         }
         for r in scenes {
             let p = r.phases;
+            let build_peak = r.build_peak.map_or(String::new(), |b| {
+                format!("; scene and builds peak {} MB", mb(b))
+            });
             println!(
-                "  {}: binary tree {:.1} ms, reinsertion {:.1} ms, collapse {:.1} ms, triangles {:.1} ms",
+                "  {}: binary tree {:.1} ms, reinsertion {:.1} ms, collapse {:.1} ms, triangles {:.1} ms{build_peak}",
                 r.scene,
                 ms(p.binary_tree),
                 ms(p.reinsertion),
@@ -715,7 +756,7 @@ fn run_bench(a: BenchArgs) -> Result<()> {
             );
         }
         if let Some(p) = peak {
-            println!("peak resident memory: {:.0} MB", p as f64 / 1e6);
+            println!("peak resident memory: {} MB", mb(p));
         }
     }
     Ok(())

@@ -505,6 +505,41 @@ fn bench_reports_every_figure_as_json() {
     }
 }
 
+/// Each case's peak memory is its own: the small rig's three small cameras come after an ODS
+/// frame of 1024 x 1024 (a film of 1 M pixels, tens of MB) and must peak well below it, which a
+/// peak carried over from the earlier case would not.
+#[cfg(target_os = "linux")]
+#[test]
+fn bench_measures_each_cases_peak_memory_apart() {
+    let o = rigtrace_ok(&[
+        "bench",
+        "--scene",
+        &data("box_room.toml"),
+        "--rig",
+        &data("small_rig.json"),
+        "--width",
+        "1024",
+        "--repeat",
+        "1",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("bench --json prints JSON");
+    let peak = |c: &serde_json::Value, key: &str| {
+        c[key]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{key} missing in {c}"))
+    };
+    let cases = v["cases"].as_array().unwrap();
+    let [mono, ods, fisheye] = [0, 1, 2].map(|i| peak(&cases[i], "peak_rss_bytes"));
+    let build = peak(&cases[0], "bvh_build_peak_rss_bytes");
+    // The ODS film alone: 1 M pixels of colour (3 x f32) at the least.
+    assert!(ods > fisheye + 12_000_000, "ods {ods}, fisheye {fisheye}");
+    assert!(ods > mono, "ods {ods}, mono {mono} (half the pixels)");
+    // The process's peak is the largest of the pieces'.
+    let all = peak(&v, "peak_rss_bytes");
+    assert_eq!(all, mono.max(ods).max(fisheye).max(build), "{v}");
+}
+
 /// A run that fails after writing some of its files replaces none of the old ones: the
 /// outputs of one frame (and the metadata) are renamed into place together, after all of
 /// them are written. Here the second run's depth PNG cannot replace a directory.

@@ -209,12 +209,27 @@ pub fn full_render(
     (count, start.elapsed())
 }
 
-/// Peak resident memory of this process in bytes (Linux `VmHWM`), if known.
+/// Peak resident memory of this process in bytes (Linux `VmHWM`), if known: since the start,
+/// or since the last [`reset_peak_rss`] that succeeded.
 pub fn peak_rss_bytes() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
+}
+
+/// Starts a new peak for [`peak_rss_bytes`], so that it measures one piece of work: first
+/// hands the allocator's free memory back to the system (glibc's `malloc_trim`), so that what
+/// earlier work freed does not count, then resets the peak to the memory resident now
+/// (Linux 4.0 and later, `/proc/self/clear_refs`). Returns whether the peak was reset; where
+/// it was not, [`peak_rss_bytes`] goes on reporting the process's peak.
+pub fn reset_peak_rss() -> bool {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns free memory to the system; it takes no pointers.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
 }
 
 #[cfg(test)]
