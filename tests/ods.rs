@@ -417,3 +417,41 @@ fn every_exr_compression_stores_the_same_passes() {
     assert!(sizes[3] >= 12 * 4 * 64 * 64, "{sizes:?}");
     assert!(sizes[0] * 2 < sizes[3], "{sizes:?}");
 }
+
+/// The panorama's files are the same bytes for any thread count, in a room whose furniture
+/// blocks some shadow rays and where paths bounce twice: the 64 tiles reach the threads in
+/// another order each time, so nothing a thread carries from one tile to the next (such as a
+/// remembered occluder) may reach a pixel.
+#[test]
+fn output_is_identical_for_any_thread_count() {
+    let run = |threads: &str| {
+        ods(
+            &format!("ods_threads{threads}"),
+            "room:3000",
+            &[
+                "--width",
+                "256",
+                "--spp",
+                "2",
+                "--bounces",
+                "2",
+                "--threads",
+                threads,
+            ],
+        )
+    };
+    let one = run("1");
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(one.join("truth.json")).unwrap()).unwrap();
+    println!("{}", truth["render"]);
+    for threads in ["2", "3"] {
+        let other = run(threads);
+        for f in ["000000.exr", "color_000000.png", "depth_000000.png"] {
+            let (a, b) = (
+                std::fs::read(one.join(f)).unwrap(),
+                std::fs::read(other.join(f)).unwrap(),
+            );
+            assert!(a == b, "{f} differs between 1 and {threads} threads");
+        }
+    }
+}
