@@ -149,11 +149,12 @@ pub(super) fn load(
 /// name after a space. `None` for other errors (tobj's reading and option errors, which have
 /// no line).
 ///
-/// A negative index counts back from the elements before its line. A positive one (and a
-/// colour) is checked, as tobj does, when the face's model is closed: at the next `o` or `g`
-/// line, the next `usemtl` that changes the material, or the end of the file, against the
-/// elements read by then. Whether a `usemtl` changes the material depends on the names its
-/// `mtllib` files define, so those are read through `load_mtl` (tobj's material loader).
+/// A negative index counts back from the elements before its line. Indices (and colours) are
+/// checked, as tobj does, when the face's model is closed: at the next `o` or `g` line, the
+/// next `usemtl` that changes the material, or the end of the file, against the elements read
+/// by then; texture coordinates, normals and colours only if some were read by then. Whether a
+/// `usemtl` changes the material depends on the names its `mtllib` files define, so those are
+/// read through `load_mtl` (tobj's material loader).
 fn locate(
     text: &str,
     load_mtl: impl Fn(&Path) -> tobj::MTLLoadResult,
@@ -255,16 +256,19 @@ fn locate(
                         .filter(|i| !i.is_empty())
                         .and_then(|i| i.parse::<i64>().ok())
                         .is_some_and(|i| {
-                            // The element's 0-based index, and what tobj has read when
-                            // it checks it.
+                            // The element's 0-based index as tobj makes it (-1, which
+                            // `0` gives too, is its mark for a missing texture coordinate
+                            // or normal), and what tobj has read when it checks it. It
+                            // checks texture coordinates, normals and colours only when the
+                            // model has some.
                             let e = if i < 0 { before[s] + i } else { i - 1 };
                             let read = closed[model_of_line[k]];
                             if colour {
-                                e >= 0 && e * 3 + 2 >= read[3]
-                            } else if i < 0 {
-                                e < 0
+                                read[3] > 0 && e >= 0 && e * 3 + 2 >= read[3]
+                            } else if s == 0 {
+                                e < 0 || e >= read[0]
                             } else {
-                                e >= read[s]
+                                read[s] > 0 && e != -1 && (e < 0 || e >= read[s])
                             }
                         })
                 })
@@ -292,11 +296,16 @@ mod tests {
     #[test]
     fn every_error_of_an_obj_line_is_located() {
         let v = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
-        // An MTL of two materials.
+        // An MTL of two materials, and two of one each.
         let m = "mtllib m.mtl\n";
-        let mtl = |p: &Path| match p.to_str() {
-            Some("m.mtl") => tobj::load_mtl_buf(&mut "newmtl red\nnewmtl blue\n".as_bytes()),
-            _ => Err(tobj::LoadError::OpenFileFailed),
+        let mtl = |p: &Path| {
+            let text = match p.to_str() {
+                Some("m.mtl") => "newmtl red\nnewmtl blue\n",
+                Some("red.mtl") => "newmtl red\n",
+                Some("blue.mtl") => "newmtl blue\n",
+                _ => return Err(tobj::LoadError::OpenFileFailed),
+            };
+            tobj::load_mtl_buf(&mut text.as_bytes())
         };
         let load = |text: &str| {
             let opts = tobj::LoadOptions {
@@ -329,12 +338,23 @@ mod tests {
             ),
             (format!("v 0 0 1 1 0 0\nv 1 0 1 0 x 0\n{v}f 1 3 2\n"), 6),
             // A vertex defined after the face's model is closed: by `o`, or by a change to a
-            // material the MTL defines.
+            // material the MTL defines (also when the two come from two MTL files).
             (format!("{v}f 1 2 3\nf 1 2 4\no b\nv 1 1 1\nf 1 2 4\n"), 5),
             (
                 format!("{m}{v}usemtl red\nf 1 2 4\nusemtl blue\nv 1 1 1\n"),
                 6,
             ),
+            (
+                format!(
+                    "mtllib red.mtl\nmtllib blue.mtl\n{v}usemtl red\nf 1 2 4\nusemtl blue\nv 1 1 1\n"
+                ),
+                7,
+            ),
+            // Texture coordinates and colours are checked only in a model that has some.
+            (format!("{v}f 1/1 2/1 3/1\no b\nvt 0 0\nf 1/1 2/1 3/2\n"), 7),
+            (format!("{v}f 1 2 3\no b\nv 0 0 1 1 0 0\nf 1 2 4\n"), 7),
+            // Index 0 names no vertex.
+            (format!("{v}f 1 2 3\nf 0 2 3\n"), 5),
         ] {
             let err = load(&text)
                 .err()
@@ -343,14 +363,26 @@ mod tests {
             let want = text.lines().nth(line - 1).unwrap().trim().to_owned();
             assert_eq!(found, Some((line, want)), "{text:?}: {err}");
         }
-        // A vertex defined after its face but before the model is closed is no error: nor is
-        // `usemtl` of a name the MTL lacks, as the material stays none.
+        // No error in the first lines, which tobj loads: a vertex defined after its face but
+        // before the model is closed, `usemtl` of names the MTL lacks (the material stays
+        // none) or of the same name, a texture coordinate index 0 or one counting back to
+        // -1 (tobj's mark for none). So a bad last line is the one located.
+        let bad = "f 1 2 9\n";
         for text in [
             format!("{v}f 1 2 4\nv 1 1 1\no b\n"),
             format!("{m}{v}usemtl x\nf 1 2 4\nusemtl y\nv 1 1 1\n"),
             format!("{m}{v}usemtl red\nf 1 2 4\nusemtl red\nv 1 1 1\n"),
+            format!("{v}vt 0 0\nf 1/0 2/1 3/1\nf 1/-2 2/1 3/1\n"),
         ] {
             assert!(load(&text).is_ok(), "{text:?}");
+            let text = format!("{text}{bad}");
+            let err = load(&text).expect_err(&text);
+            let last = text.lines().count();
+            assert_eq!(
+                locate(&text, mtl, &err),
+                Some((last, bad.trim().to_owned())),
+                "{text:?}: {err}"
+            );
         }
     }
 }
