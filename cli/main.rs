@@ -479,7 +479,8 @@ struct BenchRow {
     render: Option<(f64, f64)>,
     /// Peak resident memory of the case's measurements, with its scene and BVH resident.
     peak: Option<u64>,
-    /// Peak resident memory of loading the case's scene and building its BVH.
+    /// Peak resident memory of the process while the case's scene was made and its BVHs
+    /// built.
     build_peak: Option<u64>,
 }
 
@@ -683,7 +684,7 @@ fn run_bench(a: BenchArgs) -> Result<()> {
                     "shadow_rays": r.shadow.map(|x| x.0), "shadow_mrays_per_s_best": r.shadow.map(|x| x.1),
                     "shadow_mrays_per_s_median": r.shadow.map(|x| x.2),
                     "render_seconds": r.render.map(|x| x.0), "render_mrays_per_s": r.render.map(|x| x.1),
-                    "peak_rss_bytes": r.peak, "bvh_build_peak_rss_bytes": r.build_peak,
+                    "peak_rss_bytes": r.peak, "scene_and_bvh_build_peak_rss_bytes": r.build_peak,
                 })
             })
             .collect();

@@ -441,9 +441,6 @@ fn output_is_identical_for_any_thread_count() {
         )
     };
     let one = run("1");
-    let truth: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(one.join("truth.json")).unwrap()).unwrap();
-    println!("{}", truth["render"]);
     for threads in ["2", "3"] {
         let other = run(threads);
         for f in ["000000.exr", "color_000000.png", "depth_000000.png"] {

@@ -215,8 +215,6 @@ struct DeferredDirect {
     slots: Vec<u8>,
     /// Their answers.
     blocked: Vec<bool>,
-    /// The last occluder of each light slot's coherent shadow rays in this batch.
-    last: [Occluder; OCCLUDER_SLOTS],
 }
 
 impl DeferredDirect {
@@ -224,13 +222,14 @@ impl DeferredDirect {
     /// throughput, to its path's result; then empties the queue.
     ///
     /// `coherent`: the vertices are camera hits in order of neighbouring pixels, so each
-    /// light's shadow rays are traced in packets ([`Bvh::occluded_packets`]), remembering the
-    /// last occluder of each light slot from one call to the next. Only a speed-up: the
-    /// answers should not depend on what is remembered. And since it is remembered per batch
-    /// (one [`Integrator::radiance_batch`] call), not per thread, even a disagreement in the
-    /// last bit between a remembered triangle's direct test and the box tests that lead to it
-    /// could not make an image depend on the thread count. Otherwise the rays scatter and are
-    /// traced with [`Bvh::occluded_batch`].
+    /// light's shadow rays are traced in packets ([`Bvh::occluded_packets`]), each packet
+    /// first testing the triangle that blocked the last blocked ray of the same light slot
+    /// before it. Only a speed-up: the answers should not depend on what is remembered. And
+    /// since nothing is remembered beyond these rays (one [`Integrator::radiance_batch`]
+    /// call's camera hits), even a disagreement in the last bit between a remembered
+    /// triangle's direct test and the box tests that lead to it could not make an image
+    /// depend on the thread count. Otherwise the rays scatter and are traced with
+    /// [`Bvh::occluded_batch`].
     fn resolve(&mut self, bvh: &Bvh, paths: &mut [Path], count: &mut RayCount, coherent: bool) {
         if self.vertices.is_empty() {
             return;
@@ -263,14 +262,13 @@ impl DeferredDirect {
     fn trace_coherent(&mut self, bvh: &Bvh) {
         let one = self.slots[..].first().copied().unwrap_or(0);
         if self.slots.iter().all(|&s| s == one) {
-            let last = &mut self.last[one as usize];
-            bvh.occluded_packets(&self.rays, last, &mut self.blocked);
+            bvh.occluded_packets(&self.rays, &mut Occluder::default(), &mut self.blocked);
             return;
         }
         self.blocked.clear();
         self.blocked.resize(self.rays.len(), false);
         let (mut rays, mut answers) = (Vec::new(), Vec::new());
-        for (slot, last) in self.last.iter_mut().enumerate() {
+        for slot in 0..OCCLUDER_SLOTS {
             let which = || {
                 self.slots
                     .iter()
@@ -282,7 +280,7 @@ impl DeferredDirect {
             if rays.is_empty() {
                 continue;
             }
-            bvh.occluded_packets(&rays, last, &mut answers);
+            bvh.occluded_packets(&rays, &mut Occluder::default(), &mut answers);
             for ((i, _), &a) in which().zip(&answers) {
                 self.blocked[i] = a;
             }

@@ -170,6 +170,7 @@ impl Settings {
         if !(p2 >= p1) {
             return Err(format!("--param p2={p2}: expected a penalty >= p1 ({p1})"));
         }
+        let selection = Selection::from_params(p)?;
         let paths = p.int("paths");
         if paths != 4 && paths != 8 {
             return Err(format!("--param paths={paths}: expected 4 or 8"));
@@ -178,7 +179,7 @@ impl Settings {
             window: window as usize,
             p1,
             p2,
-            selection: Selection::from_params(p)?,
+            selection,
             paths: paths as usize,
         })
     }
