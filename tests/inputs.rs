@@ -449,8 +449,9 @@ fn default_scene_and_rig_render() {
     assert_eq!(hits, n_valid);
 }
 
-#[test]
-fn bench_reports_every_figure_as_json() {
+/// `rigtrace bench --json` of the box room with the small rig at eye width `width`, one
+/// repetition: its JSON.
+fn bench_box_room(width: u32) -> serde_json::Value {
     let o = rigtrace_ok(&[
         "bench",
         "--scene",
@@ -458,12 +459,17 @@ fn bench_reports_every_figure_as_json() {
         "--rig",
         &data("small_rig.json"),
         "--width",
-        "64",
+        &width.to_string(),
         "--repeat",
         "1",
         "--json",
     ]);
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("bench --json prints JSON");
+    serde_json::from_slice(&o.stdout).expect("bench --json prints JSON")
+}
+
+#[test]
+fn bench_reports_every_figure_as_json() {
+    let v = bench_box_room(64);
     let cases = v["cases"].as_array().unwrap();
     assert_eq!(cases.len(), 3, "mono, ods and fisheye cases");
     for c in cases {
@@ -511,19 +517,7 @@ fn bench_reports_every_figure_as_json() {
 #[cfg(target_os = "linux")]
 #[test]
 fn bench_measures_each_cases_peak_memory_apart() {
-    let o = rigtrace_ok(&[
-        "bench",
-        "--scene",
-        &data("box_room.toml"),
-        "--rig",
-        &data("small_rig.json"),
-        "--width",
-        "1024",
-        "--repeat",
-        "1",
-        "--json",
-    ]);
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("bench --json prints JSON");
+    let v = bench_box_room(1024);
     let cases = v["cases"].as_array().unwrap();
     if cases[0]["peak_rss_bytes"].is_null() {
         eprintln!("skipped: this kernel does not let a process reset its peak memory");
