@@ -547,7 +547,13 @@ fn run_panorama(a: &EvalArgs) -> Result<()> {
                     })
                 })
                 .collect();
-            let ps = error_stats(&truth_disp, &result_disp, &dm);
+            // Disparity is scored where the depth is, but for the truth's misses (its
+            // disparity there is 0 only because nothing was hit) and the rows with k = 0
+            // (every depth gives 0 there, so they would score as perfect whatever the result).
+            let disp_mask: Vec<bool> = (0..wu * hu)
+                .map(|k| dm[k] && truth_depth[k].is_finite() && pano.k(phi_of_row(k / wu)) > 0.0)
+                .collect();
+            let ps = error_stats(&truth_disp, &result_disp, &disp_mask);
             depth_rows.push((format!("{name}: depth (m)"), stats_cells(&ds)));
             depth_rows.push((format!("{name}: disparity (px)"), stats_cells(&ps)));
             let mut by_depth = serde_json::Map::new();

@@ -66,6 +66,106 @@ fn a_truth_render_scored_against_itself_is_perfect() {
     assert!(out.join("color_error.png").exists() && out.join("depth_error.png").exists());
 }
 
+/// Disparity is scored over the pixels whose depth is scored, less the truth's misses and the
+/// rows where k = 0: a truth scored against itself has every such pixel valid, and exactly
+/// those pixels (counted here from the truth's own `depth`, `k` and `depthCoverage`).
+#[test]
+fn disparity_is_scored_where_the_truth_hits_something_in_stereo() {
+    let dir = temp_dir("eval-open");
+    // A box in front of the rig and a floor below it, nothing else: most rays miss.
+    let scene = dir.join("open.toml");
+    std::fs::write(
+        &scene,
+        r#"
+[environment]
+type = "constant"
+color = [0.2, 0.2, 0.2]
+
+[[material]]
+name = "grey"
+type = "diffuse"
+color = [0.5, 0.5, 0.5]
+
+[[object]]
+name = "box"
+shape = "box"
+size = [3.0, 3.0, 1.0]
+position = [0.0, 0.0, 2.0]
+material = "grey"
+
+[[object]]
+name = "floor"
+shape = "plane"
+size = [4.0, 4.0]
+position = [0.0, 1.0, 0.0]
+material = "grey"
+"#,
+    )
+    .unwrap();
+    // The small rig with depth covered down to its coverage's edge, so that its mono rows
+    // (k = 0) are depth-covered.
+    let mut rig = json(Path::new(&data("small_rig.json")));
+    rig["missing_bottom_depth_coverage_in_degrees"] = 20.0.into();
+    rig["missing_top_depth_coverage_in_degrees"] = 20.0.into();
+    let rig_path = dir.join("rig.json");
+    std::fs::write(&rig_path, serde_json::to_string(&rig).unwrap()).unwrap();
+    let truth = dir.join("truth");
+    rigtrace_ok(&[
+        "ods",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--rig",
+        rig_path.to_str().unwrap(),
+        "--out",
+        truth.to_str().unwrap(),
+        "--width",
+        "64",
+        "--spp",
+        "1",
+        "--bounces",
+        "0",
+    ]);
+    let out = dir.join("eval");
+    let run = eval(&truth, &truth, &out);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let exr = Exr::read(&truth.join("000000.exr"));
+    let m = json(&out.join("metrics.json"));
+    for (eye, rows) in [("left", 0..32), ("right", 32..64)] {
+        let (mut depth_pixels, mut disparity_pixels, mut mono_hits) = (0, 0, 0);
+        for j in rows {
+            for i in 0..64 {
+                let hit = exr.at("depth", i, j).is_finite();
+                if exr.at("depthCoverage", i, j) > 0.0 && hit {
+                    depth_pixels += 1;
+                    if exr.at("k", i, j) > 0.0 {
+                        disparity_pixels += 1;
+                    } else {
+                        mono_hits += 1;
+                    }
+                }
+            }
+        }
+        assert!(mono_hits > 0 && disparity_pixels > 0, "{eye}: a weak test");
+        let (depth, disparity) = (&m["eyes"][eye]["depth_m"], &m["eyes"][eye]["disparity_px"]);
+        assert_eq!(depth["pixels"].as_u64().unwrap(), depth_pixels, "{eye}");
+        assert_eq!(
+            disparity["pixels"].as_u64().unwrap(),
+            disparity_pixels,
+            "{eye}: {disparity}"
+        );
+        assert_eq!(disparity["density"].as_f64().unwrap(), 1.0, "{eye}");
+        // The truth's disparity against the one made from its f32 depth.
+        assert!(
+            disparity["mae"].as_f64().unwrap() < 1e-6,
+            "{eye}: {disparity}"
+        );
+    }
+}
+
 /// A result whose depth is negative in some pixels (a stitcher's sign error): those pixels are
 /// invalid, with a warning naming the file and their count, and the rest score as they are.
 #[test]

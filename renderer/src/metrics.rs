@@ -207,7 +207,7 @@ pub struct Errors {
     pub mae: f64,
     /// Root-mean-square error over valid pixels.
     pub rmse: f64,
-    /// Mean of |error| / truth over valid pixels.
+    /// Mean of |error| / |truth| over the valid pixels whose truth is not 0.
     pub abs_rel: f64,
     /// Shares of valid pixels off by more than 0.5, 1, 2 and 4 (units of the map).
     pub bad: [f64; 4],
@@ -217,9 +217,10 @@ pub struct Errors {
 pub const BAD_THRESHOLDS: [f64; 4] = [0.5, 1.0, 2.0, 4.0];
 
 /// Error statistics of `estimate` against `truth` over `mask` (non-finite truth pixels are
-/// skipped; non-finite estimates count as invalid). `None` where no pixel qualifies.
+/// skipped; non-finite estimates count as invalid). `None` where no pixel qualifies. AbsRel
+/// is the mean over the valid pixels whose truth is not 0 (`NaN` if there are none).
 pub fn error_stats(truth: &[f64], estimate: &[f64], mask: &[bool]) -> Option<ErrorStats> {
-    let (mut pixels, mut valid) = (0usize, 0usize);
+    let (mut pixels, mut valid, mut rel_pixels) = (0usize, 0usize, 0usize);
     let (mut abs, mut sq, mut rel) = (0.0, 0.0, 0.0);
     let mut bad = [0usize; 4];
     for k in 0..truth.len() {
@@ -236,6 +237,7 @@ pub fn error_stats(truth: &[f64], estimate: &[f64], mask: &[bool]) -> Option<Err
         sq += e * e;
         if truth[k] != 0.0 {
             rel += e / truth[k].abs();
+            rel_pixels += 1;
         }
         for (b, t) in bad.iter_mut().zip(BAD_THRESHOLDS) {
             if e > t {
@@ -253,7 +255,7 @@ pub fn error_stats(truth: &[f64], estimate: &[f64], mask: &[bool]) -> Option<Err
         errors: (valid > 0).then(|| Errors {
             mae: abs / v,
             rmse: (sq / v).sqrt(),
-            abs_rel: rel / v,
+            abs_rel: rel / rel_pixels as f64,
             bad: bad.map(|b| b as f64 / v),
         }),
     })
@@ -413,6 +415,16 @@ mod tests {
         assert_eq!(e.bad, [1.0, 1.0, 0.0, 0.0]);
         let rel: f64 = (1..100).map(|k| 1.5 / truth[k]).sum::<f64>() / 99.0;
         assert!((e.abs_rel - rel).abs() < 1e-12);
+    }
+
+    #[test]
+    fn abs_rel_leaves_out_zero_truths_from_its_mean() {
+        // Truth 0 (a disparity at infinite depth) has no relative error; the mean is over
+        // the other two pixels: (0.5 / 2 + 1 / 4) / 2.
+        let s = error_stats(&[0.0, 2.0, 4.0], &[0.5, 2.5, 5.0], &[true; 3]).unwrap();
+        let e = s.errors.unwrap();
+        assert!((e.abs_rel - 0.25).abs() < 1e-12, "{e:?}");
+        assert!((e.mae - (0.5 + 0.5 + 1.0) / 3.0).abs() < 1e-12);
     }
 
     #[test]
