@@ -738,4 +738,45 @@ fn bad_inputs_name_the_file_and_write_nothing() {
         }
     }
     assert!(cg > 700, "{cg} CG pixels");
+    // Depths that read as nothing (0, negative, NaN: "unknown" to many tools) are written back
+    // as they were where CG does not replace them, not as +inf.
+    let holes = dir.join("holes.exr");
+    let marks = [0.0f32, -1.0, f32::NAN];
+    let stored: Vec<f32> = (0..W * W)
+        .map(|k| {
+            if k % 50 == 0 {
+                marks[k / 50 % 3]
+            } else {
+                input.channel("depth")[k] as f32
+            }
+        })
+        .collect();
+    {
+        use exr::prelude::*;
+        let channels = AnyChannels::sort(
+            vec![AnyChannel::new("depth", FlatSamples::F32(stored.clone()))].into(),
+        );
+        Image::from_channels((W, W), channels)
+            .write()
+            .to_file(&holes)
+            .unwrap();
+    }
+    let out_dir = dir.join("o7");
+    let ok = run(&exr, &holes, &rig, &out_dir);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let depth = Exr::read(&out_dir.join("depth.exr"));
+    let matte = Exr::read(&out_dir.join("matte.exr"));
+    let mut kept_marks = 0;
+    for (k, s) in stored.iter().enumerate() {
+        let out = depth.channel("depth")[k] as f32;
+        if matte.channel("center")[k] == 0.0 {
+            assert_eq!(out.to_bits(), s.to_bits(), "pixel {k}");
+            kept_marks += usize::from(k % 50 == 0);
+        }
+    }
+    assert!(kept_marks > 5000, "{kept_marks} marked pixels kept");
 }

@@ -124,7 +124,7 @@ impl ColorPanorama {
 }
 
 /// How a depth panorama is stored; the updated depth is written the same way.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum DepthEncoding {
     /// Jump inverse depth in an 8- or 16-bit greyscale PNG.
     Png {
@@ -135,6 +135,9 @@ pub enum DepthEncoding {
     Exr {
         /// The channel read (`depth`, `Z`, or the file's only channel).
         channel: String,
+        /// Its values as stored, which the pixels CG does not replace keep (0, negative or
+        /// NaN included, though they read as nothing).
+        stored: Vec<f32>,
     },
 }
 
@@ -174,10 +177,10 @@ impl DepthPanorama {
                         ),
                     )
                 })?;
-            let (channel, values) = channels.into_iter().nth(pick).expect("index found above");
-            let depth = values
-                .into_iter()
-                .map(|v| {
+            let (channel, stored) = channels.into_iter().nth(pick).expect("index found above");
+            let depth = stored
+                .iter()
+                .map(|&v| {
                     if v > 0.0 && v.is_finite() {
                         v as f64
                     } else {
@@ -189,7 +192,7 @@ impl DepthPanorama {
                 path: path.to_owned(),
                 width,
                 height,
-                encoding: DepthEncoding::Exr { channel },
+                encoding: DepthEncoding::Exr { channel, stored },
                 depth,
             });
         }
@@ -861,7 +864,10 @@ pub fn composite(
             "color": color.path.display().to_string(),
             "color_encoding": format!("{:?}", color.encoding),
             "depth": depth.path.display().to_string(),
-            "depth_encoding": format!("{:?}", depth.encoding),
+            "depth_encoding": match &depth.encoding {
+                DepthEncoding::Png { bits } => format!("Png {{ bits: {bits} }}"),
+                DepthEncoding::Exr { channel, .. } => format!("Exr {{ channel: {channel:?} }}"),
+            },
             "cg_scene": scene.source.display().to_string(),
             "size": [w, w],
             "layout": "over-under, the left eye (W x W/2) on top; rays of shared/spec/jump-ods-math.md section 4 with the IPD, delta and pole bands of rig.json",
@@ -949,18 +955,18 @@ fn write_outputs(
             }));
         }
     }
-    // Depth: nearer CG replaces the real depth where the pixel-centre ray sees CG.
-    let new_depth: Vec<f64> = pixels
-        .iter()
-        .zip(&depth.depth)
-        .map(|(p, &d)| if p.center { p.cg_depth as f64 } else { d })
-        .collect();
+    // Depth: nearer CG replaces the real depth where the pixel-centre ray sees CG; the other
+    // pixels keep their stored values (a PNG's codes come back from their decoded depth).
     match &depth.encoding {
         DepthEncoding::Png { bits } => {
             let bits = *bits;
-            let codes: Vec<u16> = new_depth
+            let codes: Vec<u16> = pixels
                 .iter()
-                .map(|&d| crate::depth::encode(d, min_depth, bits))
+                .zip(&depth.depth)
+                .map(|(p, &d)| {
+                    let d = if p.center { p.cg_depth as f64 } else { d };
+                    crate::depth::encode(d, min_depth, bits)
+                })
                 .collect();
             let path = out.join("depth.png");
             jobs.push(Box::new(move || {
@@ -975,8 +981,12 @@ fn write_outputs(
                 }
             }));
         }
-        DepthEncoding::Exr { channel } => {
-            let values: Vec<f32> = new_depth.iter().map(|&d| d as f32).collect();
+        DepthEncoding::Exr { channel, stored } => {
+            let values: Vec<f32> = pixels
+                .iter()
+                .zip(stored)
+                .map(|(p, &d)| if p.center { p.cg_depth } else { d })
+                .collect();
             let path = out.join("depth.exr");
             let channel = channel.clone();
             jobs.push(Box::new(move || {
