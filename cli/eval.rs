@@ -10,8 +10,8 @@ use clap::Args;
 use rigtrace_renderer::{
     depth, disparity,
     io::{
-        ExrChannels, RgbImage, read_exr_channel, read_exr_channels, read_ldr_as_linear, write_json,
-        write_png_srgb,
+        ExrChannels, OutputSet, RgbImage, read_exr_channel, read_exr_channels, read_ldr_as_linear,
+        write_json, write_png_srgb,
     },
     metadata::RigMetadata,
     metrics::{
@@ -314,17 +314,19 @@ fn rgb_of(r: Vec<f32>, g: Vec<f32>, b: Vec<f32>) -> Vec<[f32; 3]> {
 
 pub fn run(a: EvalArgs) -> Result<()> {
     // The outputs are put in place together once all are written (io::OutputSet).
-    let outputs = rigtrace_renderer::io::OutputSet::begin(&a.out);
+    let outputs = OutputSet::begin(&a.out);
     match &a.truth_disparity {
-        Some(td) => run_pair(td, &a.result, &a.out)?,
-        None => run_panorama(&a)?,
+        Some(td) => run_pair(td, &a.result, &a.out, &outputs)?,
+        None => run_panorama(&a, &outputs)?,
     }
     outputs.commit()?;
     Ok(())
 }
 
 /// Scores a panorama result directory against a `rigtrace ods` truth.
-fn run_panorama(a: &EvalArgs) -> Result<()> {
+/// `outputs` gets the removal of the heatmaps this run does not write (an earlier run's into
+/// the same directory).
+fn run_panorama(a: &EvalArgs, outputs: &OutputSet) -> Result<()> {
     let truth = a
         .truth
         .as_ref()
@@ -596,9 +598,11 @@ fn run_panorama(a: &EvalArgs) -> Result<()> {
             })
             .collect()
     });
-    if let Some(e) = &depth_err {
-        write_heatmap(&a.out.join("depth_error.png"), w, h, e, 0.2)?;
+    match &depth_err {
+        Some(e) => write_heatmap(&a.out.join("depth_error.png"), w, h, e, 0.2)?,
+        None => outputs.remove_at_commit(&a.out.join("depth_error.png")),
     }
+    outputs.remove_at_commit(&a.out.join("disparity_error.png"));
     // Error against elevation (per row, both eyes together) and against depth.
     let mut elev = vec![(0.0, 0usize, 0.0, 0usize); eye_rows];
     for k in 0..wu * hu {
@@ -757,8 +761,12 @@ fn run_panorama(a: &EvalArgs) -> Result<()> {
     Ok(())
 }
 
-/// Scores a disparity map of an ordinary pair against a ground-truth disparity.
-fn run_pair(truth: &Path, result: &Path, out: &Path) -> Result<()> {
+/// Scores a disparity map of an ordinary pair against a ground-truth disparity; `outputs`
+/// as in [`run_panorama`].
+fn run_pair(truth: &Path, result: &Path, out: &Path, outputs: &OutputSet) -> Result<()> {
+    for name in ["color_error.png", "depth_error.png"] {
+        outputs.remove_at_commit(&out.join(name));
+    }
     let (tw, th, t) = read_disparity(truth)?;
     let (rw, rh, r) = read_disparity(result)?;
     if (tw, th) != (rw, rh) {

@@ -64,6 +64,17 @@ fn a_truth_render_scored_against_itself_is_perfect() {
     }
     assert!(!html.contains("src='http") && !html.contains("href=") && !html.contains("<script"));
     assert!(out.join("color_error.png").exists() && out.join("depth_error.png").exists());
+    // A result without depth into the same directory: its depth heatmap goes.
+    let no_depth = dir.join("no-depth");
+    std::fs::create_dir_all(&no_depth).unwrap();
+    std::fs::copy(
+        truth.join("color_000000.png"),
+        no_depth.join("color_000000.png"),
+    )
+    .unwrap();
+    assert!(eval(&truth, &no_depth, &out).status.success());
+    assert!(out.join("color_error.png").exists() && !out.join("depth_error.png").exists());
+    assert!(json(&out.join("metrics.json"))["eyes"]["left"]["depth_m"].is_null());
 }
 
 /// Disparity is scored over the pixels whose depth is scored, less the truth's misses and the

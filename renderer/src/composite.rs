@@ -856,6 +856,14 @@ pub fn composite(
     // The outputs are put in place together once all are written (io::OutputSet).
     let outputs = crate::io::OutputSet::begin(out);
     write_outputs(rig, color, depth, &pixels, out)?;
+    // The encodings' other files, which an earlier run into `out` may have left.
+    if color.encoding != ColorEncoding::Exr {
+        outputs.remove_at_commit(&out.join("color.exr"));
+    }
+    outputs.remove_at_commit(&out.join(match depth.encoding {
+        DepthEncoding::Png { .. } => "depth.exr",
+        DepthEncoding::Exr { .. } => "depth.png",
+    }));
     stats.time = start.elapsed();
     crate::io::write_json(
         &out.join("composite.json"),
