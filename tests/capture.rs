@@ -324,6 +324,21 @@ fn output_is_identical_for_any_thread_count() {
     }
 }
 
+/// A camera's files do not depend on which other cameras are rendered with it, nor in what
+/// order (its random numbers are keyed by its name).
+#[test]
+fn a_camera_renders_the_same_in_any_selection() {
+    let both = capture_box_room("select-both", &["--spp", "2", "--cameras", "fish0,fish1"]);
+    let one = capture_box_room("select-one", &["--spp", "2", "--cameras", "fish1"]);
+    for f in ["fish1/000000.exr", "fish1/000000.png"] {
+        let (x, y) = (
+            std::fs::read(both.join(f)).unwrap(),
+            std::fs::read(one.join(f)).unwrap(),
+        );
+        assert!(x == y, "{f} differs between the two selections");
+    }
+}
+
 #[test]
 fn capture_writes_metadata_truth_and_documented_channels() {
     let out = capture_box_room(

@@ -780,7 +780,11 @@ fn bad_inputs_name_the_file_and_write_nothing() {
     }
     assert!(kept_marks > 5000, "{kept_marks} marked pixels kept");
     // PNG inputs into the same directory: the EXR run's EXRs go.
-    assert!(run(&pano, &bg.join("depth_000000.png"), &rig, &out_dir).status.success());
+    assert!(
+        run(&pano, &bg.join("depth_000000.png"), &rig, &out_dir)
+            .status
+            .success()
+    );
     assert!(out_dir.join("depth.png").exists() && out_dir.join("matte.exr").exists());
     for stale in ["color.exr", "depth.exr"] {
         assert!(!out_dir.join(stale).exists(), "{stale} was left");

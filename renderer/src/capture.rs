@@ -67,8 +67,9 @@ pub fn capture(
                 for (ci, rig_camera) in rig.cameras().iter().enumerate() {
                     let camera = rig_camera.posed(world_from_rig);
                     let on_tile = || counter.tick(frame, ci);
+                    let stream = crate::sampler::camera_stream(camera.name());
                     let (mut film, count) =
-                        render(integrator, &camera, frame, ci as u32, settings, &on_tile);
+                        render(integrator, &camera, frame, stream, settings, &on_tile);
                     // Camera-space z, from the pixel-centre rays of the render, and the
                     // other passes only the EXR adds, moved rather than copied.
                     let z = std::mem::take(&mut film.z);

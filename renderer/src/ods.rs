@@ -51,7 +51,7 @@ impl PanoramaSensor<'_> {
     }
 }
 
-/// The random-number stream of panoramas (cameras use their index). `rigtrace composite`
+/// The random-number stream of panoramas (cameras use [`crate::sampler::camera_stream`]). `rigtrace composite`
 /// uses it too, so that its sub-pixel samples fall where `rigtrace ods`'s do.
 pub const PANORAMA_STREAM: u32 = 0x0D5_0000;
 

@@ -9,6 +9,15 @@ fn mix(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// The `camera` key of [`Rng::new`] for a rig camera named `name` (its name's 32-bit FNV-1a
+/// hash): a camera draws the same numbers whichever other cameras are rendered with it and in
+/// whatever order (`rigtrace capture --cameras`).
+pub fn camera_stream(name: &str) -> u32 {
+    name.bytes().fold(0x811C_9DC5u32, |h, b| {
+        (h ^ u32::from(b)).wrapping_mul(0x0100_0193)
+    })
+}
+
 /// A small random stream (SplitMix64) keyed by its coordinates.
 #[derive(Clone, Debug)]
 pub struct Rng {
@@ -49,6 +58,14 @@ impl Rng {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn camera_streams_are_fnv1a_of_the_name() {
+        // FNV-1a's published 32-bit test values.
+        assert_eq!(camera_stream(""), 0x811C_9DC5);
+        assert_eq!(camera_stream("a"), 0xE40C_292C);
+        assert_eq!(camera_stream("foobar"), 0xBF9C_F968);
+    }
 
     #[test]
     fn streams_depend_only_on_their_key() {

@@ -85,7 +85,7 @@ pub fn write_truth(
             "spp": settings.spp,
             "bounces": settings.bounces,
             "exr_compression": settings.exr_compression.name(),
-            "random_numbers": "SplitMix64 streams keyed by (frame, image, pixel index, sample): identical output for any thread count",
+            "random_numbers": "SplitMix64 streams keyed by (frame, image, pixel index, sample), the image of a camera by its name: identical output for any thread count, and a camera's for any --cameras selection",
         },
         "cameras": rig.cameras().iter().map(|c| c.name()).collect::<Vec<_>>(),
     });
