@@ -181,8 +181,8 @@ struct Pixel {
     valid: f32,
 }
 
-/// Renders `sensor`. `frame` and `stream` (a camera index, or a panorama's own number) key the
-/// random numbers; `on_tile` is called after each tile.
+/// Renders `sensor`. `frame` and `stream` (a camera's [`crate::sampler::camera_stream`], or
+/// a panorama's own number) key the random numbers; `on_tile` is called after each tile.
 ///
 /// A tile is rendered a batch of whole rows at a time (`BATCH` samples or one row): first
 /// their rays, the centre rays and every sample's jittered ray, with [`Sensor::centre_rays`]
