@@ -72,12 +72,13 @@ impl<T: ?Sized> Deref for Found<T> {
     }
 }
 
-/// The `--timeout` argument as a duration (a positive, finite number of seconds).
+/// The `--timeout` argument as a duration (a positive, finite number of seconds; one too
+/// large for a `Duration` is the longest, in effect no limit).
 pub fn timeout(secs: f64) -> anyhow::Result<Duration> {
     if !(secs.is_finite() && secs > 0.0) {
         anyhow::bail!("--timeout {secs}: expected a positive number of seconds");
     }
-    Ok(Duration::from_secs_f64(secs))
+    Ok(Duration::try_from_secs_f64(secs).unwrap_or(Duration::MAX))
 }
 
 /// Whether a `--plugin` value names an external plugin's manifest.

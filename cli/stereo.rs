@@ -160,7 +160,7 @@ pub fn run(a: StereoArgs) -> Result<()> {
         );
     }
     let start = std::time::Instant::now();
-    let map: DisparityMap = plugin
+    let mut map: DisparityMap = plugin
         .match_pair(&pair, &params)
         .map_err(|e| anyhow::anyhow!("plugin {}: {e}", plugin.info().name))?;
     let secs = start.elapsed().as_secs_f64();
@@ -196,6 +196,12 @@ pub fn run(a: StereoArgs) -> Result<()> {
             pair.min_disparity,
             pair.max_disparity
         );
+    }
+    // NaN is written as +inf, the Middlebury mark of no match that the outputs promise.
+    for d in &mut map.disparity {
+        if d.is_nan() {
+            *d = f32::INFINITY;
+        }
     }
     let out = &a.out;
     // The outputs are put in place together once all are written (io::OutputSet).

@@ -104,6 +104,25 @@ fn the_python_stereo_example_runs_through_the_protocol() {
             .unwrap()
             .contains("example-sad")
     );
+    // Run from the plugin's own directory with a bare manifest name (the manifest's
+    // directory was "" and the plugin could not start).
+    let out2 = dir.join("out2");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_rigtrace"))
+        .current_dir(example("stereo"))
+        .args(["stereo", "--plugin", "plugin.json", "--left"])
+        .arg(dir.join("left.png"))
+        .arg("--right")
+        .arg(dir.join("right.png"))
+        .arg("--out")
+        .arg(&out2)
+        .args(["--max-disparity", "6", "--wrap", "--param", "radius=1"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        std::fs::read(out2.join("disparity.pfm")).unwrap()
+            == std::fs::read(out.join("disparity.pfm")).unwrap()
+    );
 }
 
 #[test]
@@ -171,6 +190,55 @@ fn the_python_stitcher_example_runs_through_the_protocol() {
     assert!(
         diff < 0.25 * mean,
         "external vs built-in fixed-depth differ by {diff} (mean {mean})"
+    );
+    // The same capture with two cameras named like the stitcher's outputs: their inputs
+    // live apart from those (they were deleted before the plugin ran), and the stitch is the
+    // same.
+    let renamed = dir.join("cap-renamed");
+    std::fs::create_dir_all(&renamed).unwrap();
+    let mut rig: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cap.join("rig.json")).unwrap()).unwrap();
+    for entry in std::fs::read_dir(&cap).unwrap() {
+        let entry = entry.unwrap();
+        if entry.path().is_file() && entry.file_name() != "rig.json" {
+            std::fs::copy(entry.path(), renamed.join(entry.file_name())).unwrap();
+        }
+    }
+    let cameras = rig["cameras"].as_array_mut().unwrap();
+    for (k, cam) in cameras.iter_mut().enumerate() {
+        let old = cam["name"].as_str().unwrap().to_owned();
+        let new = match k {
+            0 => "color".to_owned(),
+            1 => "depth".to_owned(),
+            _ => old.clone(),
+        };
+        std::fs::create_dir_all(renamed.join(&new)).unwrap();
+        std::fs::copy(
+            cap.join(&old).join("000000.png"),
+            renamed.join(&new).join("000000.png"),
+        )
+        .unwrap();
+        cam["name"] = new.into();
+    }
+    std::fs::write(renamed.join("rig.json"), rig.to_string()).unwrap();
+    let ext2 = dir.join("ext-renamed");
+    let o = rigtrace(&[
+        "stitch",
+        "--plugin",
+        &example("stitcher/plugin.json"),
+        "--capture",
+        renamed.to_str().unwrap(),
+        "--out",
+        ext2.to_str().unwrap(),
+        "--width",
+        "48",
+        "--param",
+        "depth=2.5",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        std::fs::read(ext2.join("color_000000.png")).unwrap()
+            == std::fs::read(ext.join("color_000000.png")).unwrap()
     );
     // A stitcher whose depth is negative at one pixel, or whose colour is NaN at one: an error
     // naming the value and the pixel, and no output.
@@ -246,11 +314,11 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
             vec!["timeout"],
             "1",
         ),
-        ("lazy", "pass\n", vec!["did not write"], "10"),
+        ("lazy", "pass\n", vec!["did not write", "stderr.txt"], "10"),
         (
             "wrong",
             "import json, sys\nsys.path.insert(0, sys.argv[0].rsplit('/', 1)[0])\nreq = json.load(open(sys.argv[1]))\nopen(req['outputs']['disparity'], 'wb').write(b'Pf\\n2 2\\n-1.0\\n' + bytes(16))\n",
-            vec!["2x2", "16x8"],
+            vec!["2x2", "16x8", "stderr.txt"],
             "10",
         ),
         (
@@ -314,6 +382,25 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
             "the plugin's child {pid} outlived the timeout"
         );
     }
+    // NaN (no match) everywhere, under a timeout too long for a Duration (it panicked): the
+    // outputs hold +inf, the Middlebury mark they promise.
+    let m = manifest(
+        &dir,
+        "nan",
+        "stereo",
+        "import json, struct, sys\nreq = json.load(open(sys.argv[1]))\nopen(req['outputs']['disparity'], 'wb').write(b'Pf\\n16 8\\n-1.0\\n' + struct.pack('<128f', *([float('nan')] * 128)))\n",
+    );
+    let out = dir.join("out-nan");
+    let o = stereo(&m, &out, &["--max-disparity", "4", "--timeout", "1e30"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let pfm = std::fs::read(out.join("disparity.pfm")).unwrap();
+    let values: Vec<f32> = pfm[pfm.len() - 4 * 128..]
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+        .collect();
+    assert!(values.iter().all(|&v| v == f32::INFINITY), "{values:?}");
+    let exr = Exr::read(&out.join("disparity.exr"));
+    assert!(exr.channel("disparity").iter().all(|&v| v == f64::INFINITY));
     // A stitcher manifest given to `rigtrace stereo` is refused.
     let m = manifest(&dir, "stitchy", "stitcher", "pass\n");
     let o = stereo(&m, &dir.join("x"), &[]);

@@ -492,8 +492,8 @@ impl RigMetadata {
     }
 }
 
-/// A camera's name becomes its capture directory and the start of file names (an external
-/// plugin's `<name>_distance.pfm`), so it must be one plain path component.
+/// A camera's name becomes its capture directory (and an external stitcher's input
+/// directory), so it must be one plain path component.
 fn check_camera_name(name: &str) -> std::result::Result<(), &'static str> {
     if name.is_empty() || name == "." || name == ".." {
         return Err("expected a non-empty name other than \".\" and \"..\"");

@@ -226,8 +226,10 @@ pub fn load_manifest(path: &Path) -> Result<Manifest, String> {
             path.display()
         ));
     }
+    // Absolute, so that a bare `plugin.json` (parent "") runs in the current directory.
+    let absolute = std::path::absolute(path).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(Manifest {
-        dir: path.parent().map(Path::to_path_buf).unwrap_or_default(),
+        dir: absolute.parent().map(Path::to_path_buf).unwrap_or_default(),
         command,
         kind,
         needs_depth,
@@ -310,12 +312,18 @@ fn run(manifest: &Manifest, opts: &RunOptions, request: &Value) -> Result<(), St
                 manifest.dir.display()
             )
         })?;
-    let deadline = Instant::now() + opts.timeout;
+    // No deadline if the timeout reaches past what an Instant can hold.
+    let deadline = Instant::now().checked_add(opts.timeout);
     let status = loop {
-        if let Some(s) = child.try_wait().map_err(|e| format!("{e}"))? {
-            break s;
+        match child.try_wait() {
+            Ok(Some(s)) => break s,
+            Ok(None) => {}
+            Err(e) => {
+                kill_tree(&mut child);
+                return Err(format!("cannot wait for it: {e}; killed it"));
+            }
         }
-        if Instant::now() >= deadline {
+        if deadline.is_some_and(|d| Instant::now() >= d) {
             kill_tree(&mut child);
             return Err(format!(
                 "killed after the timeout of {:.1} s; its stderr is kept in {}",
@@ -408,25 +416,44 @@ fn descendants(root: u32) -> Vec<u32> {
     found.split_off(1)
 }
 
-/// Reads an output the plugin was asked to write and checks its size and channels.
-fn read_output(what: &str, path: &Path, w: u32, h: u32, channels: u32) -> Result<Pfm, String> {
-    if !path.exists() {
-        return Err(format!(
+/// Reads an output the plugin was asked to write into the run directory `dir` and checks its
+/// size and channels; an error points at the plugin's stderr.
+fn read_output(
+    what: &str,
+    dir: &Path,
+    path: &Path,
+    (w, h, channels): (u32, u32, u32),
+) -> Result<Pfm, String> {
+    let problem = if !path.exists() {
+        Err(format!(
             "exited 0 but did not write its {what} ({})",
             path.display()
-        ));
-    }
-    let img = pfm::read(path).map_err(|e| format!("its {what}: {e}"))?;
-    if (img.width, img.height, img.channels) != (w, h, channels) {
-        return Err(format!(
-            "its {what} {} is {}x{} with {} channel(s), expected {w}x{h} with {channels}",
-            path.display(),
-            img.width,
-            img.height,
-            img.channels
-        ));
-    }
-    Ok(img)
+        ))
+    } else {
+        pfm::read(path)
+            .map_err(|e| format!("its {what}: {e}"))
+            .and_then(|img| {
+                if (img.width, img.height, img.channels) == (w, h, channels) {
+                    Ok(img)
+                } else {
+                    Err(format!(
+                        "its {what} {} is {}x{} with {} channel(s), expected {w}x{h} with {channels}",
+                        path.display(),
+                        img.width,
+                        img.height,
+                        img.channels
+                    ))
+                }
+            })
+    };
+    problem.map_err(|e| {
+        let err_path = dir.join("stderr.txt");
+        format!(
+            "{e}; its stderr is kept in {}:\n{}",
+            err_path.display(),
+            tail(&err_path)
+        )
+    })
 }
 
 fn rgb_pfm(img: &RgbImage) -> Pfm {
@@ -477,7 +504,7 @@ impl StereoMatcher for ExternalStereo {
             "outputs": {"disparity": out},
         });
         run(&self.manifest, &self.options, &request)?;
-        let img = read_output("disparity", &out, w, h, 1)?;
+        let img = read_output("disparity", d, &out, (w, h, 1))?;
         Ok(DisparityMap {
             width: w,
             height: h,
@@ -508,11 +535,15 @@ impl Stitcher for ExternalStitcher {
         let mut cameras = Vec::new();
         for v in input.views {
             let c = v.camera.intrinsics();
-            let color = d.join(format!("{}.pfm", v.camera.name()));
+            // A directory per camera, so that no camera name can meet another's files or the
+            // run's own (a camera named `color`).
+            let cam_dir = d.join("cameras").join(v.camera.name());
+            std::fs::create_dir_all(&cam_dir).map_err(|e| format!("{}: {e}", cam_dir.display()))?;
+            let color = cam_dir.join("color.pfm");
             pfm::write(&color, &rgb_pfm(&v.color)).map_err(|e| e.to_string())?;
             let distance = match &v.distance {
                 Some(dist) => {
-                    let p = d.join(format!("{}_distance.pfm", v.camera.name()));
+                    let p = cam_dir.join("distance.pfm");
                     pfm::write(
                         &p,
                         &Pfm {
@@ -561,9 +592,9 @@ impl Stitcher for ExternalStitcher {
             "outputs": {"color": color_out, "depth": depth_out},
         });
         run(&self.manifest, &self.options, &request)?;
-        let color = read_output("colour panorama", &color_out, w, h, 3)?;
+        let color = read_output("colour panorama", d, &color_out, (w, h, 3))?;
         let depth = if depth_out.exists() {
-            Some(read_output("depth panorama", &depth_out, w, h, 1)?.data)
+            Some(read_output("depth panorama", d, &depth_out, (w, h, 1))?.data)
         } else {
             None
         };
