@@ -19,7 +19,8 @@ pub struct CompositeArgs {
     /// The depth panorama: Jump inverse depth (8- or 16-bit greyscale PNG) or EXR metres
     #[arg(long)]
     depth: PathBuf,
-    /// The rig's Jump metadata (IPD, distortion delta, coverage, minimum encodable depth)
+    /// The rig's Jump metadata file (IPD, distortion delta, coverage, minimum encodable
+    /// depth), or a built-in rig's name
     #[arg(long)]
     metadata: String,
     /// The CG objects: a scene .toml or a bare .obj/.gltf/.glb (rig frame: y down, metres)
@@ -50,7 +51,7 @@ pub struct CompositeArgs {
 
 pub fn run(a: CompositeArgs) -> Result<()> {
     crate::set_threads(a.threads)?;
-    let rig = rigs::load(&a.metadata)?;
+    let rig = rigs::load_option("--metadata", &a.metadata)?;
     let color = ColorPanorama::read(&a.pano)?;
     let depth = DepthPanorama::read(&a.depth, rig.minimum_encodable_depth())?;
     composite::check_inputs(&color, &depth, &rig, std::path::Path::new(&a.metadata))?;

@@ -67,7 +67,8 @@ enum Command {
 #[derive(Args)]
 struct SceneRig {
     /// Scene: a scene .toml file, a bare .obj/.gltf/.glb mesh, or room:N (the benchmark's
-    /// generated room of about N triangles, e.g. room:100k) [default: the built-in room]
+    /// generated room of about N triangles, at least about 5.3 k, e.g. room:100k) [default:
+    /// the built-in room]
     #[arg(long)]
     scene: Option<PathBuf>,
     /// Rig: a built-in name (odyssey, halo) or a Jump metadata .json file
@@ -95,8 +96,8 @@ struct RenderArgs {
     /// Worker threads [default: all cores]
     #[arg(long)]
     threads: Option<usize>,
-    /// Compression of the EXR files, all lossless: zip is small; none writes fastest (a 2048
-    /// ODS frame: 1.3 s less, but 201 MB instead of 52 MB)
+    /// Compression of the EXR files, all lossless: zip is small; none writes fastest, at 3 to
+    /// 4 times zip's size (a 2048 ODS frame: 201 MB instead of 56 MB)
     #[arg(long, value_enum, default_value_t = ExrCompressionArg::Zip)]
     exr_compression: ExrCompressionArg,
 }

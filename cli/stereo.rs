@@ -15,7 +15,8 @@ use rigtrace_renderer::{
 
 #[derive(Args)]
 pub struct StereoArgs {
-    /// The stereo matcher (`rigtrace plugins` lists them)
+    /// The stereo matcher: a built-in's name (`rigtrace plugins` lists them) or an external
+    /// plugin's manifest (`path/to/plugin.json`, see plugins/PROTOCOL.md)
     #[arg(long)]
     plugin: String,
     /// Left image (PNG or EXR)

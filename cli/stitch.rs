@@ -14,7 +14,8 @@ use rigtrace_renderer::{
 
 #[derive(Args)]
 pub struct StitchArgs {
-    /// The stitcher (`rigtrace plugins` lists them)
+    /// The stitcher: a built-in's name (`rigtrace plugins` lists them) or an external plugin's
+    /// manifest (`path/to/plugin.json`, see plugins/PROTOCOL.md)
     #[arg(long)]
     plugin: String,
     /// A directory written by `rigtrace capture`

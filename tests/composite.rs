@@ -623,6 +623,13 @@ fn bad_inputs_name_the_file_and_write_nothing() {
         }
         assert!(!dest.exists(), "{} was written", dest.display());
     };
+    // A metadata file that is not there: the error names the option given.
+    let out_dir = dir.join("o0");
+    expect_error(
+        &run(&pano, &depth, "no-such-rig.json", &out_dir),
+        &out_dir,
+        &["--metadata \"no-such-rig.json\"", "no such file"],
+    );
     // A depth map of the wrong size.
     let small = dir.join("small_depth.png");
     image::open(&depth)

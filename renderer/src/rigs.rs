@@ -26,6 +26,12 @@ pub fn built_in(name: &str) -> Option<RigMetadata> {
 
 /// Resolves a `--rig` argument: a built-in name, or else a path to a metadata file.
 pub fn load(arg: &str) -> Result<RigMetadata> {
+    load_option("--rig", arg)
+}
+
+/// [`load`] for the command-line option `option` (named in the error), such as `composite
+/// --metadata`.
+pub fn load_option(option: &str, arg: &str) -> Result<RigMetadata> {
     if let Some(rig) = built_in(arg) {
         return Ok(rig);
     }
@@ -33,7 +39,7 @@ pub fn load(arg: &str) -> Result<RigMetadata> {
     if !path.exists() {
         let names: Vec<_> = BUILT_IN.iter().map(|(n, _)| *n).collect();
         return Err(Error::Invalid(format!(
-            "--rig {arg:?}: not a built-in rig ({}) and no such file",
+            "{option} {arg:?}: not a built-in rig ({}) and no such file",
             names.join(", ")
         )));
     }

@@ -372,7 +372,7 @@ impl Scene {
 
     /// Loads a scene TOML file, or a bare `.obj`, `.gltf` or `.glb` mesh. A bare mesh keeps its
     /// own materials (a grey Lambertian where it has none) and gets the default setup: a
-    /// sky-like environment and one sun from high in the south-east
+    /// sky-like environment and one sun from above, in front and to the right
     /// ([`Scene::add_default_lighting`]).
     pub fn load(path: &Path) -> Result<Self> {
         Self::load_with(path, true)
@@ -415,7 +415,7 @@ impl Scene {
 
     /// The setup a bare mesh gets: a sky (zenith 0.35/0.5/0.9, horizon 0.9/0.95/1.0, ground
     /// 0.25/0.22/0.2) and a sun of irradiance 3 travelling along normalize(-0.4, 1, -0.3)
-    /// (from above, in front-left).
+    /// (from above, in front and to the right).
     pub fn add_default_lighting(&mut self) {
         self.environment = Environment::Sky {
             zenith: [0.35, 0.5, 0.9],
