@@ -15,7 +15,8 @@ pub fn encode16(depth: f32, minimum_encodable_depth: f64) -> u16 {
 }
 
 /// Encodes a depth (metres; +inf allowed) as a `bits`-bit code (8 or 16):
-/// `round(max_code * clamp(minimum_encodable_depth / depth, 0, 1))`; NaN encodes as 0.
+/// `round(max_code * clamp(minimum_encodable_depth / depth, 0, 1))`; NaN encodes as 0, and a
+/// negative depth (no distance; no caller passes one) as the nearest code, as 0 does.
 pub fn encode(depth: f64, minimum_encodable_depth: f64, bits: u8) -> u16 {
     let max_code = if bits == 8 { 255.0 } else { 65535.0 };
     let v = if depth.is_nan() {

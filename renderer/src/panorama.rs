@@ -168,9 +168,10 @@ pub struct Panorama {
 pub const MAX_WIDTH: u32 = 16384;
 
 impl Panorama {
-    /// A panorama with eye images of `width x width / 2` (width even, 2 to [`MAX_WIDTH`]), interpupillary
-    /// distance `ipd` and distortion delta `delta` (metres, both >= 0), and the pole bands of
-    /// `coverage`.
+    /// A panorama with eye images of `width x width / 2` (width even, 2 to [`MAX_WIDTH`]),
+    /// interpupillary distance `ipd` and distortion delta `delta` (metres, both >= 0), and the
+    /// pole bands of `coverage` (checked with [`Coverage::validate`]: the bisection of
+    /// [`Panorama::project_angles`] needs k to rise, hold and fall in that order).
     pub fn new(
         kind: PanoramaKind,
         width: u32,
@@ -193,6 +194,9 @@ impl Panorama {
                 "--delta: expected a non-negative distance in metres, found {delta}"
             ));
         }
+        coverage
+            .validate()
+            .map_err(|(field, expected)| format!("coverage field `{field}`: {expected}"))?;
         Ok(Panorama {
             kind,
             width,
@@ -371,8 +375,10 @@ impl Panorama {
         let (theta, phi, _) = self.project_angles(eye, p)?;
         let w = self.width as f64;
         let h = self.eye_height() as f64;
+        // theta just below 2 pi can round up to x = W, which is column 0's left edge.
+        let x = w * theta / std::f64::consts::TAU;
         Some(DVec2::new(
-            w * theta / std::f64::consts::TAU,
+            if x >= w { x - w } else { x },
             h * (1.0 - phi / std::f64::consts::PI),
         ))
     }
@@ -416,6 +422,19 @@ mod tests {
             partial_stereo_top: 15.0,
             partial_stereo_bottom: 15.0,
         }
+    }
+
+    #[test]
+    fn a_coverage_whose_bands_overlap_is_refused_naming_the_field() {
+        // Partial stereo from both poles past the equator: k would not rise, hold and fall.
+        let c = Coverage {
+            partial_stereo_top: 80.0,
+            partial_stereo_bottom: 80.0,
+            ..coverage()
+        };
+        let err = Panorama::new(PanoramaKind::Ods, 64, 0.064, 0.0, &c).unwrap_err();
+        assert!(err.contains("partial_stereo"), "{err}");
+        assert!(Panorama::new(PanoramaKind::Ods, 64, 0.064, 0.0, &coverage()).is_ok());
     }
 
     #[test]

@@ -431,6 +431,60 @@ fn projection_registry_has_both_spec_models() {
     assert!(projection_by_name("Fisheye").is_none());
 }
 
+/// Extreme inputs of a perspective camera without a critical radius (m_max = +inf): pixels at
+/// infinite or NaN coordinates see nothing, points too far off the axis for a finite image
+/// are not imaged, and huge finite radii give unit directions or none; never a NaN.
+#[test]
+fn perspective_extremes_give_none_or_finite_values() {
+    let p = projection_by_name("perspective").unwrap();
+    for r in [[0.0, 0.0], [0.1, 0.01], [0.0, 0.5]] {
+        let cam = Camera::new(
+            "c",
+            p,
+            DVec3::ZERO,
+            DVec3::ZERO,
+            Intrinsics {
+                image_size: [640, 480],
+                focal_length: 300.0,
+                principal_point: [320.0, 240.0],
+                radial_distortion: r,
+            },
+        )
+        .unwrap();
+        for px in [
+            DVec2::new(f64::INFINITY, 0.0),
+            DVec2::new(0.0, f64::NEG_INFINITY),
+            DVec2::new(f64::NAN, 0.0),
+        ] {
+            assert!(cam.ray(px).is_none(), "{r:?} {px}");
+            assert!(!cam.sees(px), "{r:?} {px}");
+        }
+        for px in [
+            DVec2::new(1e300, 0.0),
+            DVec2::new(-1e200, 3e200),
+            DVec2::new(1e100, 0.0),
+        ] {
+            let ray = cam.ray(px);
+            assert_eq!(ray.is_some(), cam.sees(px), "{r:?} {px}");
+            if let Some(ray) = ray {
+                let d = ray.direction;
+                assert!(
+                    d.is_finite() && (d.length() - 1.0).abs() < 1e-12,
+                    "{r:?} {px}: {d}"
+                );
+            }
+        }
+        for q in [
+            DVec3::new(1.0, 0.0, 1e-200),
+            DVec3::new(0.0, 1.0, 1e-300),
+            DVec3::new(1e200, 1e200, 1e-200),
+        ] {
+            let got = cam.project(q);
+            assert!(got.is_none_or(|g| g.is_finite()), "{r:?} {q}: {got:?}");
+        }
+    }
+}
+
 #[test]
 fn camera_new_rejects_bad_values_naming_the_field() {
     let p = projection_by_name("fisheye").unwrap();

@@ -988,6 +988,20 @@ fn projection_with_zero_width_ramps_matches_the_reference() {
 
 #[test]
 fn theta_wraps_around_at_plus_z() {
+    // Just left of +z, theta is (or rounds to) 2 pi; x must still be below W at every width
+    // (at 46, 66, 74, ... the last theta below 2 pi rounded up to x = W).
+    for width in (2u32..=256).step_by(2) {
+        let w = width as f64;
+        let mono = Panorama::new(PanoramaKind::Mono, width, IPD, 0.0, &banded()).unwrap();
+        for x in [-1e-15, -7e-16, -5e-16, -1e-16, -1e-300] {
+            let q = mono.project(Eye::Left, DVec3::new(x, 0.0, 1.0)).unwrap();
+            assert!(
+                (0.0..w).contains(&q.x),
+                "width {width}, point x {x}: image x {}",
+                q.x
+            );
+        }
+    }
     for width in [4096u32, 64, 4000, 6, 2] {
         let w = width as f64;
         let mono = Panorama::new(PanoramaKind::Mono, width, IPD, 0.0, &banded()).unwrap();

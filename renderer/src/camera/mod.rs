@@ -237,7 +237,12 @@ impl Camera {
         if !(s <= self.radial.s_max()) {
             return None;
         }
-        Some((r, s, self.radial.distort(s)))
+        let m = self.radial.distort(s);
+        // A point so far off a perspective camera's axis (z / r below about 1e-150) that its
+        // image radius or pixel overflows is not imaged, rather than at NaN.
+        let finite =
+            m.is_finite() && (r == 0.0 || (self.intrinsics.focal_length * m / r).is_finite());
+        finite.then_some((r, s, m))
     }
 
     /// [`Camera::project`] for a point already in camera space.
@@ -300,8 +305,8 @@ impl Camera {
     /// [`Camera::direction_camera`] gives a direction, without solving for it.
     #[inline]
     pub fn sees(&self, pixel: DVec2) -> bool {
-        // False for NaN, as `Radial::undistort`'s domain test.
-        self.distorted(pixel).2 <= self.radial.m_max()
+        // False for NaN and +inf, as `Radial::undistort`'s domain test.
+        self.distorted(pixel).2 <= self.radial.m_max().min(f64::MAX)
     }
 
     /// The distorted radius vector of a pixel, `((u - u0) / f, (v - v0) / f)`, and its length.

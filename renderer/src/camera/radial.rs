@@ -67,7 +67,8 @@ impl Radial {
     /// Newton is rerun from `s0`, safeguarded by bisection on the bracket `[0, s_max]`.
     #[inline]
     pub fn undistort(&self, m: f64) -> Option<f64> {
-        if !(m >= 0.0) || m > self.m_max {
+        // `min`: where m_max is +inf (no critical radius), m = +inf must still fail.
+        if !(m >= 0.0) || m > self.m_max.min(f64::MAX) {
             return None;
         }
         if m == 0.0 {
