@@ -455,9 +455,20 @@ fn run_panorama(a: &EvalArgs, outputs: &OutputSet) -> Result<()> {
         (4.0, 8.0),
         (8.0, f64::INFINITY),
     ];
-    // SSIM per pixel, once, each eye's windows within its own rows; every mask below averages
-    // it over its pixels.
-    let ssim = ssim_map(&truth_planes, &result_planes, eye_rows);
+    // SSIM per pixel, once, its windows within the runs of rows of one eye that are all
+    // covered or all in a missing band (where a stitch is black by design and the truth is
+    // rendered anyway), wrapping around the seam; every mask below averages it over its
+    // pixels.
+    let covered_row = |j: usize| pano.bands().covered(phi_of_row(j));
+    let mut ssim_bands = Vec::new();
+    let mut start = 0;
+    for j in 1..=hu {
+        if j == hu || j % eye_rows == 0 || covered_row(j) != covered_row(j - 1) {
+            ssim_bands.push(start..j);
+            start = j;
+        }
+    }
+    let ssim = ssim_map(&truth_planes, &result_planes, &ssim_bands, true);
     let mut eye_json = serde_json::Map::new();
     let mut color_rows = Vec::new();
     let mut depth_rows = Vec::new();

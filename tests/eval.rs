@@ -17,6 +17,21 @@ fn render_box_room(out: &std::path::Path, width: u32) {
     ods_small_rig(&data("box_room.toml"), out, &extra);
 }
 
+/// Writes an EXR of `size` with float `channels` (name, values).
+fn write_exr(path: &Path, size: (usize, usize), channels: Vec<(&str, Vec<f32>)>) {
+    use exr::prelude::*;
+    let channels = AnyChannels::sort(
+        channels
+            .into_iter()
+            .map(|(name, v)| AnyChannel::new(name, FlatSamples::F32(v)))
+            .collect(),
+    );
+    Image::from_channels(size, channels)
+        .write()
+        .to_file(path)
+        .unwrap();
+}
+
 /// Runs `rigtrace eval --truth TRUTH --result RESULT --out OUT`.
 fn eval(truth: &Path, result: &Path, out: &Path) -> Output {
     rigtrace(&[
@@ -177,6 +192,56 @@ material = "grey"
     }
 }
 
+/// A stitch that is the truth in the covered rows and black in the missing bands (as a stitch
+/// is, where no camera sees) scores a covered SSIM of exactly 1: no window of a covered pixel
+/// reaches into a missing band.
+#[test]
+fn missing_bands_do_not_reach_into_the_covered_ssim() {
+    let dir = temp_dir("eval-bands");
+    let truth = dir.join("truth");
+    render_box_room(&truth, 64);
+    let t = Exr::read(&truth.join("000000.exr"));
+    let (w, h) = (t.width, t.height);
+    let blacked = |name: &str| -> Vec<f32> {
+        (0..w * h)
+            .map(|k| {
+                let covered = t.at("coverage", k % w, k / w) > 0.0;
+                if covered {
+                    t.channel(name)[k] as f32
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    };
+    assert!((0..h).any(|j| t.at("coverage", 0, j) == 0.0), "a weak test");
+    let result = dir.join("result");
+    std::fs::create_dir_all(&result).unwrap();
+    write_exr(
+        &result.join("000000.exr"),
+        (w, h),
+        vec![
+            ("R", blacked("R")),
+            ("G", blacked("G")),
+            ("B", blacked("B")),
+        ],
+    );
+    let out = dir.join("eval");
+    let run = eval(&truth, &result, &out);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let m = json(&out.join("metrics.json"));
+    for eye in ["left", "right"] {
+        let e = &m["eyes"][eye];
+        assert!(e["psnr_db"].is_null(), "{eye}: {}", e["psnr_db"]);
+        let ssim = e["ssim"].as_f64().unwrap();
+        assert!((ssim - 1.0).abs() < 1e-12, "{eye}: covered SSIM {ssim}");
+    }
+}
+
 /// A result whose depth is negative in some pixels (a stitcher's sign error): those pixels are
 /// invalid, with a warning naming the file and their count, and the rest score as they are.
 #[test]
@@ -197,23 +262,16 @@ fn negative_depth_counts_as_invalid_with_a_warning() {
     }
     let result = dir.join("result");
     std::fs::create_dir_all(&result).unwrap();
-    {
-        use exr::prelude::*;
-        let channel = |name: &str, v: Vec<f32>| AnyChannel::new(name, FlatSamples::F32(v));
-        let channels = AnyChannels::sort(
-            vec![
-                channel("R", f32s("R")),
-                channel("G", f32s("G")),
-                channel("B", f32s("B")),
-                channel("depth", depth),
-            ]
-            .into(),
-        );
-        Image::from_channels((t.width, t.height), channels)
-            .write()
-            .to_file(result.join("000000.exr"))
-            .unwrap();
-    }
+    write_exr(
+        &result.join("000000.exr"),
+        (t.width, t.height),
+        vec![
+            ("R", f32s("R")),
+            ("G", f32s("G")),
+            ("B", f32s("B")),
+            ("depth", depth),
+        ],
+    );
     let out = dir.join("eval");
     let run = eval(&truth, &result, &out);
     let err = String::from_utf8_lossy(&run.stderr);

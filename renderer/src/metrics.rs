@@ -79,20 +79,36 @@ pub fn ws_psnr(truth: &[Plane], result: &[Plane], mask: &[bool], rows: usize) ->
 
 /// Per-pixel SSIM (Wang et al. 2004: 11 x 11 Gaussian window, sigma 1.5, K1 = 0.01,
 /// K2 = 0.03, peak 1) of `result` against `truth`, averaged over the channels: one value per
-/// pixel, row-major. The image is taken as blocks of `rows` rows stacked top to bottom (the
-/// eyes of an over-under panorama; `rows` = the height for one image), and windows are
-/// clipped at each block's border, so that no window mixes two eyes. Every value is 1 for
-/// identical images.
+/// pixel, row-major. The image is taken as horizontal bands of rows, `bands` (non-empty row
+/// ranges that tile the height, top to bottom), and windows are clipped at each band's
+/// edges and renormalised: so that no window mixes the two eyes of an over-under panorama, or
+/// an eye's covered rows with its missing bands. With `wrap` the windows wrap around from the
+/// last column to the first (an equirect's seam), else they are clipped at the sides too.
+/// Every value is 1 for identical images.
 ///
 /// # Panics
-/// If `rows` is 0 or does not divide the height, or the planes differ in size.
-pub fn ssim_map(truth: &[Plane], result: &[Plane], rows: usize) -> Vec<f64> {
+/// If the bands do not tile the height, or the planes differ in size.
+pub fn ssim_map(
+    truth: &[Plane],
+    result: &[Plane],
+    bands: &[std::ops::Range<usize>],
+    wrap: bool,
+) -> Vec<f64> {
     use rayon::prelude::*;
     let (w, h) = (truth[0].width, truth[0].height);
+    let tiles = bands.first().is_some_and(|b| b.start == 0)
+        && bands.last().is_some_and(|b| b.end == h)
+        && bands.iter().all(|b| b.start < b.end)
+        && bands.windows(2).all(|p| p[0].end == p[1].start);
     assert!(
-        rows > 0 && h % rows == 0,
-        "ssim_map: blocks of {rows} rows; expected a divisor of the height {h}"
+        tiles,
+        "ssim_map: bands {bands:?}; expected non-empty row ranges that tile 0..{h}"
     );
+    // Each row's band.
+    let band_of: Vec<std::ops::Range<usize>> = bands
+        .iter()
+        .flat_map(|b| std::iter::repeat_n(b.clone(), b.len()))
+        .collect();
     assert!(
         truth.len() == result.len()
             && truth
@@ -119,7 +135,7 @@ pub fn ssim_map(truth: &[Plane], result: &[Plane], rows: usize) -> Vec<f64> {
     let mut horizontal = vec![[0.0f64; 5]; w * h];
     for (a, b) in truth.iter().zip(result) {
         // The window's weighted means of x, y, x^2, y^2 and xy, normalised over the part of
-        // the window inside the block: first along rows...
+        // the window inside the band: first along rows (around the seam with `wrap`)...
         horizontal
             .par_chunks_mut(w)
             .enumerate()
@@ -127,8 +143,21 @@ pub fn ssim_map(truth: &[Plane], result: &[Plane], rows: usize) -> Vec<f64> {
                 let (x, y) = (&a.values[j * w..][..w], &b.values[j * w..][..w]);
                 for (i, o) in out.iter_mut().enumerate() {
                     let (mut s, mut n) = ([0.0; 5], 0.0);
-                    for t in i.saturating_sub(5)..(i + 6).min(w) {
-                        let (gk, p, q) = (g[t + 5 - i], x[t], y[t]);
+                    let taps = if wrap {
+                        0..11
+                    } else {
+                        5usize.saturating_sub(i)..11.min(w + 5 - i)
+                    };
+                    // Only the windows that cross a side wrap (a division per tap).
+                    let inside = i >= 5 && i + 5 < w;
+                    for k in taps {
+                        // Column i + k - 5, modulo w (5 w keeps it from going below 0).
+                        let t = if inside {
+                            i + k - 5
+                        } else {
+                            (i + k + 5 * w - 5) % w
+                        };
+                        let (gk, p, q) = (g[k], x[t], y[t]);
                         s[0] += gk * p;
                         s[1] += gk * q;
                         s[2] += gk * (p * p);
@@ -139,13 +168,13 @@ pub fn ssim_map(truth: &[Plane], result: &[Plane], rows: usize) -> Vec<f64> {
                     *o = s.map(|v| v / n);
                 }
             });
-        // ...then down columns, within the block, and the pixel's SSIM added to the map.
+        // ...then down columns, within the band, and the pixel's SSIM added to the map.
         let row_sums = || vec![[0.0f64; 5]; w];
         map.par_chunks_mut(w)
             .enumerate()
             .for_each_init(row_sums, |sums, (j, out)| {
-                let top = j / rows * rows;
-                let window = j.saturating_sub(5).max(top)..(j + 6).min(top + rows);
+                let band = &band_of[j];
+                let window = j.saturating_sub(5).max(band.start)..(j + 6).min(band.end);
                 sums.fill([0.0; 5]);
                 let mut n = 0.0;
                 for t in window {
@@ -185,7 +214,11 @@ pub fn masked_mean(values: &[f64], mask: &[bool]) -> Option<f64> {
 /// Mean SSIM ([`ssim_map`] of one image) over the pixels of `mask`; 1 for identical images,
 /// `None` for an empty mask.
 pub fn ssim(truth: &[Plane], result: &[Plane], mask: &[bool]) -> Option<f64> {
-    masked_mean(&ssim_map(truth, result, truth[0].height), mask)
+    let whole = 0..truth[0].height;
+    masked_mean(
+        &ssim_map(truth, result, std::slice::from_ref(&whole), false),
+        mask,
+    )
 }
 
 /// Errors of an estimated depth or disparity map against the truth, over a mask.
@@ -302,13 +335,14 @@ mod tests {
 
     /// SSIM at pixel (i, j) written out from its definition: a 2-D Gaussian window (the
     /// product of two sigma-1.5 Gaussians of radius 5), cut to the rows `top..bottom` and the
-    /// image's columns and renormalised, over the channels' means.
+    /// image's columns (or, with `wrap`, with columns at the shortest distance around the
+    /// image, for images wider than the window) and renormalised, over the channels' means.
     fn ssim_by_definition(
         a: &[Plane],
         b: &[Plane],
-        i: usize,
-        j: usize,
+        (i, j): (usize, usize),
         rows: (usize, usize),
+        wrap: bool,
     ) -> f64 {
         let (w, c1, c2) = (a[0].width, 0.0001, 0.0009);
         let mut total = 0.0;
@@ -316,7 +350,11 @@ mod tests {
             let (mut m, mut wsum) = ([0.0; 5], 0.0);
             for y in rows.0..rows.1 {
                 for x in 0..w {
-                    let (dx, dy) = (x as f64 - i as f64, y as f64 - j as f64);
+                    let mut dx = x as f64 - i as f64;
+                    if wrap && dx.abs() > w as f64 / 2.0 {
+                        dx -= dx.signum() * w as f64;
+                    }
+                    let dy = y as f64 - j as f64;
                     if dx.abs() > 5.0 || dy.abs() > 5.0 {
                         continue;
                     }
@@ -345,7 +383,7 @@ mod tests {
         };
         let a = [0, 1].map(|c| plane(24, 28, |i, j| noise(i, j, c)));
         let b = [0, 1].map(|c| plane(24, 28, |i, j| 0.8 * noise(i, j, c) + 0.1 * noise(j, i, 2)));
-        let map = ssim_map(&a, &b, 14);
+        let map = ssim_map(&a, &b, &[0..14, 14..28], false);
         // Unclipped interiors, corners, and the rows either side of the seam.
         let pixels = [
             (12, 6),
@@ -359,16 +397,38 @@ mod tests {
         ];
         for (i, j) in pixels {
             let block = if j < 14 { (0, 14) } else { (14, 28) };
-            let want = ssim_by_definition(&a, &b, i, j, block);
+            let want = ssim_by_definition(&a, &b, (i, j), block, false);
             let got = map[j * 24 + i];
             assert!(
                 (got - want).abs() < 1e-12,
                 "pixel ({i}, {j}): {got} against {want}"
             );
         }
+        // Bands of unequal heights (an eye's missing bands about its covered rows), with the
+        // columns wrapping around: the first and last columns' windows reach across the seam.
+        let bands = [0..3, 3..20, 20..28];
+        let wrapped = ssim_map(&a, &b, &bands, true);
+        for (i, j) in [
+            (0, 0),
+            (23, 2),
+            (0, 3),
+            (23, 10),
+            (2, 19),
+            (21, 20),
+            (12, 27),
+        ] {
+            let band = bands.iter().find(|r| r.contains(&j)).unwrap();
+            let want = ssim_by_definition(&a, &b, (i, j), (band.start, band.end), true);
+            let got = wrapped[j * 24 + i];
+            assert!(
+                (got - want).abs() < 1e-12,
+                "wrapped pixel ({i}, {j}): {got} against {want}"
+            );
+        }
+        assert!((wrapped[10 * 24] - map[10 * 24]).abs() > 1e-6);
         // As one block of 28 rows, the seam's windows reach across.
-        let whole = ssim_map(&a, &b, 28);
-        let want = ssim_by_definition(&a, &b, 7, 13, (0, 28));
+        let whole = ssim_map(&a, &b, std::slice::from_ref(&(0..28)), false);
+        let want = ssim_by_definition(&a, &b, (7, 13), (0, 28), false);
         assert!((whole[13 * 24 + 7] - want).abs() < 1e-12);
         assert!((whole[13 * 24 + 7] - map[13 * 24 + 7]).abs() > 1e-6);
         // The mean over a mask is the mean of the map's values there.
@@ -385,7 +445,7 @@ mod tests {
         let x = [plane(16, 12, |_, _| a)];
         let y = [plane(16, 12, |_, _| b)];
         let want = (2.0 * a * b + 0.0001) / (a * a + b * b + 0.0001);
-        for v in ssim_map(&x, &y, 6) {
+        for v in ssim_map(&x, &y, &[0..6, 6..12], true) {
             assert!((v - want).abs() < 1e-12, "{v} against {want}");
         }
     }
