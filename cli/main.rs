@@ -146,6 +146,14 @@ impl RenderArgs {
                 if b < a {
                     bail!("--frames {r:?}: the last frame comes before the first");
                 }
+                // A typo such as 0..4000000000 would otherwise allocate gigabytes first.
+                const MAX_FRAMES: u32 = 1_000_000;
+                if b - a >= MAX_FRAMES {
+                    bail!(
+                        "--frames {r:?}: {} frames; expected at most {MAX_FRAMES} in one run",
+                        u64::from(b - a) + 1
+                    );
+                }
                 Ok((a..=b).collect())
             }
             (None, f) => Ok(vec![f.unwrap_or(0)]),

@@ -198,6 +198,11 @@ fn bad_scene_files_name_the_problem() {
             "cam00,cam01,cam00",
             vec!["\"cam00\" is named twice"],
         ),
+        (
+            "--frames",
+            "0..4000000000",
+            vec!["4000000001 frames", "at most 1000000"],
+        ),
     ] {
         let out = dir.join("x");
         let err = stderr_of(&["capture", flag, value, "--out", out.to_str().unwrap()]);

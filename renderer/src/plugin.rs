@@ -134,10 +134,18 @@ impl Params {
             })?;
             values.insert(spec.name, v);
         }
-        for a in assignments {
+        for (k, a) in assignments.iter().enumerate() {
             let (key, text) = a
                 .split_once('=')
                 .ok_or_else(|| format!("--param {a:?}: expected key=value"))?;
+            if assignments[..k]
+                .iter()
+                .any(|b| b.split_once('=').is_some_and(|(other, _)| other == key))
+            {
+                return Err(format!(
+                    "--param {key}: given twice; expected each parameter once"
+                ));
+            }
             let spec = info.params.iter().find(|p| p.name == key).ok_or_else(|| {
                 let known: Vec<_> = info.params.iter().map(|p| p.name).collect();
                 format!(
@@ -296,6 +304,13 @@ mod tests {
                 .unwrap_err()
                 .contains("key=value")
         );
+        // The same parameter twice is an error (the last one silently won).
+        let e = Params::parse(
+            &INFO,
+            &["window=5".into(), "check=on".into(), "window=7".into()],
+        )
+        .unwrap_err();
+        assert!(e.contains("--param window: given twice"), "{e}");
     }
 }
 
