@@ -51,6 +51,23 @@ fn matchers_recover_the_ods_disparity_and_depth_of_a_rendered_room() {
         let est = Exr::read(&out.join("disparity.exr"));
         assert_eq!((est.width, est.height), (w, h));
         let depth = Exr::read(&out.join("depth.exr"));
+        // No estimate (no match, or a row without stereo) is NaN depth, not +inf, which
+        // spec 5 keeps for "infinitely far".
+        let mut mono_rows = 0;
+        for j in 0..h {
+            let mono = truth.at("k", 0, j) == 0.0;
+            mono_rows += usize::from(mono);
+            for i in 0..w {
+                if mono || !est.at("disparity", i, j).is_finite() {
+                    let d = depth.at("depth", i, j);
+                    assert!(
+                        d.is_nan(),
+                        "{plugin}: depth {d} at ({i}, {j}) with no estimate"
+                    );
+                }
+            }
+        }
+        assert!(mono_rows > 0, "a weak test");
         let (mut n, mut good, mut valid, mut depth_good) = (0, 0, 0, 0);
         for j in 0..h {
             if truth.at("k", 0, j) != 1.0 {
