@@ -1,7 +1,10 @@
 //! glTF 2.0 (`.gltf` with its buffers, or `.glb`) through the `gltf` crate: the default scene's
-//! node hierarchy with its transforms, triangle primitives, base colour factor and texture,
-//! emissive factor (times `KHR_materials_emissive_strength`), and a glossy coat for smooth or
-//! metallic materials (roughness^2 as GGX alpha, specular 0.04 blended to 1 by metalness).
+//! node hierarchy with its transforms, triangle primitives (lists, strips and fans; points and
+//! lines are skipped), base colour factor and texture (through the texture coordinate set it
+//! names), emissive factor (times `KHR_materials_emissive_strength`), and a glossy coat for
+//! smooth or metallic materials (roughness^2 as GGX alpha, specular 0.04 blended to 1 by
+//! metalness). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
+//! OBJ does.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -61,10 +64,13 @@ impl Ctx<'_> {
         let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
         if let Some(mesh) = node.mesh() {
             for prim in mesh.primitives() {
-                if prim.mode() != gltf::mesh::Mode::Triangles {
-                    continue;
+                use gltf::mesh::Mode;
+                if matches!(
+                    prim.mode(),
+                    Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
+                ) {
+                    self.primitive(&prim, world)?;
                 }
-                self.primitive(&prim, world)?;
             }
         }
         for child in node.children() {
@@ -91,12 +97,42 @@ impl Ctx<'_> {
         let normals: Option<Vec<Vec3>> = reader
             .read_normals()
             .map(|n| n.map(Vec3::from_array).collect());
+        // The set the base colour texture reads (0 where there is none).
+        let set = match self.material_override {
+            Some(_) => 0,
+            None => prim
+                .material()
+                .pbr_metallic_roughness()
+                .base_color_texture()
+                .map_or(0, |t| t.tex_coord()),
+        };
         let uvs: Option<Vec<Vec2>> = reader
-            .read_tex_coords(0)
+            .read_tex_coords(set)
             .map(|t| t.into_f32().map(Vec2::from_array).collect());
-        let indices: Vec<u32> = match reader.read_indices() {
+        if uvs.is_none() && set > 0 {
+            return Err(Error::parse(
+                self.path,
+                format!(
+                    "a primitive's material reads its base colour texture through TEXCOORD_{set}, which the primitive does not have"
+                ),
+            ));
+        }
+        let listed: Vec<u32> = match reader.read_indices() {
             Some(i) => i.into_u32().collect(),
             None => (0..positions.len() as u32).collect(),
+        };
+        // Strips and fans as lists of triangles, in the winding glTF gives them.
+        let indices: Vec<u32> = match prim.mode() {
+            gltf::mesh::Mode::TriangleStrip => (0..listed.len().saturating_sub(2))
+                .flat_map(|k| {
+                    let (a, b) = if k % 2 == 0 { (k, k + 1) } else { (k + 1, k) };
+                    [listed[a], listed[b], listed[k + 2]]
+                })
+                .collect(),
+            gltf::mesh::Mode::TriangleFan => (1..listed.len().saturating_sub(1))
+                .flat_map(|k| [listed[0], listed[k], listed[k + 1]])
+                .collect(),
+            _ => listed,
         };
         if indices.iter().any(|&i| i as usize >= positions.len()) {
             return Err(Error::parse(
@@ -139,8 +175,34 @@ impl Ctx<'_> {
         if let Some(&id) = self.materials.get(&m.index()) {
             return Ok(id);
         }
+        if m.index().is_none() {
+            // glTF's own default (white, fully metallic) is not what a mesh without materials
+            // gets here.
+            let id = self
+                .scene
+                .add_material(Material::diffuse("default", [0.7; 3]));
+            self.materials.insert(None, id);
+            return Ok(id);
+        }
+        let name = m.name().unwrap_or("gltf-material").to_owned();
+        let check = |field: &str, v: &[f32]| -> Result<()> {
+            if v.iter().all(|x| x.is_finite() && *x >= 0.0) {
+                Ok(())
+            } else {
+                Err(Error::parse(
+                    self.path,
+                    format!("material {name:?}: {field} {v:?}; expected finite numbers >= 0"),
+                ))
+            }
+        };
         let pbr = m.pbr_metallic_roughness();
         let f = pbr.base_color_factor();
+        check("baseColorFactor", &f)?;
+        check("emissiveFactor", &m.emissive_factor())?;
+        check(
+            "KHR_materials_emissive_strength",
+            &[m.emissive_strength().unwrap_or(1.0)],
+        )?;
         let tint = [f[0], f[1], f[2]];
         let base = match pbr.base_color_texture() {
             Some(info) => {
@@ -169,7 +231,7 @@ impl Ctx<'_> {
             specular: (0.04 + 0.96 * metal).clamp(0.0, 1.0),
         });
         let id = self.scene.add_material(Material {
-            name: m.name().unwrap_or("gltf-material").to_owned(),
+            name,
             base,
             emission,
             glossy,
@@ -258,4 +320,165 @@ fn truncated_glb(path: &Path) -> Option<String> {
             bytes.len()
         )
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Writes `name.gltf` in a fresh directory with `buffer` as `name.bin`, a 1 x 1 PNG
+    /// `tex.png`, and the given glTF JSON (its `buffers` and `images` filled in); loads it as
+    /// a bare mesh.
+    fn load_gltf(name: &str, buffer: &[u8], mut json: serde_json::Value) -> Result<Scene> {
+        let dir = std::env::temp_dir().join(format!("rigtrace-gltf-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join(format!("{name}.bin")), buffer).unwrap();
+        image::RgbImage::from_pixel(1, 1, image::Rgb([200, 100, 50]))
+            .save(dir.join("tex.png"))
+            .unwrap();
+        json["asset"] = serde_json::json!({"version": "2.0"});
+        json["buffers"] =
+            serde_json::json!([{"byteLength": buffer.len(), "uri": format!("{name}.bin")}]);
+        json["images"] = serde_json::json!([{"uri": "tex.png"}]);
+        json["textures"] = serde_json::json!([{"source": 0}]);
+        let path = dir.join(format!("{name}.gltf"));
+        std::fs::write(&path, json.to_string()).unwrap();
+        Scene::load(&path)
+    }
+
+    /// Four vertices on the unit square at z = 2 (glTF's y up), as f32 bytes, then `extra`.
+    fn square(extra: &[f32]) -> Vec<u8> {
+        let p = [
+            [0.0f32, 0.0, 2.0],
+            [1.0, 0.0, 2.0],
+            [0.0, 1.0, 2.0],
+            [1.0, 1.0, 2.0],
+        ];
+        p.iter()
+            .flatten()
+            .chain(extra)
+            .flat_map(|v| v.to_le_bytes())
+            .collect()
+    }
+
+    fn one_mesh(primitive: serde_json::Value, accessors: serde_json::Value) -> serde_json::Value {
+        serde_json::json!({
+            "scenes": [{"nodes": [0]}],
+            "nodes": [{"mesh": 0}],
+            "meshes": [{"primitives": [primitive]}],
+            "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": 48}, {"buffer": 0, "byteOffset": 48, "byteLength": 32}],
+            "accessors": accessors,
+        })
+    }
+
+    fn positions() -> serde_json::Value {
+        serde_json::json!({"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [0.0, 0.0, 2.0], "max": [1.0, 1.0, 2.0]})
+    }
+
+    /// The scene's triangles as glTF vertex positions (the loader turns y up into y down:
+    /// (x, y, z) -> (x, -y, -z)).
+    fn asset_triangles(scene: &Scene) -> Vec<[[f32; 3]; 3]> {
+        let r = |v: f32| (v * 1e4).round() / 1e4 + 0.0;
+        scene
+            .triangles
+            .iter()
+            .map(|t| t.p.map(|p| [r(p.x), r(-p.y), r(-p.z)]))
+            .collect()
+    }
+
+    #[test]
+    fn strips_and_fans_become_triangles_in_their_winding() {
+        let (a, b, c, d) = (
+            [0.0, 0.0, 2.0],
+            [1.0, 0.0, 2.0],
+            [0.0, 1.0, 2.0],
+            [1.0, 1.0, 2.0],
+        );
+        for (mode, want) in [(5, [[a, b, c], [c, b, d]]), (6, [[a, b, c], [a, c, d]])] {
+            let json = one_mesh(
+                serde_json::json!({"attributes": {"POSITION": 0}, "mode": mode}),
+                serde_json::json!([positions()]),
+            );
+            let scene = load_gltf(&format!("mode{mode}"), &square(&[0.0; 8]), json).unwrap();
+            assert_eq!(asset_triangles(&scene), want, "mode {mode}");
+        }
+    }
+
+    #[test]
+    fn a_primitive_without_a_material_is_grey_lambertian() {
+        let json = one_mesh(
+            serde_json::json!({"attributes": {"POSITION": 0}}),
+            serde_json::json!([positions()]),
+        );
+        let scene = load_gltf("nomat", &square(&[0.0; 8]), json).unwrap();
+        let m = &scene.materials[scene.triangles[0].material as usize];
+        assert!(
+            matches!(m.base, ColorSource::Constant(c) if c == [0.7; 3]),
+            "{m:?}"
+        );
+        assert!(m.glossy.is_none() && !m.is_emissive(), "{m:?}");
+    }
+
+    #[test]
+    fn the_base_colour_texture_reads_the_coordinate_set_it_names() {
+        // TEXCOORD_1 (the second bufferView) holds (0.25, 0.5) at every vertex; TEXCOORD_0
+        // is not there.
+        let uv1 = [0.25f32, 0.5].repeat(4);
+        let material = serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0, "texCoord": 1}}}]);
+        let accessors = serde_json::json!([positions(), {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]);
+        let mut json = one_mesh(
+            serde_json::json!({"attributes": {"POSITION": 0, "TEXCOORD_1": 1}, "material": 0}),
+            accessors.clone(),
+        );
+        json["materials"] = material.clone();
+        let scene = load_gltf("uv1", &square(&uv1), json).unwrap();
+        for t in &scene.triangles {
+            assert_eq!(t.uv, [Vec2::new(0.25, 0.5); 3]);
+        }
+        // Named but missing: an error naming the set.
+        let mut json = one_mesh(
+            serde_json::json!({"attributes": {"POSITION": 0}, "material": 0}),
+            accessors,
+        );
+        json["materials"] = material;
+        let e = load_gltf("uv1-missing", &square(&uv1), json)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("TEXCOORD_1") && e.contains("uv1-missing.gltf"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn negative_or_non_finite_material_values_are_refused_by_name() {
+        for (name, material) in [
+            (
+                "neg",
+                serde_json::json!({"name": "paint", "pbrMetallicRoughness": {"baseColorFactor": [-2.0, 0.5, 0.5, 1.0]}}),
+            ),
+            (
+                "emit",
+                serde_json::json!({"name": "lamp", "emissiveFactor": [1.0, -1.0, 0.0]}),
+            ),
+        ] {
+            let mut json = one_mesh(
+                serde_json::json!({"attributes": {"POSITION": 0}, "material": 0}),
+                serde_json::json!([positions()]),
+            );
+            json["materials"] = serde_json::json!([material]);
+            let e = load_gltf(name, &square(&[0.0; 8]), json)
+                .unwrap_err()
+                .to_string();
+            let field = if name == "neg" {
+                "baseColorFactor"
+            } else {
+                "emissiveFactor"
+            };
+            assert!(
+                e.contains(field) && e.contains("expected finite numbers >= 0"),
+                "{e}"
+            );
+        }
+    }
 }
