@@ -1,6 +1,7 @@
 //! Wavefront OBJ (with MTL) through `tobj`. MTL `Kd` and `map_Kd` give the diffuse base, `Ke`
-//! emission, `Ks`/`Ns` a glossy coat (roughness sqrt(2 / (Ns + 2))). OBJ texture coordinates
-//! have v up; they are flipped to the crate's top-left convention.
+//! emission, `Ks`/`Ns` a glossy coat (roughness sqrt(2 / (Ns + 2))); the MTL files are read
+//! by [`read_mtl`], which takes a colour of one number as grey and locates a bad line. OBJ
+//! texture coordinates have v up; they are flipped to the crate's top-left convention.
 
 use std::path::Path;
 
@@ -28,20 +29,46 @@ pub(super) fn load(
         ));
     }
     let dir = path.parent().unwrap_or(Path::new("."));
-    let (models, materials) = tobj::load_obj(path, &opts).map_err(|e| {
-        // tobj names the kind of error but not the line: find it.
-        match std::fs::read_to_string(path)
-            .ok()
-            .and_then(|t| locate(&t, |mtl| tobj::load_mtl(dir.join(mtl)), &e))
-        {
-            Some((n, line)) => Error::parse(path, format!("line {n}: {e}: `{line}`")),
-            None => Error::parse(path, e),
+    let bytes = std::fs::read(path).map_err(|e| Error::parse(path, e))?;
+    // The first MTL file that is there but does not parse, and why.
+    let mtl_error = std::cell::RefCell::new(None);
+    let load_mtl = |mtl: &Path| match read_mtl(&dir.join(mtl)) {
+        Ok(loaded) => loaded,
+        Err(None) => Err(tobj::LoadError::OpenFileFailed),
+        Err(Some(e)) => {
+            mtl_error.borrow_mut().get_or_insert(e);
+            Err(tobj::LoadError::MaterialParseError)
         }
-    })?;
-    // A missing or broken MTL file is not fatal: the mesh renders with the default material.
+    };
+    let (models, materials) =
+        tobj::load_obj_buf(&mut &bytes[..], &opts, load_mtl).map_err(|e| {
+            // tobj names the kind of error but not the line: find it.
+            match std::str::from_utf8(&bytes)
+                .ok()
+                .and_then(|t| locate(t, load_mtl, &e))
+            {
+                Some((n, line)) => Error::parse(path, format!("line {n}: {e}: `{line}`")),
+                None => Error::parse(path, e),
+            }
+        })?;
+    if let Some(e) = mtl_error.into_inner() {
+        return Err(e);
+    }
+    // A missing MTL file is not fatal: the mesh renders with the default material.
     let materials = materials.unwrap_or_default();
     let mut mat_ids = Vec::with_capacity(materials.len());
     for m in &materials {
+        for (key, v) in [("Kd", m.diffuse), ("Ks", m.specular), ("Ke", m.emissive)] {
+            if let Some(v) = v.filter(|v| !v.iter().all(|x| x.is_finite() && *x >= 0.0)) {
+                return Err(Error::parse(
+                    path,
+                    format!(
+                        "material '{}' of its MTL: {key} {v:?}; expected finite numbers >= 0",
+                        m.name
+                    ),
+                ));
+            }
+        }
         let diffuse = m.diffuse.unwrap_or([0.7; 3]);
         let base = match &m.diffuse_texture {
             Some(tex) => {
@@ -154,7 +181,53 @@ pub(super) fn load(
 /// next `usemtl` that changes the material, or the end of the file, against the elements read
 /// by then; texture coordinates, normals and colours only if some were read by then. Whether a
 /// `usemtl` changes the material depends on the names its `mtllib` files define, so those are
-/// read through `load_mtl` (tobj's material loader).
+/// read through `load_mtl` (a material loader as tobj takes it).
+/// Reads the MTL file `path` as tobj does (`Ok` holds what tobj's loader gives), but a colour
+/// given as one number (`Kd 0.5`, which the MTL format allows: g and b are r) is read as
+/// three, where tobj would panic. `Err(None)` if the file is not there (not fatal for the
+/// OBJ); `Err(Some(e))` if it cannot be read or does not parse, naming the file and the line.
+fn read_mtl(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Option<Error>> {
+    let text = std::fs::read_to_string(path).map_err(|e| match e.kind() {
+        std::io::ErrorKind::NotFound => None,
+        _ => Some(Error::parse(path, e)),
+    })?;
+    let mut lines = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let colour = matches!(words.first(), Some(&("Ka" | "Kd" | "Ks" | "Ke")));
+        if colour
+            && !words
+                .get(1)
+                .is_some_and(|w| matches!(*w, "spectral" | "xyz"))
+        {
+            let values = &words[1..];
+            if values.len() == 1 {
+                lines.push(format!("{0} {1} {1} {1}", words[0], values[0]));
+                continue;
+            }
+            if values.len() != 3 {
+                return Err(Some(Error::parse(
+                    path,
+                    format!("line {}: `{line}`: expected one or three numbers", n + 1),
+                )));
+            }
+        }
+        lines.push(line.to_owned());
+    }
+    let parse = |k: usize| tobj::load_mtl_buf(&mut lines[..k].join("\n").as_bytes());
+    match parse(lines.len()) {
+        Ok(m) => Ok(Ok(m)),
+        Err(e) => {
+            // The first line at which the file stops parsing.
+            let n = (1..=lines.len())
+                .find(|&k| parse(k).is_err())
+                .unwrap_or(lines.len());
+            let line = text.lines().nth(n - 1).unwrap_or("");
+            Err(Some(Error::parse(path, format!("line {n}: {e}: `{line}`"))))
+        }
+    }
+}
+
 fn locate(
     text: &str,
     load_mtl: impl Fn(&Path) -> tobj::MTLLoadResult,
@@ -291,6 +364,49 @@ fn locate(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Loads `tri.obj` (one red triangle, material `red` from `tri.mtl`) with `mtl` as the
+    /// MTL file's text (None: no MTL file) from a fresh directory.
+    fn load_with_mtl(name: &str, mtl: Option<&str>) -> Result<Scene> {
+        let dir = std::env::temp_dir().join(format!("rigtrace-mtl-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let obj = "mtllib tri.mtl\nv 0 0 2\nv 1 0 2\nv 0 1 2\nusemtl red\nf 1 2 3\n";
+        std::fs::write(dir.join("tri.obj"), obj).unwrap();
+        if let Some(mtl) = mtl {
+            std::fs::write(dir.join("tri.mtl"), mtl).unwrap();
+        }
+        Scene::load(&dir.join("tri.obj"))
+    }
+
+    #[test]
+    fn mtl_colours_of_one_number_are_grey_and_broken_mtls_are_errors() {
+        let colour = |s: &Scene| match s.materials[s.triangles[0].material as usize].base {
+            ColorSource::Constant(c) => c,
+            _ => panic!("not a constant colour"),
+        };
+        // `Kd 0.5` means 0.5 0.5 0.5 (tobj panicked on it).
+        let s = load_with_mtl("one", Some("newmtl red\nKd 0.5\n")).unwrap();
+        assert_eq!(colour(&s), [0.5; 3]);
+        let s = load_with_mtl("three", Some("newmtl red\nKd 0.9 0.1 0.1\n")).unwrap();
+        assert_eq!(colour(&s), [0.9, 0.1, 0.1]);
+        // No MTL: the default grey.
+        let s = load_with_mtl("none", None).unwrap();
+        assert_eq!(colour(&s), [0.7; 3]);
+        // Broken: an error naming the MTL file and its line (it was dropped in silence).
+        for (name, mtl, line) in [
+            ("ns", "newmtl red\nKd 0.9 0.1 0.1\nNs abc\n", "line 3"),
+            (
+                "two",
+                "newmtl red\nKs 0.5 0.5\n",
+                "line 2: `Ks 0.5 0.5`: expected one or three",
+            ),
+            ("neg", "newmtl red\nKd -5 0.1 0.1\n", "Kd [-5.0, 0.1, 0.1]"),
+        ] {
+            let e = load_with_mtl(name, Some(mtl)).unwrap_err().to_string();
+            assert!(e.contains("tri.") && e.contains(line), "{name}: {e}");
+        }
+    }
 
     /// Each bad OBJ gets tobj's own error, and `locate` finds the line that gave it.
     #[test]
