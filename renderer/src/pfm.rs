@@ -62,7 +62,9 @@ pub fn read(path: &Path) -> Result<Pfm> {
         }
         tokens.push(String::from_utf8_lossy(&bytes[start..pos]).into_owned());
     }
-    pos += 1; // the single whitespace byte after the scale
+    // One whitespace byte (or a CRLF, from a Windows writer) after the scale, then exactly the
+    // samples: a file of any other length is refused rather than misread.
+    let header_end = pos;
     let channels = match tokens[0].as_str() {
         "Pf" => 1,
         "PF" => 3,
@@ -90,13 +92,20 @@ pub fn read(path: &Path) -> Result<Pfm> {
         )));
     }
     let n = (pixels * channels as u64) as usize;
-    if bytes.len() < pos + 4 * n {
+    let crlf = bytes.get(header_end..header_end + 2) == Some(b"\r\n");
+    let pos = if bytes.len() == header_end + 1 + 4 * n {
+        header_end + 1
+    } else if crlf && bytes.len() == header_end + 2 + 4 * n {
+        header_end + 2
+    } else {
         return Err(bad(format!(
-            "{width}x{height}x{channels} needs {} bytes of samples, found {}",
+            "{width}x{height}x{channels} needs {} bytes of samples after the header's line end, found {}",
             4 * n,
-            bytes.len().saturating_sub(pos)
+            bytes
+                .len()
+                .saturating_sub(header_end + if crlf { 2 } else { 1 })
         )));
-    }
+    };
     let sample = |k: usize| {
         let b: [u8; 4] = bytes[pos + 4 * k..pos + 4 * k + 4]
             .try_into()
@@ -147,6 +156,41 @@ mod tests {
             std::fs::write(&path, bytes).unwrap();
             let e = read(&path).unwrap_err().to_string();
             assert!(e.contains(name) && e.contains(needle), "{e}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A header whose lines end in CRLF reads the same samples; a file with samples missing
+    /// or left over is refused (both were misread).
+    #[test]
+    fn crlf_headers_read_and_wrong_lengths_are_refused() {
+        let dir = std::env::temp_dir().join(format!("rigtrace-pfm-crlf-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let samples: Vec<u8> = [1.5f32, -2.0, 0.25, 7.0]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        let file = |name: &str, header: &str, extra: &[u8]| {
+            let path = dir.join(name);
+            let mut bytes = header.as_bytes().to_vec();
+            bytes.extend(&samples);
+            bytes.extend(extra);
+            std::fs::write(&path, bytes).unwrap();
+            path
+        };
+        let lf = read(&file("lf.pfm", "Pf\n2 2\n-1.0\n", &[])).unwrap();
+        let crlf = read(&file("crlf.pfm", "Pf\r\n2 2\r\n-1.0\r\n", &[])).unwrap();
+        assert_eq!(lf.data, crlf.data);
+        // Rows bottom to top on disk: the first row read is the image's last.
+        assert_eq!(lf.data, vec![0.25, 7.0, 1.5, -2.0]);
+        for (name, extra) in [("long.pfm", &[0u8; 4][..]), ("short.pfm", &[][..])] {
+            let header = if name == "short.pfm" {
+                "Pf\n2 3\n-1.0\n"
+            } else {
+                "Pf\n2 2\n-1.0\n"
+            };
+            let e = read(&file(name, header, extra)).unwrap_err().to_string();
+            assert!(e.contains(name) && e.contains("bytes of samples"), "{e}");
         }
         let _ = std::fs::remove_dir_all(&dir);
     }
