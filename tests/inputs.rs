@@ -123,6 +123,10 @@ fn bad_scene_files_name_the_problem() {
             vec!["object 0", "shape", "cone"],
         ),
         (
+            "[[material]]\nname = \"m\"\ntype = \"diffuse\"\nstrength = -7.0\n",
+            vec!["material 0", "strength", "only an \"emissive\" material"],
+        ),
+        (
             "[[object]]\nname = \"a\"\nshape = \"box\"\nsize = [1.0, 2.0]\n",
             vec!["size", "3 positive numbers"],
         ),

@@ -138,10 +138,6 @@ fn check_type(path: &Path, loc: String, kind: &str, known: &[&str]) -> Result<()
     ))
 }
 
-fn one() -> f32 {
-    1.0
-}
-
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct PatternSpec {
@@ -160,8 +156,7 @@ struct MaterialSpec {
     checker: Option<PatternSpec>,
     noise: Option<PatternSpec>,
     emission: Option<Rgb>,
-    #[serde(default = "one")]
-    strength: f32,
+    strength: Option<f32>,
     roughness: Option<f32>,
     specular: Option<f32>,
 }
@@ -431,14 +426,15 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     )
                 })?;
                 non_negative(loc("emission"), &e)?;
-                if !(m.strength >= 0.0 && m.strength.is_finite()) {
+                let strength = m.strength.unwrap_or(1.0);
+                if !(strength >= 0.0 && strength.is_finite()) {
                     return Err(Error::field(
                         path,
                         loc("strength"),
-                        format!("expected a non-negative number, found {}", m.strength),
+                        format!("expected a non-negative number, found {strength}"),
                     ));
                 }
-                material.emission = e.map(|x| x * m.strength);
+                material.emission = e.map(|x| x * strength);
             }
             other => {
                 return Err(Error::field(
@@ -455,12 +451,17 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 "only a \"glossy\" material takes `roughness` and `specular`",
             ));
         }
-        if m.kind != "emissive" && m.emission.is_some() {
-            return Err(Error::field(
-                path,
-                loc("emission"),
-                "only an \"emissive\" material takes `emission`",
-            ));
+        for (field, given) in [
+            ("emission", m.emission.is_some()),
+            ("strength", m.strength.is_some()),
+        ] {
+            if m.kind != "emissive" && given {
+                return Err(Error::field(
+                    path,
+                    loc(field),
+                    format!("only an \"emissive\" material takes `{field}`"),
+                ));
+            }
         }
         let id = scene.add_material(material);
         by_name.insert(m.name.clone(), id);
