@@ -786,11 +786,21 @@ fn bad_inputs_name_the_file_and_write_nothing() {
         }
     }
     assert!(kept_marks > 5000, "{kept_marks} marked pixels kept");
-    // PNG inputs into the same directory: the EXR run's EXRs go.
+    // PNG inputs into the same directory: the EXR run's EXRs go. With 12 pixels at the top
+    // code, a warning says the PNG clips the light (the EXR runs gave none).
+    assert!(!String::from_utf8_lossy(&ok.stderr).contains("clipped"));
+    let mut img = image::open(&pano).unwrap().to_rgb8();
+    for k in 0..12 {
+        img.put_pixel(100 + k, 40, image::Rgb([255, 250, 240]));
+    }
+    let bright = dir.join("bright.png");
+    img.save(&bright).unwrap();
+    let png_run = run(&bright, &bg.join("depth_000000.png"), &rig, &out_dir);
+    assert!(png_run.status.success());
+    let err = String::from_utf8_lossy(&png_run.stderr);
     assert!(
-        run(&pano, &bg.join("depth_000000.png"), &rig, &out_dir)
-            .status
-            .success()
+        err.contains("bright.png: 12 pixels are at the top code, clipped"),
+        "{err}"
     );
     assert!(out_dir.join("depth.png").exists() && out_dir.join("matte.exr").exists());
     for stale in ["color.exr", "depth.exr"] {

@@ -70,6 +70,21 @@ pub struct ColorPanorama {
 }
 
 impl ColorPanorama {
+    /// The pixels at the top code of an 8- or 16-bit image in some channel, whose light the
+    /// file has clipped (0 for an EXR): the image-based light and the brightest region read
+    /// them as 1, however bright the lamp or window was.
+    pub fn clipped_pixels(&self) -> usize {
+        let top = match self.encoding {
+            ColorEncoding::Srgb8 => 255,
+            ColorEncoding::Srgb16 => 65535,
+            ColorEncoding::Exr => return 0,
+        };
+        self.codes
+            .chunks_exact(3)
+            .filter(|c| c.contains(&top))
+            .count()
+    }
+
     /// Reads an 8- or 16-bit colour image (sRGB; an alpha channel is ignored) or the R, G, B
     /// channels of an EXR (linear).
     pub fn read(path: &Path) -> Result<Self> {
