@@ -56,9 +56,10 @@ pub fn run(a: CompositeArgs) -> Result<()> {
     let depth = DepthPanorama::read(&a.depth, rig.minimum_encodable_depth())?;
     composite::check_inputs(&color, &depth, &rig, std::path::Path::new(&a.metadata))?;
     let clipped = color.clipped_pixels();
-    if clipped > 0 && (a.env_light == "on" || a.shadows == "on") {
+    // The panorama lights CG, and its brightest region casts shadows, only with --env-light.
+    if clipped > 0 && a.env_light == "on" {
         eprintln!(
-            "warning: {}: {clipped} pixels are at the top code, clipped: the image-based light and the shadows of the brightest region take them as 1 however bright they were; an EXR of linear colour (`rigtrace ods` writes one) keeps them",
+            "warning: {}: {clipped} pixels are at the top code, clipped: the image-based light (and with --shadows the brightest region's shadows) takes them as 1 however bright they were; an EXR of linear colour (`rigtrace ods` writes one) keeps them",
             a.pano.display()
         );
     }

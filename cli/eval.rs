@@ -459,7 +459,7 @@ fn run_panorama(a: &EvalArgs, outputs: &OutputSet) -> Result<()> {
     // covered or all in a missing band (where a stitch is black by design and the truth is
     // rendered anyway), wrapping around the seam; every mask below averages it over its
     // pixels.
-    let covered_row = |j: usize| pano.bands().covered(phi_of_row(j));
+    let covered_row = |j: usize| coverage[j * wu];
     let mut ssim_bands = Vec::new();
     let mut start = 0;
     for j in 1..=hu {
@@ -563,8 +563,9 @@ fn run_panorama(a: &EvalArgs, outputs: &OutputSet) -> Result<()> {
             // Disparity is scored where the depth is, but for the truth's misses (its
             // disparity there is 0 only because nothing was hit) and the rows with k = 0
             // (every depth gives 0 there, so they would score as perfect whatever the result).
+            let stereo_row: Vec<bool> = (0..hu).map(|j| pano.k(phi_of_row(j)) > 0.0).collect();
             let disp_mask: Vec<bool> = (0..wu * hu)
-                .map(|k| dm[k] && truth_depth[k].is_finite() && pano.k(phi_of_row(k / wu)) > 0.0)
+                .map(|k| dm[k] && truth_depth[k].is_finite() && stereo_row[k / wu])
                 .collect();
             let ps = error_stats(&truth_disp, &result_disp, &disp_mask);
             depth_rows.push((format!("{name}: depth (m)"), stats_cells(&ds)));

@@ -224,8 +224,9 @@ pub fn run(a: StereoArgs) -> Result<()> {
     }
     if let Some((pano, rig)) = panorama {
         // Depth of the left eye from the inverse of spec 4.3: +inf (spec 5: infinitely far)
-        // for a disparity of 0 where there is stereo, NaN where there is no estimate (no
-        // match, or a row with k = 0, where every depth has disparity 0).
+        // for a disparity of at most 0 where there is stereo (a matcher's subpixel estimate
+        // may fall just below 0), NaN where there is no estimate (no match, or a row with
+        // k = 0, where every depth has disparity 0).
         let w = map.width as usize;
         let depth_m: Vec<f32> = map
             .disparity
@@ -235,7 +236,7 @@ pub fn run(a: StereoArgs) -> Result<()> {
                 let (_, phi) = pano.angles(0.0, (k / w) as f64 + 0.5);
                 match disparity::ods_depth(&pano, phi, d as f64) {
                     Some(t) => t as f32,
-                    None if d == 0.0 && pano.k(phi) > 0.0 => f32::INFINITY,
+                    None if d <= 0.0 && pano.k(phi) > 0.0 => f32::INFINITY,
                     None => f32::NAN,
                 }
             })

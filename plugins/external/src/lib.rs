@@ -334,13 +334,19 @@ fn run(manifest: &Manifest, opts: &RunOptions, request: &Value) -> Result<(), St
         std::thread::sleep(Duration::from_millis(10));
     };
     if !status.success() {
-        return Err(format!(
-            "exited with {status}; its stderr is kept in {}:\n{}",
-            err_path.display(),
-            tail(&err_path)
-        ));
+        return Err(with_stderr(format!("exited with {status}"), &dir));
     }
     Ok(())
+}
+
+/// `problem`, then where the plugin's stderr is kept (in run directory `dir`) and its tail.
+fn with_stderr(problem: String, dir: &Path) -> String {
+    let err_path = dir.join("stderr.txt");
+    format!(
+        "{problem}; its stderr is kept in {}:\n{}",
+        err_path.display(),
+        tail(&err_path)
+    )
 }
 
 /// Kills a timed-out plugin and, on Linux, every process descended from it (a plugin that is
@@ -424,36 +430,26 @@ fn read_output(
     path: &Path,
     (w, h, channels): (u32, u32, u32),
 ) -> Result<Pfm, String> {
-    let problem = if !path.exists() {
-        Err(format!(
-            "exited 0 but did not write its {what} ({})",
-            path.display()
-        ))
-    } else {
-        pfm::read(path)
-            .map_err(|e| format!("its {what}: {e}"))
-            .and_then(|img| {
-                if (img.width, img.height, img.channels) == (w, h, channels) {
-                    Ok(img)
-                } else {
-                    Err(format!(
-                        "its {what} {} is {}x{} with {} channel(s), expected {w}x{h} with {channels}",
-                        path.display(),
-                        img.width,
-                        img.height,
-                        img.channels
-                    ))
-                }
-            })
+    let read = || {
+        if !path.exists() {
+            return Err(format!(
+                "exited 0 but did not write its {what} ({})",
+                path.display()
+            ));
+        }
+        let img = pfm::read(path).map_err(|e| format!("its {what}: {e}"))?;
+        if (img.width, img.height, img.channels) != (w, h, channels) {
+            return Err(format!(
+                "its {what} {} is {}x{} with {} channel(s), expected {w}x{h} with {channels}",
+                path.display(),
+                img.width,
+                img.height,
+                img.channels
+            ));
+        }
+        Ok(img)
     };
-    problem.map_err(|e| {
-        let err_path = dir.join("stderr.txt");
-        format!(
-            "{e}; its stderr is kept in {}:\n{}",
-            err_path.display(),
-            tail(&err_path)
-        )
-    })
+    read().map_err(|e| with_stderr(e, dir))
 }
 
 fn rgb_pfm(img: &RgbImage) -> Pfm {

@@ -223,12 +223,13 @@ impl Camera {
         self.project_camera(self.to_camera(world))
     }
 
-    /// The radii of a camera-space point: `(r, s, g(s))`, `r = |(x, y)|`, `s` the model's
-    /// undistorted radius and `g(s)` the distorted one; `None` where the model cannot image
-    /// the point. Shared by [`Camera::project_camera`] and [`Camera::project_with_jacobian`],
-    /// so that both give the same pixel.
+    /// The radii of a camera-space point: `(r, s, g(s), k)`, `r = |(x, y)|`, `s` the model's
+    /// undistorted radius, `g(s)` the distorted one and `k = f g(s) / r` the scale from
+    /// `(x, y)` to the pixel's offset from the principal point (0 on the axis, where r = 0);
+    /// `None` where the model cannot image the point. Shared by [`Camera::project_camera`]
+    /// and [`Camera::project_with_jacobian`], so that both give the same pixel.
     #[inline]
-    fn radii(&self, p: DVec3) -> Option<(f64, f64, f64)> {
+    fn radii(&self, p: DVec3) -> Option<(f64, f64, f64, f64)> {
         let r = (p.x * p.x + p.y * p.y).sqrt(); // not hypot: libm's is slow, and no overflow here
         if r == 0.0 && p.z <= 0.0 {
             return None;
@@ -238,23 +239,24 @@ impl Camera {
             return None;
         }
         let m = self.radial.distort(s);
+        let k = if r == 0.0 {
+            0.0
+        } else {
+            self.intrinsics.focal_length * m / r
+        };
         // A point so far off a perspective camera's axis (z / r below about 1e-150) that its
         // image radius or pixel overflows is not imaged, rather than at NaN.
-        let finite =
-            m.is_finite() && (r == 0.0 || (self.intrinsics.focal_length * m / r).is_finite());
-        finite.then_some((r, s, m))
+        (m.is_finite() && k.is_finite()).then_some((r, s, m, k))
     }
 
     /// [`Camera::project`] for a point already in camera space.
     pub fn project_camera(&self, p: DVec3) -> Option<DVec2> {
-        let (r, _, m) = self.radii(p)?;
-        let f = self.intrinsics.focal_length;
+        let (r, _, _, k) = self.radii(p)?;
         let [u0, v0] = self.intrinsics.principal_point;
         if r == 0.0 {
             return Some(DVec2::new(u0, v0));
         }
-        let scale = f * m / r;
-        Some(DVec2::new(scale * p.x + u0, scale * p.y + v0))
+        Some(DVec2::new(k * p.x + u0, k * p.y + v0))
     }
 
     /// [`Camera::project`] together with the derivative of the pixel position with respect to
@@ -263,7 +265,7 @@ impl Camera {
     /// value as `project(world)`'s.
     pub fn project_with_jacobian(&self, world: DVec3) -> Option<(DVec2, [DVec3; 2])> {
         let p = self.to_camera(world);
-        let (r, s, m) = self.radii(p)?;
+        let (r, s, m, k) = self.radii(p)?;
         let f = self.intrinsics.focal_length;
         let [u0, v0] = self.intrinsics.principal_point;
         let (s_r, s_z) = self.projection.radius_gradient(r, p.z);
@@ -277,7 +279,6 @@ impl Camera {
             // q = k (x, y) + (u0, v0) with k(r, z) = f g(s(r, z)) / r: project_camera's
             // expression, so that q has its bits.
             let dm = self.radial.derivative(s);
-            let k = f * m / r;
             let q = DVec2::new(k * p.x + u0, k * p.y + v0);
             let k_r = f * (dm * s_r * r - m) / (r * r);
             let k_z = f * dm * s_z / r;
@@ -305,8 +306,8 @@ impl Camera {
     /// [`Camera::direction_camera`] gives a direction, without solving for it.
     #[inline]
     pub fn sees(&self, pixel: DVec2) -> bool {
-        // False for NaN and +inf, as `Radial::undistort`'s domain test.
-        self.distorted(pixel).2 <= self.radial.m_max().min(f64::MAX)
+        // `undistort`'s own domain test (the radius is never negative).
+        self.radial.in_domain(self.distorted(pixel).2)
     }
 
     /// The distorted radius vector of a pixel, `((u - u0) / f, (v - v0) / f)`, and its length.

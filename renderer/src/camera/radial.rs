@@ -55,6 +55,13 @@ impl Radial {
         self.m_max
     }
 
+    /// Whether distorted radius `m` sees anything: `0 <= m <= m_max` and finite (false for
+    /// NaN, and for +inf where `m_max` is +inf). [`Radial::undistort`]'s domain.
+    #[inline]
+    pub fn in_domain(&self, m: f64) -> bool {
+        m >= 0.0 && m <= self.m_max.min(f64::MAX)
+    }
+
     /// Solves `g(s) = m` for `s` in `[0, s_max]`. `None` when `m` is negative, not finite or
     /// above `g(s_max)`.
     ///
@@ -67,8 +74,7 @@ impl Radial {
     /// Newton is rerun from `s0`, safeguarded by bisection on the bracket `[0, s_max]`.
     #[inline]
     pub fn undistort(&self, m: f64) -> Option<f64> {
-        // `min`: where m_max is +inf (no critical radius), m = +inf must still fail.
-        if !(m >= 0.0) || m > self.m_max.min(f64::MAX) {
+        if !self.in_domain(m) {
             return None;
         }
         if m == 0.0 {

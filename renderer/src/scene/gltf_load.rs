@@ -184,14 +184,17 @@ impl Ctx<'_> {
             self.materials.insert(None, id);
             return Ok(id);
         }
-        let name = m.name().unwrap_or("gltf-material").to_owned();
+        let name = m.name().map_or_else(
+            || format!("material {}", m.index().expect("not the default")),
+            str::to_owned,
+        );
         let check = |field: &str, v: &[f32]| -> Result<()> {
             if v.iter().all(|x| x.is_finite() && *x >= 0.0) {
                 Ok(())
             } else {
                 Err(Error::parse(
                     self.path,
-                    format!("material {name:?}: {field} {v:?}; expected finite numbers >= 0"),
+                    format!("{name:?}: {field} {v:?}; expected finite numbers >= 0"),
                 ))
             }
         };
@@ -470,13 +473,13 @@ mod tests {
             let e = load_gltf(name, &square(&[0.0; 8]), json)
                 .unwrap_err()
                 .to_string();
-            let field = if name == "neg" {
-                "baseColorFactor"
+            let (field, material) = if name == "neg" {
+                ("baseColorFactor", "\"paint\"")
             } else {
-                "emissiveFactor"
+                ("emissiveFactor", "\"lamp\"")
             };
             assert!(
-                e.contains(field) && e.contains("expected finite numbers >= 0"),
+                e.contains(field) && e.contains(material) && e.contains(">= 0"),
                 "{e}"
             );
         }

@@ -168,24 +168,11 @@ pub(super) fn load(
     Ok(())
 }
 
-/// The first line (1-based, and its text) of `text` that gives tobj's `error`, read by
-/// tobj's rules: a `v` line needs 3 numbers, then nothing more, a non-zero w, or 3 colour
-/// values; a `vn` line needs 3 numbers and a `vt` line 2 (more are ignored); a face or line
-/// element needs an index, each index must parse (at most 3 parts) and name an element, and
-/// once any vertex has a colour, each vertex a face names must have one; `usemtl` needs a
-/// name after a space. `None` for other errors (tobj's reading and option errors, which have
-/// no line).
-///
-/// A negative index counts back from the elements before its line. Indices (and colours) are
-/// checked, as tobj does, when the face's model is closed: at the next `o` or `g` line, the
-/// next `usemtl` that changes the material, or the end of the file, against the elements read
-/// by then; texture coordinates, normals and colours only if some were read by then. Whether a
-/// `usemtl` changes the material depends on the names its `mtllib` files define, so those are
-/// read through `load_mtl` (a material loader as tobj takes it).
-/// Reads the MTL file `path` as tobj does (`Ok` holds what tobj's loader gives), but a colour
-/// given as one number (`Kd 0.5`, which the MTL format allows: g and b are r) is read as
-/// three, where tobj would panic. `Err(None)` if the file is not there (not fatal for the
-/// OBJ); `Err(Some(e))` if it cannot be read or does not parse, naming the file and the line.
+/// Reads the MTL file `path` as tobj does (`Ok` holds what tobj's own loader returns, always
+/// its `Ok`), but a colour given as one number (`Kd 0.5`, which the MTL format allows: g and
+/// b are r) is read as three, where tobj would panic. `Err(None)` if the file is not there
+/// (not fatal for the OBJ); `Err(Some(e))` if it cannot be read or does not parse, naming the
+/// file and the line.
 fn read_mtl(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Option<Error>> {
     let text = std::fs::read_to_string(path).map_err(|e| match e.kind() {
         std::io::ErrorKind::NotFound => None,
@@ -228,6 +215,20 @@ fn read_mtl(path: &Path) -> std::result::Result<tobj::MTLLoadResult, Option<Erro
     }
 }
 
+/// The first line (1-based, and its text) of `text` that gives tobj's `error`, read by
+/// tobj's rules: a `v` line needs 3 numbers, then nothing more, a non-zero w, or 3 colour
+/// values; a `vn` line needs 3 numbers and a `vt` line 2 (more are ignored); a face or line
+/// element needs an index, each index must parse (at most 3 parts) and name an element, and
+/// once any vertex has a colour, each vertex a face names must have one; `usemtl` needs a
+/// name after a space. `None` for other errors (tobj's reading and option errors, which have
+/// no line).
+///
+/// A negative index counts back from the elements before its line. Indices (and colours) are
+/// checked, as tobj does, when the face's model is closed: at the next `o` or `g` line, the
+/// next `usemtl` that changes the material, or the end of the file, against the elements read
+/// by then; texture coordinates, normals and colours only if some were read by then. Whether a
+/// `usemtl` changes the material depends on the names its `mtllib` files define, so those are
+/// read through `load_mtl` (a material loader as tobj takes it).
 fn locate(
     text: &str,
     load_mtl: impl Fn(&Path) -> tobj::MTLLoadResult,
@@ -393,18 +394,30 @@ mod tests {
         // No MTL: the default grey.
         let s = load_with_mtl("none", None).unwrap();
         assert_eq!(colour(&s), [0.7; 3]);
-        // Broken: an error naming the MTL file and its line (it was dropped in silence).
-        for (name, mtl, line) in [
-            ("ns", "newmtl red\nKd 0.9 0.1 0.1\nNs abc\n", "line 3"),
+        // Broken: an error naming the MTL file and its line (it was dropped in silence), or,
+        // for a value tobj reads, the OBJ and the material.
+        for (name, mtl, file, needle) in [
+            (
+                "ns",
+                "newmtl red\nKd 0.9 0.1 0.1\nNs abc\n",
+                "tri.mtl",
+                "line 3",
+            ),
             (
                 "two",
                 "newmtl red\nKs 0.5 0.5\n",
+                "tri.mtl",
                 "line 2: `Ks 0.5 0.5`: expected one or three",
             ),
-            ("neg", "newmtl red\nKd -5 0.1 0.1\n", "Kd [-5.0, 0.1, 0.1]"),
+            (
+                "neg",
+                "newmtl red\nKd -5 0.1 0.1\n",
+                "tri.obj",
+                "material 'red' of its MTL: Kd [-5.0, 0.1, 0.1]",
+            ),
         ] {
             let e = load_with_mtl(name, Some(mtl)).unwrap_err().to_string();
-            assert!(e.contains("tri.") && e.contains(line), "{name}: {e}");
+            assert!(e.contains(file) && e.contains(needle), "{name}: {e}");
         }
     }
 
