@@ -32,6 +32,17 @@ fn write_exr(path: &Path, size: (usize, usize), channels: Vec<(&str, Vec<f32>)>)
         .unwrap();
 }
 
+/// [`eval`], which must succeed; its `metrics.json`.
+fn eval_ok(truth: &Path, result: &Path, out: &Path) -> serde_json::Value {
+    let run = eval(truth, result, out);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    json(&out.join("metrics.json"))
+}
+
 /// Runs `rigtrace eval --truth TRUTH --result RESULT --out OUT`.
 fn eval(truth: &Path, result: &Path, out: &Path) -> Output {
     rigtrace(&[
@@ -51,13 +62,7 @@ fn a_truth_render_scored_against_itself_is_perfect() {
     let truth = dir.join("truth");
     render_box_room(&truth, 128);
     let out = dir.join("eval");
-    let run = eval(&truth, &truth, &out);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let m = json(&out.join("metrics.json"));
+    let m = eval_ok(&truth, &truth, &out);
     for eye in ["left", "right"] {
         let e = &m["eyes"][eye];
         // serde_json writes +inf as null: PSNR of identical images.
@@ -152,14 +157,8 @@ material = "grey"
         "0",
     ]);
     let out = dir.join("eval");
-    let run = eval(&truth, &truth, &out);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    let m = eval_ok(&truth, &truth, &out);
     let exr = Exr::read(&truth.join("000000.exr"));
-    let m = json(&out.join("metrics.json"));
     for (eye, rows) in [("left", 0..32), ("right", 32..64)] {
         let (mut depth_pixels, mut disparity_pixels, mut mono_hits) = (0, 0, 0);
         for j in rows {
@@ -227,13 +226,7 @@ fn missing_bands_do_not_reach_into_the_covered_ssim() {
         ],
     );
     let out = dir.join("eval");
-    let run = eval(&truth, &result, &out);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let m = json(&out.join("metrics.json"));
+    let m = eval_ok(&truth, &result, &out);
     for eye in ["left", "right"] {
         let e = &m["eyes"][eye];
         assert!(e["psnr_db"].is_null(), "{eye}: {}", e["psnr_db"]);
