@@ -596,3 +596,52 @@ fn a_failed_run_keeps_the_old_outputs_whole() {
         .collect();
     assert!(left.is_empty(), "temporary files left: {left:?}");
 }
+
+/// A multi-frame run that fails in its second frame leaves truth.json and trajectory.json
+/// describing what it put in place: its first frame, with its settings.
+#[test]
+fn a_failed_run_lists_only_the_frames_it_put_in_place() {
+    let dir = temp_dir("frames-done");
+    let out = dir.join("out");
+    let run = |spp: &str| {
+        rigtrace(&[
+            "ods",
+            "--scene",
+            &data("box_room.toml"),
+            "--rig",
+            &data("small_rig.json"),
+            "--width",
+            "16",
+            "--spp",
+            spp,
+            "--bounces",
+            "0",
+            "--frames",
+            "0..2",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let json = |name: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join(name)).unwrap()).unwrap()
+    };
+    let frames_of = |v: &serde_json::Value| v.as_array().unwrap().len();
+    assert!(run("1").status.success());
+    assert_eq!(
+        json("truth.json")["render"]["frames"],
+        serde_json::json!([0, 1, 2])
+    );
+    assert_eq!(frames_of(&json("trajectory.json")["frames"]), 3);
+    // Frame 1's depth cannot be put in place.
+    let depth = out.join("depth_000001.png");
+    std::fs::remove_file(&depth).unwrap();
+    std::fs::create_dir(&depth).unwrap();
+    std::fs::write(depth.join("occupant"), "x").unwrap();
+    assert!(!run("2").status.success(), "the second run should fail");
+    let truth = json("truth.json");
+    assert_eq!(truth["render"]["frames"], serde_json::json!([0]));
+    assert_eq!(truth["render"]["spp"], 2);
+    let trajectory = json("trajectory.json");
+    assert_eq!(frames_of(&trajectory["frames"]), 1);
+    assert_eq!(trajectory["frames"][0]["frame"], 0);
+}

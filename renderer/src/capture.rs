@@ -17,8 +17,9 @@ use crate::scene::Scene;
 /// `out/truth.json`, `out/trajectory.json` and per camera `out/<camera>/<frame>.png` and
 /// `.exr` (frame as six digits). The scene is posed at time `frame / frames_per_second`
 /// (moving objects, and the rig along its track). Files are written while the next image
-/// renders, each to a temporary file; a frame's files (the first frame's with the metadata)
-/// are renamed into place once all of them are written ([`crate::io::OutputSet`]).
+/// renders, each to a temporary file; a frame's files (the first frame's with `rig.json`, and
+/// each frame's with `truth.json` and `trajectory.json` listing the frames done) are renamed
+/// into place once all of them are written ([`crate::io::OutputSet`]).
 pub fn capture(
     scene: &mut Scene,
     rig: &RigMetadata,
@@ -31,8 +32,7 @@ pub fn capture(
     // The metadata and each frame's images replace the old ones together, frame by frame.
     let outputs = crate::io::OutputSet::begin(out);
     rig.write(&out.join("rig.json"))?;
-    crate::truth::write_truth(
-        &out.join("truth.json"),
+    let truth = crate::truth::truth_doc(
         "rigtrace capture truth",
         serde_json::json!({
             "rig.json": "the Jump stitch metadata (v1.1) of the rig, cameras in the rig frame",
@@ -45,8 +45,10 @@ pub fn capture(
         rig,
         settings,
         frames,
-    )?;
-    crate::truth::write_trajectory(&out.join("trajectory.json"), scene, rig, frames)?;
+    );
+    let trajectory = crate::truth::trajectory_doc(scene, rig, frames);
+    // Frames put in place so far, which truth.json and trajectory.json list.
+    let mut done = 0;
     let per_frame: usize = rig
         .cameras()
         .iter()
@@ -96,7 +98,12 @@ pub fn capture(
                         ])
                     }))?;
                 }
-                writer.submit(Box::new(|| outputs.commit()))
+                done += 1;
+                let (truth, trajectory, outputs) = (&truth, &trajectory, &outputs);
+                writer.submit(Box::new(move || {
+                    crate::truth::write_frames_done(out, truth, trajectory, done)?;
+                    outputs.commit()
+                }))
             },
         )?;
         stats.rays = rendered.rays;

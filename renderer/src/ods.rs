@@ -59,8 +59,8 @@ pub const PANORAMA_STREAM: u32 = 0x0D5_0000;
 /// metadata with the IPD, delta and coverage used), `truth.json`, `trajectory.json`, and per
 /// frame `color_<frame>.png` (8-bit sRGB), `<frame>.exr` (every pass) and `depth_<frame>.png`
 /// (16-bit Jump inverse depth), frames as six digits. A frame's files (the first frame's with
-/// the metadata) are renamed into place once all of them are written
-/// ([`crate::io::OutputSet`]).
+/// `rig.json`, and each frame's with `truth.json` and `trajectory.json` listing the frames
+/// done) are renamed into place once all of them are written ([`crate::io::OutputSet`]).
 pub fn render_panorama(
     scene: &mut Scene,
     rig: &RigMetadata,
@@ -80,8 +80,7 @@ pub fn render_panorama(
         }
         PanoramaKind::Mono => "mono equirect from the rig centre: W x W/2",
     };
-    crate::truth::write_truth(
-        &out.join("truth.json"),
+    let truth = crate::truth::truth_doc(
         "rigtrace panorama truth",
         serde_json::json!({
             "layout": layout,
@@ -100,8 +99,10 @@ pub fn render_panorama(
         rig,
         settings,
         frames,
-    )?;
-    crate::truth::write_trajectory(&out.join("trajectory.json"), scene, rig, frames)?;
+    );
+    let trajectory = crate::truth::trajectory_doc(scene, rig, frames);
+    // Frames put in place so far, which truth.json and trajectory.json list.
+    let mut done = 0;
     let (w, h) = panorama.image_size();
     let counter = TileCounter::new(tile_count(w, h) * frames.len(), on_progress);
     let mut stats = Stats::default();
@@ -189,7 +190,12 @@ pub fn render_panorama(
                         }),
                     ])
                 }))?;
-                writer.submit(Box::new(|| outputs.commit()))
+                done += 1;
+                let (truth, trajectory, outputs) = (&truth, &trajectory, &outputs);
+                writer.submit(Box::new(move || {
+                    crate::truth::write_frames_done(out, truth, trajectory, done)?;
+                    outputs.commit()
+                }))
             },
         )?;
         stats.rays = rendered.rays;

@@ -57,10 +57,10 @@ pub fn objects(scene: &Scene) -> Value {
     Value::Array(v)
 }
 
-/// Writes a truth sidecar: `format` names the output kind, `files` describes its files.
+/// A truth sidecar (`truth.json`): `format` names the output kind, `files` describes its
+/// files; `render.frames` lists `frames` (see [`write_frames_done`]).
 #[allow(clippy::too_many_arguments)]
-pub fn write_truth(
-    path: &Path,
+pub fn truth_doc(
     format: &str,
     files: Value,
     pass_list: &[PassDoc],
@@ -68,8 +68,8 @@ pub fn write_truth(
     rig: &RigMetadata,
     settings: &RenderSettings,
     frames: &[u32],
-) -> Result<()> {
-    let doc = json!({
+) -> Value {
+    json!({
         "format": format,
         "version": 1,
         "generator": concat!("rigtrace ", env!("CARGO_PKG_VERSION")),
@@ -88,19 +88,13 @@ pub fn write_truth(
             "random_numbers": "SplitMix64 streams keyed by (frame, image, pixel index, sample), the image of a camera by its name: identical output for any thread count, and a camera's for any --cameras selection",
         },
         "cameras": rig.cameras().iter().map(|c| c.name()).collect::<Vec<_>>(),
-    });
-    crate::io::write_json(path, &doc)
+    })
 }
 
-/// Writes `trajectory.json`: the rig pose (world from rig) of every frame. The metadata's
+/// `trajectory.json`: the rig pose (world from rig) of every frame of `frames`. The metadata's
 /// camera positions and orientations are in the rig frame; a camera's world pose at a frame
 /// is this pose composed with its metadata pose.
-pub fn write_trajectory(
-    path: &Path,
-    scene: &Scene,
-    rig: &RigMetadata,
-    frames: &[u32],
-) -> Result<()> {
+pub fn trajectory_doc(scene: &Scene, rig: &RigMetadata, frames: &[u32]) -> Value {
     let poses: Vec<Value> = frames
         .iter()
         .map(|&f| {
@@ -119,12 +113,27 @@ pub fn write_trajectory(
             })
         })
         .collect();
-    let doc = json!({
+    json!({
         "format": "rigtrace rig trajectory",
         "version": 1,
         "meaning": "world_from_rig per frame: p_world = rotation * p_rig + position (metres, right-handed, +y down); rig.json holds the cameras in the rig frame",
         "rig_moves": scene.rig_track.is_some(),
         "frames": poses,
-    });
-    crate::io::write_json(path, &doc)
+    })
+}
+
+/// Writes `truth.json` and `trajectory.json` into `out` from [`truth_doc`] and
+/// [`trajectory_doc`] of a whole run, listing only its first `done` frames: written with each
+/// frame's files, so that after a run that fails they describe the frames it put in place.
+pub fn write_frames_done(out: &Path, truth: &Value, trajectory: &Value, done: usize) -> Result<()> {
+    let mut truth = truth.clone();
+    if let Some(Value::Array(frames)) = truth.pointer_mut("/render/frames") {
+        frames.truncate(done);
+    }
+    let mut trajectory = trajectory.clone();
+    if let Some(Value::Array(frames)) = trajectory.pointer_mut("/frames") {
+        frames.truncate(done);
+    }
+    crate::io::write_json(&out.join("truth.json"), &truth)?;
+    crate::io::write_json(&out.join("trajectory.json"), &trajectory)
 }
