@@ -435,3 +435,63 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
         }
     }
 }
+
+/// `stereo --ods` turns a plugin's disparity of at most 0 (a subpixel estimate just below 0)
+/// into +inf depth where there is stereo, and writes NaN (no estimate) on the rows with k = 0.
+#[test]
+fn ods_disparities_at_most_zero_are_infinitely_far() {
+    if !python_available() {
+        return;
+    }
+    let dir = temp_dir("ext-ods-negative");
+    let pano = dir.join("pano");
+    rigtrace_ok(&[
+        "ods",
+        "--scene",
+        &data("box_room.toml"),
+        "--rig",
+        &data("small_rig.json"),
+        "--out",
+        pano.to_str().unwrap(),
+        "--width",
+        "32",
+        "--spp",
+        "1",
+        "--bounces",
+        "0",
+    ]);
+    // -0.5 px everywhere (within the pixel of slack below min_disparity 0).
+    let m = manifest(
+        &dir,
+        "below-zero",
+        "stereo",
+        "import json, struct, sys\nreq = json.load(open(sys.argv[1]))\nw, h = req['width'], req['height']\nopen(req['outputs']['disparity'], 'wb').write(b'Pf\\n%d %d\\n-1.0\\n' % (w, h) + struct.pack('<%df' % (w * h), *([-0.5] * (w * h))))\n",
+    );
+    let out = dir.join("out");
+    rigtrace_ok(&[
+        "stereo",
+        "--plugin",
+        &m,
+        "--ods",
+        pano.join("color_000000.png").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let truth = Exr::read(&pano.join("000000.exr"));
+    let depth = Exr::read(&out.join("depth.exr"));
+    let (mut stereo, mut mono) = (0, 0);
+    for j in 0..depth.height {
+        let k = truth.at("k", 0, j);
+        for i in 0..depth.width {
+            let d = depth.at("depth", i, j);
+            if k > 0.0 {
+                stereo += 1;
+                assert_eq!(d, f64::INFINITY, "({i}, {j}), k {k}");
+            } else {
+                mono += 1;
+                assert!(d.is_nan(), "({i}, {j}): {d} on a row with k = 0");
+            }
+        }
+    }
+    assert!(stereo > 0 && mono > 0, "a weak test");
+}
