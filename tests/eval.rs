@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::process::Output;
 
-use crate::common::{Exr, data, ods_small_rig, rigtrace, rigtrace_ok, temp_dir};
+use crate::common::{Exr, data, ods_small_rig, render_scene, rigtrace, rigtrace_ok, temp_dir};
 
 fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -141,21 +141,14 @@ material = "grey"
     let rig_path = dir.join("rig.json");
     std::fs::write(&rig_path, serde_json::to_string(&rig).unwrap()).unwrap();
     let truth = dir.join("truth");
-    rigtrace_ok(&[
+    let extra = ["--width", "64", "--spp", "1", "--bounces", "0"];
+    render_scene(
         "ods",
-        "--scene",
         scene.to_str().unwrap(),
-        "--rig",
         rig_path.to_str().unwrap(),
-        "--out",
-        truth.to_str().unwrap(),
-        "--width",
-        "64",
-        "--spp",
-        "1",
-        "--bounces",
-        "0",
-    ]);
+        &truth,
+        &extra,
+    );
     let out = dir.join("eval");
     let m = eval_ok(&truth, &truth, &out);
     let exr = Exr::read(&truth.join("000000.exr"));

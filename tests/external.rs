@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use crate::common::{Exr, data, rigtrace, rigtrace_ok, temp_dir};
+use crate::common::{Exr, data, ods_small_rig, rigtrace, rigtrace_ok, temp_dir};
 
 fn python_available() -> bool {
     let ok = std::process::Command::new("python3")
@@ -445,21 +445,8 @@ fn ods_disparities_at_most_zero_are_infinitely_far() {
     }
     let dir = temp_dir("ext-ods-negative");
     let pano = dir.join("pano");
-    rigtrace_ok(&[
-        "ods",
-        "--scene",
-        &data("box_room.toml"),
-        "--rig",
-        &data("small_rig.json"),
-        "--out",
-        pano.to_str().unwrap(),
-        "--width",
-        "32",
-        "--spp",
-        "1",
-        "--bounces",
-        "0",
-    ]);
+    let extra = ["--width", "32", "--spp", "1", "--bounces", "0"];
+    ods_small_rig(&data("box_room.toml"), &pano, &extra);
     // -0.5 px everywhere (within the pixel of slack below min_disparity 0).
     let m = manifest(
         &dir,

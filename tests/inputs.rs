@@ -546,6 +546,23 @@ fn bench_measures_each_cases_peak_memory_apart() {
     assert!([mono, ods, fisheye, build].iter().all(|&p| p <= all), "{v}");
 }
 
+/// `rigtrace ods` of the box room with the small test rig into `out`, plus `extra`; its
+/// output, whatever the exit status.
+fn box_room_ods(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let (scene, rig) = (data("box_room.toml"), data("small_rig.json"));
+    let mut args = vec![
+        "ods",
+        "--scene",
+        &scene,
+        "--rig",
+        &rig,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    rigtrace(&args)
+}
+
 /// A run that fails after writing some of its files replaces none of the old ones: the
 /// outputs of one frame (and the metadata) are renamed into place together, after all of
 /// them are written. Here the second run's depth PNG cannot replace a directory.
@@ -553,23 +570,7 @@ fn bench_measures_each_cases_peak_memory_apart() {
 fn a_failed_run_keeps_the_old_outputs_whole() {
     let dir = temp_dir("keep-old");
     let out = dir.join("out");
-    let run = |width: &str| {
-        rigtrace(&[
-            "ods",
-            "--scene",
-            &data("box_room.toml"),
-            "--rig",
-            &data("small_rig.json"),
-            "--width",
-            width,
-            "--spp",
-            "1",
-            "--bounces",
-            "0",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-    };
+    let run = |width: &str| box_room_ods(&out, &["--width", width, "--spp", "1", "--bounces", "0"]);
     assert!(run("16").status.success());
     let read = |name: &str| std::fs::read(out.join(name)).unwrap();
     let kept = ["rig.json", "truth.json", "color_000000.png", "000000.exr"];
@@ -604,12 +605,7 @@ fn a_failed_run_lists_only_the_frames_it_put_in_place() {
     let dir = temp_dir("frames-done");
     let out = dir.join("out");
     let run = |spp: &str| {
-        rigtrace(&[
-            "ods",
-            "--scene",
-            &data("box_room.toml"),
-            "--rig",
-            &data("small_rig.json"),
+        let extra = [
             "--width",
             "16",
             "--spp",
@@ -618,9 +614,8 @@ fn a_failed_run_lists_only_the_frames_it_put_in_place() {
             "0",
             "--frames",
             "0..2",
-            "--out",
-            out.to_str().unwrap(),
-        ])
+        ];
+        box_room_ods(&out, &extra)
     };
     let json = |name: &str| -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(out.join(name)).unwrap()).unwrap()

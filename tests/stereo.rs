@@ -1,7 +1,7 @@
 //! `rigtrace stereo` and `rigtrace plugins`: the built-in matchers on a rendered ODS pair,
 //! scored against the renderer's own disparity truth.
 
-use crate::common::{Exr, data, rigtrace, rigtrace_ok, temp_dir};
+use crate::common::{Exr, data, ods_small_rig, rigtrace, rigtrace_ok, temp_dir};
 
 #[test]
 fn plugins_are_listed_with_their_parameters() {
@@ -20,21 +20,8 @@ fn matchers_recover_the_ods_disparity_and_depth_of_a_rendered_room() {
     // A textured room rendered as an ODS pair; the matchers see only the colour PNG.
     let dir = temp_dir("stereo-ods");
     let pano = dir.join("pano");
-    rigtrace_ok(&[
-        "ods",
-        "--scene",
-        &data("box_room.toml"),
-        "--rig",
-        &data("small_rig.json"),
-        "--out",
-        pano.to_str().unwrap(),
-        "--width",
-        "512",
-        "--spp",
-        "4",
-        "--bounces",
-        "0",
-    ]);
+    let extra = ["--width", "512", "--spp", "4", "--bounces", "0"];
+    ods_small_rig(&data("box_room.toml"), &pano, &extra);
     let truth = Exr::read(&pano.join("000000.exr"));
     let (w, h) = (512usize, 256usize);
     for plugin in ["block-match", "sgm"] {
