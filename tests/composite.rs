@@ -145,8 +145,23 @@ fn ods(scene: &str, out: &Path, spp: &str, extra: &[&str]) {
 }
 
 fn composite(bg: &Path, scene: &str, out: &Path, extra: &[&str]) -> std::process::Output {
-    let pano = bg.join("color_000000.png");
-    let depth = bg.join("depth_000000.png");
+    composite_of(
+        &bg.join("color_000000.png"),
+        &bg.join("depth_000000.png"),
+        scene,
+        out,
+        extra,
+    )
+}
+
+/// `rigtrace composite` of the colour panorama `pano` with depth `depth`.
+fn composite_of(
+    pano: &Path,
+    depth: &Path,
+    scene: &str,
+    out: &Path,
+    extra: &[&str],
+) -> std::process::Output {
     let rig = data("small_rig.json");
     let mut args = vec![
         "composite",
@@ -403,23 +418,40 @@ material = "panel"
 
 /// Shadow pixels of a reference render (darker than the background by 30 %, not the ball), the
 /// composite's darkened pixels among them, those outside the region grown by two pixels, and
-/// pixels where composite and reference differ by more than 3/255.
+/// pixels where composite and reference differ by more than 3/255; and the mean share of the
+/// background's light that reference and composite keep in their shadow.
 struct ShadowCounts {
+    kept: (f64, f64),
     shadow: usize,
     inside: usize,
     outside: usize,
     differ: usize,
 }
 
-fn shadow_loop(name: &str, room: &str, cg: &str, args: &[&str]) -> ShadowCounts {
+/// Background, reference (with the ball) and composite of the ball into the background, both
+/// rendered with `bounces`; the composite reads the background's 8-bit PNGs, or with `exr` its
+/// EXR of linear colour and depth (which does not clip the light).
+fn shadow_loop(
+    name: &str,
+    room: &str,
+    bounces: &str,
+    exr: bool,
+    cg: &str,
+    args: &[&str],
+) -> ShadowCounts {
     let dir = temp_dir(name);
     let room_file = write(&dir, "room.toml", room);
     let with_ball = write(&dir, "reference.toml", &format!("{room}{SHADOW_BALL}"));
     let cg = write(&dir, "cg.toml", cg);
     let (bg, reference, comp) = (dir.join("bg"), dir.join("ref"), dir.join("comp"));
-    ods(&room_file, &bg, SPP, &["--bounces", "0"]);
-    ods(&with_ball, &reference, SPP, &["--bounces", "0"]);
-    let out = composite(&bg, &cg, &comp, args);
+    ods(&room_file, &bg, "32", &["--bounces", bounces]);
+    ods(&with_ball, &reference, "32", &["--bounces", bounces]);
+    let out = if exr {
+        let inputs = bg.join("000000.exr");
+        composite_of(&inputs, &inputs, &cg, &comp, args)
+    } else {
+        composite(&bg, &cg, &comp, args)
+    };
     assert!(
         out.status.success(),
         "{}",
@@ -447,7 +479,17 @@ fn shadow_loop(name: &str, room: &str, cg: &str, args: &[&str]) -> ShadowCounts 
             })
         })
     };
+    // The light kept where reference and composite are darker than the background by 30 % on
+    // average (a region neither selects for its own noise).
+    let lin = |p: [u8; 3]| srgb_to_linear(p[1]);
+    let both: Vec<usize> = (0..W * W)
+        .filter(|&k| ref_id[k] != ball && lum(refc[k]) + lum(comp_c[k]) < 1.4 * lum(bgc[k]))
+        .collect();
+    let kept = |c: &[[u8; 3]]| {
+        both.iter().map(|&k| lin(c[k]) / lin(bgc[k])).sum::<f64>() / both.len() as f64
+    };
     let c = ShadowCounts {
+        kept: (kept(&refc), kept(&comp_c)),
         shadow: shadow.iter().filter(|&&s| s).count(),
         inside: (0..W * W).filter(|&k| shadow[k] && darkened[k]).count(),
         outside: (0..W * W)
@@ -458,8 +500,8 @@ fn shadow_loop(name: &str, room: &str, cg: &str, args: &[&str]) -> ShadowCounts 
             .count(),
     };
     eprintln!(
-        "{name}: shadow {} px, darkened inside {}, outside {}, {} px differ",
-        c.shadow, c.inside, c.outside, c.differ
+        "{name}: shadow {} px, darkened inside {}, outside {}, {} px differ; light kept in the shadow: reference {:.4}, composite {:.4}",
+        c.shadow, c.inside, c.outside, c.differ, c.kept.0, c.kept.1
     );
     assert!(
         c.shadow > 1000,
@@ -475,11 +517,14 @@ fn the_shadow_catcher_darkens_the_reference_shadow_of_a_cg_light() {
     let c = shadow_loop(
         "composite-shadow",
         &format!("{}{LIGHT}", lit_room()),
+        "0",
+        false,
         &format!("{SHADOW_BALL}{LIGHT}"),
         &["--shadows", "on", "--env-light", "off", "--bounces", "0"],
     );
     assert!(c.inside as f64 >= 0.9 * c.shadow as f64);
     assert!(c.outside as f64 <= 0.01 * c.shadow as f64);
+    assert!((c.kept.0 - c.kept.1).abs() < 0.02, "{:?}", c.kept);
     // And the composite is the reference: shadow and ball included.
     assert!(
         c.differ as f64 <= 0.01 * (W * W) as f64,
@@ -492,14 +537,131 @@ fn the_shadow_catcher_darkens_the_reference_shadow_of_a_cg_light() {
 fn the_shadow_catcher_darkens_the_reference_shadow_of_the_brightest_region() {
     // The room is lit by an emissive ceiling panel only; the CG scene has no light: the
     // panorama's brightest region (the panel, placed by the depth map) casts the soft shadow.
+    // The composite reads the EXR: an 8-bit panorama clips the panel at 1, well below the
+    // walls' light taken together.
     let c = shadow_loop(
         "composite-shadow-ibl",
         &format!("{}{PANEL}", lit_room()),
+        "2",
+        true,
         SHADOW_BALL,
         &["--shadows", "on", "--env-light", "on", "--bounces", "0"],
     );
-    assert!(c.inside as f64 >= 0.6 * c.shadow as f64);
-    assert!(c.outside as f64 <= 0.05 * c.shadow as f64);
+    // The composite's 8 samples (one of the panel each) make its penumbra noisier than the
+    // reference's 32: some of its pixels cross the 30 % line outside the reference's shadow.
+    assert!(c.inside as f64 >= 0.7 * c.shadow as f64);
+    assert!(c.outside as f64 <= 0.08 * c.shadow as f64);
+    // The real scene's light reflected by its walls (two bounces) reaches the shadow: the
+    // ambient term keeps that share, as the reference does.
+    assert!((c.kept.0 - c.kept.1).abs() < 0.05, "{:?}", c.kept);
+}
+
+/// The linear value of an 8-bit sRGB code.
+fn srgb_to_linear(code: u8) -> f64 {
+    let c = code as f64 / 255.0;
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// A furnace with a floor: walls and ceiling emit 0.5 (black albedo), the floor is grey diffuse
+/// and there are no bounces, so a floor point's radiance is 0.7 x 0.5 times the unblocked
+/// share of its cosine-weighted hemisphere. A black ball above the floor blocks the form factor
+/// cos(beta) (r / d)^2 of it (a sphere wholly above a surface element, d to its centre at beta
+/// from the normal). The shadow catcher, lit by the panorama alone, must darken the floor by
+/// that share (ambient occlusion), as the reference render with the ball does; the brightest
+/// region's share alone blacks out the floor right below the ball.
+#[test]
+fn the_shadow_catcher_darkens_by_the_blocked_share_of_ambient_light() {
+    let dir = temp_dir("composite-ambient");
+    let materials = "[[material]]\nname = \"glow\"\ntype = \"emissive\"\ncolor = [0.0, 0.0, 0.0]\nemission = [0.5, 0.5, 0.5]\n[[material]]\nname = \"grey\"\ntype = \"diffuse\"\ncolor = [0.7, 0.7, 0.7]\n";
+    let room = format!(
+        "{materials}{}",
+        room(["grey", "glow", "glow", "glow", "glow", "glow"])
+    );
+    let (centre, radius) = (glam::DVec3::new(0.4, 0.6, 1.3), 0.3);
+    let ball = format!(
+        "[[material]]\nname = \"black\"\ntype = \"diffuse\"\ncolor = [0.0, 0.0, 0.0]\n[[object]]\nname = \"ball\"\nshape = \"sphere\"\nradius = {radius:?}\nposition = {:?}\nmaterial = \"black\"\n",
+        centre.to_array()
+    );
+    let room_file = write(&dir, "room.toml", &room);
+    let with_ball = write(&dir, "reference.toml", &format!("{room}{ball}"));
+    let cg = write(&dir, "cg.toml", &ball);
+    let (bg, reference, comp) = (dir.join("bg"), dir.join("ref"), dir.join("comp"));
+    ods(&room_file, &bg, "32", &["--bounces", "0"]);
+    ods(&with_ball, &reference, "32", &["--bounces", "0"]);
+    let out = composite(
+        &bg,
+        &cg,
+        &comp,
+        &["--shadows", "on", "--env-light", "on", "--bounces", "0"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bgc = rgb8(&bg.join("color_000000.png"));
+    let refc = rgb8(&reference.join("color_000000.png"));
+    let comp_c = rgb8(&comp.join("color.png"));
+    let floor = object_id(&reference.join("truth.json"), "floor") as f64;
+    let ref_exr = Exr::read(&reference.join("000000.exr"));
+    let (ref_id, depth_cov) = (
+        ref_exr.channel("objectId"),
+        ref_exr.channel("depthCoverage"),
+    );
+    // The share kept at the floor point of each pixel centre (spec 4 rays; floor y = 1).
+    let ods = SpecOds::from_rig(Path::new(&data("small_rig.json")), W as u32);
+    let kept = |k: usize| {
+        let (i, j) = (k % W, k / W);
+        let (o, d) = ods.ray(j < W / 2, i as f64 + 0.5, (j % (W / 2)) as f64 + 0.5);
+        let to_c = centre - (o + d * ((1.0 - o.y) / d.y));
+        let dist = to_c.length();
+        1.0 - (-to_c.y / dist) * (radius / dist).powi(2)
+    };
+    // The floor where the panorama's depth is known (rows outside the metadata's missing depth
+    // bands); in those bands nothing is shadowed.
+    let floor_px: Vec<(usize, f64)> = (0..W * W)
+        .filter(|&k| ref_id[k] == floor && depth_cov[k] == 1.0)
+        .map(|k| (k, kept(k)))
+        .collect();
+    // Mean of image / background over the floor pixels keeping less than `under`, and the
+    // analytic mean there.
+    let lin = |p: [u8; 3]| srgb_to_linear(p[1]);
+    let mean = |c: &[[u8; 3]], under: f64| {
+        let set: Vec<_> = floor_px.iter().filter(|p| p.1 < under).collect();
+        let n = set.len() as f64;
+        (
+            set.len(),
+            set.iter()
+                .map(|&&(k, _)| lin(c[k]) / lin(bgc[k]))
+                .sum::<f64>()
+                / n,
+            set.iter().map(|p| p.1).sum::<f64>() / n,
+        )
+    };
+    for under in [0.9, 0.6] {
+        let (n, reference, analytic) = mean(&refc, under);
+        let (_, composite, _) = mean(&comp_c, under);
+        eprintln!(
+            "floor keeping under {under}: {n} px, share kept analytic {analytic:.4}, reference {reference:.4}, composite {composite:.4}"
+        );
+        assert!(n > 300, "{n} pixels");
+        // The reference render checks the test; the composite must match both.
+        assert!((reference - analytic).abs() < 0.02);
+        assert!(
+            (composite - analytic).abs() < 0.02,
+            "the composite keeps {composite:.4} of the light, the analytic share is {analytic:.4}"
+        );
+    }
+    // The rows without depth are untouched, code for code, where the ball does not cover them.
+    let coverage = Exr::read(&comp.join("matte.exr"));
+    let coverage = coverage.channel("coverage");
+    for k in (0..W * W).filter(|&k| depth_cov[k] == 0.0 && coverage[k] == 0.0) {
+        assert_eq!(comp_c[k], bgc[k], "pixel {k}");
+    }
 }
 
 /// Every surface emits the same radiance: the panorama is a uniform environment, and a white
@@ -575,15 +737,22 @@ fn image_based_light_from_the_panorama_lights_the_object() {
         );
         let shadow = matte.channel("shadow");
         if shadows == "on" {
-            // The whole panorama is the bright region: the floor right under the ball is
-            // occluded (ambient occlusion), walls far away are not touched.
+            // The floor right under the ball is occluded (ambient occlusion). The walls at
+            // the horizon are at least 1.5 m from the ball's centre, where it blocks at most
+            // (0.3 / 1.5)^2 = 4 % of the light: a few of a pixel's 32 ambient rays at most
+            // (fewer rays where the ball covers some of its samples).
             let darkened = shadow.iter().filter(|&&s| s < 0.8).count();
             assert!(darkened > 200, "{darkened} pixels darkened");
-            let max_far = (0..W)
-                .map(|i| shadow[(W / 4) * W + i])
-                .filter(|&s| s < 1.0)
-                .count();
-            assert!(max_far < W / 4, "{max_far} horizon pixels darkened");
+            let row = (W / 4) * W..(W / 4 + 1) * W;
+            let mean = shadow[row.clone()].iter().sum::<f64>() / W as f64;
+            let open_min = row
+                .filter(|&k| cov[k] == 0.0)
+                .map(|k| shadow[k])
+                .fold(1.0, f64::min);
+            assert!(
+                open_min >= 0.8 && mean > 0.98,
+                "horizon shadow: mean {mean}, min {open_min} where the ball covers nothing"
+            );
         } else {
             assert!(shadow.iter().all(|&s| s == 1.0));
         }

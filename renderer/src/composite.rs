@@ -14,11 +14,17 @@
 //! - **Lighting** of the CG objects: the CG scene's own lights and environment, plus (optional)
 //!   the panorama's left eye as an equirect environment around the rig (image-based light).
 //! - **Shadow catcher** (optional): the depth panorama gives each real pixel a surface point
-//!   (and a normal from its neighbours). Where a CG object blocks a CG point or directional
-//!   light, or (with image-based light) the brightest region of the panorama, from that point,
-//!   the real pixel is multiplied by the unblocked share of that light's irradiance.
-//!   Nothing else of the real pixels changes: CG emitters do not brighten the real scene and
-//!   real geometry does not shadow CG objects.
+//!   (and a normal from its neighbours). The real pixel is multiplied by the unblocked share of
+//!   the irradiance that reaches that point from the light that lights the CG objects: the CG
+//!   point and directional lights; with image-based light, the brightest region of the
+//!   panorama as small Lambertian emitters placed by the depth panorama (their normals from
+//!   their neighbours); and the rest of the environment (the panorama, or the CG scene's own)
+//!   as ambient light from infinity, sampled in cosine-weighted directions. So a CG object
+//!   casts a lamp's shadow and, close to real surfaces, an ambient-occlusion shadow, and a
+//!   fully blocked lamp leaves the light the room's walls reflect.
+//!   Nothing else of the real pixels changes: CG emitters do not brighten the real scene, real
+//!   geometry does not shadow CG objects, and a light that real geometry already blocks (the
+//!   real shadow is not known) still counts as reaching the point.
 //! - Rows in the metadata's missing colour bands are left exactly as they are; in the missing
 //!   depth bands the real depth is unknown, so CG is drawn over the real pixels and nothing is
 //!   shadowed.
@@ -339,8 +345,8 @@ pub fn check_inputs(
 /// The brightest region of an equirect environment (panorama convention, spec 4) as a set of
 /// cells to sample light directions from: the brightest cells of a coarse grid (at most 256 x
 /// 128), each at least half as bright as the brightest, spanning at most
-/// [`MAX_BRIGHT_SOLID_ANGLE`]; directions are picked in proportion to luminance times solid
-/// angle.
+/// [`MAX_BRIGHT_SOLID_ANGLE`], and the ring of cells around them; directions are picked in
+/// proportion to luminance times solid angle.
 #[derive(Clone, Debug)]
 pub struct BrightRegion {
     /// (column, row) of each selected cell, row 0 at the top (phi = pi).
@@ -351,6 +357,10 @@ pub struct BrightRegion {
     grid: (u32, u32),
     /// The environment image's size.
     size: (u32, u32),
+    /// Per pixel of the environment image, row-major: whether its cell is selected.
+    mask: Vec<bool>,
+    /// Per cell, the index of its first pixel in [`BrightRegion::pixels`].
+    first_pixel: Vec<usize>,
 }
 
 impl BrightRegion {
@@ -381,8 +391,7 @@ impl BrightRegion {
         // largest solid angle.
         let mut candidates: Vec<(f64, u32, u32, f64)> = Vec::new();
         for gy in 0..gh {
-            let (c_hi, c_lo) = cell_cos(gy, gh);
-            let solid = std::f64::consts::TAU / gw as f64 * (c_hi - c_lo).abs();
+            let solid = cell_solid_angle(gy, gw, gh);
             for gx in 0..gw {
                 let l = lum[(gy * gw + gx) as usize];
                 if l >= 0.5 * max {
@@ -391,15 +400,52 @@ impl BrightRegion {
             }
         }
         candidates.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let (mut cells, mut cdf, mut total, mut solid_sum) = (Vec::new(), Vec::new(), 0.0, 0.0);
-        for (l, gx, gy, solid) in candidates {
+        let mut chosen = vec![false; (gw * gh) as usize];
+        let mut solid_sum = 0.0;
+        for (_, gx, gy, solid) in candidates {
             if solid_sum >= MAX_BRIGHT_SOLID_ANGLE {
                 break;
             }
             solid_sum += solid;
-            total += l * solid;
-            cells.push((gx, gy));
-            cdf.push(total);
+            chosen[(gy * gw + gx) as usize] = true;
+        }
+        // And the ring of cells around them, which an emitter's edge may cover in part: its
+        // light would otherwise be left to the ambient term, which takes it from infinity.
+        let core = chosen.clone();
+        for gy in 0..gh as i64 {
+            for gx in 0..gw as i64 {
+                if !core[(gy * gw as i64 + gx) as usize] {
+                    continue;
+                }
+                for (dx, dy) in (-1..=1).flat_map(|dx| (-1..=1).map(move |dy| (dx, dy))) {
+                    let ny = gy + dy;
+                    if (0..gh as i64).contains(&ny) {
+                        let nx = (gx + dx).rem_euclid(gw as i64);
+                        chosen[(ny * gw as i64 + nx) as usize] = true;
+                    }
+                }
+            }
+        }
+        let (mut cells, mut cdf, mut total) = (Vec::new(), Vec::new(), 0.0);
+        let mut first_pixel = Vec::new();
+        let mut pixels = 0;
+        let mut mask = vec![false; (env.width * env.height) as usize];
+        for gy in 0..gh {
+            let solid = cell_solid_angle(gy, gw, gh);
+            for gx in 0..gw {
+                if !chosen[(gy * gw + gx) as usize] {
+                    continue;
+                }
+                total += lum[(gy * gw + gx) as usize] * solid;
+                cells.push((gx, gy));
+                cdf.push(total);
+                let ((x0, x1), (y0, y1)) = (span(gx, gw, env.width), span(gy, gh, env.height));
+                first_pixel.push(pixels);
+                pixels += ((x1 - x0) * (y1 - y0)) as usize;
+                for y in y0..y1 {
+                    mask[(y * env.width + x0) as usize..(y * env.width + x1) as usize].fill(true);
+                }
+            }
         }
         Some(BrightRegion {
             cells,
@@ -407,28 +453,50 @@ impl BrightRegion {
             total,
             grid: (gw, gh),
             size: (env.width, env.height),
+            mask,
+            first_pixel,
         })
+    }
+
+    /// Whether pixel (column, row) of the environment image is in the region.
+    fn contains(&self, px: u32, py: u32) -> bool {
+        self.mask[(py * self.size.0 + px) as usize]
     }
 
     /// A pixel (column, row) of the environment image in the region: a cell picked in
     /// proportion to luminance times solid angle, then a pixel of it uniformly. Light from
     /// the pixel's direction (or its surface point), weighted by `total`, estimates the
     /// irradiance of the whole region.
-    fn sample(&self, rng: &mut Rng) -> (u32, u32) {
+    ///
+    /// Also returns the pixel's index in [`BrightRegion::pixels`].
+    fn sample(&self, rng: &mut Rng) -> (u32, u32, usize) {
         let u = rng.next_f64() * self.total;
         let k = self
             .cdf
             .partition_point(|&c| c <= u)
             .min(self.cells.len() - 1);
+        let ((x0, x1), (y0, y1)) = self.cell_span(k);
+        let pick = |a: u32, b: u32, u: f64| (a + ((b - a) as f64 * u) as u32).min(b - 1);
+        let (x, y) = (pick(x0, x1, rng.next_f64()), pick(y0, y1, rng.next_f64()));
+        let index = self.first_pixel[k] + ((y - y0) * (x1 - x0) + (x - x0)) as usize;
+        (x, y, index)
+    }
+
+    /// The pixel ranges (columns, rows) of the `k`-th cell.
+    fn cell_span(&self, k: usize) -> ((u32, u32), (u32, u32)) {
         let (gx, gy) = self.cells[k];
-        let pick = |c: u32, cells: u32, n: u32, u: f64| {
-            let (a, b) = span(c, cells, n);
-            (a + ((b - a) as f64 * u) as u32).min(b - 1)
-        };
         (
-            pick(gx, self.grid.0, self.size.0, rng.next_f64()),
-            pick(gy, self.grid.1, self.size.1, rng.next_f64()),
+            span(gx, self.grid.0, self.size.0),
+            span(gy, self.grid.1, self.size.1),
         )
+    }
+
+    /// The region's pixels (column, row), cell by cell, each cell's row by row.
+    fn pixels(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
+        (0..self.cells.len()).flat_map(move |k| {
+            let ((x0, x1), (y0, y1)) = self.cell_span(k);
+            (y0..y1).flat_map(move |y| (x0..x1).map(move |x| (x, y)))
+        })
     }
 }
 
@@ -443,10 +511,11 @@ fn span(c: u32, cells: u32, n: u32) -> (u32, u32) {
     (a, b.max(a + 1).min(n))
 }
 
-/// cos(phi) at the top and bottom edges of grid row `gy` of `gh` (row 0 at phi = pi).
-fn cell_cos(gy: u32, gh: u32) -> (f64, f64) {
+/// The solid angle of a cell of grid row `gy` of a `gw` x `gh` equirect grid (row 0 at
+/// phi = pi), steradians.
+fn cell_solid_angle(gy: u32, gw: u32, gh: u32) -> f64 {
     let phi = |r: f64| std::f64::consts::PI * (1.0 - r / gh as f64);
-    (phi(gy as f64).cos(), phi(gy as f64 + 1.0).cos())
+    std::f64::consts::TAU / gw as f64 * (phi(gy as f64).cos() - phi(gy as f64 + 1.0).cos()).abs()
 }
 
 fn luminance(c: [f32; 3]) -> f32 {
@@ -486,6 +555,11 @@ struct Context<'a> {
     depth: &'a DepthPanorama,
     settings: CompositeSettings,
     bright: Option<BrightRegion>,
+    /// The bright region's pixels as lights, in [`BrightRegion::pixels`]'s order.
+    patches: Vec<Patch>,
+    /// Whether the environment lighting the CG objects (the panorama with image-based light)
+    /// has any light, which the shadow catcher's ambient term then samples.
+    ambient: bool,
     /// Per eye row: (colour covered, depth covered).
     rows: Vec<(bool, bool)>,
     /// The CG scene's bounding box: most rays of a panorama miss it.
@@ -526,6 +600,9 @@ impl Bounds {
         !(near > far)
     }
 }
+
+/// Environment directions per sample of a real pixel in the shadow catcher's ambient term.
+pub const AMBIENT_SAMPLES: u32 = 4;
 
 /// Offset of shadow-ray origins along the real surface normal, relative to the depth.
 const SHADOW_OFFSET: f64 = 1e-4;
@@ -602,6 +679,34 @@ impl Context<'_> {
         }
     }
 
+    /// The bright region's pixels as lights, in [`BrightRegion::pixels`]'s order.
+    fn bright_patches(&self) -> Vec<Patch> {
+        let Some(bright) = &self.bright else {
+            return Vec::new();
+        };
+        let pixels: Vec<(u32, u32)> = bright.pixels().collect();
+        pixels
+            .par_iter()
+            .map(|&(px, py)| {
+                let ray = self
+                    .panorama
+                    .eye_ray(Eye::Left, px as f64 + 0.5, py as f64 + 0.5);
+                let t = self.real_depth(Eye::Left, px, py);
+                if !t.is_finite() {
+                    return Patch::Distant { dir: ray.direction };
+                }
+                let point = ray.origin + ray.direction * t;
+                let normal = self.real_normal(Eye::Left, px, py, point, ray.direction);
+                let cos = (-normal.dot(ray.direction)).max(MIN_PATCH_COS);
+                Patch::Placed {
+                    point,
+                    normal,
+                    area: t * t / cos,
+                }
+            })
+            .collect()
+    }
+
     fn pixel(&self, i: u32, j: u32, count: &mut RayCount) -> PixelOut {
         let (eye, ey_f) = self.panorama.split(j as f64 + 0.5);
         let ey = ey_f as u32;
@@ -632,7 +737,7 @@ impl Context<'_> {
         // The real surface and its normal, for the shadow catcher.
         let shadow_lights = self.settings.shadows
             && real_t.is_finite()
-            && (!self.scene.lights.is_empty() || self.bright.is_some());
+            && (!self.scene.lights.is_empty() || self.bright.is_some() || self.ambient);
         let normal = shadow_lights.then(|| {
             let p = centre.origin + centre.direction * real_t;
             self.real_normal(eye, i, ey, p, centre.direction)
@@ -642,7 +747,7 @@ impl Context<'_> {
         // paths are traced together below (each as it would be alone).
         let mut cg_paths = Vec::new();
         let mut cg_rngs = Vec::new();
-        let (mut e_total, mut e_visible) = (0.0f64, 0.0f64);
+        let mut light_rays = Vec::new();
         for s in 0..spp {
             let mut rng = Rng::new(
                 self.settings.frame,
@@ -662,9 +767,7 @@ impl Context<'_> {
             let Some(n) = normal else { continue };
             let p = ray.origin + ray.direction * real_t;
             let o = p + n * (SHADOW_OFFSET * real_t.max(1.0));
-            let (ev, et) = self.light_sample(o, n, &mut rng, count);
-            e_visible += ev;
-            e_total += et;
+            self.light_rays(o, n, &mut rng, &mut light_rays);
         }
         let mut colours = vec![[0.0f32; 3]; cg_paths.len()];
         self.integrator
@@ -677,8 +780,8 @@ impl Context<'_> {
         }
         let n_cg = cg_paths.len() as u32;
         let n_bg = spp - n_cg;
-        if e_total > 0.0 && n_bg > 0 {
-            out.shadow = (e_visible / e_total).clamp(0.0, 1.0) as f32;
+        if n_bg > 0 {
+            out.shadow = self.unblocked_share(&light_rays, count) as f32;
         }
         out.coverage = n_cg as f32 / spp as f32;
         if out.changed() {
@@ -689,27 +792,21 @@ impl Context<'_> {
         out
     }
 
-    /// One sample of the light reaching real surface point `o` (already offset) with normal
-    /// `n`: (unblocked irradiance, irradiance) summed over the CG scene's point and directional
-    /// lights (exact) and one sample of the bright region of the panorama. Luminance only. The
-    /// bright region is treated as small patches at the depth of their pixels, each of
-    /// intensity luminance x solid angle x depth^2 (emitter orientation unknown, so ignored).
-    fn light_sample(&self, o: DVec3, n: DVec3, rng: &mut Rng, count: &mut RayCount) -> (f64, f64) {
-        let (mut visible, mut total) = (0.0, 0.0);
-        let of = o.as_vec3();
-        let mut add = |wi: DVec3, dist: f64, e: f64, count: &mut RayCount| {
-            let cos = n.dot(wi);
-            if !(cos > 0.0) || !(e > 0.0) {
-                return;
-            }
-            total += e * cos;
-            count.shadow += 1;
-            if !(self.bounds.meets(o, wi, dist)
-                && self
-                    .bvh
-                    .occluded(Segment::new(of, wi.as_vec3(), 0.0, dist as f32)))
-            {
-                visible += e * cos;
+    /// The rays of one sample of the light reaching real surface point `o` (already offset)
+    /// with normal `n`, appended to `rays`: one to each of the CG scene's point and directional
+    /// lights (exact), one to a [`Patch`] of the panorama's bright region, and
+    /// [`AMBIENT_SAMPLES`] cosine-weighted directions of the environment (the ambient term,
+    /// whose light comes from infinity, as it does for the CG objects).
+    fn light_rays(&self, o: DVec3, n: DVec3, rng: &mut Rng, rays: &mut Vec<LightRay>) {
+        let mut add = |dir: DVec3, dist: f64, e: f64| {
+            let cos = n.dot(dir);
+            if cos > 0.0 && e > 0.0 {
+                rays.push(LightRay {
+                    origin: o,
+                    dir,
+                    dist,
+                    light: Carries::Irradiance(e * cos),
+                });
             }
         };
         for light in &self.scene.lights {
@@ -722,7 +819,7 @@ impl Context<'_> {
                     let dist = d.length();
                     if dist > 0.0 {
                         let e = luminance(intensity) as f64 / (dist * dist);
-                        add(d / dist, dist * (1.0 - 1e-4), e, count);
+                        add(d / dist, dist * (1.0 - 1e-4), e);
                     }
                 }
                 Light::Directional {
@@ -732,30 +829,146 @@ impl Context<'_> {
                     -direction.as_dvec3().normalize(),
                     f64::INFINITY,
                     luminance(irradiance) as f64,
-                    count,
                 ),
             }
         }
         if let Some(b) = &self.bright {
-            // A point of the bright region, placed in 3D by the depth panorama (the left eye's
-            // ray and depth), or a direction where its depth is unknown.
-            let (px, py) = b.sample(rng);
-            let ray = self
-                .panorama
-                .eye_ray(Eye::Left, px as f64 + 0.5, py as f64 + 0.5);
-            let t = self.real_depth(Eye::Left, px, py);
-            if t.is_finite() {
-                let d = ray.origin + ray.direction * t - o;
-                let dist = d.length();
-                if dist > 0.0 {
-                    add(d / dist, dist, b.total * t * t / (dist * dist), count);
+            // A pixel of the bright region: light from its patch, or from infinity.
+            let (_, _, index) = b.sample(rng);
+            match self.patches[index] {
+                Patch::Placed {
+                    point,
+                    normal,
+                    area,
+                } => {
+                    let d = point - o;
+                    let dist = d.length();
+                    let cos_e = -normal.dot(d) / dist;
+                    if dist > 0.0 && cos_e > 0.0 {
+                        add(d / dist, dist, b.total * area * cos_e / (dist * dist));
+                    }
                 }
-            } else {
-                add(ray.direction, f64::INFINITY, b.total, count);
+                Patch::Distant { dir } => add(dir, f64::INFINITY, b.total),
             }
         }
-        (visible, total)
+        if self.ambient {
+            for _ in 0..AMBIENT_SAMPLES {
+                let (u1, u2) = (rng.next_f32(), rng.next_f32());
+                let dir = crate::integrate::cosine_sample(n.as_vec3(), u1, u2).as_dvec3();
+                rays.push(LightRay {
+                    origin: o,
+                    dir,
+                    dist: f64::INFINITY,
+                    light: Carries::Ambient,
+                });
+            }
+        }
     }
+
+    /// Whether a CG surface crosses `ray` within `dist` of its origin.
+    fn blocked(&self, ray: &LightRay, dist: f64, count: &mut RayCount) -> bool {
+        count.shadow += 1;
+        self.bounds.meets(ray.origin, ray.dir, dist)
+            && self.bvh.occluded(Segment::new(
+                ray.origin.as_vec3(),
+                ray.dir.as_vec3(),
+                0.0,
+                dist as f32,
+            ))
+    }
+
+    /// The unblocked share of the irradiance that `rays` carry (luminance), in [0, 1]; 1 where
+    /// no CG surface blocks any of them, and then without looking up the ambient light.
+    fn unblocked_share(&self, rays: &[LightRay], count: &mut RayCount) -> f64 {
+        let Some(first) = rays.iter().position(|r| self.blocked(r, r.dist, count)) else {
+            return 1.0;
+        };
+        // E = integral of L cos over the hemisphere, by directions of density cos / pi.
+        let ambient_weight = std::f64::consts::PI / AMBIENT_SAMPLES as f64;
+        let (mut visible, mut total) = (0.0, 0.0);
+        for (i, r) in rays.iter().enumerate() {
+            let b = i == first || (i > first && self.blocked(r, r.dist, count));
+            let e = match r.light {
+                Carries::Irradiance(e) => e,
+                Carries::Ambient => match self.ambient_light(r.dir) {
+                    Some(radiance) => ambient_weight * radiance,
+                    None => continue,
+                },
+            };
+            total += e;
+            if !b {
+                visible += e;
+            }
+        }
+        if total > 0.0 {
+            (visible / total).clamp(0.0, 1.0)
+        } else {
+            1.0
+        }
+    }
+
+    /// The ambient light (luminance) arriving from unit direction `dir`: the environment that
+    /// lights the CG objects, at infinity. With image-based light that is the left eye's pixel
+    /// in that direction, and `None` where the pixel belongs to the bright region, whose light
+    /// the bright-region sample carries.
+    fn ambient_light(&self, dir: DVec3) -> Option<f64> {
+        let Some(bright) = &self.bright else {
+            return Some(luminance(self.scene.environment.radiance(dir.as_vec3())) as f64);
+        };
+        let (w, h) = (self.panorama.width(), self.panorama.eye_height());
+        let (px, py) = equirect_pixel(dir, w, h);
+        (!bright.contains(px, py))
+            .then(|| luminance(self.real.linear[(py * w + px) as usize]) as f64)
+    }
+}
+
+/// A pixel of the bright region as a light: a small Lambertian emitter placed by the depth
+/// panorama, with the radiance the rig sees.
+#[derive(Clone, Copy, Debug)]
+enum Patch {
+    /// The surface seen by the pixel's left-eye ray: `point` (rig frame), unit `normal`
+    /// (facing the rig), and `area` per steradian it spans from the rig (depth^2 / cos, the
+    /// cosine at least [`MIN_PATCH_COS`]).
+    Placed {
+        point: DVec3,
+        normal: DVec3,
+        area: f64,
+    },
+    /// The pixel's depth is unknown: light from infinity, along unit `dir`.
+    Distant { dir: DVec3 },
+}
+
+/// The smallest cosine between a bright patch's normal and the rig's view of it that
+/// [`Patch::Placed`] takes: a surface seen edge-on (its normal uncertain) spans at most 5
+/// times its apparent area.
+const MIN_PATCH_COS: f64 = 0.2;
+
+/// A shadow-catcher ray from a real surface point toward some light, rig frame.
+struct LightRay {
+    origin: DVec3,
+    /// Unit direction.
+    dir: DVec3,
+    /// How far a CG surface blocks it, metres.
+    dist: f64,
+    light: Carries,
+}
+
+/// What a [`LightRay`] carries.
+enum Carries {
+    /// This irradiance (luminance, cosine included).
+    Irradiance(f64),
+    /// A cosine-weighted direction of the ambient term, whose light is looked up when needed.
+    Ambient,
+}
+
+/// The pixel (column, row) of a `w` x `h` equirect image (panorama convention, spec 4: row 0
+/// at phi = pi, straight up) seen from the rig centre in direction `d` (any length > 0).
+fn equirect_pixel(d: DVec3, w: u32, h: u32) -> (u32, u32) {
+    let theta = d.x.atan2(d.z).rem_euclid(std::f64::consts::TAU);
+    let phi = (d.y / d.length()).clamp(-1.0, 1.0).acos();
+    let px = ((theta / std::f64::consts::TAU * w as f64) as u32).min(w - 1);
+    let py = (((1.0 - phi / std::f64::consts::PI) * h as f64) as u32).min(h - 1);
+    (px, py)
 }
 
 /// Inserts the objects of `scene` (rig frame) into the real panorama `color` with depth
@@ -826,7 +1039,7 @@ pub fn composite(
             )
         })
         .collect();
-    let ctx = Context {
+    let mut ctx = Context {
         panorama: &panorama,
         scene: &scene,
         bvh: &bvh,
@@ -835,9 +1048,12 @@ pub fn composite(
         depth,
         settings: *settings,
         bright,
+        patches: Vec::new(),
+        ambient: !matches!(scene.environment, Environment::Constant(c) if c == [0.0; 3]),
         rows,
         bounds: Bounds::of(&scene),
     };
+    ctx.patches = ctx.bright_patches();
     let done = AtomicUsize::new(0);
     let mut pixels = vec![
         PixelOut {
@@ -1076,14 +1292,31 @@ mod tests {
             pixels,
         })
         .unwrap();
-        // The top two rows of 32 span phi in [pi (1 - 2/32), pi]: a cap of solid angle
-        // 2 pi (1 - cos(pi/16)).
-        let cap = std::f64::consts::TAU * (1.0 - (std::f64::consts::PI / 16.0).cos());
-        assert!((b.total - 10.0 * cap).abs() < 1e-6 * b.total, "{}", b.total);
+        // The top n rows of 32 span phi in [pi (1 - n/32), pi]: a cap of solid angle
+        // 2 pi (1 - cos(n pi/32)). The region is the top two rows and the ring around them,
+        // the third row (at 0.1).
+        let cap = |n: f64| std::f64::consts::TAU * (1.0 - (n * std::f64::consts::PI / 32.0).cos());
+        let (bright, ring) = (10.0 * cap(2.0), 0.1 * (cap(3.0) - cap(2.0)));
+        assert!(
+            (b.total - bright - ring).abs() < 1e-6 * b.total,
+            "{}",
+            b.total
+        );
         let mut rng = Rng::new(0, 0, 0, 0);
-        for _ in 0..1000 {
-            let (x, y) = b.sample(&mut rng);
-            assert!(x < w && y < 2, "({x}, {y})");
+        let mut in_ring = 0;
+        for _ in 0..10000 {
+            let (x, y, index) = b.sample(&mut rng);
+            assert!(x < w && y < 3, "({x}, {y})");
+            assert_eq!(b.pixels().nth(index), Some((x, y)));
+            in_ring += (y == 2) as u32;
         }
+        // Picked in proportion to luminance x solid angle.
+        let want = 10000.0 * ring / (bright + ring);
+        assert!(
+            (in_ring as f64 - want).abs() < 4.0 * want.sqrt() + 1.0,
+            "{in_ring} in the ring, expected {want}"
+        );
+        // The mask is the same pixels.
+        assert!(b.contains(5, 2) && !b.contains(5, 3) && b.contains(63, 0));
     }
 }
