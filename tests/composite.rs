@@ -175,9 +175,10 @@ fn composite_of(
         scene,
         "--out",
         out.to_str().unwrap(),
-        "--spp",
-        SPP,
     ];
+    if !extra.contains(&"--spp") {
+        args.extend_from_slice(&["--spp", SPP]);
+    }
     args.extend_from_slice(extra);
     rigtrace(&args)
 }
@@ -596,7 +597,16 @@ fn the_shadow_catcher_darkens_by_the_blocked_share_of_ambient_light() {
         &bg,
         &cg,
         &comp,
-        &["--shadows", "on", "--env-light", "on", "--bounces", "0"],
+        &[
+            "--shadows",
+            "on",
+            "--env-light",
+            "on",
+            "--bounces",
+            "0",
+            "--spp",
+            "32",
+        ],
     );
     assert!(
         out.status.success(),
@@ -739,8 +749,8 @@ fn image_based_light_from_the_panorama_lights_the_object() {
         if shadows == "on" {
             // The floor right under the ball is occluded (ambient occlusion). The walls at
             // the horizon are at least 1.5 m from the ball's centre, where it blocks at most
-            // (0.3 / 1.5)^2 = 4 % of the light: a few of a pixel's 32 ambient rays at most
-            // (fewer rays where the ball covers some of its samples).
+            // (0.3 / 1.5)^2 = 4 % of the light, which the ambient probes estimate (a few
+            // probes per pixel, fewer where the ball covers some of its samples).
             let darkened = shadow.iter().filter(|&&s| s < 0.8).count();
             assert!(darkened > 200, "{darkened} pixels darkened");
             let row = (W / 4) * W..(W / 4 + 1) * W;

@@ -19,7 +19,8 @@
 //!   point and directional lights; with image-based light, the brightest region of the
 //!   panorama as small Lambertian emitters placed by the depth panorama (their normals from
 //!   their neighbours); and the rest of the environment (the panorama, or the CG scene's own)
-//!   as ambient light from infinity, sampled in cosine-weighted directions. So a CG object
+//!   as ambient light from infinity: its irradiance integrated once per normal, less what
+//!   probes aimed at the CG objects find blocked. So a CG object
 //!   casts a lamp's shadow and, close to real surfaces, an ambient-occlusion shadow, and a
 //!   fully blocked lamp leaves the light the room's walls reflect.
 //!   Nothing else of the real pixels changes: CG emitters do not brighten the real scene, real
@@ -491,6 +492,31 @@ impl BrightRegion {
         )
     }
 
+    /// The mean luminance of each cell of an [`AMBIENT_TEXELS`] grid of `env` (the image the
+    /// region was found in), the region's pixels taken as black.
+    fn texels_outside(&self, env: &[[f32; 3]]) -> Vec<f64> {
+        let (w, h) = self.size;
+        let (gw, gh) = AMBIENT_TEXELS;
+        let mut texels = vec![0.0; (gw * gh) as usize];
+        for ty in 0..gh {
+            let (y0, y1) = span(ty, gh, h);
+            for tx in 0..gw {
+                let (x0, x1) = span(tx, gw, w);
+                let mut sum = 0.0;
+                for y in y0..y1 {
+                    for x in x0..x1 {
+                        let k = (y * w + x) as usize;
+                        if !self.mask[k] {
+                            sum += luminance(env[k]) as f64;
+                        }
+                    }
+                }
+                texels[(ty * gw + tx) as usize] = sum / ((y1 - y0) * (x1 - x0)) as f64;
+            }
+        }
+        texels
+    }
+
     /// The region's pixels (column, row), cell by cell, each cell's row by row.
     fn pixels(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
         (0..self.cells.len()).flat_map(move |k| {
@@ -557,9 +583,11 @@ struct Context<'a> {
     bright: Option<BrightRegion>,
     /// The bright region's pixels as lights, in [`BrightRegion::pixels`]'s order.
     patches: Vec<Patch>,
-    /// Whether the environment lighting the CG objects (the panorama with image-based light)
-    /// has any light, which the shadow catcher's ambient term then samples.
-    ambient: bool,
+    /// The ambient light of the shadow catcher, where the environment that lights the CG
+    /// objects has any.
+    ambient: Option<AmbientIrradiance>,
+    /// The CG scene's bounding sphere (centre, radius), rig frame.
+    sphere: (DVec3, f64),
     /// Per eye row: (colour covered, depth covered).
     rows: Vec<(bool, bool)>,
     /// The CG scene's bounding box: most rays of a panorama miss it.
@@ -589,6 +617,14 @@ impl Bounds {
         }
     }
 
+    /// The sphere through the box's corners: (centre, radius).
+    fn sphere(&self) -> (DVec3, f64) {
+        (
+            (self.min + self.max) / 2.0,
+            (self.max - self.min).length() / 2.0,
+        )
+    }
+
     /// Whether the segment `o + t d`, t in [0, tmax], meets the box (slab test).
     fn meets(&self, o: DVec3, d: DVec3, tmax: f64) -> bool {
         let inv = d.recip();
@@ -601,8 +637,13 @@ impl Bounds {
     }
 }
 
-/// Environment directions per sample of a real pixel in the shadow catcher's ambient term.
-pub const AMBIENT_SAMPLES: u32 = 4;
+/// Probes of the ambient light per sample of a real pixel ([`Context::ambient_probes`]).
+pub const AMBIENT_PROBES: u32 = 1;
+
+/// The share of a real point's ambient light below which the CG scene's bounding sphere is
+/// probed only now and then ([`Context::ambient_probes`]): the most a pixel's noise from it
+/// can darken it.
+const MIN_PROBED_SHARE: f64 = 0.01;
 
 /// Offset of shadow-ray origins along the real surface normal, relative to the depth.
 const SHADOW_OFFSET: f64 = 1e-4;
@@ -737,7 +778,7 @@ impl Context<'_> {
         // The real surface and its normal, for the shadow catcher.
         let shadow_lights = self.settings.shadows
             && real_t.is_finite()
-            && (!self.scene.lights.is_empty() || self.bright.is_some() || self.ambient);
+            && (!self.scene.lights.is_empty() || self.bright.is_some() || self.ambient.is_some());
         let normal = shadow_lights.then(|| {
             let p = centre.origin + centre.direction * real_t;
             self.real_normal(eye, i, ey, p, centre.direction)
@@ -780,8 +821,9 @@ impl Context<'_> {
         }
         let n_cg = cg_paths.len() as u32;
         let n_bg = spp - n_cg;
-        if n_bg > 0 {
-            out.shadow = self.unblocked_share(&light_rays, count) as f32;
+        if let (Some(n), true) = (normal, n_bg > 0) {
+            let ambient = self.ambient.as_ref().map_or(0.0, |a| a.irradiance(n));
+            out.shadow = self.unblocked_share(&light_rays, ambient * n_bg as f64, count) as f32;
         }
         out.coverage = n_cg as f32 / spp as f32;
         if out.changed() {
@@ -795,8 +837,8 @@ impl Context<'_> {
     /// The rays of one sample of the light reaching real surface point `o` (already offset)
     /// with normal `n`, appended to `rays`: one to each of the CG scene's point and directional
     /// lights (exact), one to a [`Patch`] of the panorama's bright region, and
-    /// [`AMBIENT_SAMPLES`] cosine-weighted directions of the environment (the ambient term,
-    /// whose light comes from infinity, as it does for the CG objects).
+    /// probes of the ambient light (the rest of the environment, from infinity, as it lights
+    /// the CG objects).
     fn light_rays(&self, o: DVec3, n: DVec3, rng: &mut Rng, rays: &mut Vec<LightRay>) {
         let mut add = |dir: DVec3, dist: f64, e: f64| {
             let cos = n.dot(dir);
@@ -851,16 +893,66 @@ impl Context<'_> {
                 Patch::Distant { dir } => add(dir, f64::INFINITY, b.total),
             }
         }
-        if self.ambient {
-            for _ in 0..AMBIENT_SAMPLES {
+        if self.ambient.is_some() {
+            self.ambient_probes(o, n, rng, rays);
+        }
+    }
+
+    /// The probes of the ambient light that CG objects may block at `o` (normal `n`), appended
+    /// to `rays`: [`AMBIENT_PROBES`] directions uniform in the cone of the CG scene's bounding
+    /// sphere (cosine-weighted over the hemisphere from inside it), each weighted so that the
+    /// sum over the blocked ones of weight x luminance estimates the blocked irradiance.
+    /// Where the sphere could block less than [`MIN_PROBED_SHARE`] of the light, the probes
+    /// are taken with probability share / that (weights divided by it).
+    fn ambient_probes(&self, o: DVec3, n: DVec3, rng: &mut Rng, rays: &mut Vec<LightRay>) {
+        let (centre, radius) = self.sphere;
+        let to_c = centre - o;
+        let d2 = to_c.length_squared();
+        let mut probe = |dir: DVec3, weight: f64| {
+            rays.push(LightRay {
+                origin: o,
+                dir,
+                dist: f64::INFINITY,
+                light: Carries::Probe(weight),
+            })
+        };
+        if d2 <= radius * radius {
+            // Inside the sphere: directions of density cos / pi carry pi L each.
+            let weight = std::f64::consts::PI / AMBIENT_PROBES as f64;
+            for _ in 0..AMBIENT_PROBES {
                 let (u1, u2) = (rng.next_f32(), rng.next_f32());
-                let dir = crate::integrate::cosine_sample(n.as_vec3(), u1, u2).as_dvec3();
-                rays.push(LightRay {
-                    origin: o,
-                    dir,
-                    dist: f64::INFINITY,
-                    light: Carries::Ambient,
-                });
+                probe(
+                    crate::integrate::cosine_sample(n.as_vec3(), u1, u2).as_dvec3(),
+                    weight,
+                );
+            }
+            return;
+        }
+        let dist = d2.sqrt();
+        let axis = to_c / dist;
+        let sin_a = radius / dist;
+        let cos_a = (1.0 - sin_a * sin_a).sqrt();
+        // The cone's solid angle, and at most the share of the cosine-weighted light in it.
+        let solid = std::f64::consts::TAU * (1.0 - cos_a);
+        let elevation = n.dot(axis) + sin_a;
+        if !(elevation > 0.0) {
+            return;
+        }
+        let share = solid * elevation.min(1.0) / std::f64::consts::PI;
+        let keep = (share / MIN_PROBED_SHARE).min(1.0);
+        if keep < 1.0 && rng.next_f64() >= keep {
+            return;
+        }
+        let (t, b) = basis64(axis);
+        for _ in 0..AMBIENT_PROBES {
+            let (u1, u2) = (rng.next_f64(), rng.next_f64());
+            let cos_t = 1.0 - u1 * (1.0 - cos_a);
+            let sin_t = (1.0 - cos_t * cos_t).max(0.0).sqrt();
+            let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+            let dir = (t * (sin_t * c) + b * (sin_t * s) + axis * cos_t).normalize();
+            let cos = n.dot(dir);
+            if cos > 0.0 {
+                probe(dir, solid * cos / (AMBIENT_PROBES as f64 * keep));
             }
         }
     }
@@ -877,27 +969,29 @@ impl Context<'_> {
             ))
     }
 
-    /// The unblocked share of the irradiance that `rays` carry (luminance), in [0, 1]; 1 where
-    /// no CG surface blocks any of them, and then without looking up the ambient light.
-    fn unblocked_share(&self, rays: &[LightRay], count: &mut RayCount) -> f64 {
+    /// The unblocked share, in [0, 1], of the irradiance (luminance) that `rays` carry plus
+    /// `ambient` (the ambient irradiance, less what the blocked probes among `rays` estimate
+    /// blocked); 1 where no CG surface blocks any of them, and then without looking up any
+    /// light.
+    fn unblocked_share(&self, rays: &[LightRay], ambient: f64, count: &mut RayCount) -> f64 {
         let Some(first) = rays.iter().position(|r| self.blocked(r, r.dist, count)) else {
             return 1.0;
         };
-        // E = integral of L cos over the hemisphere, by directions of density cos / pi.
-        let ambient_weight = std::f64::consts::PI / AMBIENT_SAMPLES as f64;
-        let (mut visible, mut total) = (0.0, 0.0);
+        let (mut visible, mut total) = (ambient, ambient);
         for (i, r) in rays.iter().enumerate() {
             let b = i == first || (i > first && self.blocked(r, r.dist, count));
-            let e = match r.light {
-                Carries::Irradiance(e) => e,
-                Carries::Ambient => match self.ambient_light(r.dir) {
-                    Some(radiance) => ambient_weight * radiance,
-                    None => continue,
-                },
-            };
-            total += e;
-            if !b {
-                visible += e;
+            match r.light {
+                Carries::Irradiance(e) => {
+                    total += e;
+                    if !b {
+                        visible += e;
+                    }
+                }
+                Carries::Probe(weight) => {
+                    if b {
+                        visible -= weight * self.ambient_light(r.dir).unwrap_or(0.0);
+                    }
+                }
             }
         }
         if total > 0.0 {
@@ -920,6 +1014,116 @@ impl Context<'_> {
         (!bright.contains(px, py))
             .then(|| luminance(self.real.linear[(py * w + px) as usize]) as f64)
     }
+}
+
+/// The grid (columns, rows) of the ambient light's luminance, panorama convention.
+const AMBIENT_TEXELS: (u32, u32) = (64, 32);
+
+/// The grid of normals at which [`AmbientIrradiance`] integrates: column m at theta =
+/// 2 pi m / columns, row k at phi = pi k / (rows - 1) (both poles included).
+const IRRADIANCE_NORMALS: (u32, u32) = (64, 33);
+
+/// The direction of continuous coordinates (x, y) of a `w` x `h` equirect grid, panorama
+/// convention (spec 4): theta = 2 pi x / w from +z towards +x, phi = pi (1 - y / h) from +y.
+fn equirect_dir(x: f64, y: f64, w: u32, h: u32) -> DVec3 {
+    let theta = std::f64::consts::TAU * x / w as f64;
+    let phi = std::f64::consts::PI * (1.0 - y / h as f64);
+    DVec3::new(theta.sin() * phi.sin(), phi.cos(), theta.cos() * phi.sin())
+}
+
+/// The mean luminance over each cell of an [`AMBIENT_TEXELS`] grid of an environment given
+/// by direction (4 x 4 directions per cell).
+fn ambient_texels(luminance_at: impl Fn(DVec3) -> f64) -> Vec<f64> {
+    let (gw, gh) = AMBIENT_TEXELS;
+    (0..gh)
+        .flat_map(|ty| (0..gw).map(move |tx| (tx, ty)))
+        .map(|(tx, ty)| {
+            let mut sum = 0.0;
+            for sy in 0..4 {
+                for sx in 0..4 {
+                    let (x, y) = (
+                        tx as f64 + (sx as f64 + 0.5) / 4.0,
+                        ty as f64 + (sy as f64 + 0.5) / 4.0,
+                    );
+                    sum += luminance_at(equirect_dir(x, y, gw, gh));
+                }
+            }
+            sum / 16.0
+        })
+        .collect()
+}
+
+/// The irradiance (luminance) that ambient light from infinity gives a surface, by its unit
+/// normal: the light's mean luminance per cell of an [`AMBIENT_TEXELS`] grid, times the cell's
+/// solid angle and the cosine to its centre (0 below the surface), summed at each normal of
+/// [`IRRADIANCE_NORMALS`] and interpolated between them.
+#[derive(Clone, Debug)]
+struct AmbientIrradiance {
+    /// Irradiance at the grid's normals, row-major.
+    table: Vec<f64>,
+}
+
+impl AmbientIrradiance {
+    /// From the luminance per cell, row-major (`None` if it is all black).
+    fn new(texels: &[f64]) -> Option<Self> {
+        if !texels.iter().any(|&l| l > 0.0) {
+            return None;
+        }
+        let (gw, gh) = AMBIENT_TEXELS;
+        let cells: Vec<(DVec3, f64)> = (0..gh)
+            .flat_map(|ty| (0..gw).map(move |tx| (tx, ty)))
+            .zip(texels)
+            .filter(|(_, l)| **l > 0.0)
+            .map(|((tx, ty), &l)| {
+                (
+                    equirect_dir(tx as f64 + 0.5, ty as f64 + 0.5, gw, gh),
+                    l * cell_solid_angle(ty, gw, gh),
+                )
+            })
+            .collect();
+        let (nw, nh) = IRRADIANCE_NORMALS;
+        let table = (0..nh)
+            .flat_map(|k| (0..nw).map(move |m| (m, k)))
+            .map(|(m, k)| {
+                let n = normal_at(m, k);
+                cells.iter().map(|(d, e)| e * n.dot(*d).max(0.0)).sum()
+            })
+            .collect();
+        Some(AmbientIrradiance { table })
+    }
+
+    /// The irradiance on a surface of unit normal `n` (rig frame).
+    fn irradiance(&self, n: DVec3) -> f64 {
+        let (nw, nh) = IRRADIANCE_NORMALS;
+        let theta = n.x.atan2(n.z).rem_euclid(std::f64::consts::TAU);
+        let phi = n.y.clamp(-1.0, 1.0).acos();
+        let fm = theta / std::f64::consts::TAU * nw as f64;
+        let fk = phi / std::f64::consts::PI * (nh - 1) as f64;
+        let (m0, k0) = ((fm as u32).min(nw - 1), (fk as u32).min(nh - 2));
+        let (a, b) = (fm - m0 as f64, fk - k0 as f64);
+        let at = |m: u32, k: u32| self.table[(k * nw + m % nw) as usize];
+        (1.0 - b) * ((1.0 - a) * at(m0, k0) + a * at(m0 + 1, k0))
+            + b * ((1.0 - a) * at(m0, k0 + 1) + a * at(m0 + 1, k0 + 1))
+    }
+}
+
+/// The normal at column `m`, row `k` of [`IRRADIANCE_NORMALS`].
+fn normal_at(m: u32, k: u32) -> DVec3 {
+    let (nw, nh) = IRRADIANCE_NORMALS;
+    let theta = std::f64::consts::TAU * m as f64 / nw as f64;
+    let phi = std::f64::consts::PI * k as f64 / (nh - 1) as f64;
+    DVec3::new(theta.sin() * phi.sin(), phi.cos(), theta.cos() * phi.sin())
+}
+
+/// An orthonormal pair perpendicular to unit `n` (Duff et al. 2017).
+fn basis64(n: DVec3) -> (DVec3, DVec3) {
+    let s = 1.0f64.copysign(n.z);
+    let a = -1.0 / (s + n.z);
+    let b = n.x * n.y * a;
+    (
+        DVec3::new(1.0 + s * n.x * n.x * a, s * b, -s * n.x),
+        DVec3::new(b, s + n.y * n.y * a, -n.y),
+    )
 }
 
 /// A pixel of the bright region as a light: a small Lambertian emitter placed by the depth
@@ -957,8 +1161,9 @@ struct LightRay {
 enum Carries {
     /// This irradiance (luminance, cosine included).
     Irradiance(f64),
-    /// A cosine-weighted direction of the ambient term, whose light is looked up when needed.
-    Ambient,
+    /// A probe of the ambient light: where blocked, it takes this weight times the luminance
+    /// from its direction off the ambient irradiance.
+    Probe(f64),
 }
 
 /// The pixel (column, row) of a `w` x `h` equirect image (panorama convention, spec 4: row 0
@@ -1029,7 +1234,17 @@ pub fn composite(
     } else {
         None
     };
+    // The ambient light: the panorama less its bright region, or the CG scene's environment.
+    let ambient = AmbientIrradiance::new(&match &bright {
+        Some(b) => b.texels_outside(&color.linear[..(w * eye_h) as usize]),
+        None if settings.env_light => ambient_texels(|d| {
+            let (px, py) = equirect_pixel(d, w, eye_h);
+            luminance(color.linear[(py * w + px) as usize]) as f64
+        }),
+        None => ambient_texels(|d| luminance(scene.environment.radiance(d.as_vec3())) as f64),
+    });
     let bvh = Bvh::build(&scene);
+    let bounds = Bounds::of(&scene);
     let rows = (0..eye_h)
         .map(|ey| {
             let (_, phi) = panorama.angles(0.0, ey as f64 + 0.5);
@@ -1049,9 +1264,10 @@ pub fn composite(
         settings: *settings,
         bright,
         patches: Vec::new(),
-        ambient: !matches!(scene.environment, Environment::Constant(c) if c == [0.0; 3]),
+        ambient,
+        sphere: bounds.sphere(),
         rows,
-        bounds: Bounds::of(&scene),
+        bounds,
     };
     ctx.patches = ctx.bright_patches();
     let done = AtomicUsize::new(0);
@@ -1277,6 +1493,49 @@ fn write_outputs(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ambient_irradiance_is_the_cosine_integral_of_the_light() {
+        let (gw, gh) = AMBIENT_TEXELS;
+        // A uniform environment gives pi L on any surface.
+        let uniform = AmbientIrradiance::new(&vec![0.5; (gw * gh) as usize]).unwrap();
+        // The sky only (upper half, -y): pi L facing up, 0 facing down, pi L / 2 on a wall.
+        let sky: Vec<f64> = (0..gh)
+            .flat_map(|ty| (0..gw).map(move |_| if ty < gh / 2 { 0.5 } else { 0.0 }))
+            .collect();
+        let sky = AmbientIrradiance::new(&sky).unwrap();
+        let pi = std::f64::consts::PI;
+        let mut rng = Rng::new(0, 0, 0, 0);
+        for _ in 0..200 {
+            let n = crate::integrate::cosine_sample(
+                glam::Vec3::new(0.3, -0.5, 0.8).normalize(),
+                rng.next_f32(),
+                rng.next_f32(),
+            )
+            .as_dvec3();
+            let e = uniform.irradiance(n);
+            assert!((e - 0.5 * pi).abs() < 0.01 * 0.5 * pi, "{n}: {e}");
+            // A half-space light: 0.5 pi L (1 + cos of the normal to straight up) / 2.
+            let want = 0.5 * pi * (1.0 - n.y) / 2.0;
+            let e = sky.irradiance(n);
+            assert!(
+                (e - want).abs() < 0.01 * 0.5 * pi,
+                "{n}: {e}, expected {want}"
+            );
+        }
+        for (n, want) in [
+            (DVec3::NEG_Y, 0.5 * pi),
+            (DVec3::Y, 0.0),
+            (DVec3::X, 0.25 * pi),
+        ] {
+            assert!(
+                (sky.irradiance(n) - want).abs() < 0.01,
+                "{n}: {}",
+                sky.irradiance(n)
+            );
+        }
+        assert!(AmbientIrradiance::new(&vec![0.0; (gw * gh) as usize]).is_none());
+    }
 
     #[test]
     fn bright_region_picks_the_bright_patch_and_its_irradiance() {
