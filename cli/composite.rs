@@ -59,7 +59,7 @@ pub fn run(a: CompositeArgs) -> Result<()> {
     // The panorama lights CG, and its brightest region casts shadows, only with --env-light.
     if clipped > 0 && a.env_light == "on" {
         eprintln!(
-            "warning: {}: {clipped} pixels are at the top code, clipped: the image-based light (and with --shadows the brightest region's shadows) takes them as 1 however bright they were; an EXR of linear colour (`rigtrace ods` writes one) keeps them",
+            "warning: {}: {clipped} pixels are at the top code, clipped: the image-based light (and with --shadows the shadow catcher's light) takes them as 1 however bright they were; an EXR of linear colour (`rigtrace ods` writes one) keeps them",
             a.pano.display()
         );
     }

@@ -245,7 +245,8 @@ pub struct CompositeSettings {
     pub bounces: u32,
     /// Darken real pixels where CG objects block the light.
     pub shadows: bool,
-    /// Light the CG objects with the panorama (and let its brightest region cast shadows).
+    /// Light the CG objects with the panorama (and let its brightest region cast shadows, and
+    /// the rest of it give the shadow catcher's ambient light).
     pub env_light: bool,
     /// Frame number: seeds the samples (as `rigtrace ods --frame`) and poses moving CG objects
     /// at frame / frames_per_second.
@@ -507,7 +508,7 @@ impl BrightRegion {
                     for x in x0..x1 {
                         let k = (y * w + x) as usize;
                         if !self.mask[k] {
-                            sum += luminance(env[k]) as f64;
+                            sum += (luminance(env[k]) as f64).max(0.0);
                         }
                     }
                 }
@@ -515,6 +516,32 @@ impl BrightRegion {
             }
         }
         texels
+    }
+
+    /// Per pixel of [`BrightRegion::pixels`] of `env` (the image the region was found in):
+    /// its luminance x solid angle x its cell's pixel count over its cell's mean luminance x
+    /// solid angle, which turns a pixel picked by [`BrightRegion::sample`] into an estimate
+    /// of the pixel's own light.
+    fn pixel_gains(&self, env: &[[f32; 3]]) -> Vec<f64> {
+        let (w, h) = self.size;
+        let mut gains = Vec::new();
+        for k in 0..self.cells.len() {
+            let cell = self.cdf[k] - if k == 0 { 0.0 } else { self.cdf[k - 1] };
+            let ((x0, x1), (y0, y1)) = self.cell_span(k);
+            let n = ((x1 - x0) * (y1 - y0)) as f64;
+            for y in y0..y1 {
+                let solid = cell_solid_angle(y, w, h);
+                for x in x0..x1 {
+                    let l = (luminance(env[(y * w + x) as usize]) as f64).max(0.0);
+                    gains.push(if cell > 0.0 {
+                        l * solid * n / cell
+                    } else {
+                        0.0
+                    });
+                }
+            }
+        }
+        gains
     }
 
     /// The region's pixels (column, row), cell by cell, each cell's row by row.
@@ -526,8 +553,9 @@ impl BrightRegion {
     }
 }
 
-/// The largest solid angle of the bright region, steradians (2 % of the sphere): the light
-/// sources of a room (lamps, windows, the sun), not its walls.
+/// The largest solid angle of the bright region's chosen cells, steradians (2 % of the
+/// sphere): the light sources of a room (lamps, windows, the sun), not its walls. The ring
+/// around them adds to it.
 pub const MAX_BRIGHT_SOLID_ANGLE: f64 = 0.02 * 4.0 * std::f64::consts::PI;
 
 /// The pixel range of cell `c` of `cells` over `n` pixels.
@@ -637,12 +665,13 @@ impl Bounds {
     }
 }
 
-/// Probes of the ambient light per sample of a real pixel ([`Context::ambient_probes`]).
+/// Probes of the ambient light per sample of a real pixel ([`ambient_probes`]).
 pub const AMBIENT_PROBES: u32 = 1;
 
-/// The share of a real point's ambient light below which the CG scene's bounding sphere is
-/// probed only now and then ([`Context::ambient_probes`]): the most a pixel's noise from it
-/// can darken it.
+/// The share of a real point's cosine-weighted hemisphere (solid angle) below which the CG
+/// scene's bounding sphere is probed only now and then ([`ambient_probes`]): about
+/// the most that the noise of one such probe can darken a pixel by, under light of even
+/// luminance.
 const MIN_PROBED_SHARE: f64 = 0.01;
 
 /// Offset of shadow-ray origins along the real surface normal, relative to the depth.
@@ -722,19 +751,26 @@ impl Context<'_> {
 
     /// The bright region's pixels as lights, in [`BrightRegion::pixels`]'s order.
     fn bright_patches(&self) -> Vec<Patch> {
-        let Some(bright) = &self.bright else {
+        let Some(bright) = &self.bright.as_ref().filter(|_| self.settings.shadows) else {
             return Vec::new();
         };
-        let pixels: Vec<(u32, u32)> = bright.pixels().collect();
+        let (w, h) = (self.panorama.width(), self.panorama.eye_height());
+        let pixels: Vec<((u32, u32), f64)> = bright
+            .pixels()
+            .zip(bright.pixel_gains(&self.real.linear[..(w * h) as usize]))
+            .collect();
         pixels
             .par_iter()
-            .map(|&(px, py)| {
+            .map(|&((px, py), gain)| {
                 let ray = self
                     .panorama
                     .eye_ray(Eye::Left, px as f64 + 0.5, py as f64 + 0.5);
                 let t = self.real_depth(Eye::Left, px, py);
                 if !t.is_finite() {
-                    return Patch::Distant { dir: ray.direction };
+                    return Patch::Distant {
+                        dir: ray.direction,
+                        gain,
+                    };
                 }
                 let point = ray.origin + ray.direction * t;
                 let normal = self.real_normal(Eye::Left, px, py, point, ray.direction);
@@ -742,7 +778,8 @@ impl Context<'_> {
                 Patch::Placed {
                     point,
                     normal,
-                    area: t * t / cos,
+                    area: gain * t * t / cos,
+                    size: t * t * cell_solid_angle(py, w, h) / cos,
                 }
             })
             .collect()
@@ -882,78 +919,23 @@ impl Context<'_> {
                     point,
                     normal,
                     area,
+                    size,
                 } => {
                     let d = point - o;
                     let dist = d.length();
                     let cos_e = -normal.dot(d) / dist;
                     if dist > 0.0 && cos_e > 0.0 {
-                        add(d / dist, dist, b.total * area * cos_e / (dist * dist));
+                        // No nearer than the patch is wide: a point beside it does not see
+                        // it as a point.
+                        let d2 = (dist * dist).max(size);
+                        add(d / dist, dist, b.total * area * cos_e / d2);
                     }
                 }
-                Patch::Distant { dir } => add(dir, f64::INFINITY, b.total),
+                Patch::Distant { dir, gain } => add(dir, f64::INFINITY, b.total * gain),
             }
         }
         if self.ambient.is_some() {
-            self.ambient_probes(o, n, rng, rays);
-        }
-    }
-
-    /// The probes of the ambient light that CG objects may block at `o` (normal `n`), appended
-    /// to `rays`: [`AMBIENT_PROBES`] directions uniform in the cone of the CG scene's bounding
-    /// sphere (cosine-weighted over the hemisphere from inside it), each weighted so that the
-    /// sum over the blocked ones of weight x luminance estimates the blocked irradiance.
-    /// Where the sphere could block less than [`MIN_PROBED_SHARE`] of the light, the probes
-    /// are taken with probability share / that (weights divided by it).
-    fn ambient_probes(&self, o: DVec3, n: DVec3, rng: &mut Rng, rays: &mut Vec<LightRay>) {
-        let (centre, radius) = self.sphere;
-        let to_c = centre - o;
-        let d2 = to_c.length_squared();
-        let mut probe = |dir: DVec3, weight: f64| {
-            rays.push(LightRay {
-                origin: o,
-                dir,
-                dist: f64::INFINITY,
-                light: Carries::Probe(weight),
-            })
-        };
-        if d2 <= radius * radius {
-            // Inside the sphere: directions of density cos / pi carry pi L each.
-            let weight = std::f64::consts::PI / AMBIENT_PROBES as f64;
-            for _ in 0..AMBIENT_PROBES {
-                let (u1, u2) = (rng.next_f32(), rng.next_f32());
-                probe(
-                    crate::integrate::cosine_sample(n.as_vec3(), u1, u2).as_dvec3(),
-                    weight,
-                );
-            }
-            return;
-        }
-        let dist = d2.sqrt();
-        let axis = to_c / dist;
-        let sin_a = radius / dist;
-        let cos_a = (1.0 - sin_a * sin_a).sqrt();
-        // The cone's solid angle, and at most the share of the cosine-weighted light in it.
-        let solid = std::f64::consts::TAU * (1.0 - cos_a);
-        let elevation = n.dot(axis) + sin_a;
-        if !(elevation > 0.0) {
-            return;
-        }
-        let share = solid * elevation.min(1.0) / std::f64::consts::PI;
-        let keep = (share / MIN_PROBED_SHARE).min(1.0);
-        if keep < 1.0 && rng.next_f64() >= keep {
-            return;
-        }
-        let (t, b) = basis64(axis);
-        for _ in 0..AMBIENT_PROBES {
-            let (u1, u2) = (rng.next_f64(), rng.next_f64());
-            let cos_t = 1.0 - u1 * (1.0 - cos_a);
-            let sin_t = (1.0 - cos_t * cos_t).max(0.0).sqrt();
-            let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-            let dir = (t * (sin_t * c) + b * (sin_t * s) + axis * cos_t).normalize();
-            let cos = n.dot(dir);
-            if cos > 0.0 {
-                probe(dir, solid * cos / (AMBIENT_PROBES as f64 * keep));
-            }
+            ambient_probes(o, n, self.sphere, rng, rays);
         }
     }
 
@@ -994,8 +976,10 @@ impl Context<'_> {
                 }
             }
         }
-        if total > 0.0 {
-            (visible / total).clamp(0.0, 1.0)
+        // (An infinite light, from an infinite pixel, leaves the pixel as it is.)
+        let share = visible / total;
+        if total > 0.0 && share.is_finite() {
+            share.clamp(0.0, 1.0)
         } else {
             1.0
         }
@@ -1007,12 +991,13 @@ impl Context<'_> {
     /// the bright-region sample carries.
     fn ambient_light(&self, dir: DVec3) -> Option<f64> {
         let Some(bright) = &self.bright else {
-            return Some(luminance(self.scene.environment.radiance(dir.as_vec3())) as f64);
+            let l = luminance(self.scene.environment.radiance(dir.as_vec3())) as f64;
+            return Some(l.max(0.0));
         };
         let (w, h) = (self.panorama.width(), self.panorama.eye_height());
         let (px, py) = equirect_pixel(dir, w, h);
         (!bright.contains(px, py))
-            .then(|| luminance(self.real.linear[(py * w + px) as usize]) as f64)
+            .then(|| (luminance(self.real.linear[(py * w + px) as usize]) as f64).max(0.0))
     }
 }
 
@@ -1031,24 +1016,32 @@ fn equirect_dir(x: f64, y: f64, w: u32, h: u32) -> DVec3 {
     DVec3::new(theta.sin() * phi.sin(), phi.cos(), theta.cos() * phi.sin())
 }
 
-/// The mean luminance over each cell of an [`AMBIENT_TEXELS`] grid of an environment given
-/// by direction (4 x 4 directions per cell).
-fn ambient_texels(luminance_at: impl Fn(DVec3) -> f64) -> Vec<f64> {
+/// Directions per side of an [`AMBIENT_TEXELS`] cell that [`ambient_texels`] averages: a
+/// cell of a 4096 x 2048 map is 64 x 64 pixels, so a small sun may still fall between them.
+const TEXEL_DIRECTIONS: u32 = 16;
+
+/// The mean luminance (negative taken as 0) over each cell of an [`AMBIENT_TEXELS`] grid of
+/// an environment given by direction ([`TEXEL_DIRECTIONS`]^2 directions per cell).
+fn ambient_texels(luminance_at: impl Fn(DVec3) -> f64 + Sync) -> Vec<f64> {
     let (gw, gh) = AMBIENT_TEXELS;
-    (0..gh)
+    let n = TEXEL_DIRECTIONS;
+    let cells: Vec<(u32, u32)> = (0..gh)
         .flat_map(|ty| (0..gw).map(move |tx| (tx, ty)))
-        .map(|(tx, ty)| {
+        .collect();
+    cells
+        .par_iter()
+        .map(|&(tx, ty)| {
             let mut sum = 0.0;
-            for sy in 0..4 {
-                for sx in 0..4 {
+            for sy in 0..n {
+                for sx in 0..n {
                     let (x, y) = (
-                        tx as f64 + (sx as f64 + 0.5) / 4.0,
-                        ty as f64 + (sy as f64 + 0.5) / 4.0,
+                        tx as f64 + (sx as f64 + 0.5) / n as f64,
+                        ty as f64 + (sy as f64 + 0.5) / n as f64,
                     );
-                    sum += luminance_at(equirect_dir(x, y, gw, gh));
+                    sum += luminance_at(equirect_dir(x, y, gw, gh)).max(0.0);
                 }
             }
-            sum / 16.0
+            sum / (n * n) as f64
         })
         .collect()
 }
@@ -1127,25 +1120,92 @@ fn basis64(n: DVec3) -> (DVec3, DVec3) {
 }
 
 /// A pixel of the bright region as a light: a small Lambertian emitter placed by the depth
-/// panorama, with the radiance the rig sees.
+/// panorama, with the radiance the rig sees. `gain` is the pixel's luminance x solid angle x
+/// its cell's pixels over its cell's (what a pixel picked uniformly in its cell stands for).
 #[derive(Clone, Copy, Debug)]
 enum Patch {
     /// The surface seen by the pixel's left-eye ray: `point` (rig frame), unit `normal`
-    /// (facing the rig), and `area` per steradian it spans from the rig (depth^2 / cos, the
-    /// cosine at least [`MIN_PATCH_COS`]).
+    /// (facing the rig), `area` = gain x depth^2 / cos (the cosine at least
+    /// [`MIN_PATCH_COS`]), and `size`, the pixel's area on the surface (m^2).
     Placed {
         point: DVec3,
         normal: DVec3,
         area: f64,
+        size: f64,
     },
     /// The pixel's depth is unknown: light from infinity, along unit `dir`.
-    Distant { dir: DVec3 },
+    Distant { dir: DVec3, gain: f64 },
 }
 
 /// The smallest cosine between a bright patch's normal and the rig's view of it that
 /// [`Patch::Placed`] takes: a surface seen edge-on (its normal uncertain) spans at most 5
 /// times its apparent area.
 const MIN_PATCH_COS: f64 = 0.2;
+
+/// The probes of the ambient light that CG objects may block at `o` (normal `n`), appended
+/// to `rays`: [`AMBIENT_PROBES`] directions uniform in the cone of the CG scene's bounding
+/// sphere `(centre, radius)` (cosine-weighted over the hemisphere from inside it), each
+/// weighted so that the sum over the blocked ones of weight x luminance estimates the blocked
+/// irradiance. Where the sphere could block less than [`MIN_PROBED_SHARE`] of the light, the
+/// probes are taken with probability share / that (weights divided by it).
+fn ambient_probes(
+    o: DVec3,
+    n: DVec3,
+    (centre, radius): (DVec3, f64),
+    rng: &mut Rng,
+    rays: &mut Vec<LightRay>,
+) {
+    let to_c = centre - o;
+    let d2 = to_c.length_squared();
+    let mut probe = |dir: DVec3, weight: f64| {
+        rays.push(LightRay {
+            origin: o,
+            dir,
+            dist: f64::INFINITY,
+            light: Carries::Probe(weight),
+        })
+    };
+    if d2 <= radius * radius {
+        // Inside the sphere: directions of density cos / pi carry pi L each.
+        let weight = std::f64::consts::PI / AMBIENT_PROBES as f64;
+        for _ in 0..AMBIENT_PROBES {
+            let (u1, u2) = (rng.next_f32(), rng.next_f32());
+            probe(
+                crate::integrate::cosine_sample(n.as_vec3(), u1, u2).as_dvec3(),
+                weight,
+            );
+        }
+        return;
+    }
+    let dist = d2.sqrt();
+    let axis = to_c / dist;
+    let sin_a = radius / dist;
+    let cos_a = (1.0 - sin_a * sin_a).sqrt();
+    // The cone's solid angle, and a bound on the share of the cosine-weighted hemisphere
+    // in it (a loose one where its axis is below the horizon).
+    let solid = std::f64::consts::TAU * (1.0 - cos_a);
+    let elevation = n.dot(axis) + sin_a;
+    if !(elevation > 0.0) {
+        return;
+    }
+    let share = solid * elevation.min(1.0) / std::f64::consts::PI;
+    let keep = (share / MIN_PROBED_SHARE).min(1.0);
+    if keep < 1.0 && rng.next_f64() >= keep {
+        return;
+    }
+    let (t, b) = basis64(axis);
+    for _ in 0..AMBIENT_PROBES {
+        let (u1, u2) = (rng.next_f64(), rng.next_f64());
+        let cos_t = 1.0 - u1 * (1.0 - cos_a);
+        let sin_t = (1.0 - cos_t * cos_t).max(0.0).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        let dir = (t * (sin_t * c) + b * (sin_t * s) + axis * cos_t).normalize();
+        let cos = n.dot(dir);
+        if cos > 0.0 {
+            probe(dir, solid * cos / (AMBIENT_PROBES as f64 * keep));
+        }
+    }
+}
 
 /// A shadow-catcher ray from a real surface point toward some light, rig frame.
 struct LightRay {
@@ -1237,10 +1297,6 @@ pub fn composite(
     // The ambient light: the panorama less its bright region, or the CG scene's environment.
     let ambient = AmbientIrradiance::new(&match &bright {
         Some(b) => b.texels_outside(&color.linear[..(w * eye_h) as usize]),
-        None if settings.env_light => ambient_texels(|d| {
-            let (px, py) = equirect_pixel(d, w, eye_h);
-            luminance(color.linear[(py * w + px) as usize]) as f64
-        }),
         None => ambient_texels(|d| luminance(scene.environment.radiance(d.as_vec3())) as f64),
     });
     let bvh = Bvh::build(&scene);
@@ -1493,6 +1549,41 @@ fn write_outputs(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ambient_probes_weigh_the_cosine_integral_over_the_sphere() {
+        // Under light of luminance 1, a sphere wholly above a surface blocks pi sin^2(a)
+        // cos(b) of its irradiance (a: its angular radius, b: its centre from the normal);
+        // every probe points at the sphere, so their weights must sum to that on average, near
+        // (every sample probed) and far (probed now and then), and to pi from inside.
+        let n = DVec3::NEG_Y;
+        let pi = std::f64::consts::PI;
+        for (centre, radius, want) in [
+            (DVec3::new(0.0, -0.5, 0.0), 0.3, pi * 0.36),
+            (DVec3::new(0.6, -0.8, 0.0), 0.1, pi * 0.01 * 0.8),
+            (DVec3::new(3.0, -4.0, 0.0), 0.1, pi * 0.0004 * 0.8),
+            (DVec3::new(0.0, -0.1, 0.0), 0.3, pi),
+        ] {
+            let mut rng = Rng::new(1, 2, 3, 4);
+            let (mut sum, mut rays) = (0.0, Vec::new());
+            let trials = 1_000_000;
+            for _ in 0..trials {
+                rays.clear();
+                ambient_probes(DVec3::ZERO, n, (centre, radius), &mut rng, &mut rays);
+                for r in &rays {
+                    let Carries::Probe(w) = r.light else {
+                        panic!("not a probe")
+                    };
+                    sum += w;
+                }
+            }
+            let mean = sum / trials as f64;
+            assert!(
+                (mean - want).abs() < 0.02 * want,
+                "{centre}, {radius}: {mean}, expected {want}"
+            );
+        }
+    }
 
     #[test]
     fn ambient_irradiance_is_the_cosine_integral_of_the_light() {
