@@ -9,8 +9,8 @@ use glam::{EulerRot, Mat4, Quat, Vec3};
 use serde::Deserialize;
 
 use super::{
-    Animated, ColorSource, Environment, Glossy, Key, Light, Material, Rgb, Scene, Track, shapes,
-    world_from_y_up,
+    Animated, ColorSource, Environment, Glossy, Key, Light, Material, Rgb, Scene, Track, Wrap,
+    shapes, world_from_y_up,
 };
 use crate::error::{Error, Result};
 
@@ -361,6 +361,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             ColorSource::Texture {
                 texture: (scene.textures.len() - 1) as u32,
                 tint: m.color.unwrap_or([1.0; 3]),
+                wrap: [Wrap::Repeat; 2],
             }
         } else if let Some(pat) = m.checker.as_ref().or(m.noise.as_ref()) {
             non_negative(loc("color2"), &pat.color2)?;

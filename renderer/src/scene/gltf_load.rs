@@ -1,7 +1,7 @@
 //! glTF 2.0 (`.gltf` with its buffers, or `.glb`) through the `gltf` crate: the default scene's
 //! node hierarchy with its transforms, triangle primitives (lists, strips and fans; points and
 //! lines are skipped), base colour factor and texture (through the texture coordinate set it
-//! names), emissive factor (times `KHR_materials_emissive_strength`), and a glossy coat for
+//! names, with its sampler's wrap modes; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`), and a glossy coat for
 //! smooth or metallic materials (roughness^2 as GGX alpha, specular 0.04 blended to 1 by
 //! metalness). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
 //! OBJ does.
@@ -11,7 +11,7 @@ use std::path::Path;
 
 use glam::{Mat4, Vec2, Vec3};
 
-use super::{ColorSource, Glossy, Material, Scene, Triangle};
+use super::{ColorSource, Glossy, Material, Scene, Triangle, Wrap};
 use crate::error::{Error, Result};
 use crate::io::{RgbImage, srgb_to_linear};
 
@@ -222,7 +222,17 @@ impl Ctx<'_> {
                         t
                     }
                 };
-                ColorSource::Texture { texture, tint }
+                let sampler = info.texture().sampler();
+                let wrap = [sampler.wrap_s(), sampler.wrap_t()].map(|m| match m {
+                    gltf::texture::WrappingMode::Repeat => Wrap::Repeat,
+                    gltf::texture::WrappingMode::ClampToEdge => Wrap::Clamp,
+                    gltf::texture::WrappingMode::MirroredRepeat => Wrap::Mirror,
+                });
+                ColorSource::Texture {
+                    texture,
+                    tint,
+                    wrap,
+                }
             }
             None => ColorSource::Constant(tint),
         };
@@ -330,8 +340,8 @@ mod tests {
     use super::*;
 
     /// Writes `name.gltf` in a fresh directory with `buffer` as `name.bin`, a 1 x 1 PNG
-    /// `tex.png`, and the given glTF JSON (its `buffers` and `images` filled in); loads it as
-    /// a bare mesh.
+    /// `tex.png`, and the given glTF JSON (its `buffers` and `images` filled in, and
+    /// `textures` unless given); loads it as a bare mesh.
     fn load_gltf(name: &str, buffer: &[u8], mut json: serde_json::Value) -> Result<Scene> {
         let dir = std::env::temp_dir().join(format!("rigtrace-gltf-{}-{name}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -343,7 +353,9 @@ mod tests {
         json["buffers"] =
             serde_json::json!([{"byteLength": buffer.len(), "uri": format!("{name}.bin")}]);
         json["images"] = serde_json::json!([{"uri": "tex.png"}]);
-        json["textures"] = serde_json::json!([{"source": 0}]);
+        if json.get("textures").is_none() {
+            json["textures"] = serde_json::json!([{"source": 0}]);
+        }
         let path = dir.join(format!("{name}.gltf"));
         std::fs::write(&path, json.to_string()).unwrap();
         Scene::load(&path)
@@ -451,6 +463,31 @@ mod tests {
             e.contains("TEXCOORD_1") && e.contains("uv1-missing.gltf"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn the_base_colour_texture_keeps_its_samplers_wrap_modes() {
+        // CLAMP_TO_EDGE (33071) in s, MIRRORED_REPEAT (33648) in t; no sampler repeats both.
+        for (name, sampler, want) in [
+            ("wrap", true, [Wrap::Clamp, Wrap::Mirror]),
+            ("nowrap", false, [Wrap::Repeat; 2]),
+        ] {
+            let mut json = one_mesh(
+                serde_json::json!({"attributes": {"POSITION": 0}, "material": 0}),
+                serde_json::json!([positions()]),
+            );
+            json["materials"] =
+                serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]);
+            if sampler {
+                json["samplers"] = serde_json::json!([{"wrapS": 33071, "wrapT": 33648}]);
+                json["textures"] = serde_json::json!([{"source": 0, "sampler": 0}]);
+            }
+            let scene = load_gltf(name, &square(&[]), json).unwrap();
+            match &scene.materials[0].base {
+                ColorSource::Texture { wrap, .. } => assert_eq!(*wrap, want, "{name}"),
+                other => panic!("{name}: {other:?}"),
+            }
+        }
     }
 
     #[test]

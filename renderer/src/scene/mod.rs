@@ -47,6 +47,8 @@ pub enum ColorSource {
         texture: u32,
         /// Multiplies the texture.
         tint: Rgb,
+        /// How u and v outside [0, 1] map onto the image.
+        wrap: [Wrap; 2],
     },
     /// A 3D checkerboard in world space with cubes of `scale` metres.
     Checker {
@@ -180,7 +182,7 @@ impl Environment {
                 let phi = dir.y.clamp(-1.0, 1.0).acos(); // 0 looking down (+y)
                 let u = theta / std::f32::consts::TAU;
                 let v = 1.0 - phi / std::f32::consts::PI;
-                let c = sample_bilinear(image, u, v, true, false);
+                let c = sample_bilinear(image, u, v, Wrap::Repeat, Wrap::Clamp);
                 c.map(|x| x * intensity)
             }
         }
@@ -215,22 +217,41 @@ fn floor3(v: Vec3) -> Vec3 {
     Vec3::new(floor(v.x), floor(v.y), floor(v.z))
 }
 
+/// How texture coordinates outside [0, 1] map onto an image axis (glTF's sampler wrap modes).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Wrap {
+    /// The image tiles: u and u + 1 read the same.
+    #[default]
+    Repeat,
+    /// The edge pixels extend outwards.
+    Clamp,
+    /// The image tiles, every other copy mirrored: u and -u, u and 2 - u read the same.
+    Mirror,
+}
+
+impl Wrap {
+    /// The pixel index `i` (any integer) maps to, on an axis of `n` pixels.
+    fn index(self, i: i64, n: i64) -> i64 {
+        match self {
+            Wrap::Repeat => i.rem_euclid(n),
+            Wrap::Clamp => i.clamp(0, n - 1),
+            Wrap::Mirror => {
+                let m = i.rem_euclid(2 * n);
+                if m < n { m } else { 2 * n - 1 - m }
+            }
+        }
+    }
+}
+
 /// Bilinear lookup in an image at (u, v) in [0, 1] (pixel centres at (i + 0.5) / w), with the
-/// u and v axes wrapping (repeat) or clamped.
-pub fn sample_bilinear(img: &RgbImage, u: f32, v: f32, wrap_u: bool, wrap_v: bool) -> Rgb {
+/// u and v axes mapped outside [0, 1] as `wrap_u` and `wrap_v` say.
+pub fn sample_bilinear(img: &RgbImage, u: f32, v: f32, wrap_u: Wrap, wrap_v: Wrap) -> Rgb {
     let (w, h) = (img.width as i64, img.height as i64);
     let x = u * w as f32 - 0.5;
     let y = v * h as f32 - 0.5;
     let (x0, y0) = (floor(x), floor(y));
     let (fx, fy) = (x - x0, y - y0);
-    let idx = |i: i64, n: i64, wrap: bool| {
-        if wrap {
-            i.rem_euclid(n)
-        } else {
-            i.clamp(0, n - 1)
-        }
-    };
-    let px = |i: i64, j: i64| img.pixels[(idx(j, h, wrap_v) * w + idx(i, w, wrap_u)) as usize];
+    let px = |i: i64, j: i64| img.pixels[(wrap_v.index(j, h) * w + wrap_u.index(i, w)) as usize];
     let (x0, y0) = (x0 as i64, y0 as i64);
     let (a, b, c, d) = (
         px(x0, y0),
@@ -536,8 +557,13 @@ impl Scene {
     pub fn base_color(&self, m: &Material, p: Vec3, uv: Vec2) -> Rgb {
         match &m.base {
             ColorSource::Constant(c) => *c,
-            ColorSource::Texture { texture, tint } => {
-                let c = sample_bilinear(&self.textures[*texture as usize], uv.x, uv.y, true, true);
+            ColorSource::Texture {
+                texture,
+                tint,
+                wrap,
+            } => {
+                let image = &self.textures[*texture as usize];
+                let c = sample_bilinear(image, uv.x, uv.y, wrap[0], wrap[1]);
                 [0, 1, 2].map(|i| c[i] * tint[i])
             }
             ColorSource::Checker { a, b, scale } => {
@@ -583,6 +609,30 @@ fn value_noise(p: Vec3) -> f32 {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn texture_wrap_modes_map_coordinates_outside_the_image() {
+        // A 2 x 1 image: pixel 0 covers u in [0, 0.5), pixel 1 [0.5, 1).
+        let (a, b) = ([1.0, 0.0, 0.0], [0.0, 0.0, 1.0]);
+        let img = super::RgbImage {
+            width: 2,
+            height: 1,
+            pixels: vec![a, b],
+        };
+        use super::Wrap::*;
+        // u = 1.25 repeats 0.25 (pixel 0), mirrors 0.75 (pixel 1), clamps to pixel 1;
+        // u = 1.75 repeats 0.75, mirrors 0.25, clamps to pixel 1; u = -0.25 repeats 0.75,
+        // mirrors 0.25, clamps to pixel 0.
+        for (wrap, want) in [(Repeat, [a, b, b]), (Mirror, [b, a, a]), (Clamp, [b, b, a])] {
+            for (u, want) in [1.25, 1.75, -0.25].into_iter().zip(want) {
+                assert_eq!(
+                    super::sample_bilinear(&img, u, 0.5, wrap, Clamp),
+                    want,
+                    "{wrap:?} at u = {u}"
+                );
+            }
+        }
+    }
+
     /// `floor` against `f32::floor`, bit for bit: every 509th f32 bit pattern, the values
     /// around each integer from -70 to 70, around 2^23 and 2^31, signed zeros, infinities
     /// and NaN. Every f32 was checked once, offline: no mismatch.

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use glam::{Mat4, Vec2, Vec3};
 
-use super::{ColorSource, Glossy, Material, Scene, Triangle};
+use super::{ColorSource, Glossy, Material, Scene, Triangle, Wrap};
 use crate::error::{Error, Result};
 
 pub(super) fn load(
@@ -83,6 +83,7 @@ pub(super) fn load(
                 ColorSource::Texture {
                     texture: (scene.textures.len() - 1) as u32,
                     tint: [1.0; 3],
+                    wrap: [Wrap::Repeat; 2],
                 }
             }
             None => ColorSource::Constant(diffuse),
