@@ -72,6 +72,20 @@ impl<T: ?Sized> Deref for Found<T> {
     }
 }
 
+impl<T: ?Sized> Found<T> {
+    /// What ends an error about the plugin's results: for an external plugin, where its
+    /// request, outputs and stderr are kept (`run_dir`); nothing for a built-in one.
+    pub fn files_note(&self, run_dir: &Path) -> String {
+        match self {
+            Found::BuiltIn(_) => String::new(),
+            Found::External(_) => format!(
+                "; its request, outputs and stderr are in {}",
+                run_dir.display()
+            ),
+        }
+    }
+}
+
 /// The `--timeout` argument as a duration (a positive, finite number of seconds; one too
 /// large for a `Duration` is the longest, in effect no limit).
 pub fn timeout(secs: f64) -> anyhow::Result<Duration> {

@@ -73,11 +73,8 @@ fn rows(img: &RgbImage, from: u32, count: u32) -> RgbImage {
 }
 
 pub fn run(a: StereoArgs) -> Result<()> {
-    let plugin = crate::plugins::stereo(
-        &a.plugin,
-        &a.out.join("plugin-run"),
-        crate::plugins::timeout(a.timeout)?,
-    )?;
+    let run_dir = a.out.join("plugin-run");
+    let plugin = crate::plugins::stereo(&a.plugin, &run_dir, crate::plugins::timeout(a.timeout)?)?;
     let params = Params::parse(plugin.info(), &a.params).map_err(anyhow::Error::msg)?;
     let (pair, panorama) = match (&a.left, &a.right, &a.ods) {
         (Some(l), Some(r), None) => {
@@ -190,12 +187,13 @@ pub fn run(a: StereoArgs) -> Result<()> {
         .find(|(_, d)| (d.is_finite() && !(lo..=hi).contains(*d)) || **d == f32::NEG_INFINITY)
     {
         bail!(
-            "plugin {} returned a disparity of {d} at pixel ({}, {}); expected {} to {} pixels (give or take one), or +inf or NaN where there is no match",
+            "plugin {} returned a disparity of {d} at pixel ({}, {}); expected {} to {} pixels (give or take one), or +inf or NaN where there is no match{}",
             plugin.info().name,
             k % map.width as usize,
             k / map.width as usize,
             pair.min_disparity,
-            pair.max_disparity
+            pair.max_disparity,
+            plugin.files_note(&run_dir)
         );
     }
     // NaN is written as +inf, the Middlebury mark of no match that the outputs promise.

@@ -46,11 +46,9 @@ pub fn run(a: StitchArgs) -> Result<()> {
             a.out.display()
         );
     }
-    let plugin = crate::plugins::stitcher(
-        &a.plugin,
-        &a.out.join("plugin-run"),
-        crate::plugins::timeout(a.timeout)?,
-    )?;
+    let run_dir = a.out.join("plugin-run");
+    let plugin =
+        crate::plugins::stitcher(&a.plugin, &run_dir, crate::plugins::timeout(a.timeout)?)?;
     let params = Params::parse(plugin.info(), &a.params).map_err(anyhow::Error::msg)?;
     let (rig, views) = read_capture(&a.capture, a.frame, plugin.needs_depth())?;
     let (rig, pano) = a.panorama.resolve(rig)?;
@@ -95,9 +93,10 @@ pub fn run(a: StitchArgs) -> Result<()> {
         .position(|c| !c.iter().all(|v| v.is_finite()))
     {
         bail!(
-            "plugin {name} returned colour {:?} at pixel {:?}; expected finite linear RGB",
+            "plugin {name} returned colour {:?} at pixel {:?}; expected finite linear RGB{}",
             result.color.pixels[k],
-            at(k)
+            at(k),
+            plugin.files_note(&run_dir)
         );
     }
     if let Some((k, d)) = result.depth.iter().flatten().enumerate().find(|(_, d)| {
@@ -105,8 +104,9 @@ pub fn run(a: StitchArgs) -> Result<()> {
         !(**d > 0.0 || d.is_nan())
     }) {
         bail!(
-            "plugin {name} returned a depth of {d} at pixel {:?}; expected metres > 0, or +inf where unknown",
-            at(k)
+            "plugin {name} returned a depth of {d} at pixel {:?}; expected metres > 0, or +inf where unknown{}",
+            at(k),
+            plugin.files_note(&run_dir)
         );
     }
     let f = a.frame;

@@ -324,7 +324,12 @@ fn failing_slow_and_wrong_plugins_get_clear_errors_and_keep_their_files() {
         (
             "negative",
             "import json, struct, sys\nreq = json.load(open(sys.argv[1]))\nopen(req['outputs']['disparity'], 'wb').write(b'Pf\\n16 8\\n-1.0\\n' + struct.pack('<128f', *([2.0] * 127 + [-5.0])))\n",
-            vec!["disparity of -5", "(15, 0)", "0 to 4"],
+            vec![
+                "disparity of -5",
+                "(15, 0)",
+                "0 to 4",
+                "out-negative/plugin-run",
+            ],
             "10",
         ),
     ];
