@@ -429,24 +429,33 @@ struct ShadowCounts {
     differ: usize,
 }
 
-/// Background, reference (with the ball) and composite of the ball into the background, both
-/// rendered with `bounces`; the composite reads the background's 8-bit PNGs, or with `exr` its
-/// EXR of linear colour and depth (which does not clip the light).
-fn shadow_loop(
+/// A background render of `room`, a reference render of `room` with `added`, both at 32 spp
+/// and `bounces`, and the composite of `cg` into the background with `args`, read from the
+/// background's 8-bit PNGs or with `exr` its EXR of linear colour and depth (which does not clip
+/// the light): their 8-bit colours and the reference's EXR and truth.json.
+struct Renders {
+    bg: Vec<[u8; 3]>,
+    reference: Vec<[u8; 3]>,
+    comp: Vec<[u8; 3]>,
+    ref_exr: Exr,
+    ref_truth: PathBuf,
+    comp_dir: PathBuf,
+}
+
+fn render_with_and_composite(
     name: &str,
     room: &str,
+    added: &str,
     bounces: &str,
-    exr: bool,
-    cg: &str,
-    args: &[&str],
-) -> ShadowCounts {
+    (cg, exr, args): (&str, bool, &[&str]),
+) -> Renders {
     let dir = temp_dir(name);
     let room_file = write(&dir, "room.toml", room);
-    let with_ball = write(&dir, "reference.toml", &format!("{room}{SHADOW_BALL}"));
+    let with_added = write(&dir, "reference.toml", &format!("{room}{added}"));
     let cg = write(&dir, "cg.toml", cg);
     let (bg, reference, comp) = (dir.join("bg"), dir.join("ref"), dir.join("comp"));
     ods(&room_file, &bg, "32", &["--bounces", bounces]);
-    ods(&with_ball, &reference, "32", &["--bounces", bounces]);
+    ods(&with_added, &reference, "32", &["--bounces", bounces]);
     let out = if exr {
         let inputs = bg.join("000000.exr");
         composite_of(&inputs, &inputs, &cg, &comp, args)
@@ -458,12 +467,29 @@ fn shadow_loop(
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let bgc = rgb8(&bg.join("color_000000.png"));
-    let refc = rgb8(&reference.join("color_000000.png"));
-    let comp_c = rgb8(&comp.join("color.png"));
-    let ball = object_id(&reference.join("truth.json"), "ball") as f64;
-    let ref_id = Exr::read(&reference.join("000000.exr"));
-    let ref_id = ref_id.channel("objectId");
+    Renders {
+        bg: rgb8(&bg.join("color_000000.png")),
+        reference: rgb8(&reference.join("color_000000.png")),
+        comp: rgb8(&comp.join("color.png")),
+        ref_exr: Exr::read(&reference.join("000000.exr")),
+        ref_truth: reference.join("truth.json"),
+        comp_dir: comp,
+    }
+}
+
+/// [`render_with_and_composite`] with the ball added, counted.
+fn shadow_loop(
+    name: &str,
+    room: &str,
+    bounces: &str,
+    exr: bool,
+    cg: &str,
+    args: &[&str],
+) -> ShadowCounts {
+    let r = render_with_and_composite(name, room, SHADOW_BALL, bounces, (cg, exr, args));
+    let (bgc, refc, comp_c) = (&r.bg, &r.reference, &r.comp);
+    let ball = object_id(&r.ref_truth, "ball") as f64;
+    let ref_id = r.ref_exr.channel("objectId");
     let lum = |p: [u8; 3]| p.iter().map(|&v| v as f64).sum::<f64>();
     let shadow: Vec<bool> = (0..W * W)
         .map(|k| ref_id[k] != ball && lum(refc[k]) < 0.7 * lum(bgc[k]))
@@ -490,7 +516,7 @@ fn shadow_loop(
         both.iter().map(|&k| lin(c[k]) / lin(bgc[k])).sum::<f64>() / both.len() as f64
     };
     let c = ShadowCounts {
-        kept: (kept(&refc), kept(&comp_c)),
+        kept: (kept(refc), kept(comp_c)),
         shadow: shadow.iter().filter(|&&s| s).count(),
         inside: (0..W * W).filter(|&k| shadow[k] && darkened[k]).count(),
         outside: (0..W * W)
@@ -576,7 +602,6 @@ fn srgb_to_linear(code: u8) -> f64 {
 /// region's share alone blacks out the floor right below the ball.
 #[test]
 fn the_shadow_catcher_darkens_by_the_blocked_share_of_ambient_light() {
-    let dir = temp_dir("composite-ambient");
     let materials = "[[material]]\nname = \"glow\"\ntype = \"emissive\"\ncolor = [0.0, 0.0, 0.0]\nemission = [0.5, 0.5, 0.5]\n[[material]]\nname = \"grey\"\ntype = \"diffuse\"\ncolor = [0.7, 0.7, 0.7]\n";
     let room = format!(
         "{materials}{}",
@@ -587,40 +612,31 @@ fn the_shadow_catcher_darkens_by_the_blocked_share_of_ambient_light() {
         "[[material]]\nname = \"black\"\ntype = \"diffuse\"\ncolor = [0.0, 0.0, 0.0]\n[[object]]\nname = \"ball\"\nshape = \"sphere\"\nradius = {radius:?}\nposition = {:?}\nmaterial = \"black\"\n",
         centre.to_array()
     );
-    let room_file = write(&dir, "room.toml", &room);
-    let with_ball = write(&dir, "reference.toml", &format!("{room}{ball}"));
-    let cg = write(&dir, "cg.toml", &ball);
-    let (bg, reference, comp) = (dir.join("bg"), dir.join("ref"), dir.join("comp"));
-    ods(&room_file, &bg, "32", &["--bounces", "0"]);
-    ods(&with_ball, &reference, "32", &["--bounces", "0"]);
-    let out = composite(
-        &bg,
-        &cg,
-        &comp,
-        &[
-            "--shadows",
-            "on",
-            "--env-light",
-            "on",
-            "--bounces",
-            "0",
-            "--spp",
-            "32",
-        ],
+    let r = render_with_and_composite(
+        "composite-ambient",
+        &room,
+        &ball,
+        "0",
+        (
+            &ball,
+            false,
+            &[
+                "--shadows",
+                "on",
+                "--env-light",
+                "on",
+                "--bounces",
+                "0",
+                "--spp",
+                "32",
+            ],
+        ),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let bgc = rgb8(&bg.join("color_000000.png"));
-    let refc = rgb8(&reference.join("color_000000.png"));
-    let comp_c = rgb8(&comp.join("color.png"));
-    let floor = object_id(&reference.join("truth.json"), "floor") as f64;
-    let ref_exr = Exr::read(&reference.join("000000.exr"));
+    let (bgc, refc, comp_c) = (&r.bg, &r.reference, &r.comp);
+    let floor = object_id(&r.ref_truth, "floor") as f64;
     let (ref_id, depth_cov) = (
-        ref_exr.channel("objectId"),
-        ref_exr.channel("depthCoverage"),
+        r.ref_exr.channel("objectId"),
+        r.ref_exr.channel("depthCoverage"),
     );
     // The share kept at the floor point of each pixel centre (spec 4 rays; floor y = 1).
     let ods = SpecOds::from_rig(Path::new(&data("small_rig.json")), W as u32);
@@ -655,8 +671,8 @@ fn the_shadow_catcher_darkens_by_the_blocked_share_of_ambient_light() {
     // Right below the ball (the umbra, keeping under 0.6) the composite keeps about 1.5 %
     // less than the analytic share, from a cause not yet found; the allowance there is 3 %.
     for (under, allowed) in [(0.9, 0.02), (0.6, 0.03)] {
-        let (n, reference, analytic) = mean(&refc, under);
-        let (_, composite, _) = mean(&comp_c, under);
+        let (n, reference, analytic) = mean(refc, under);
+        let (_, composite, _) = mean(comp_c, under);
         eprintln!(
             "floor keeping under {under}: {n} px, share kept analytic {analytic:.4}, reference {reference:.4}, composite {composite:.4}"
         );
@@ -669,7 +685,7 @@ fn the_shadow_catcher_darkens_by_the_blocked_share_of_ambient_light() {
         );
     }
     // The rows without depth are untouched, code for code, where the ball does not cover them.
-    let coverage = Exr::read(&comp.join("matte.exr"));
+    let coverage = Exr::read(&r.comp_dir.join("matte.exr"));
     let coverage = coverage.channel("coverage");
     for k in (0..W * W).filter(|&k| depth_cov[k] == 0.0 && coverage[k] == 0.0) {
         assert_eq!(comp_c[k], bgc[k], "pixel {k}");

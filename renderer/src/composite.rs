@@ -1108,17 +1108,6 @@ fn normal_at(m: u32, k: u32) -> DVec3 {
     DVec3::new(theta.sin() * phi.sin(), phi.cos(), theta.cos() * phi.sin())
 }
 
-/// An orthonormal pair perpendicular to unit `n` (Duff et al. 2017).
-fn basis64(n: DVec3) -> (DVec3, DVec3) {
-    let s = 1.0f64.copysign(n.z);
-    let a = -1.0 / (s + n.z);
-    let b = n.x * n.y * a;
-    (
-        DVec3::new(1.0 + s * n.x * n.x * a, s * b, -s * n.x),
-        DVec3::new(b, s + n.y * n.y * a, -n.y),
-    )
-}
-
 /// A pixel of the bright region as a light: a small Lambertian emitter placed by the depth
 /// panorama, with the radiance the rig sees. `gain` is the pixel's luminance x solid angle x
 /// its cell's pixels over its cell's (what a pixel picked uniformly in its cell stands for).
@@ -1193,7 +1182,7 @@ fn ambient_probes(
     if keep < 1.0 && rng.next_f64() >= keep {
         return;
     }
-    let (t, b) = basis64(axis);
+    let (t, b) = axis.any_orthonormal_pair();
     for _ in 0..AMBIENT_PROBES {
         let (u1, u2) = (rng.next_f64(), rng.next_f64());
         let cos_t = 1.0 - u1 * (1.0 - cos_a);
