@@ -20,9 +20,9 @@
 //!   panorama as small Lambertian emitters placed by the depth panorama (their normals from
 //!   their neighbours); and the rest of the environment (the panorama, or the CG scene's own)
 //!   as ambient light from infinity: its irradiance integrated once per normal, less what
-//!   probes aimed at the CG objects find blocked. So a CG object
-//!   casts a lamp's shadow and, close to real surfaces, an ambient-occlusion shadow, and a
-//!   fully blocked lamp leaves the light the room's walls reflect.
+//!   probes aimed at the CG objects find blocked. So a CG object casts a lamp's shadow and,
+//!   close to real surfaces, an ambient-occlusion shadow, and a fully blocked lamp leaves the
+//!   light the room's walls reflect.
 //!   Nothing else of the real pixels changes: CG emitters do not brighten the real scene, real
 //!   geometry does not shadow CG objects, and a light that real geometry already blocks (the
 //!   real shadow is not known) still counts as reaching the point.
