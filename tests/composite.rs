@@ -668,8 +668,13 @@ fn the_shadow_catcher_darkens_by_the_blocked_share_of_ambient_light() {
             set.iter().map(|p| p.1).sum::<f64>() / n,
         )
     };
-    // Right below the ball (the umbra, keeping under 0.6) the composite keeps about 1.5 %
-    // less than the analytic share, from a cause not yet found; the allowance there is 3 %.
+    // Right below the ball (the umbra, keeping under 0.6) the composite's mean is noisy: over
+    // frames 0 to 5 (the samples' seeds) it kept 0.509, 0.527, 0.524, 0.509, 0.520 and 0.522
+    // (mean 0.518, spread 0.008), against the reference's 0.537 and the analytic 0.527. The
+    // mean's remaining shortfall fits the ambient light's model (from infinity: the bright
+    // region around the rig's zenith is a hole in it, and is placed on the ceiling instead,
+    // where this floor sees it elsewhere). Frame 0, this test's, is among the lowest; the
+    // allowance there is 3 %.
     for (under, allowed) in [(0.9, 0.02), (0.6, 0.03)] {
         let (n, reference, analytic) = mean(refc, under);
         let (_, composite, _) = mean(comp_c, under);
