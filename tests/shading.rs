@@ -176,6 +176,71 @@ material = "glow"
     }
 }
 
+/// A white glossy ball (base colour 1 under a coat) in a uniform environment reflects all the
+/// light it gets, no more: with one bounce every pixel, the ball's rim included, has the
+/// environment's radiance (a furnace test). Before the coat's energy coupling the ball's mean
+/// came out 9 % dark: its base took a fixed 1 - f0 of the light, which left out what the coat
+/// loses to its microfacets' shadowing.
+#[test]
+fn a_white_glossy_ball_in_a_uniform_environment_disappears() {
+    let dir = temp_dir("glossy-furnace");
+    let text = r#"
+[environment]
+type = "constant"
+color = [0.5, 0.5, 0.5]
+
+[[material]]
+name = "white"
+type = "glossy"
+color = [1.0, 1.0, 1.0]
+roughness = 0.3
+specular = 0.6
+
+[[object]]
+name = "ball"
+shape = "sphere"
+radius = 0.8
+position = [0.0, 0.0, 2.0]
+material = "white"
+"#;
+    let exr = render(&dir, text, 0.0, &["--spp", "64", "--bounces", "1"]);
+    let r = exr.channel("R");
+    let [nx, ny, nz] = ["N.X", "N.Y", "N.Z"].map(|c| exr.channel(c));
+    // The cosine between a ball pixel's normal n and the direction from its point, 2 z + 0.8 n
+    // (the camera at the origin), to the camera; 0 for the background.
+    let cos: Vec<f64> = (0..r.len())
+        .map(|k| {
+            let n = glam::DVec3::new(nx[k], ny[k], nz[k]);
+            let p = glam::DVec3::new(0.0, 0.0, 2.0) + 0.8 * n;
+            if n == glam::DVec3::ZERO {
+                0.0
+            } else {
+                n.dot(-p.normalize())
+            }
+        })
+        .collect();
+    let mean = |keep: &dyn Fn(f64) -> bool| {
+        let v: Vec<f64> = (0..r.len())
+            .filter(|&k| keep(cos[k]))
+            .map(|k| r[k])
+            .collect();
+        (v.len(), v.iter().sum::<f64>() / v.len() as f64)
+    };
+    // The ball's pixels, and among them the rim, seen at more than 70 degrees.
+    for (name, keep, allowed) in [
+        ("ball", &(|c: f64| c > 0.0) as &dyn Fn(f64) -> bool, 0.01),
+        ("rim", &|c: f64| c > 0.0 && c < 0.34, 0.02),
+    ] {
+        let (n, m) = mean(keep);
+        eprintln!("{name}: {n} pixels, mean radiance {m:.4}");
+        assert!(n > 200, "{name}: {n} pixels");
+        assert!(
+            (m - 0.5).abs() < allowed * 0.5,
+            "{name}: mean radiance {m} over {n} pixels, the environment's is 0.5"
+        );
+    }
+}
+
 #[test]
 fn environment_map_is_in_the_panorama_convention() {
     // A 64 x 32 map: four columns bands in u (red, green, blue, white); the top half bright,

@@ -136,7 +136,7 @@ impl SecondaryRays {
                         continue;
                     };
                     let mut rng = Rng::new(0, 0xbe9c, j as u64 * w as u64 + i as u64, 0);
-                    let wi = crate::integrate::cosine_sample(n, rng.next_f32(), rng.next_f32());
+                    let wi = crate::bsdf::cosine_sample(n, rng.next_f32(), rng.next_f32());
                     out.push(Segment::ray(p, wi, eps));
                 }
                 out

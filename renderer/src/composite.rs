@@ -1160,7 +1160,7 @@ fn ambient_probes(
         for _ in 0..AMBIENT_PROBES {
             let (u1, u2) = (rng.next_f32(), rng.next_f32());
             probe(
-                crate::integrate::cosine_sample(n.as_vec3(), u1, u2).as_dvec3(),
+                crate::bsdf::cosine_sample(n.as_vec3(), u1, u2).as_dvec3(),
                 weight,
             );
         }
@@ -1587,7 +1587,7 @@ mod tests {
         let pi = std::f64::consts::PI;
         let mut rng = Rng::new(0, 0, 0, 0);
         for _ in 0..200 {
-            let n = crate::integrate::cosine_sample(
+            let n = crate::bsdf::cosine_sample(
                 glam::Vec3::new(0.3, -0.5, 0.8).normalize(),
                 rng.next_f32(),
                 rng.next_f32(),

@@ -5,6 +5,7 @@
 
 use glam::{DVec3, Vec3};
 
+use crate::bsdf::{Bsdf, Coat, CoatAlbedo, MIN_ALPHA, cosine_sample};
 use crate::bvh::{Bvh, Hit, Occluder, Segment};
 use crate::camera::Ray64;
 use crate::sampler::Rng;
@@ -40,6 +41,8 @@ pub struct Integrator<'a> {
     env_is_black: bool,
     /// Number of indirect bounces after the first hit (0 = direct lighting only).
     bounces: u32,
+    /// Per material of the scene, the directional albedo of its glossy coat, if it has one.
+    coats: Vec<Option<CoatAlbedo>>,
 }
 
 /// Ray counts of one evaluation, for throughput figures.
@@ -77,98 +80,26 @@ pub struct Truth {
     pub object: u32,
 }
 
-/// A shading frame and the BSDF at a surface point.
-struct Bsdf {
-    n: Vec3,
-    albedo: Vec3,
-    /// (GGX alpha, F0) of the glossy coat.
-    coat: Option<(f32, f32)>,
+/// The coat albedo table of each material with a glossy coat, computed once per distinct
+/// roughness.
+fn coat_albedos(materials: &[Material]) -> Vec<Option<CoatAlbedo>> {
+    let mut known: Vec<(f32, CoatAlbedo)> = Vec::new();
+    materials
+        .iter()
+        .map(|m| {
+            let alpha = m.glossy?.roughness.max(MIN_ALPHA);
+            if let Some((_, t)) = known.iter().find(|(a, _)| *a == alpha) {
+                return Some(t.clone());
+            }
+            let t = CoatAlbedo::new(alpha);
+            known.push((alpha, t.clone()));
+            Some(t)
+        })
+        .collect()
 }
 
 fn to_v(c: Rgb) -> Vec3 {
     Vec3::from_array(c)
-}
-
-/// Orthonormal basis around unit `n` (Duff et al. 2017).
-fn basis(n: Vec3) -> (Vec3, Vec3) {
-    let s = 1.0f32.copysign(n.z);
-    let a = -1.0 / (s + n.z);
-    let b = n.x * n.y * a;
-    (
-        Vec3::new(1.0 + s * n.x * n.x * a, s * b, -s * n.x),
-        Vec3::new(b, s + n.y * n.y * a, -n.y),
-    )
-}
-
-/// A direction about unit `n` with density cos(theta) / pi, from two uniform numbers in [0, 1).
-pub(crate) fn cosine_sample(n: Vec3, u1: f32, u2: f32) -> Vec3 {
-    let r = u1.sqrt();
-    let phi = std::f32::consts::TAU * u2;
-    let (t, b) = basis(n);
-    (t * (r * phi.cos()) + b * (r * phi.sin()) + n * (1.0 - u1).max(0.0).sqrt()).normalize()
-}
-
-impl Bsdf {
-    fn spec_prob(&self) -> f32 {
-        if self.coat.is_some() { 0.5 } else { 0.0 }
-    }
-
-    /// BRDF value (not times the cosine) for outgoing `wo` and incoming `wi`, both unit and
-    /// pointing away from the surface.
-    fn eval(&self, wo: Vec3, wi: Vec3) -> Vec3 {
-        let (ci, co) = (self.n.dot(wi), self.n.dot(wo));
-        if ci <= 0.0 || co <= 0.0 {
-            return Vec3::ZERO;
-        }
-        let mut f = self.albedo * std::f32::consts::FRAC_1_PI;
-        if let Some((alpha, f0)) = self.coat {
-            f *= 1.0 - f0;
-            let h = (wi + wo).normalize();
-            let nh = self.n.dot(h).max(0.0);
-            let a2 = alpha * alpha;
-            let d = a2 / (std::f32::consts::PI * (nh * nh * (a2 - 1.0) + 1.0).powi(2));
-            let g1 = |c: f32| 2.0 * c / (c + (a2 + (1.0 - a2) * c * c).sqrt());
-            let fr = f0 + (1.0 - f0) * (1.0 - wi.dot(h).clamp(0.0, 1.0)).powi(5);
-            f += Vec3::splat(d * g1(ci) * g1(co) * fr / (4.0 * ci * co));
-        }
-        f
-    }
-
-    /// Solid-angle pdf of [`Bsdf::sample`] returning `wi`.
-    fn pdf(&self, wo: Vec3, wi: Vec3) -> f32 {
-        let ci = self.n.dot(wi);
-        if ci <= 0.0 || self.n.dot(wo) <= 0.0 {
-            return 0.0;
-        }
-        let ps = self.spec_prob();
-        let mut pdf = (1.0 - ps) * ci * std::f32::consts::FRAC_1_PI;
-        if let Some((alpha, _)) = self.coat {
-            let h = (wi + wo).normalize();
-            let nh = self.n.dot(h).max(0.0);
-            let a2 = alpha * alpha;
-            let d = a2 / (std::f32::consts::PI * (nh * nh * (a2 - 1.0) + 1.0).powi(2));
-            pdf += ps * d * nh / (4.0 * wo.dot(h).abs().max(1e-8));
-        }
-        pdf
-    }
-
-    /// Samples an incoming direction.
-    fn sample(&self, wo: Vec3, rng: &mut Rng) -> Option<Vec3> {
-        let (u0, u1, u2) = (rng.next_f32(), rng.next_f32(), rng.next_f32());
-        let wi = match self.coat {
-            Some((alpha, _)) if u0 < self.spec_prob() => {
-                let a2 = alpha * alpha;
-                let cos_t = ((1.0 - u1) / (1.0 + (a2 - 1.0) * u1)).max(0.0).sqrt();
-                let sin_t = (1.0 - cos_t * cos_t).max(0.0).sqrt();
-                let phi = std::f32::consts::TAU * u2;
-                let (t, b) = basis(self.n);
-                let h = t * (sin_t * phi.cos()) + b * (sin_t * phi.sin()) + self.n * cos_t;
-                2.0 * wo.dot(h) * h - wo
-            }
-            _ => cosine_sample(self.n, u1, u2),
-        };
-        (self.n.dot(wi) > 0.0).then_some(wi)
-    }
 }
 
 fn power_heuristic(a: f32, b: f32) -> f32 {
@@ -182,7 +113,7 @@ struct Surface<'s> {
     /// Geometric normal facing the incoming ray.
     ng: Vec3,
     material: &'s Material,
-    bsdf: Bsdf,
+    bsdf: Bsdf<'s>,
 }
 
 /// A shadow ray of a direct-light sample, and which light it goes to (its slot among the
@@ -338,6 +269,7 @@ impl<'a> Integrator<'a> {
             },
             env_is_black,
             bounces,
+            coats: coat_albedos(&scene.materials),
         }
     }
 
@@ -366,7 +298,7 @@ impl<'a> Integrator<'a> {
         }
     }
 
-    fn surface(&self, hit: &Hit, origin: DVec3, dir: Vec3) -> Surface<'a> {
+    fn surface(&self, hit: &Hit, origin: DVec3, dir: Vec3) -> Surface<'_> {
         let t = &self.scene.triangles[hit.triangle as usize];
         let (u, v) = (hit.u as f32, hit.v as f32);
         let w = 1.0 - u - v;
@@ -386,6 +318,14 @@ impl<'a> Integrator<'a> {
         let uv = t.uv[0] * w + t.uv[1] * u + t.uv[2] * v;
         let material = &self.scene.materials[t.material as usize];
         let albedo = to_v(self.scene.base_color(material, p, uv));
+        let coat = material
+            .glossy
+            .zip(self.coats[t.material as usize].as_ref())
+            .map(|(g, albedo)| Coat {
+                alpha: g.roughness.max(MIN_ALPHA),
+                f0: g.specular,
+                albedo,
+            });
         Surface {
             p,
             ng,
@@ -393,7 +333,7 @@ impl<'a> Integrator<'a> {
             bsdf: Bsdf {
                 n: ns,
                 albedo,
-                coat: material.glossy.map(|g| (g.roughness.max(0.02), g.specular)),
+                coat,
             },
         }
     }

@@ -19,6 +19,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod bench;
+mod bsdf;
 pub mod bvh;
 pub mod camera;
 pub mod capture;
