@@ -494,7 +494,8 @@ impl BrightRegion {
     }
 
     /// The mean luminance of each cell of an [`AMBIENT_TEXELS`] grid of `env` (the image the
-    /// region was found in), the region's pixels taken as black.
+    /// region was found in), the region's pixels taken as black: each pixel weighted by its
+    /// solid angle, so that the mean times the cell's solid angle is the cell's light.
     fn texels_outside(&self, env: &[[f32; 3]]) -> Vec<f64> {
         let (w, h) = self.size;
         let (gw, gh) = AMBIENT_TEXELS;
@@ -503,16 +504,18 @@ impl BrightRegion {
             let (y0, y1) = span(ty, gh, h);
             for tx in 0..gw {
                 let (x0, x1) = span(tx, gw, w);
-                let mut sum = 0.0;
+                let (mut sum, mut solid) = (0.0, 0.0);
                 for y in y0..y1 {
+                    let pixel = cell_solid_angle(y, w, h);
+                    solid += pixel * (x1 - x0) as f64;
                     for x in x0..x1 {
                         let k = (y * w + x) as usize;
                         if !self.mask[k] {
-                            sum += (luminance(env[k]) as f64).max(0.0);
+                            sum += pixel * (luminance(env[k]) as f64).max(0.0);
                         }
                     }
                 }
-                texels[(ty * gw + tx) as usize] = sum / ((y1 - y0) * (x1 - x0)) as f64;
+                texels[(ty * gw + tx) as usize] = sum / solid;
             }
         }
         texels
@@ -1021,7 +1024,9 @@ fn equirect_dir(x: f64, y: f64, w: u32, h: u32) -> DVec3 {
 const TEXEL_DIRECTIONS: u32 = 16;
 
 /// The mean luminance (negative taken as 0) over each cell of an [`AMBIENT_TEXELS`] grid of
-/// an environment given by direction ([`TEXEL_DIRECTIONS`]^2 directions per cell).
+/// an environment given by direction: [`TEXEL_DIRECTIONS`]^2 directions per cell, on a grid
+/// in the cell's angles, each weighted by the sine of its polar angle (the solid angle it
+/// stands for).
 fn ambient_texels(luminance_at: impl Fn(DVec3) -> f64 + Sync) -> Vec<f64> {
     let (gw, gh) = AMBIENT_TEXELS;
     let n = TEXEL_DIRECTIONS;
@@ -1031,17 +1036,17 @@ fn ambient_texels(luminance_at: impl Fn(DVec3) -> f64 + Sync) -> Vec<f64> {
     cells
         .par_iter()
         .map(|&(tx, ty)| {
-            let mut sum = 0.0;
+            let (mut sum, mut weights) = (0.0, 0.0);
             for sy in 0..n {
+                let y = ty as f64 + (sy as f64 + 0.5) / n as f64;
+                let weight = (std::f64::consts::PI * y / gh as f64).sin();
+                weights += weight * n as f64;
                 for sx in 0..n {
-                    let (x, y) = (
-                        tx as f64 + (sx as f64 + 0.5) / n as f64,
-                        ty as f64 + (sy as f64 + 0.5) / n as f64,
-                    );
-                    sum += luminance_at(equirect_dir(x, y, gw, gh)).max(0.0);
+                    let x = tx as f64 + (sx as f64 + 0.5) / n as f64;
+                    sum += weight * luminance_at(equirect_dir(x, y, gw, gh)).max(0.0);
                 }
             }
-            sum / (n * n) as f64
+            sum / weights
         })
         .collect()
 }
@@ -1615,6 +1620,53 @@ mod tests {
             );
         }
         assert!(AmbientIrradiance::new(&vec![0.0; (gw * gh) as usize]).is_none());
+    }
+
+    /// The ambient light's cells weigh their pixels (or directions) by solid angle: light in
+    /// the top quarter of the top cells' rows, around straight up, is a sixteenth of those
+    /// cells' solid angle, (1 - cos(pi / 128)) / (1 - cos(pi / 32)), not a quarter.
+    #[test]
+    fn ambient_cells_weigh_their_pixels_by_solid_angle() {
+        let (gw, gh) = AMBIENT_TEXELS;
+        let pi = std::f64::consts::PI;
+        let want = (1.0 - (pi / 128.0).cos()) / (1.0 - (pi / 32.0).cos());
+        // A 256 x 128 image (cells of 4 x 4 pixels): its top row lit at 1, and a bright patch
+        // on the horizon for the region.
+        let (w, h) = (4 * gw, 4 * gh);
+        let mut pixels = vec![[0.0f32; 3]; (w * h) as usize];
+        for p in pixels.iter_mut().take(w as usize) {
+            *p = [1.0; 3];
+        }
+        for y in 60..64 {
+            for x in 0..8 {
+                pixels[(y * w + x) as usize] = [50.0; 3];
+            }
+        }
+        let image = RgbImage {
+            width: w,
+            height: h,
+            pixels,
+        };
+        let region = BrightRegion::new(&image).unwrap();
+        assert!(!region.contains(10, 0) && region.contains(2, 61));
+        let texels = region.texels_outside(&image.pixels);
+        for tx in 0..gw {
+            let t = texels[tx as usize];
+            assert!(
+                (t - want).abs() < 1e-9,
+                "cell ({tx}, 0): {t}, expected {want}"
+            );
+            assert_eq!(texels[(gw + tx) as usize], 0.0);
+        }
+        // The same light given by direction (dir.y = -1 straight up).
+        let texels = ambient_texels(|d| if -d.y > (pi / 128.0).cos() { 1.0 } else { 0.0 });
+        for tx in 0..gw {
+            let t = texels[tx as usize];
+            assert!(
+                (t - want).abs() < 0.01 * want,
+                "cell ({tx}, 0): {t}, expected {want}"
+            );
+        }
     }
 
     #[test]
