@@ -22,11 +22,37 @@ pub(crate) const RAY_EPSILON: f32 = 2e-4;
 /// Emissive triangles with a CDF proportional to area times emitted luminance.
 struct Emitters {
     triangles: Vec<u32>,
-    cdf: Vec<f32>,
+    /// Running sums of the weights, in f64: in f32 a million emitters' intervals would be
+    /// off by several per cent, and one a 1e-8 of the total would never be picked.
+    cdf: Vec<f64>,
     /// Sum of area * luminance.
     total: f32,
     /// pdf (per unit area) of picking a point on triangle `i` of the scene, or 0.
     area_pdf: Vec<(u32, f32)>,
+}
+
+impl Emitters {
+    /// The running sums of `weights` (each > 0).
+    fn cdf(weights: impl IntoIterator<Item = f32>) -> Vec<f64> {
+        let mut sum = 0.0f64;
+        weights
+            .into_iter()
+            .map(|w| {
+                sum += w as f64;
+                sum
+            })
+            .collect()
+    }
+
+    /// The emitter (its index in `triangles`) that uniform `u` in [0, 1) picks: each with
+    /// probability its weight over the total.
+    fn pick(&self, u: f64) -> usize {
+        let total = self.cdf.last().copied().unwrap_or(0.0);
+        let x = u * total;
+        self.cdf
+            .partition_point(|&c| c <= x)
+            .min(self.cdf.len() - 1)
+    }
 }
 
 fn luminance(c: Rgb) -> f32 {
@@ -236,18 +262,18 @@ impl<'a> Integrator<'a> {
     /// Prepares shading of `scene` with `bounces` indirect bounces.
     pub fn new(scene: &'a Scene, bvh: &'a Bvh, bounces: u32) -> Self {
         let mut triangles = Vec::new();
-        let mut cdf = Vec::new();
-        let mut total = 0.0f32;
+        let mut weights = Vec::new();
         for i in scene.emissive_triangles() {
             let t = &scene.triangles[i as usize];
             let area = 0.5 * (t.p[1] - t.p[0]).cross(t.p[2] - t.p[0]).length();
             let w = area * luminance(scene.materials[t.material as usize].emission);
             if w > 0.0 {
-                total += w;
                 triangles.push(i);
-                cdf.push(total);
+                weights.push(w);
             }
         }
+        let cdf = Emitters::cdf(weights);
+        let total = cdf.last().copied().unwrap_or(0.0) as f32;
         let mut area_pdf: Vec<(u32, f32)> = triangles
             .iter()
             .map(|&i| {
@@ -605,12 +631,7 @@ impl<'a> Integrator<'a> {
         }
         // One sample on the emissive triangles.
         if self.emitters.total > 0.0 {
-            let u = rng.next_f32() * self.emitters.total;
-            let k = self
-                .emitters
-                .cdf
-                .partition_point(|&c| c <= u)
-                .min(self.emitters.cdf.len() - 1);
+            let k = self.emitters.pick(rng.next_f64());
             let tri = &self.scene.triangles[self.emitters.triangles[k] as usize];
             let (mut b1, mut b2) = (rng.next_f32(), rng.next_f32());
             if b1 + b2 > 1.0 {
@@ -680,6 +701,34 @@ mod tests {
             bvh.set_interleave(interleave);
             compare_batched_paths(&scene, &bvh);
         }
+    }
+
+    /// The emitters' intervals are their weights, for a million equal emitters (in f32 they
+    /// were off by up to 25 %) and for one a 1e-9 of its neighbours (never picked in f32).
+    #[test]
+    fn emitters_are_picked_in_proportion_to_their_weight() {
+        let n = 3_000_000;
+        let cdf = Emitters::cdf(std::iter::repeat_n(1.0f32, n));
+        for k in 1..n {
+            assert_eq!(cdf[k] - cdf[k - 1], 1.0, "emitter {k}");
+        }
+        let e = Emitters {
+            triangles: vec![0, 1, 2],
+            cdf: Emitters::cdf([1e9, 1.0, 1e9]),
+            total: 0.0,
+            area_pdf: Vec::new(),
+        };
+        let total = 2e9 + 1.0;
+        for (x, k) in [
+            (0.0, 0),
+            (1e9 - 1.0, 0),
+            (1e9 + 0.25, 1),
+            (1e9 + 0.75, 1),
+            (1e9 + 1.5, 2),
+        ] {
+            assert_eq!(e.pick(x / total), k, "{x}");
+        }
+        assert_eq!(e.pick(0.999_999_999_999), 2);
     }
 
     /// The path loop as it was before paths were batched (commit 2282da2): one path, its
