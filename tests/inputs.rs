@@ -172,6 +172,37 @@ fn bad_scene_files_name_the_problem() {
             "[environment]\ntype = \"map\"\npath = \"missing.exr\"\nintensity = -1.0\n",
             vec!["[environment]", "intensity", "non-negative", "-1"],
         ),
+        // The field at fault, not its neighbour's.
+        (
+            "[[material]]\nname = \"m\"\ntype = \"diffuse\"\nspecular = 0.5\n",
+            vec![
+                "material 0",
+                "field `specular`",
+                "only a \"glossy\" material",
+            ],
+        ),
+        (
+            "[[material]]\nname = \"m\"\ntype = \"diffuse\"\nchecker = { color2 = [0, 0, 0], scale = 1.0 }\nnoise = { color2 = [0, 0, 0], scale = 1.0 }\n",
+            vec!["material 0", "field `noise`", "at most one of"],
+        ),
+        (
+            "[[object]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1.0\nscale = [1.0, 2.0]\n",
+            vec!["object 0", "field `scale`", "a number or [sx, sy, sz]"],
+        ),
+        (
+            "[[object]]\nname = \"a\"\nshape = \"mesh\"\nfile = \"chair.fbx\"\n",
+            vec![
+                "object 0",
+                "field `file`",
+                "chair.fbx",
+                "expected an .obj, .gltf or .glb",
+            ],
+        ),
+        // Sizes whose triangles overflow f32 (their normals were NaN, their area infinite).
+        (
+            "[[object]]\nname = \"a\"\nshape = \"plane\"\nsize = [1e20, 1e20]\n",
+            vec!["object 0", "a vertex lands at", "1e18 m"],
+        ),
     ];
     std::fs::write(dir.join("notimage.png"), "not a PNG").unwrap();
     for (k, (text, needles)) in cases.iter().enumerate() {
@@ -240,10 +271,20 @@ fn bad_scene_files_name_the_problem() {
         "v 0 0 0\nv 1 0 0\n# a comment\nv 0 1 0\nf 1 2 3\nf 1 2 7\n",
     )
     .unwrap();
+    let nan_uv = dir.join("nanuv.obj");
+    std::fs::write(
+        &nan_uv,
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt nan 0\nf 1/1 2/2 3/1\n",
+    )
+    .unwrap();
     let glb = dir.join("short.glb");
     std::fs::write(&glb, b"glTF\x02\x00\x00\x00\xff\x00\x00\x00").unwrap();
     for (mesh, needles) in [
         (&faceless, vec!["faceless.obj", "no triangles"]),
+        (
+            &nan_uv,
+            vec!["nanuv.obj", "texture coordinate 1", "non-finite", "NaN"],
+        ),
         (
             &badface,
             vec!["badface.obj", "line 6", "out of bounds", "`f 1 2 7`"],

@@ -161,11 +161,25 @@ struct MaterialSpec {
     specular: Option<f32>,
 }
 
-#[derive(Deserialize)]
-#[serde(untagged)]
-enum Scale {
-    Uniform(f32),
-    PerAxis([f32; 3]),
+/// `scale`: one factor or three. (Untagged, serde's error for anything else would not say
+/// what was expected; the value is read as TOML and converted by [`scale_of`].)
+type Scale = toml::Value;
+
+/// The factors of a `scale` value: a number, or an array of three numbers.
+fn scale_of(v: &toml::Value) -> std::result::Result<Vec3, String> {
+    let number = |v: &toml::Value| match v {
+        toml::Value::Float(f) => Some(*f as f32),
+        toml::Value::Integer(i) => Some(*i as f32),
+        _ => None,
+    };
+    let found = || format!("expected a number or [sx, sy, sz], found {v}");
+    match v {
+        toml::Value::Array(a) if a.len() == 3 => {
+            let f: Option<Vec<f32>> = a.iter().map(number).collect();
+            f.map(|f| Vec3::new(f[0], f[1], f[2])).ok_or_else(found)
+        }
+        other => number(other).map(Vec3::splat).ok_or_else(found),
+    }
 }
 
 #[derive(Deserialize)]
@@ -340,11 +354,15 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             [0.8; 3]
         });
         non_negative(loc("color"), &color)?;
-        let patterns = [m.texture.is_some(), m.checker.is_some(), m.noise.is_some()];
-        if patterns.iter().filter(|b| **b).count() > 1 {
+        let patterns = [
+            ("texture", m.texture.is_some()),
+            ("checker", m.checker.is_some()),
+            ("noise", m.noise.is_some()),
+        ];
+        if let Some((second, _)) = patterns.iter().filter(|p| p.1).nth(1) {
             return Err(Error::field(
                 path,
-                loc("texture"),
+                loc(second),
                 "expected at most one of `texture`, `checker` and `noise`",
             ));
         }
@@ -445,12 +463,17 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 ));
             }
         }
-        if m.kind != "glossy" && (m.roughness.is_some() || m.specular.is_some()) {
-            return Err(Error::field(
-                path,
-                loc("roughness"),
-                "only a \"glossy\" material takes `roughness` and `specular`",
-            ));
+        for (field, given) in [
+            ("roughness", m.roughness.is_some()),
+            ("specular", m.specular.is_some()),
+        ] {
+            if m.kind != "glossy" && given {
+                return Err(Error::field(
+                    path,
+                    loc(field),
+                    "only a \"glossy\" material takes `roughness` and `specular`",
+                ));
+            }
         }
         for (field, given) in [
             ("emission", m.emission.is_some()),
@@ -473,10 +496,9 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
         let loc = |f: &str| format!("object {i} (\"{}\"): field `{f}`", o.name);
         finite(loc("position"), &o.position)?;
         finite(loc("rotation_deg"), &o.rotation_deg)?;
-        let scale = match o.scale {
+        let scale = match &o.scale {
             None => Vec3::ONE,
-            Some(Scale::Uniform(s)) => Vec3::splat(s),
-            Some(Scale::PerAxis(s)) => Vec3::from_array(s),
+            Some(v) => scale_of(v).map_err(|e| Error::field(path, loc("scale"), e))?,
         };
         if !scale.is_finite() || scale.min_element() <= 0.0 {
             return Err(Error::field(
@@ -628,6 +650,17 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                         "missing: a mesh needs `file` (an .obj, .gltf or .glb path)",
                     )
                 })?;
+                let ext = Path::new(rel)
+                    .extension()
+                    .and_then(|e| e.to_str())
+                    .unwrap_or("");
+                if !["obj", "gltf", "glb"].contains(&ext.to_ascii_lowercase().as_str()) {
+                    return Err(Error::field(
+                        path,
+                        loc("file"),
+                        format!("expected an .obj, .gltf or .glb file, found {rel:?}"),
+                    ));
+                }
                 let p = resolve(&loc("file"), rel)?;
                 let asset = if o.y_up.unwrap_or(true) {
                     world_from_y_up()
@@ -643,6 +676,17 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     format!("expected \"plane\", \"box\", \"sphere\" or \"mesh\", found {other:?}"),
                 ));
             }
+        }
+        if let Some(p) = scene.first_non_finite(first_triangle) {
+            return Err(Error::field(
+                path,
+                format!("object {i} (\"{}\")", o.name),
+                format!(
+                    "a vertex lands at {p}, or a face's normal overflows: expected its size, \
+                     radius, scale and position (times the mesh's own coordinates) to keep \
+                     every vertex within 1e18 m"
+                ),
+            ));
         }
         if let Some(track) = moving {
             let range = first_triangle..scene.triangles.len();

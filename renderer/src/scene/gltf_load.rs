@@ -10,6 +10,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use glam::{Mat4, Vec2, Vec3};
+use gltf::accessor::{DataType, Dimensions};
 
 use super::{ColorSource, Glossy, Material, Scene, Triangle, Wrap};
 use crate::error::{Error, Result};
@@ -43,7 +44,7 @@ pub(super) fn load(
         material_override,
     };
     for node in gscene.nodes() {
-        ctx.node(&node, world_from_asset)?;
+        ctx.node(&node, world_from_asset, &mut Vec::new())?;
     }
     Ok(())
 }
@@ -60,8 +61,20 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
-    fn node(&mut self, node: &gltf::Node, parent: Mat4) -> Result<()> {
-        let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
+    /// Adds `node`'s meshes and its children's, `ancestors` the nodes above it (a cycle is an
+    /// error, not a stack overflow).
+    fn node(&mut self, node: &gltf::Node, parent: Mat4, ancestors: &mut Vec<usize>) -> Result<()> {
+        if ancestors.contains(&node.index()) {
+            return Err(Error::parse(
+                self.path,
+                format!(
+                    "node {} is among its own ancestors (its `children` form a cycle); expected \
+                     the nodes to form trees",
+                    node.index()
+                ),
+            ));
+        }
+        let world = parent * self.local_transform(node)?;
         if let Some(mesh) = node.mesh() {
             for prim in mesh.primitives() {
                 use gltf::mesh::Mode;
@@ -69,17 +82,185 @@ impl Ctx<'_> {
                     prim.mode(),
                     Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
                 ) {
-                    self.primitive(&prim, world)?;
+                    let at = format!(
+                        "mesh {} ({:?}) primitive {}",
+                        mesh.index(),
+                        mesh.name().unwrap_or(""),
+                        prim.index()
+                    );
+                    self.primitive(&prim, world, &at)?;
                 }
             }
         }
+        ancestors.push(node.index());
         for child in node.children() {
-            self.node(&child, world)?;
+            self.node(&child, world, ancestors)?;
+        }
+        ancestors.pop();
+        Ok(())
+    }
+
+    /// A node's own transform, checked: finite, and a rotation quaternion of unit length
+    /// (within 1 %, then normalised; glTF requires unit quaternions).
+    fn local_transform(&self, node: &gltf::Node) -> Result<Mat4> {
+        let fail = |field: &str, why: String| {
+            Err(Error::parse(
+                self.path,
+                format!(
+                    "node {} ({:?}): `{field}` {why}",
+                    node.index(),
+                    node.name().unwrap_or("")
+                ),
+            ))
+        };
+        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+        let transform = node.transform();
+        match transform.clone() {
+            gltf::scene::Transform::Matrix { matrix } => {
+                if !finite(matrix.as_flattened()) {
+                    return fail("matrix", format!("{matrix:?}; expected finite numbers"));
+                }
+            }
+            gltf::scene::Transform::Decomposed {
+                translation,
+                rotation,
+                scale,
+            } => {
+                for (field, v) in [("translation", &translation[..]), ("scale", &scale[..])] {
+                    if !finite(v) {
+                        return fail(field, format!("{v:?}; expected finite numbers"));
+                    }
+                }
+                let q = glam::Quat::from_array(rotation);
+                let length = q.length();
+                if !((length - 1.0).abs() <= 0.01) {
+                    return fail(
+                        "rotation",
+                        format!("{rotation:?} has length {length}; expected a unit quaternion"),
+                    );
+                }
+                if (length - 1.0).abs() > 1e-6 {
+                    return Ok(Mat4::from_scale_rotation_translation(
+                        Vec3::from_array(scale),
+                        q.normalize(),
+                        Vec3::from_array(translation),
+                    ));
+                }
+            }
+        }
+        Ok(Mat4::from_cols_array_2d(&transform.matrix()))
+    }
+
+    /// Checks accessor `acc`, the `what` of primitive `at`, before it is read: of `dims` and
+    /// one of `types`, with `count` elements where given (at least one), its elements inside
+    /// its buffer view and the view inside its buffer. (The reader would read another type's
+    /// bytes as this one's, panic, or skip data out of range without a word.)
+    fn check_accessor(
+        &self,
+        acc: &gltf::Accessor,
+        at: &str,
+        what: &str,
+        (dims, types): (Dimensions, &[DataType]),
+        count: Option<usize>,
+    ) -> Result<()> {
+        let fail = |why: String| {
+            Err(Error::parse(
+                self.path,
+                format!("{at}: {what} (accessor {}) {why}", acc.index()),
+            ))
+        };
+        if acc.dimensions() != dims || !types.contains(&acc.data_type()) {
+            return fail(format!(
+                "holds {:?} of {:?}; expected {dims:?} of {}",
+                acc.dimensions(),
+                acc.data_type(),
+                types
+                    .iter()
+                    .map(|t| format!("{t:?}"))
+                    .collect::<Vec<_>>()
+                    .join(" or ")
+            ));
+        }
+        if acc.count() == 0 || count.is_some_and(|n| acc.count() != n) {
+            return fail(format!(
+                "has {} elements; expected {}",
+                acc.count(),
+                count.map_or("at least one".to_owned(), |n| format!(
+                    "{n}, one per vertex"
+                ))
+            ));
+        }
+        if let Some(view) = acc.view() {
+            let size = acc.size();
+            let stride = view.stride().unwrap_or(size);
+            let end = acc.offset() + stride * (acc.count() - 1) + size;
+            if end > view.length() {
+                return fail(format!(
+                    "reaches byte {end} of buffer view {}, which has {} bytes",
+                    view.index(),
+                    view.length()
+                ));
+            }
+            let buffer = self
+                .buffers
+                .get(view.buffer().index())
+                .map_or(0, |b| b.0.len());
+            if view.offset() + view.length() > buffer {
+                return fail(format!(
+                    "lies in buffer view {}, which ends at byte {} of a buffer of {buffer} bytes",
+                    view.index(),
+                    view.offset() + view.length()
+                ));
+            }
         }
         Ok(())
     }
 
-    fn primitive(&mut self, prim: &gltf::Primitive, world: Mat4) -> Result<()> {
+    fn primitive(&mut self, prim: &gltf::Primitive, world: Mat4, at: &str) -> Result<()> {
+        use gltf::Semantic;
+        let Some(position) = prim.get(&Semantic::Positions) else {
+            return Ok(());
+        };
+        self.check_accessor(
+            &position,
+            at,
+            "POSITION",
+            (Dimensions::Vec3, &[DataType::F32]),
+            None,
+        )?;
+        let vertices = position.count();
+        if let Some(normal) = prim.get(&Semantic::Normals) {
+            let f32s = (Dimensions::Vec3, &[DataType::F32][..]);
+            self.check_accessor(&normal, at, "NORMAL", f32s, Some(vertices))?;
+        }
+        // The set the base colour texture reads, if the primitive's own material has one.
+        let textured = match self.material_override {
+            Some(_) => None,
+            None => prim
+                .material()
+                .pbr_metallic_roughness()
+                .base_color_texture()
+                .map(|t| t.tex_coord()),
+        };
+        let set = textured.unwrap_or(0);
+        if let Some(uv) = prim.get(&Semantic::TexCoords(set)) {
+            let types = [DataType::F32, DataType::U8, DataType::U16];
+            let what = format!("TEXCOORD_{set}");
+            self.check_accessor(&uv, at, &what, (Dimensions::Vec2, &types), Some(vertices))?;
+        }
+        if let Some(indices) = prim.indices() {
+            let types = [DataType::U8, DataType::U16, DataType::U32];
+            self.check_accessor(&indices, at, "indices", (Dimensions::Scalar, &types), None)?;
+            if prim.mode() == gltf::mesh::Mode::Triangles && indices.count() % 3 != 0 {
+                return Err(Error::parse(
+                    self.path,
+                    format!(
+                        "{at}: {} indices; expected a multiple of 3 for a list of triangles",
+                        indices.count()
+                    ),
+                ));
+            }
+        }
         let reader = prim.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
         let Some(positions) = reader.read_positions() else {
             return Ok(());
@@ -89,7 +270,7 @@ impl Ctx<'_> {
             return Err(Error::parse(
                 self.path,
                 format!(
-                    "a primitive's vertex {k} has a non-finite position {}; expected finite numbers",
+                    "{at}: vertex {k} has a non-finite position {}; expected finite numbers",
                     positions[k]
                 ),
             ));
@@ -97,23 +278,23 @@ impl Ctx<'_> {
         let normals: Option<Vec<Vec3>> = reader
             .read_normals()
             .map(|n| n.map(Vec3::from_array).collect());
-        // The set the base colour texture reads (0 where there is none).
-        let set = match self.material_override {
-            Some(_) => 0,
-            None => prim
-                .material()
-                .pbr_metallic_roughness()
-                .base_color_texture()
-                .map_or(0, |t| t.tex_coord()),
-        };
         let uvs: Option<Vec<Vec2>> = reader
             .read_tex_coords(set)
             .map(|t| t.into_f32().map(Vec2::from_array).collect());
-        if uvs.is_none() && set > 0 {
+        if uvs.is_none() && textured.is_some() {
             return Err(Error::parse(
                 self.path,
                 format!(
-                    "a primitive's material reads its base colour texture through TEXCOORD_{set}, which the primitive does not have"
+                    "{at}: its material reads its base colour texture through TEXCOORD_{set}, which the primitive does not have"
+                ),
+            ));
+        }
+        if let Some(k) = uvs.iter().flatten().position(|uv| !uv.is_finite()) {
+            return Err(Error::parse(
+                self.path,
+                format!(
+                    "{at}: vertex {k} has a non-finite TEXCOORD_{set} {}; expected finite numbers",
+                    uvs.as_ref().expect("read")[k]
                 ),
             ));
         }
@@ -134,10 +315,13 @@ impl Ctx<'_> {
                 .collect(),
             _ => listed,
         };
-        if indices.iter().any(|&i| i as usize >= positions.len()) {
+        if let Some(&i) = indices.iter().find(|&&i| i as usize >= positions.len()) {
             return Err(Error::parse(
                 self.path,
-                "a primitive's index is out of range",
+                format!(
+                    "{at}: index {i} is out of range; expected an index below its {} vertices",
+                    positions.len()
+                ),
             ));
         }
         let material = match self.material_override {
@@ -473,8 +657,8 @@ mod tests {
             ("nowrap", false, [Wrap::Repeat; 2]),
         ] {
             let mut json = one_mesh(
-                serde_json::json!({"attributes": {"POSITION": 0}, "material": 0}),
-                serde_json::json!([positions()]),
+                serde_json::json!({"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "material": 0}),
+                serde_json::json!([positions(), {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]),
             );
             json["materials"] =
                 serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]);
@@ -482,12 +666,146 @@ mod tests {
                 json["samplers"] = serde_json::json!([{"wrapS": 33071, "wrapT": 33648}]);
                 json["textures"] = serde_json::json!([{"source": 0, "sampler": 0}]);
             }
-            let scene = load_gltf(name, &square(&[]), json).unwrap();
+            let scene = load_gltf(name, &square(&[0.5; 8]), json).unwrap();
             match &scene.materials[0].base {
                 ColorSource::Texture { wrap, .. } => assert_eq!(*wrap, want, "{name}"),
                 other => panic!("{name}: {other:?}"),
             }
         }
+    }
+
+    /// Malformed files: each an error naming the file, where in it and what was expected,
+    /// where before they overflowed the stack, panicked, dropped data without a word or read
+    /// another type's bytes.
+    #[test]
+    fn malformed_files_are_refused_by_name() {
+        let prim = |attrs: serde_json::Value| serde_json::json!({"attributes": attrs});
+        let normals = |count: usize| serde_json::json!({"bufferView": 1, "componentType": 5126, "count": count, "type": "VEC3"});
+        let mut cases: Vec<(&str, serde_json::Value, Vec<f32>, Vec<&str>)> = Vec::new();
+        // A node that is its own child.
+        let mut json = one_mesh(
+            prim(serde_json::json!({"POSITION": 0})),
+            serde_json::json!([positions()]),
+        );
+        json["nodes"] = serde_json::json!([{"mesh": 0, "children": [0]}]);
+        cases.push(("cycle", json, vec![0.0; 8], vec!["node 0", "cycle"]));
+        // Two normals for four vertices.
+        let json = one_mesh(
+            prim(serde_json::json!({"POSITION": 0, "NORMAL": 1})),
+            serde_json::json!([positions(), normals(2)]),
+        );
+        cases.push((
+            "short",
+            json,
+            vec![0.0; 8],
+            vec![
+                "mesh 0",
+                "primitive 0",
+                "NORMAL",
+                "2 elements",
+                "expected 4",
+            ],
+        ));
+        // Float indices.
+        let mut json = one_mesh(
+            prim(serde_json::json!({"POSITION": 0})),
+            serde_json::json!([positions(), {"bufferView": 1, "componentType": 5126, "count": 3, "type": "SCALAR"}]),
+        );
+        json["meshes"][0]["primitives"][0]["indices"] = serde_json::json!(1);
+        cases.push((
+            "floatindex",
+            json,
+            vec![0.0; 8],
+            vec![
+                "indices",
+                "accessor 1",
+                "F32",
+                "expected Scalar of U8 or U16 or U32",
+            ],
+        ));
+        // Positions reaching past their buffer view (four vertices in a 36-byte view).
+        let mut json = one_mesh(
+            prim(serde_json::json!({"POSITION": 0})),
+            serde_json::json!([positions()]),
+        );
+        json["bufferViews"][0]["byteLength"] = serde_json::json!(36);
+        cases.push((
+            "pastview",
+            json,
+            vec![0.0; 8],
+            vec!["POSITION", "byte 48", "buffer view 0", "36 bytes"],
+        ));
+        // A textured material on a primitive without TEXCOORD_0.
+        let mut json = one_mesh(
+            serde_json::json!({"attributes": {"POSITION": 0}, "material": 0}),
+            serde_json::json!([positions()]),
+        );
+        json["materials"] =
+            serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]);
+        cases.push((
+            "nouv",
+            json,
+            vec![0.0; 8],
+            vec!["TEXCOORD_0", "does not have"],
+        ));
+        // A non-finite texture coordinate.
+        let mut json = one_mesh(
+            serde_json::json!({"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "material": 0}),
+            serde_json::json!([positions(), {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]),
+        );
+        json["materials"] =
+            serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]);
+        let mut uv = vec![0.5f32; 8];
+        uv[2] = f32::NAN;
+        cases.push(("nanuv", json, uv, vec!["vertex 1", "non-finite TEXCOORD_0"]));
+        // A rotation of length sqrt(2), and a translation beyond f32.
+        for (name, field, value, needles) in [
+            (
+                "rot",
+                "rotation",
+                serde_json::json!([0.0, 1.0, 0.0, 1.0]),
+                vec!["node 0", "`rotation`", "unit quaternion"],
+            ),
+            (
+                // (JSON's parser refuses 1e39 itself; 3e38 is a finite f32.)
+                "far",
+                "translation",
+                serde_json::json!([3e38, 0.0, 0.0]),
+                vec!["a vertex lands at", "1e18 m"],
+            ),
+        ] {
+            let mut json = one_mesh(
+                prim(serde_json::json!({"POSITION": 0})),
+                serde_json::json!([positions()]),
+            );
+            json["nodes"][0][field] = value;
+            cases.push((name, json, vec![0.0; 8], needles));
+        }
+        for (name, json, extra, needles) in cases {
+            let e = match load_gltf(name, &square(&extra), json) {
+                Ok(_) => panic!("{name}: loaded"),
+                Err(e) => e.to_string(),
+            };
+            assert!(e.contains(&format!("{name}.gltf")), "{name}: {e}");
+            for n in needles {
+                assert!(e.contains(n), "{name}: lacks {n:?}: {e}");
+            }
+        }
+        // A rotation a little off unit length is normalised: a quarter turn about y.
+        let mut json = one_mesh(
+            prim(serde_json::json!({"POSITION": 0})),
+            serde_json::json!([positions()]),
+        );
+        let h = std::f32::consts::FRAC_1_SQRT_2 * 1.005;
+        json["nodes"][0]["rotation"] = serde_json::json!([0.0, h, 0.0, h]);
+        let scene = load_gltf("nearunit", &square(&[0.0; 8]), json).unwrap();
+        // (0, 0, 2) turned a quarter about y is (2, 0, 0).
+        assert!(
+            asset_triangles(&scene)
+                .iter()
+                .flatten()
+                .any(|p| *p == [2.0, 0.0, 0.0])
+        );
     }
 
     #[test]

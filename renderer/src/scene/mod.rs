@@ -21,6 +21,11 @@ use crate::io::RgbImage;
 /// Linear RGB.
 pub type Rgb = [f32; 3];
 
+/// The farthest a vertex may lie from the world's origin along any axis, metres: the cross
+/// products of ray tests stay within f32's range (3.4e38). (Steps of f32 there are 6e10 m:
+/// the bound catches overflow, not the loss of precision long before it.)
+pub const FAR: f32 = 1e18;
+
 /// One triangle with its shading attributes, world space.
 #[derive(Clone, Copy, Debug)]
 pub struct Triangle {
@@ -498,7 +503,10 @@ impl Scene {
         for t in local {
             let p = t.p.map(|v| world_from_local.transform_point3(v));
             let ng = (p[1] - p[0]).cross(p[2] - p[0]);
-            if !(ng.length_squared() > 0.0) {
+            // Zero area: dropped. Overflow (an infinite or NaN normal, or a vertex beyond
+            // [`FAR`], where f32 has no room left for the shape) is kept for
+            // [`Scene::first_non_finite`] to report.
+            if ng.length_squared() == 0.0 && p.iter().all(|v| v.abs().max_element() <= FAR) {
                 continue;
             }
             let ng = ng.normalize();
@@ -508,6 +516,17 @@ impl Scene {
             });
             self.triangles.push(Triangle { p, n, ..t });
         }
+    }
+
+    /// The first vertex, from triangle `from` on, that lies farther than [`FAR`] from the origin
+    /// or whose triangle's normals are not finite (a transform or size that overflows f32's
+    /// range in the products a ray test takes). `None` if all are within range.
+    pub fn first_non_finite(&self, from: usize) -> Option<Vec3> {
+        let far = |v: &Vec3| !(v.abs().max_element() <= FAR);
+        self.triangles[from..]
+            .iter()
+            .find(|t| t.p.iter().any(far) || !t.n.iter().all(|n| n.is_finite()))
+            .map(|t| t.p.into_iter().find(far).unwrap_or(t.p[0]))
     }
 
     /// Loads an OBJ, glTF or GLB file as one object named `name`. `world_from_asset` places
@@ -541,6 +560,15 @@ impl Scene {
             return Err(Error::parse(
                 path,
                 "no triangles: expected a mesh with at least one face of non-zero area",
+            ));
+        }
+        if let Some(p) = self.first_non_finite(before) {
+            return Err(Error::parse(
+                path,
+                format!(
+                    "a vertex lands at {p} in the world, or a face's normal overflows: expected \
+                     coordinates (times the transforms placing them) within 1e18 m"
+                ),
             ));
         }
         Ok(())

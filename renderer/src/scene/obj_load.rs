@@ -117,6 +117,17 @@ pub(super) fn load(
                 ),
             ));
         }
+        if let Some(k) = mesh.texcoords.iter().position(|v| !v.is_finite()) {
+            return Err(Error::parse(
+                path,
+                format!(
+                    "object '{}': texture coordinate {} has a non-finite value ({}); expected finite numbers",
+                    model.name,
+                    k / 2,
+                    mesh.texcoords[k]
+                ),
+            ));
+        }
         let material = match material_override {
             Some(m) => m,
             None => match mesh.material_id.and_then(|i| mat_ids.get(i)) {
