@@ -146,6 +146,110 @@ fn an_emissive_panel_close_to_a_wall_lights_it_by_its_configuration_factor() {
     );
 }
 
+/// The same panel from a glTF file whose emissive texture is white on its left half and
+/// black on its right: the wall gets the configuration factor of the left half alone, and the
+/// camera sees the panel's left half at radiance 2 and its right half black (before, glTF
+/// emissive textures were ignored and the whole panel glowed).
+#[test]
+fn a_gltf_emissive_texture_lights_only_where_it_is_bright() {
+    let dir = temp_dir("panel-texture");
+    // The panel in the x-y plane, x and y in [-0.25, 0.25], u = (x + 0.25) / 0.5.
+    let corners = [
+        [-0.25f32, -0.25],
+        [0.25, -0.25],
+        [0.25, 0.25],
+        [-0.25, 0.25],
+    ];
+    let mut bin: Vec<u8> = Vec::new();
+    for c in corners {
+        for v in [c[0], c[1], 0.0] {
+            bin.extend(v.to_le_bytes());
+        }
+    }
+    for c in corners {
+        for v in [(c[0] + 0.25) / 0.5, (0.25 - c[1]) / 0.5] {
+            bin.extend(v.to_le_bytes());
+        }
+    }
+    for i in [0u16, 1, 2, 0, 2, 3] {
+        bin.extend(i.to_le_bytes());
+    }
+    std::fs::write(dir.join("panel.bin"), &bin).unwrap();
+    image::RgbImage::from_fn(64, 2, |x, _| image::Rgb([if x < 32 { 255 } else { 0 }; 3]))
+        .save(dir.join("half.png"))
+        .unwrap();
+    let gltf = serde_json::json!({
+        "asset": {"version": "2.0"},
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "indices": 2, "material": 0}]}],
+        "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [0.0, 0.0, 0.0, 1.0]}, "emissiveFactor": [1.0, 1.0, 1.0], "emissiveTexture": {"index": 0}, "extensions": {"KHR_materials_emissive_strength": {"emissiveStrength": 2.0}}}],
+        "extensionsUsed": ["KHR_materials_emissive_strength"],
+        "textures": [{"source": 0, "sampler": 0}],
+        "samplers": [{"wrapS": 33071, "wrapT": 33071}],
+        "images": [{"uri": "half.png"}],
+        "buffers": [{"uri": "panel.bin", "byteLength": bin.len()}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": 48},
+            {"buffer": 0, "byteOffset": 48, "byteLength": 32},
+            {"buffer": 0, "byteOffset": 80, "byteLength": 12}
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-0.25, -0.25, 0.0], "max": [0.25, 0.25, 0.0]},
+            {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"},
+            {"bufferView": 2, "componentType": 5123, "count": 6, "type": "SCALAR"}
+        ]
+    });
+    std::fs::write(dir.join("panel.gltf"), gltf.to_string()).unwrap();
+    let text = format!(
+        "{WALL}\n[[object]]\nname = \"panel\"\nshape = \"mesh\"\nfile = \"panel.gltf\"\ny_up = false\nposition = [0.4, 0.0, 1.5]\n"
+    );
+    let exr = render(&dir, &text, 0.0, &["--spp", "64", "--bounces", "0"]);
+    let cam = &SpecCamera::all(&dir.join("rig.json"))[0];
+    let (mut measured, mut expected, mut n) = (0.0, 0.0, 0);
+    let (mut lit, mut dark) = (0, 0);
+    for j in 0..exr.height {
+        for i in 0..exr.width {
+            let (d, z) = (exr.at("distance", i, j), exr.at("Z", i, j));
+            let ray = cam.direction(i as f64 + 0.5, j as f64 + 0.5).unwrap();
+            if (z - 1.5).abs() < 1e-3 {
+                // The panel: away from its middle and edges, 2 on the left, 0 on the right.
+                let x = ray.x * (1.5 / ray.z) - 0.4;
+                let y = ray.y * (1.5 / ray.z);
+                if x.abs() > 0.03 && x.abs() < 0.22 && y.abs() < 0.22 {
+                    let want = if x < 0.0 { 2.0 } else { 0.0 };
+                    assert!(
+                        (exr.at("R", i, j) - want).abs() < 1e-4,
+                        "panel at x {x}: {}",
+                        exr.at("R", i, j)
+                    );
+                    *(if x < 0.0 { &mut lit } else { &mut dark }) += 1;
+                }
+                continue;
+            }
+            if !d.is_finite() || (z - 2.0).abs() > 1e-3 {
+                continue;
+            }
+            let p = ray * (2.0 / ray.z);
+            n += 1;
+            measured += exr.at("R", i, j);
+            // The left half, x in [0.15, 0.4].
+            let f = rectangle_factor(0.5, [0.15 - p.x, 0.4 - p.x, -0.25 - p.y, 0.25 - p.y]);
+            expected += 0.5 * 2.0 * f;
+        }
+    }
+    assert!(
+        n > 5000 && lit > 100 && dark > 100,
+        "{n} wall, {lit} lit and {dark} dark panel pixels"
+    );
+    assert!(
+        (measured / expected - 1.0).abs() < 0.01,
+        "mean wall radiance {} vs the lit half's configuration factor's {}",
+        measured / n as f64,
+        expected / n as f64
+    );
+}
+
 #[test]
 fn furnace_box_sums_the_bounces() {
     // Inside a closed box whose walls emit 1 and reflect 0.5: with B bounces the radiance is

@@ -24,6 +24,7 @@ pub fn generated_room(target_triangles: usize) -> Scene {
             scale: 0.5,
         },
         emission: [0.0; 3],
+        emission_map: None,
         glossy: None,
     });
     let ball = scene.add_material(Material::diffuse("ball", [0.6, 0.3, 0.2]));

@@ -3,7 +3,7 @@
 //! tracing with multiple importance sampling between light and BSDF samples), and the
 //! point-sampled truth of a single ray.
 
-use glam::{DVec3, Vec3};
+use glam::{DVec3, Vec2, Vec3};
 
 use crate::bsdf::{Bsdf, Coat, CoatAlbedo, MIN_ALPHA, cosine_sample};
 use crate::bvh::{Bvh, Hit, Occluder, Segment};
@@ -138,6 +138,8 @@ struct Surface<'s> {
     p: Vec3,
     /// Geometric normal facing the incoming ray.
     ng: Vec3,
+    /// Texture coordinates.
+    uv: Vec2,
     material: &'s Material,
     bsdf: Bsdf<'s>,
 }
@@ -355,6 +357,7 @@ impl<'a> Integrator<'a> {
         Surface {
             p,
             ng,
+            uv,
             material,
             bsdf: Bsdf {
                 n: ns,
@@ -502,7 +505,7 @@ impl<'a> Integrator<'a> {
         let wo = -p.dir;
         // Emission seen along the ray.
         if s.material.is_emissive() {
-            let e = to_v(s.material.emission);
+            let e = to_v(self.scene.emission(s.material, s.uv));
             let w = match p.bsdf_pdf {
                 None => 1.0,
                 Some(pb) => {
@@ -647,8 +650,12 @@ impl<'a> Integrator<'a> {
                 let cos = s.bsdf.n.dot(wi);
                 let cos_l = nl.dot(wi).abs();
                 if cos > 0.0 && s.ng.dot(wi) > 0.0 && cos_l > 0.0 {
-                    let e = to_v(self.scene.materials[tri.material as usize].emission);
-                    let pdf_l = luminance(e.to_array()) / self.emitters.total * dist * dist / cos_l;
+                    // Picked by the material's emission, emitting its map's share of it at q.
+                    let m = &self.scene.materials[tri.material as usize];
+                    let uv =
+                        tri.uv[0] + (tri.uv[1] - tri.uv[0]) * b1 + (tri.uv[2] - tri.uv[0]) * b2;
+                    let e = to_v(self.scene.emission(m, uv));
+                    let pdf_l = luminance(m.emission) / self.emitters.total * dist * dist / cos_l;
                     let f = s.bsdf.eval(wo, wi);
                     if f != Vec3::ZERO {
                         let w = if mis {
@@ -758,7 +765,7 @@ mod tests {
             let s = integ.surface(&h, origin, dir);
             let wo = -dir;
             if s.material.is_emissive() {
-                let e = to_v(s.material.emission);
+                let e = to_v(integ.scene.emission(s.material, s.uv));
                 let w = bsdf_pdf.map_or(1.0, |pb| {
                     let pl = integ.emitter_pdf_solid(h.triangle, h.t as f32, s.ng, dir);
                     power_heuristic(pb, pl)

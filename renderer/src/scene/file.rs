@@ -410,6 +410,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             name: m.name.clone(),
             base,
             emission: [0.0; 3],
+            emission_map: None,
             glossy: None,
         };
         match m.kind.as_str() {

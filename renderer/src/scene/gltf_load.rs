@@ -1,7 +1,7 @@
 //! glTF 2.0 (`.gltf` with its buffers, or `.glb`) through the `gltf` crate: the default scene's
 //! node hierarchy with its transforms, triangle primitives (lists, strips and fans; points and
 //! lines are skipped), base colour factor and texture (through the texture coordinate set it
-//! names, with its sampler's wrap modes; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`), and a glossy coat for
+//! names, with its sampler's wrap modes; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`) and texture (through the same coordinate set), and a glossy coat for
 //! smooth or metallic materials (roughness^2 as GGX alpha, specular 0.04 blended to 1 by
 //! metalness). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
 //! OBJ does.
@@ -12,7 +12,7 @@ use std::path::Path;
 use glam::{Mat4, Vec2, Vec3};
 use gltf::accessor::{DataType, Dimensions};
 
-use super::{ColorSource, Glossy, Material, Scene, Triangle, Wrap};
+use super::{ColorSource, Glossy, Material, Scene, TextureMap, Triangle, Wrap};
 use crate::error::{Error, Result};
 use crate::io::{RgbImage, srgb_to_linear};
 
@@ -233,14 +233,29 @@ impl Ctx<'_> {
             let f32s = (Dimensions::Vec3, &[DataType::F32][..]);
             self.check_accessor(&normal, at, "NORMAL", f32s, Some(vertices))?;
         }
-        // The set the base colour texture reads, if the primitive's own material has one.
+        // The set the base colour and emissive textures read, if the primitive's own material
+        // has them (triangles carry one set).
         let textured = match self.material_override {
             Some(_) => None,
-            None => prim
-                .material()
-                .pbr_metallic_roughness()
-                .base_color_texture()
-                .map(|t| t.tex_coord()),
+            None => {
+                let m = prim.material();
+                let base = m.pbr_metallic_roughness().base_color_texture();
+                let sets = (
+                    base.map(|t| t.tex_coord()),
+                    m.emissive_texture().map(|t| t.tex_coord()),
+                );
+                if let (Some(b), Some(e)) = sets
+                    && b != e
+                {
+                    return Err(Error::parse(
+                        self.path,
+                        format!(
+                            "{at}: its material reads its base colour texture through TEXCOORD_{b} and its emissive texture through TEXCOORD_{e}; expected one set for both"
+                        ),
+                    ));
+                }
+                sets.0.or(sets.1)
+            }
         };
         let set = textured.unwrap_or(0);
         if let Some(uv) = prim.get(&Semantic::TexCoords(set)) {
@@ -285,7 +300,7 @@ impl Ctx<'_> {
             return Err(Error::parse(
                 self.path,
                 format!(
-                    "{at}: its material reads its base colour texture through TEXCOORD_{set}, which the primitive does not have"
+                    "{at}: its material reads its textures through TEXCOORD_{set}, which the primitive does not have"
                 ),
             ));
         }
@@ -393,25 +408,7 @@ impl Ctx<'_> {
         let tint = [f[0], f[1], f[2]];
         let base = match pbr.base_color_texture() {
             Some(info) => {
-                let img = info.texture().source().index();
-                let texture = match self.textures.get(&img) {
-                    Some(&t) => t,
-                    None => {
-                        let data = self.images.get(img).ok_or_else(|| {
-                            Error::parse(self.path, format!("texture image {img} is missing"))
-                        })?;
-                        self.scene.textures.push(convert_image(data));
-                        let t = (self.scene.textures.len() - 1) as u32;
-                        self.textures.insert(img, t);
-                        t
-                    }
-                };
-                let sampler = info.texture().sampler();
-                let wrap = [sampler.wrap_s(), sampler.wrap_t()].map(|m| match m {
-                    gltf::texture::WrappingMode::Repeat => Wrap::Repeat,
-                    gltf::texture::WrappingMode::ClampToEdge => Wrap::Clamp,
-                    gltf::texture::WrappingMode::MirroredRepeat => Wrap::Mirror,
-                });
+                let TextureMap { texture, wrap } = self.texture_map(&info.texture())?;
                 ColorSource::Texture {
                     texture,
                     tint,
@@ -419,6 +416,10 @@ impl Ctx<'_> {
                 }
             }
             None => ColorSource::Constant(tint),
+        };
+        let emission_map = match m.emissive_texture() {
+            Some(info) => Some(self.texture_map(&info.texture())?),
+            None => None,
         };
         let strength = m.emissive_strength().unwrap_or(1.0);
         let emission = m.emissive_factor().map(|e| e * strength);
@@ -431,10 +432,36 @@ impl Ctx<'_> {
             name,
             base,
             emission,
+            emission_map,
             glossy,
         });
         self.materials.insert(m.index(), id);
         Ok(id)
+    }
+
+    /// A texture's image (decoded once per image, sRGB to linear) and its sampler's wrap
+    /// modes.
+    fn texture_map(&mut self, t: &gltf::Texture) -> Result<TextureMap> {
+        let img = t.source().index();
+        let texture = match self.textures.get(&img) {
+            Some(&t) => t,
+            None => {
+                let data = self.images.get(img).ok_or_else(|| {
+                    Error::parse(self.path, format!("texture image {img} is missing"))
+                })?;
+                self.scene.textures.push(convert_image(data));
+                let t = (self.scene.textures.len() - 1) as u32;
+                self.textures.insert(img, t);
+                t
+            }
+        };
+        let sampler = t.sampler();
+        let wrap = [sampler.wrap_s(), sampler.wrap_t()].map(|m| match m {
+            gltf::texture::WrappingMode::Repeat => Wrap::Repeat,
+            gltf::texture::WrappingMode::ClampToEdge => Wrap::Clamp,
+            gltf::texture::WrappingMode::MirroredRepeat => Wrap::Mirror,
+        });
+        Ok(TextureMap { texture, wrap })
     }
 }
 

@@ -85,8 +85,21 @@ pub struct Material {
     pub base: ColorSource,
     /// Emitted radiance (W / (sr m^2), linear RGB). Zero for non-emitters.
     pub emission: Rgb,
+    /// An image that multiplies `emission`, looked up by UV (glTF's `emissiveTexture`). The
+    /// emitters are picked for light samples by `emission` alone, and the image's light
+    /// counted where it is sampled.
+    pub emission_map: Option<TextureMap>,
     /// Glossy coat, if any.
     pub glossy: Option<Glossy>,
+}
+
+/// An image texture looked up by UV.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TextureMap {
+    /// Index into [`Scene::textures`].
+    pub texture: u32,
+    /// How u and v outside [0, 1] map onto the image.
+    pub wrap: [Wrap; 2],
 }
 
 /// A glossy (microfacet GGX) coat over the diffuse base.
@@ -105,6 +118,7 @@ impl Material {
             name: name.into(),
             base: ColorSource::Constant(color),
             emission: [0.0; 3],
+            emission_map: None,
             glossy: None,
         }
     }
@@ -582,6 +596,19 @@ impl Scene {
     }
 
     /// Base colour of material `m` at world point `p` with texture coordinates `uv`.
+    /// The radiance `m` emits at texture coordinates `uv` (W / (sr m^2), linear RGB): its
+    /// emission, times its emission map there.
+    pub fn emission(&self, m: &Material, uv: Vec2) -> Rgb {
+        match m.emission_map {
+            None => m.emission,
+            Some(map) => {
+                let image = &self.textures[map.texture as usize];
+                let c = sample_bilinear(image, uv.x, uv.y, map.wrap[0], map.wrap[1]);
+                [0, 1, 2].map(|i| c[i] * m.emission[i])
+            }
+        }
+    }
+
     pub fn base_color(&self, m: &Material, p: Vec3, uv: Vec2) -> Rgb {
         match &m.base {
             ColorSource::Constant(c) => *c,

@@ -100,6 +100,7 @@ pub(super) fn load(
             name: m.name.clone(),
             base,
             emission: m.emissive.unwrap_or([0.0; 3]),
+            emission_map: None,
             glossy,
         }));
     }
