@@ -345,6 +345,62 @@ material = "white"
     }
 }
 
+/// A rough red metal ball (metallic 1, roughness 1: GGX alpha 1) in a uniform environment
+/// L = 0.5 with one bounce: red reflects F0 = 1, which at alpha = 1 is the closed form
+/// L 2 (1 - ln 2) / (1 + cos) at the angle cos between normal and view, and the other
+/// channels (F0 = 0, no diffuse base left) only Schlick's grazing term, under 0.02 L.
+#[test]
+fn a_rough_metal_ball_reflects_the_closed_form_albedo_in_its_colour() {
+    let dir = temp_dir("metal-ball");
+    let text = r#"
+[environment]
+type = "constant"
+color = [0.5, 0.5, 0.5]
+
+[[material]]
+name = "red-metal"
+type = "glossy"
+color = [1.0, 0.0, 0.0]
+roughness = 1.0
+specular = 0.04
+metallic = 1.0
+
+[[object]]
+name = "ball"
+shape = "sphere"
+radius = 0.8
+position = [0.0, 0.0, 2.0]
+material = "red-metal"
+"#;
+    let exr = render(&dir, text, 0.0, &["--spp", "64", "--bounces", "1"]);
+    let [r, g] = ["R", "G"].map(|c| exr.channel(c));
+    let [nx, ny, nz] = ["N.X", "N.Y", "N.Z"].map(|c| exr.channel(c));
+    let k = 2.0 * (1.0 - std::f64::consts::LN_2);
+    let (mut measured, mut expected, mut n) = (0.0, 0.0, 0);
+    for i in 0..r.len() {
+        let normal = glam::DVec3::new(nx[i], ny[i], nz[i]);
+        if normal == glam::DVec3::ZERO {
+            continue;
+        }
+        let p = glam::DVec3::new(0.0, 0.0, 2.0) + 0.8 * normal;
+        let cos = normal.dot(-p.normalize());
+        if cos < 0.2 {
+            continue; // the silhouette, where a pixel mixes angles
+        }
+        n += 1;
+        measured += r[i];
+        expected += 0.5 * k / (1.0 + cos);
+        assert!(g[i] < 0.01, "green {}", g[i]);
+    }
+    assert!(n > 2000, "{n} pixels");
+    assert!(
+        (measured / expected - 1.0).abs() < 0.01,
+        "mean red {} against the closed form's {}",
+        measured / n as f64,
+        expected / n as f64
+    );
+}
+
 #[test]
 fn environment_map_is_in_the_panorama_convention() {
     // A 64 x 32 map: four columns bands in u (red, green, blue, white); the top half bright,

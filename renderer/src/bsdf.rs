@@ -114,9 +114,9 @@ impl CoatAlbedo {
         }
     }
 
-    /// The coat's directional albedo at cosine `mu` (clamped to [0, 1]) for reflectance `f0`,
-    /// interpolated linearly between the table's cosines.
-    fn at(&self, mu: f32, f0: f32) -> f32 {
+    /// The coat's directional albedo at cosine `mu` (clamped to [0, 1]) for reflectance `f0`
+    /// (per channel), interpolated linearly between the table's cosines.
+    fn at(&self, mu: f32, f0: Vec3) -> Vec3 {
         let x = mu.clamp(0.0, 1.0) * (ALBEDO_COSINES - 1) as f32;
         let k = (x as usize).min(ALBEDO_COSINES - 2);
         let t = x - k as f32;
@@ -124,8 +124,8 @@ impl CoatAlbedo {
         f0 * lerp(&self.one) + (1.0 - f0) * lerp(&self.fifth)
     }
 
-    /// The coat's hemispherical average albedo for reflectance `f0`.
-    fn average(&self, f0: f32) -> f32 {
+    /// The coat's hemispherical average albedo for reflectance `f0` (per channel).
+    fn average(&self, f0: Vec3) -> Vec3 {
         f0 * self.avg_one + (1.0 - f0) * self.avg_fifth
     }
 }
@@ -135,8 +135,8 @@ impl CoatAlbedo {
 pub(crate) struct Coat<'t> {
     /// GGX alpha, at least [`MIN_ALPHA`].
     pub alpha: f32,
-    /// Reflectance at normal incidence, in [0, 1].
-    pub f0: f32,
+    /// Reflectance at normal incidence per channel, in [0, 1].
+    pub f0: Vec3,
     /// The directional albedo of a coat of this alpha.
     pub albedo: &'t CoatAlbedo,
 }
@@ -167,18 +167,16 @@ impl Bsdf<'_> {
             // The base gets what the coat leaves (the module's doc); nothing where the coat
             // reflects (nearly) everything.
             let rest = 1.0 - albedo.average(f0);
-            f *= if rest > 1e-6 {
-                (1.0 - albedo.at(co, f0)).max(0.0) * (1.0 - albedo.at(ci, f0)).max(0.0) / rest
-            } else {
-                0.0
-            };
+            let left = (1.0 - albedo.at(co, f0)).max(Vec3::ZERO)
+                * (1.0 - albedo.at(ci, f0)).max(Vec3::ZERO);
+            f *= Vec3::select(rest.cmpgt(Vec3::splat(1e-6)), left / rest, Vec3::ZERO);
             let h = (wi + wo).normalize();
             let nh = self.n.dot(h).max(0.0);
             let a2 = alpha * alpha;
             let d = a2 / (std::f32::consts::PI * (nh * nh * (a2 - 1.0) + 1.0).powi(2));
             let g1 = |c: f32| 2.0 * c / (c + (a2 + (1.0 - a2) * c * c).sqrt());
             let fr = f0 + (1.0 - f0) * (1.0 - wi.dot(h).clamp(0.0, 1.0)).powi(5);
-            f += Vec3::splat(d * g1(ci) * g1(co) * fr / (4.0 * ci * co));
+            f += fr * (d * g1(ci) * g1(co) / (4.0 * ci * co));
         }
         f
     }
@@ -229,14 +227,19 @@ mod tests {
     /// The integral over the hemisphere of `bsdf.eval(wo, wi) * cos_i`, on a midpoint grid in
     /// (cos_i, azimuth), written apart from the table's integration.
     fn reflected(bsdf: &Bsdf, wo: Vec3, steps: usize) -> f64 {
-        let mut sum = 0.0f64;
+        reflected_rgb(bsdf, wo, steps).x
+    }
+
+    /// [`reflected`] for each channel.
+    fn reflected_rgb(bsdf: &Bsdf, wo: Vec3, steps: usize) -> DVec3 {
+        let mut sum = DVec3::ZERO;
         for a in 0..steps {
             let c = (a as f64 + 0.5) / steps as f64;
             let s = (1.0 - c * c).sqrt();
             for b in 0..steps {
                 let phi = std::f64::consts::TAU * (b as f64 + 0.5) / steps as f64;
                 let wi = Vec3::new((s * phi.cos()) as f32, (s * phi.sin()) as f32, c as f32);
-                sum += bsdf.eval(wo, wi).x as f64 * c;
+                sum += bsdf.eval(wo, wi).as_dvec3() * c;
             }
         }
         // d(omega) = dc dphi; the grid's cell is (1 / steps) x (2 pi / steps).
@@ -247,7 +250,11 @@ mod tests {
         Bsdf {
             n: Vec3::Z,
             albedo: Vec3::splat(albedo),
-            coat: coat.map(|(alpha, f0, albedo)| Coat { alpha, f0, albedo }),
+            coat: coat.map(|(alpha, f0, albedo)| Coat {
+                alpha,
+                f0: Vec3::splat(f0),
+                albedo,
+            }),
         }
     }
 
@@ -285,12 +292,50 @@ mod tests {
         let table = CoatAlbedo::new(alpha);
         for cos_o in [0.95f32, 0.6, 0.25] {
             let coat = reflected(&bsdf(0.0, Some((alpha, f0, &table))), toward(cos_o), 800);
-            let e = table.at(cos_o, f0) as f64;
+            let e = table.at(cos_o, Vec3::splat(f0)).x as f64;
             assert!((coat - e).abs() < 0.01, "cos_o {cos_o}: {coat} against {e}");
             assert!(coat > 0.1 && coat < 1.0, "{coat}");
             let grey = reflected(&bsdf(0.5, Some((alpha, f0, &table))), toward(cos_o), 800);
             let expected = coat + 0.5 * (1.0 - coat);
             assert!((grey - expected).abs() < 0.01, "{grey} against {expected}");
+        }
+    }
+
+    /// A coloured coat (a metal's reflectance at normal incidence differs by channel)
+    /// reflects, in each channel, what a grey coat of that channel's reflectance does, and a
+    /// white base under it takes the rest, channel by channel.
+    #[test]
+    fn a_coloured_coat_reflects_each_channel_as_a_grey_one_would() {
+        let (alpha, f0) = (0.4f32, Vec3::new(0.04, 0.6, 1.0));
+        let table = CoatAlbedo::new(alpha);
+        for (base, cos_o) in [(0.0f32, 0.9f32), (0.0, 0.3), (1.0, 0.6)] {
+            let b = Bsdf {
+                n: Vec3::Z,
+                albedo: Vec3::splat(base),
+                coat: Some(Coat {
+                    alpha,
+                    f0,
+                    albedo: &table,
+                }),
+            };
+            let rgb = reflected_rgb(&b, toward(cos_o), 800);
+            for c in 0..3 {
+                let grey = reflected(
+                    &bsdf(base, Some((alpha, f0[c], &table))),
+                    toward(cos_o),
+                    800,
+                );
+                assert!(
+                    (rgb[c] - grey).abs() < 1e-6,
+                    "channel {c}: {} against {grey}",
+                    rgb[c]
+                );
+            }
+            if base == 1.0 {
+                assert!((rgb - DVec3::ONE).abs().max_element() < 0.015, "{rgb}");
+            } else {
+                assert!(rgb.x < rgb.y && rgb.y < rgb.z, "{rgb}");
+            }
         }
     }
 
@@ -318,20 +363,17 @@ mod tests {
         let rough = CoatAlbedo::new(1.0);
         let k = 2.0 * (1.0 - std::f32::consts::LN_2);
         for mu in [0.0f32, 0.1, 0.37, 0.5, 0.8, 1.0] {
-            let e = rough.at(mu, 1.0);
+            let e = rough.at(mu, Vec3::ONE).x;
             assert!(
                 (e - k / (1.0 + mu)).abs() < 2.5e-3,
                 "mu {mu}: {e}, {}",
                 k / (1.0 + mu)
             );
         }
-        assert!(
-            (rough.average(1.0) - k * k).abs() < 2e-3,
-            "{}",
-            rough.average(1.0)
-        );
+        let average = rough.average(Vec3::ONE).x;
+        assert!((average - k * k).abs() < 2e-3, "{average}");
         let smooth = CoatAlbedo::new(0.05);
-        assert!(smooth.at(1.0, 1.0) > 0.999, "{}", smooth.at(1.0, 1.0));
-        assert!(smooth.at(1.0, 0.0) < 1e-4, "{}", smooth.at(1.0, 0.0));
+        let e = smooth.at(1.0, Vec3::new(1.0, 0.0, 0.5));
+        assert!(e.x > 0.999 && e.y < 1e-4 && (e.z - 0.5).abs() < 1e-3, "{e}");
     }
 }

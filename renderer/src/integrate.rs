@@ -345,14 +345,19 @@ impl<'a> Integrator<'a> {
         }
         let uv = t.uv[0] * w + t.uv[1] * u + t.uv[2] * v;
         let material = &self.scene.materials[t.material as usize];
-        let albedo = to_v(self.scene.base_color(material, p, uv));
+        let mut albedo = to_v(self.scene.base_color(material, p, uv));
         let coat = material
             .glossy
             .zip(self.coats[t.material as usize].as_ref())
-            .map(|(g, albedo)| Coat {
-                alpha: g.roughness.max(MIN_ALPHA),
-                f0: g.specular,
-                albedo,
+            .map(|(g, table)| {
+                // Metalness moves the base colour from the diffuse base into the coat.
+                let f0 = Vec3::splat(g.specular).lerp(albedo, g.metallic);
+                albedo *= 1.0 - g.metallic;
+                Coat {
+                    alpha: g.roughness.max(MIN_ALPHA),
+                    f0,
+                    albedo: table,
+                }
             });
         Surface {
             p,

@@ -159,6 +159,7 @@ struct MaterialSpec {
     strength: Option<f32>,
     roughness: Option<f32>,
     specular: Option<f32>,
+    metallic: Option<f32>,
 }
 
 /// `scale`: one factor or three. (Untagged, serde's error for anything else would not say
@@ -432,9 +433,18 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                         format!("expected a number in [0, 1], found {specular}"),
                     ));
                 }
+                let metallic = m.metallic.unwrap_or(0.0);
+                if !(0.0..=1.0).contains(&metallic) {
+                    return Err(Error::field(
+                        path,
+                        loc("metallic"),
+                        format!("expected a number in [0, 1], found {metallic}"),
+                    ));
+                }
                 material.glossy = Some(Glossy {
                     roughness,
                     specular,
+                    metallic,
                 });
             }
             "emissive" => {
@@ -467,12 +477,13 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
         for (field, given) in [
             ("roughness", m.roughness.is_some()),
             ("specular", m.specular.is_some()),
+            ("metallic", m.metallic.is_some()),
         ] {
             if m.kind != "glossy" && given {
                 return Err(Error::field(
                     path,
                     loc(field),
-                    "only a \"glossy\" material takes `roughness` and `specular`",
+                    "only a \"glossy\" material takes `roughness`, `specular` and `metallic`",
                 ));
             }
         }

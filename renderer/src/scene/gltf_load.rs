@@ -2,8 +2,8 @@
 //! node hierarchy with its transforms, triangle primitives (lists, strips and fans; points and
 //! lines are skipped), base colour factor and texture (through the texture coordinate set it
 //! names, with its sampler's wrap modes; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`) and texture (through the same coordinate set), and a glossy coat for
-//! smooth or metallic materials (roughness^2 as GGX alpha, specular 0.04 blended to 1 by
-//! metalness). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
+//! smooth or metallic materials (roughness^2 as GGX alpha; reflectance 0.04 at normal incidence
+//! blended to the base colour, and the diffuse base to black, by metalness). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
 //! OBJ does.
 
 use std::collections::HashMap;
@@ -426,7 +426,8 @@ impl Ctx<'_> {
         let (metal, rough) = (pbr.metallic_factor(), pbr.roughness_factor());
         let glossy = (rough < 0.6 || metal > 0.5).then(|| Glossy {
             roughness: (rough * rough).clamp(0.02, 1.0),
-            specular: (0.04 + 0.96 * metal).clamp(0.0, 1.0),
+            specular: 0.04,
+            metallic: metal.clamp(0.0, 1.0),
         });
         let id = self.scene.add_material(Material {
             name,
@@ -833,6 +834,31 @@ mod tests {
                 .flatten()
                 .any(|p| *p == [2.0, 0.0, 0.0])
         );
+    }
+
+    /// glTF's metallic-roughness model: metalness moves the base colour into the coat.
+    #[test]
+    fn metals_keep_their_metalness_for_a_tinted_coat() {
+        for (name, metal, rough, want) in [
+            ("gold", 1.0f32, 0.5f32, Some((0.25, 1.0))),
+            ("plastic", 0.0, 0.3, Some((0.09, 0.0))),
+            ("matte", 0.0, 0.9, None),
+        ] {
+            let mut json = one_mesh(
+                serde_json::json!({"attributes": {"POSITION": 0}, "material": 0}),
+                serde_json::json!([positions()]),
+            );
+            json["materials"] = serde_json::json!([{"pbrMetallicRoughness": {"baseColorFactor": [1.0, 0.8, 0.3, 1.0], "metallicFactor": metal, "roughnessFactor": rough}}]);
+            let scene = load_gltf(name, &square(&[0.0; 8]), json).unwrap();
+            let g = scene.materials[0].glossy;
+            let got = g.map(|g| (g.roughness, g.metallic));
+            assert_eq!(
+                got.map(|g| ((g.0 * 100.0).round() / 100.0, g.1)),
+                want,
+                "{name}"
+            );
+            assert!(g.is_none_or(|g| g.specular == 0.04), "{name}: {g:?}");
+        }
     }
 
     #[test]

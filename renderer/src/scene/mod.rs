@@ -107,8 +107,12 @@ pub struct TextureMap {
 pub struct Glossy {
     /// GGX roughness (alpha), in (0, 1].
     pub roughness: f32,
-    /// Specular reflectance at normal incidence, in [0, 1].
+    /// Specular reflectance at normal incidence, in [0, 1], of a dielectric coat.
     pub specular: f32,
+    /// Metalness, in [0, 1]: how far the coat's reflectance at normal incidence goes from
+    /// `specular` to the base colour (per channel), and the diffuse base from the base colour
+    /// to black. 1 is a metal (glTF's metallic-roughness model).
+    pub metallic: f32,
 }
 
 impl Material {

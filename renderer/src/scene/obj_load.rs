@@ -95,6 +95,7 @@ pub(super) fn load(
                 .sqrt()
                 .clamp(0.02, 1.0),
             specular: spec.clamp(0.0, 1.0),
+            metallic: 0.0,
         });
         mat_ids.push(scene.add_material(Material {
             name: m.name.clone(),
