@@ -1,7 +1,8 @@
 //! Wavefront OBJ (with MTL) through `tobj`. MTL `Kd` and `map_Kd` give the diffuse base, `Ke`
 //! emission, `Ks`/`Ns` a glossy coat (roughness sqrt(2 / (Ns + 2))); the MTL files are read
 //! by [`read_mtl`], which takes a colour of one number as grey and locates a bad line. OBJ
-//! texture coordinates have v up; they are flipped to the crate's top-left convention.
+//! texture coordinates have v up; they are flipped to the crate's top-left convention. Faces
+//! of more than three corners are triangulated here, by ear clipping ([`polygon_triangles`]).
 
 use std::path::Path;
 
@@ -17,9 +18,10 @@ pub(super) fn load(
     world_from_asset: Mat4,
     material_override: Option<u32>,
 ) -> Result<()> {
+    // Faces as tobj reads them (it would fan them), triangulated by `triangles` below.
     let opts = tobj::LoadOptions {
         single_index: true,
-        triangulate: true,
+        triangulate: false,
         ..Default::default()
     };
     if path.is_dir() {
@@ -149,7 +151,8 @@ pub(super) fn load(
         };
         let has_n = mesh.normals.len() == mesh.positions.len();
         let has_uv = mesh.texcoords.len() / 2 == mesh.positions.len() / 3;
-        let tris = mesh.indices.chunks_exact(3).map(|f| {
+        let corners = triangles(&mesh.positions, &mesh.indices, &mesh.face_arities);
+        let tris = corners.chunks_exact(3).map(|f| {
             let p = [pos(f[0]), pos(f[1]), pos(f[2])];
             let ng = (p[1] - p[0]).cross(p[2] - p[0]).normalize_or_zero();
             let n = if has_n {
@@ -376,6 +379,94 @@ fn locate(
     None
 }
 
+/// The triangles (three indices each) of faces of `arities` vertices (empty: all triangles)
+/// over `indices` into `positions` (xyz triples): triangles as they are, polygons by
+/// [`polygon_triangles`]; points and lines give none.
+fn triangles(positions: &[f32], indices: &[u32], arities: &[u32]) -> Vec<u32> {
+    if arities.is_empty() {
+        return indices.to_vec();
+    }
+    let point = |i: u32| {
+        let k = i as usize * 3;
+        Vec3::new(positions[k], positions[k + 1], positions[k + 2])
+    };
+    let mut out = Vec::with_capacity(indices.len());
+    let mut start = 0;
+    for &n in arities {
+        let face = &indices[start..start + n as usize];
+        start += n as usize;
+        match face.len() {
+            0..=2 => {}
+            3 => out.extend_from_slice(face),
+            _ => {
+                let points: Vec<Vec3> = face.iter().map(|&i| point(i)).collect();
+                for t in polygon_triangles(&points) {
+                    out.extend(t.map(|k| face[k]));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Triangles (corner indices into `points`, in the polygon's winding) covering a simple
+/// polygon, convex or not, by ear clipping in the plane of its Newell normal. A polygon with
+/// no ear left (self-intersecting or degenerate) has the rest fanned, as tobj would.
+fn polygon_triangles(points: &[Vec3]) -> Vec<[usize; 3]> {
+    let n = points.len();
+    // Newell's normal, and the plane's two axes that it leaves, ordered so that the polygon
+    // runs counter-clockwise in them.
+    let mut normal = Vec3::ZERO;
+    for i in 0..n {
+        let (a, b) = (points[i], points[(i + 1) % n]);
+        normal += Vec3::new(
+            (a.y - b.y) * (a.z + b.z),
+            (a.z - b.z) * (a.x + b.x),
+            (a.x - b.x) * (a.y + b.y),
+        );
+    }
+    let axis = normal.abs().max_position();
+    let (u, v) = match axis {
+        0 => (1, 2),
+        1 => (2, 0),
+        _ => (0, 1),
+    };
+    let (u, v) = if normal[axis] < 0.0 { (v, u) } else { (u, v) };
+    let p: Vec<glam::DVec2> = points
+        .iter()
+        .map(|q| glam::DVec2::new(q[u] as f64, q[v] as f64))
+        .collect();
+    let cross = |o: usize, a: usize, b: usize| (p[a] - p[o]).perp_dot(p[b] - p[o]);
+    let mut left: Vec<usize> = (0..n).collect();
+    let mut out = Vec::with_capacity(n - 2);
+    while left.len() > 3 {
+        let m = left.len();
+        // From the second corner on, so that a convex polygon comes out as tobj's fan.
+        let ear = (1..m).chain(0..1).find(|&k| {
+            let (a, b, c) = (left[(k + m - 1) % m], left[k], left[(k + 1) % m]);
+            cross(a, b, c) > 0.0
+                && left.iter().all(|&q| {
+                    q == a
+                        || q == b
+                        || q == c
+                        || p[q] == p[a]
+                        || p[q] == p[b]
+                        || p[q] == p[c]
+                        || cross(a, b, q) < 0.0
+                        || cross(b, c, q) < 0.0
+                        || cross(c, a, q) < 0.0
+                })
+        });
+        let Some(k) = ear else { break };
+        out.push([left[(k + m - 1) % m], left[k], left[(k + 1) % m]]);
+        left.remove(k);
+    }
+    for k in 1..left.len() - 1 {
+        out.push([left[0], left[k], left[k + 1]]);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -436,6 +527,102 @@ mod tests {
     }
 
     /// Each bad OBJ gets tobj's own error, and `locate` finds the line that gave it.
+    /// Concave polygons are cut into triangles that cover them exactly once (tobj's fan
+    /// covered an L-shaped hexagon of area 3 with triangles summing to 5), convex ones too,
+    /// in the polygon's winding.
+    #[test]
+    fn polygons_are_triangulated_by_their_ears() {
+        let area = |t: [Vec3; 3]| (t[1] - t[0]).cross(t[2] - t[0]) / 2.0;
+        for (name, pts, want) in [
+            (
+                "L",
+                vec![
+                    [2.0, 0.0],
+                    [2.0, 1.0],
+                    [1.0, 1.0],
+                    [1.0, 2.0],
+                    [0.0, 2.0],
+                    [0.0, 0.0],
+                ],
+                3.0,
+            ),
+            (
+                "square",
+                vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
+                1.0,
+            ),
+            // A concave quad (an arrowhead) whose fan from its first corner falls outside.
+            (
+                "arrow",
+                vec![[1.0, 1.0], [0.0, 0.0], [2.0, 1.0], [0.0, 2.0]],
+                1.0,
+            ),
+            // A comb, clockwise (its normal is -z).
+            (
+                "comb",
+                vec![
+                    [0.0, 0.0],
+                    [0.0, 2.0],
+                    [1.0, 2.0],
+                    [1.0, 1.0],
+                    [2.0, 1.0],
+                    [2.0, 2.0],
+                    [3.0, 2.0],
+                    [3.0, 0.0],
+                ],
+                5.0,
+            ),
+        ] {
+            // In a tilted plane, to exercise the projection.
+            let tilt = glam::Mat3::from_rotation_x(0.4) * glam::Mat3::from_rotation_y(0.3);
+            let points: Vec<Vec3> = pts
+                .iter()
+                .map(|q| tilt * Vec3::new(q[0], q[1], 0.0))
+                .collect();
+            let tris = polygon_triangles(&points);
+            assert_eq!(tris.len(), points.len() - 2, "{name}");
+            if name == "square" {
+                // Convex: the fan from the first corner, as tobj cut it.
+                assert_eq!(tris, [[0, 1, 2], [0, 2, 3]]);
+            }
+            let normal = tilt * Vec3::Z;
+            let sign = if name == "comb" { -1.0 } else { 1.0 };
+            let mut total = 0.0;
+            for t in &tris {
+                let a = area(t.map(|k| points[k])).dot(normal) * sign;
+                assert!(a > 0.0, "{name}: {t:?} wound against the polygon");
+                total += a;
+            }
+            assert!(
+                (total - want).abs() < 1e-5,
+                "{name}: area {total}, expected {want}"
+            );
+        }
+    }
+
+    /// Through the loader: the L-shaped hexagon, a quad and a triangle of one file keep
+    /// their areas (3, 1 and 0.5), and a line gives no triangle.
+    #[test]
+    fn an_obj_of_polygons_keeps_its_area() {
+        let dir = std::env::temp_dir().join(format!("rigtrace-obj-{}-poly", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("poly.obj");
+        std::fs::write(
+            &path,
+            "v 2 0 0\nv 2 1 0\nv 1 1 0\nv 1 2 0\nv 0 2 0\nv 0 0 0\nf 1 2 3 4 5 6\n\
+             v 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\nf 7 8 9 10\nf 7 8 9\nl 1 2\n",
+        )
+        .unwrap();
+        let scene = Scene::load(&path).unwrap();
+        let area: f32 = scene
+            .triangles
+            .iter()
+            .map(|t| (t.p[1] - t.p[0]).cross(t.p[2] - t.p[0]).length() / 2.0)
+            .sum();
+        assert_eq!(scene.triangles.len(), 4 + 2 + 1);
+        assert!((area - 4.5).abs() < 1e-5, "{area}");
+    }
+
     #[test]
     fn every_error_of_an_obj_line_is_located() {
         let v = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
