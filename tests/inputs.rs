@@ -198,10 +198,15 @@ fn bad_scene_files_name_the_problem() {
                 "expected an .obj, .gltf or .glb",
             ],
         ),
-        // Sizes whose triangles overflow f32 (their normals were NaN, their area infinite).
+        // Sizes whose triangles overflow f32: at 1e20 their normals were NaN and their area
+        // infinite; at 1e11 their squared area overflows, and the normal came out zero.
         (
             "[[object]]\nname = \"a\"\nshape = \"plane\"\nsize = [1e20, 1e20]\n",
-            vec!["object 0", "a vertex lands at", "1e18 m"],
+            vec!["object 0", "field `size`", "a vertex lands at", "1e9 m"],
+        ),
+        (
+            "[[object]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1e11\n",
+            vec!["object 0", "field `radius`", "a vertex lands at", "1e9 m"],
         ),
     ];
     std::fs::write(dir.join("notimage.png"), "not a PNG").unwrap();

@@ -34,7 +34,9 @@ pub fn generated_room(target_triangles: usize) -> Scene {
     for t in &mut tris {
         t.n = t.n.map(|n| -n);
     }
-    scene.add_local_triangles(tris, Mat4::from_translation(Vec3::new(0.5, 0.1, 0.75)));
+    scene
+        .add_local_triangles(tris, Mat4::from_translation(Vec3::new(0.5, 0.1, 0.75)))
+        .expect("the room lies within FAR");
     // Spheres on a 3D grid, leaving the centre free.
     let remaining = target_triangles.saturating_sub(12);
     let per_axis = 6usize;
@@ -54,10 +56,12 @@ pub fn generated_room(target_triangles: usize) -> Scene {
                 if p.length() < 1.0 {
                     continue;
                 }
-                scene.add_local_triangles(
-                    shapes::sphere(0.3, segments, ball, obj),
-                    Mat4::from_translation(p),
-                );
+                scene
+                    .add_local_triangles(
+                        shapes::sphere(0.3, segments, ball, obj),
+                        Mat4::from_translation(p),
+                    )
+                    .expect("the room lies within FAR");
             }
         }
     }
@@ -260,7 +264,9 @@ mod tests {
         let mut scene = Scene::empty("<box>");
         let m = scene.add_material(Material::diffuse("m", [0.5; 3]));
         let o = scene.add_object("box");
-        scene.add_local_triangles(shapes::cuboid([4.0, 3.0, 5.0], m, o), Mat4::IDENTITY);
+        scene
+            .add_local_triangles(shapes::cuboid([4.0, 3.0, 5.0], m, o), Mat4::IDENTITY)
+            .unwrap();
         scene.lights.push(Light::Point {
             position: Vec3::new(1.0, -1.0, 1.5),
             intensity: [1.0; 3],

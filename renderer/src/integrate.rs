@@ -351,7 +351,10 @@ impl<'a> Integrator<'a> {
             .zip(self.coats[t.material as usize].as_ref())
             .map(|(g, table)| {
                 // Metalness moves the base colour from the diffuse base into the coat.
-                let f0 = Vec3::splat(g.specular).lerp(albedo, g.metallic);
+                // (Clamped: a scene file's colour may exceed 1.)
+                let f0 = Vec3::splat(g.specular)
+                    .lerp(albedo, g.metallic)
+                    .clamp(Vec3::ZERO, Vec3::ONE);
                 albedo *= 1.0 - g.metallic;
                 Coat {
                     alpha: g.roughness.max(MIN_ALPHA),

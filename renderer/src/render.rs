@@ -397,10 +397,12 @@ mod tests {
         let m = scene.add_material(Material::diffuse("m", [0.5; 3]));
         let o = scene.add_object("floor");
         // The floor: y = 1 (1 m below the origin in the y-down world), 4 m x 4 m.
-        scene.add_local_triangles(
-            shapes::plane([4.0, 4.0], m, o),
-            Mat4::from_translation(Vec3::new(0.0, 1.0, 0.0)),
-        );
+        scene
+            .add_local_triangles(
+                shapes::plane([4.0, 4.0], m, o),
+                Mat4::from_translation(Vec3::new(0.0, 1.0, 0.0)),
+            )
+            .unwrap();
         let bvh = Bvh::build(&scene);
         let integrator = Integrator::new(&scene, &bvh, 0);
         let settings = RenderSettings {

@@ -539,6 +539,14 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             Vec3::from_array(o.position),
         );
         let first_triangle = scene.triangles.len();
+        // A shape that its size, scale and position put beyond `FAR`.
+        let far = |field: String, p: Vec3| {
+            Error::field(
+                path,
+                field,
+                format!("{}, with its scale and position", super::far_vertex(p)),
+            )
+        };
         let material = match &o.material {
             Some(name) => Some(*by_name.get(name).ok_or_else(|| {
                 let mut known: Vec<_> = by_name.keys().cloned().collect();
@@ -614,7 +622,9 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     let s = size(3)?;
                     shapes::cuboid([s[0], s[1], s[2]], m, id)
                 };
-                scene.add_local_triangles(tris, world_from_local);
+                scene
+                    .add_local_triangles(tris, world_from_local)
+                    .map_err(|p| far(loc("size"), p))?;
             }
             "sphere" => {
                 unexpected(&[
@@ -647,7 +657,8 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 let id = scene.add_object(&o.name);
                 let m = material_or_default(&mut scene);
                 scene
-                    .add_local_triangles(shapes::sphere(radius, segments, m, id), world_from_local);
+                    .add_local_triangles(shapes::sphere(radius, segments, m, id), world_from_local)
+                    .map_err(|p| far(loc("radius"), p))?;
             }
             "mesh" => {
                 unexpected(&[
@@ -688,17 +699,6 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     format!("expected \"plane\", \"box\", \"sphere\" or \"mesh\", found {other:?}"),
                 ));
             }
-        }
-        if let Some(p) = scene.first_non_finite(first_triangle) {
-            return Err(Error::field(
-                path,
-                format!("object {i} (\"{}\")", o.name),
-                format!(
-                    "a vertex lands at {p}, or a face's normal overflows: expected its size, \
-                     radius, scale and position (times the mesh's own coordinates) to keep \
-                     every vertex within 1e18 m"
-                ),
-            ));
         }
         if let Some(track) = moving {
             let range = first_triangle..scene.triangles.len();

@@ -152,8 +152,9 @@ impl Ctx<'_> {
     }
 
     /// Checks accessor `acc`, the `what` of primitive `at`, before it is read: of `dims` and
-    /// one of `types`, with `count` elements where given (at least one), its elements inside
-    /// its buffer view and the view inside its buffer. (The reader would read another type's
+    /// one of `types`, with `count` elements where given (at least one), its elements (and a
+    /// sparse accessor's indices and values) inside their buffer views at a stride no shorter
+    /// than an element, and the views inside their buffers. (The reader would read another type's
     /// bytes as this one's, panic, or skip data out of range without a word.)
     fn check_accessor(
         &self,
@@ -190,28 +191,71 @@ impl Ctx<'_> {
                 ))
             ));
         }
+        let size = acc.size();
         if let Some(view) = acc.view() {
-            let size = acc.size();
-            let stride = view.stride().unwrap_or(size);
-            let end = acc.offset() + stride * (acc.count() - 1) + size;
-            if end > view.length() {
-                return fail(format!(
-                    "reaches byte {end} of buffer view {}, which has {} bytes",
-                    view.index(),
-                    view.length()
-                ));
-            }
-            let buffer = self
-                .buffers
-                .get(view.buffer().index())
-                .map_or(0, |b| b.0.len());
-            if view.offset() + view.length() > buffer {
-                return fail(format!(
-                    "lies in buffer view {}, which ends at byte {} of a buffer of {buffer} bytes",
-                    view.index(),
-                    view.offset() + view.length()
-                ));
-            }
+            self.check_view(&view, acc.offset(), acc.count(), size)
+                .or_else(fail)?;
+        }
+        if let Some(sparse) = acc.sparse() {
+            let (indices, values) = (sparse.indices(), sparse.values());
+            let index_size = match indices.index_type() {
+                gltf::accessor::sparse::IndexType::U8 => 1,
+                gltf::accessor::sparse::IndexType::U16 => 2,
+                gltf::accessor::sparse::IndexType::U32 => 4,
+            };
+            self.check_view(
+                &indices.view(),
+                indices.offset(),
+                sparse.count(),
+                index_size,
+            )
+            .map_err(|why| format!("sparse indices {why}"))
+            .or_else(fail)?;
+            self.check_view(&values.view(), values.offset(), sparse.count(), size)
+                .map_err(|why| format!("sparse values {why}"))
+                .or_else(fail)?;
+        }
+        Ok(())
+    }
+
+    /// Whether `count` elements of `size` bytes from byte `offset` of `view` (at its stride,
+    /// at least `size`) lie inside the view, and the view inside its buffer; why not if not.
+    fn check_view(
+        &self,
+        view: &gltf::buffer::View,
+        offset: usize,
+        count: usize,
+        size: usize,
+    ) -> std::result::Result<(), String> {
+        let stride = view.stride().unwrap_or(size);
+        if stride < size {
+            return Err(format!(
+                "has elements of {size} bytes in buffer view {}, whose byteStride is {stride}",
+                view.index()
+            ));
+        }
+        let end = count
+            .checked_sub(1)
+            .and_then(|n| n.checked_mul(stride))
+            .and_then(|n| n.checked_add(offset + size))
+            .unwrap_or(if count == 0 { 0 } else { usize::MAX });
+        if end > view.length() {
+            return Err(format!(
+                "reaches byte {end} of buffer view {}, which has {} bytes",
+                view.index(),
+                view.length()
+            ));
+        }
+        let buffer = self
+            .buffers
+            .get(view.buffer().index())
+            .map_or(0, |b| b.0.len());
+        if view.offset().saturating_add(view.length()) > buffer {
+            return Err(format!(
+                "lies in buffer view {}, which ends at byte {} of a buffer of {buffer} bytes",
+                view.index(),
+                view.offset().saturating_add(view.length())
+            ));
         }
         Ok(())
     }
@@ -366,7 +410,9 @@ impl Ctx<'_> {
                 }
             })
             .collect();
-        self.scene.add_local_triangles(tris, world);
+        self.scene
+            .add_local_triangles(tris, world)
+            .map_err(|p| Error::parse(self.path, format!("{at}: {}", super::far_vertex(p))))?;
         Ok(())
     }
 
@@ -763,6 +809,18 @@ mod tests {
             vec![0.0; 8],
             vec!["POSITION", "byte 48", "buffer view 0", "36 bytes"],
         ));
+        // A byteStride shorter than the element (12 bytes).
+        let mut json = one_mesh(
+            prim(serde_json::json!({"POSITION": 0})),
+            serde_json::json!([positions()]),
+        );
+        json["bufferViews"][0]["byteStride"] = serde_json::json!(8);
+        cases.push((
+            "stride",
+            json,
+            vec![0.0; 8],
+            vec!["POSITION", "12 bytes", "byteStride is 8"],
+        ));
         // A textured material on a primitive without TEXCOORD_0.
         let mut json = one_mesh(
             serde_json::json!({"attributes": {"POSITION": 0}, "material": 0}),
@@ -799,7 +857,7 @@ mod tests {
                 "far",
                 "translation",
                 serde_json::json!([3e38, 0.0, 0.0]),
-                vec!["a vertex lands at", "1e18 m"],
+                vec!["mesh 0", "primitive 0", "a vertex lands at", "1e9 m"],
             ),
         ] {
             let mut json = one_mesh(

@@ -21,10 +21,18 @@ use crate::io::RgbImage;
 /// Linear RGB.
 pub type Rgb = [f32; 3];
 
-/// The farthest a vertex may lie from the world's origin along any axis, metres: the cross
-/// products of ray tests stay within f32's range (3.4e38). (Steps of f32 there are 6e10 m:
-/// the bound catches overflow, not the loss of precision long before it.)
-pub const FAR: f32 = 1e18;
+/// The farthest a vertex may lie from the world's origin along any axis, metres (a million
+/// kilometres): a triangle's edges then stay under 3.5e9 m, and the squared length of their
+/// cross product, which its normal and area take, under f32's 3.4e38. (f32's steps there are
+/// 64 m: the bound catches overflow, not the loss of precision long before it.)
+pub const FAR: f32 = 1e9;
+
+/// The error of a vertex that [`Scene::add_local_triangles`] found beyond [`FAR`].
+pub(crate) fn far_vertex(p: Vec3) -> String {
+    format!(
+        "a vertex lands at {p} in the world: expected every vertex within {FAR:e} m of the origin"
+    )
+}
 
 /// One triangle with its shading attributes, world space.
 #[derive(Clone, Copy, Debug)]
@@ -511,20 +519,22 @@ impl Scene {
 
     /// Adds the triangles of a mesh given in local coordinates, transformed by
     /// `world_from_local`. Triangles with zero area are dropped. Normals are transformed by the
-    /// inverse transpose; missing normals become the geometric normal.
+    /// inverse transpose; missing normals become the geometric normal. A vertex that lands
+    /// beyond [`FAR`] (or at NaN) stops it: the triangles before it are kept, and the vertex
+    /// is the error, for the caller to report with its file and field.
     pub fn add_local_triangles(
         &mut self,
         local: impl IntoIterator<Item = Triangle>,
         world_from_local: Mat4,
-    ) {
+    ) -> std::result::Result<(), Vec3> {
         let normal_m = Mat3::from_mat4(world_from_local).inverse().transpose();
         for t in local {
             let p = t.p.map(|v| world_from_local.transform_point3(v));
+            if let Some(far) = p.into_iter().find(|v| !(v.abs().max_element() <= FAR)) {
+                return Err(far);
+            }
             let ng = (p[1] - p[0]).cross(p[2] - p[0]);
-            // Zero area: dropped. Overflow (an infinite or NaN normal, or a vertex beyond
-            // [`FAR`], where f32 has no room left for the shape) is kept for
-            // [`Scene::first_non_finite`] to report.
-            if ng.length_squared() == 0.0 && p.iter().all(|v| v.abs().max_element() <= FAR) {
+            if ng.length_squared() == 0.0 {
                 continue;
             }
             let ng = ng.normalize();
@@ -534,17 +544,7 @@ impl Scene {
             });
             self.triangles.push(Triangle { p, n, ..t });
         }
-    }
-
-    /// The first vertex, from triangle `from` on, that lies farther than [`FAR`] from the origin
-    /// or whose triangle's normals are not finite (a transform or size that overflows f32's
-    /// range in the products a ray test takes). `None` if all are within range.
-    pub fn first_non_finite(&self, from: usize) -> Option<Vec3> {
-        let far = |v: &Vec3| !(v.abs().max_element() <= FAR);
-        self.triangles[from..]
-            .iter()
-            .find(|t| t.p.iter().any(far) || !t.n.iter().all(|n| n.is_finite()))
-            .map(|t| t.p.into_iter().find(far).unwrap_or(t.p[0]))
+        Ok(())
     }
 
     /// Loads an OBJ, glTF or GLB file as one object named `name`. `world_from_asset` places
@@ -580,15 +580,6 @@ impl Scene {
                 "no triangles: expected a mesh with at least one face of non-zero area",
             ));
         }
-        if let Some(p) = self.first_non_finite(before) {
-            return Err(Error::parse(
-                path,
-                format!(
-                    "a vertex lands at {p} in the world, or a face's normal overflows: expected \
-                     coordinates (times the transforms placing them) within 1e18 m"
-                ),
-            ));
-        }
         Ok(())
     }
 
@@ -599,7 +590,6 @@ impl Scene {
             .collect()
     }
 
-    /// Base colour of material `m` at world point `p` with texture coordinates `uv`.
     /// The radiance `m` emits at texture coordinates `uv` (W / (sr m^2), linear RGB): its
     /// emission, times its emission map there.
     pub fn emission(&self, m: &Material, uv: Vec2) -> Rgb {
@@ -613,6 +603,7 @@ impl Scene {
         }
     }
 
+    /// Base colour of material `m` at world point `p` with texture coordinates `uv`.
     pub fn base_color(&self, m: &Material, p: Vec3, uv: Vec2) -> Rgb {
         match &m.base {
             ColorSource::Constant(c) => *c,

@@ -180,7 +180,14 @@ pub(super) fn load(
             }
         });
         let tris: Vec<_> = tris.collect();
-        scene.add_local_triangles(tris, world_from_asset);
+        scene
+            .add_local_triangles(tris, world_from_asset)
+            .map_err(|p| {
+                Error::parse(
+                    path,
+                    format!("object '{}': {}", model.name, super::far_vertex(p)),
+                )
+            })?;
     }
     Ok(())
 }
@@ -526,7 +533,6 @@ mod tests {
         }
     }
 
-    /// Each bad OBJ gets tobj's own error, and `locate` finds the line that gave it.
     /// Concave polygons are cut into triangles that cover them exactly once (tobj's fan
     /// covered an L-shaped hexagon of area 3 with triangles summing to 5), convex ones too,
     /// in the polygon's winding.
@@ -623,6 +629,7 @@ mod tests {
         assert!((area - 4.5).abs() < 1e-5, "{area}");
     }
 
+    /// Each bad OBJ gets tobj's own error, and `locate` finds the line that gave it.
     #[test]
     fn every_error_of_an_obj_line_is_located() {
         let v = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
