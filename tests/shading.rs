@@ -280,39 +280,18 @@ material = "glow"
     }
 }
 
-/// A white glossy ball (base colour 1 under a coat) in a uniform environment reflects all the
-/// light it gets, no more: with one bounce every pixel, the ball's rim included, has the
-/// environment's radiance (a furnace test). Before the coat's energy coupling the ball's mean
-/// came out 9 % dark: its base took a fixed 1 - f0 of the light, which left out what the coat
-/// loses to its microfacets' shadowing.
-#[test]
-fn a_white_glossy_ball_in_a_uniform_environment_disappears() {
-    let dir = temp_dir("glossy-furnace");
-    let text = r#"
-[environment]
-type = "constant"
-color = [0.5, 0.5, 0.5]
-
-[[material]]
-name = "white"
-type = "glossy"
-color = [1.0, 1.0, 1.0]
-roughness = 0.3
-specular = 0.6
-
-[[object]]
-name = "ball"
-shape = "sphere"
-radius = 0.8
-position = [0.0, 0.0, 2.0]
-material = "white"
-"#;
-    let exr = render(&dir, text, 0.0, &["--spp", "64", "--bounces", "1"]);
-    let r = exr.channel("R");
+/// A ball of radius 0.8 at z = 2 made of `material` (a `[[material]]` named "ball"), in a
+/// uniform environment of radiance 0.5, seen by the centred camera at 64 spp and one bounce;
+/// with, per pixel, the cosine between the ball's normal n there and the direction from its
+/// point, 2 z + 0.8 n, to the camera (0 off the ball).
+fn ball_in_uniform_light(name: &str, material: &str) -> (Exr, Vec<f64>) {
+    let dir = temp_dir(name);
+    let text = format!(
+        "[environment]\ntype = \"constant\"\ncolor = [0.5, 0.5, 0.5]\n\n{material}\n[[object]]\nname = \"ball\"\nshape = \"sphere\"\nradius = 0.8\nposition = [0.0, 0.0, 2.0]\nmaterial = \"ball\"\n"
+    );
+    let exr = render(&dir, &text, 0.0, &["--spp", "64", "--bounces", "1"]);
     let [nx, ny, nz] = ["N.X", "N.Y", "N.Z"].map(|c| exr.channel(c));
-    // The cosine between a ball pixel's normal n and the direction from its point, 2 z + 0.8 n
-    // (the camera at the origin), to the camera; 0 for the background.
-    let cos: Vec<f64> = (0..r.len())
+    let cos = (0..nx.len())
         .map(|k| {
             let n = glam::DVec3::new(nx[k], ny[k], nz[k]);
             let p = glam::DVec3::new(0.0, 0.0, 2.0) + 0.8 * n;
@@ -323,6 +302,21 @@ material = "white"
             }
         })
         .collect();
+    (exr, cos)
+}
+
+/// A white glossy ball (base colour 1 under a coat) in a uniform environment reflects all the
+/// light it gets, no more: with one bounce every pixel, the ball's rim included, has the
+/// environment's radiance (a furnace test). Before the coat's energy coupling the ball's mean
+/// came out 9 % dark: its base took a fixed 1 - f0 of the light, which left out what the coat
+/// loses to its microfacets' shadowing.
+#[test]
+fn a_white_glossy_ball_in_a_uniform_environment_disappears() {
+    let (exr, cos) = ball_in_uniform_light(
+        "glossy-furnace",
+        "[[material]]\nname = \"ball\"\ntype = \"glossy\"\ncolor = [1.0, 1.0, 1.0]\nroughness = 0.3\nspecular = 0.6\n",
+    );
+    let r = exr.channel("R");
     let mean = |keep: &dyn Fn(f64) -> bool| {
         let v: Vec<f64> = (0..r.len())
             .filter(|&k| keep(cos[k]))
@@ -347,49 +341,22 @@ material = "white"
 
 /// A rough red metal ball (metallic 1, roughness 1: GGX alpha 1) in a uniform environment
 /// L = 0.5 with one bounce: red reflects F0 = 1, which at alpha = 1 is the closed form
-/// L 2 (1 - ln 2) / (1 + cos) at the angle cos between normal and view, and the other
-/// channels (F0 = 0, no diffuse base left) only Schlick's grazing term, under 0.02 L.
+/// L 2 (1 - ln 2) / (1 + cos) at the angle cos between normal and view, and green (F0 = 0, no
+/// diffuse base left) only Schlick's grazing term, on average under 0.02 L.
 #[test]
 fn a_rough_metal_ball_reflects_the_closed_form_albedo_in_its_colour() {
-    let dir = temp_dir("metal-ball");
-    let text = r#"
-[environment]
-type = "constant"
-color = [0.5, 0.5, 0.5]
-
-[[material]]
-name = "red-metal"
-type = "glossy"
-color = [1.0, 0.0, 0.0]
-roughness = 1.0
-specular = 0.04
-metallic = 1.0
-
-[[object]]
-name = "ball"
-shape = "sphere"
-radius = 0.8
-position = [0.0, 0.0, 2.0]
-material = "red-metal"
-"#;
-    let exr = render(&dir, text, 0.0, &["--spp", "64", "--bounces", "1"]);
+    let (exr, cos) = ball_in_uniform_light(
+        "metal-ball",
+        "[[material]]\nname = \"ball\"\ntype = \"glossy\"\ncolor = [1.0, 0.0, 0.0]\nroughness = 1.0\nspecular = 0.04\nmetallic = 1.0\n",
+    );
     let [r, g] = ["R", "G"].map(|c| exr.channel(c));
-    let [nx, ny, nz] = ["N.X", "N.Y", "N.Z"].map(|c| exr.channel(c));
     let k = 2.0 * (1.0 - std::f64::consts::LN_2);
     let (mut measured, mut expected, mut green, mut n) = (0.0, 0.0, 0.0, 0);
-    for i in 0..r.len() {
-        let normal = glam::DVec3::new(nx[i], ny[i], nz[i]);
-        if normal == glam::DVec3::ZERO {
-            continue;
-        }
-        let p = glam::DVec3::new(0.0, 0.0, 2.0) + 0.8 * normal;
-        let cos = normal.dot(-p.normalize());
-        if cos < 0.2 {
-            continue; // the silhouette, where a pixel mixes angles
-        }
+    // Away from the silhouette, where a pixel mixes angles.
+    for i in (0..r.len()).filter(|&i| cos[i] >= 0.2) {
         n += 1;
         measured += r[i];
-        expected += 0.5 * k / (1.0 + cos);
+        expected += 0.5 * k / (1.0 + cos[i]);
         green += g[i];
     }
     assert!(n > 2000, "{n} pixels");

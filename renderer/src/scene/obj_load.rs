@@ -110,27 +110,21 @@ pub(super) fn load(
     let mut default = None;
     for model in &models {
         let mesh = &model.mesh;
-        if let Some(k) = mesh.positions.iter().position(|v| !v.is_finite()) {
-            return Err(Error::parse(
-                path,
-                format!(
-                    "object '{}': vertex {} has a non-finite coordinate ({}); expected finite numbers",
-                    model.name,
-                    k / 3,
-                    mesh.positions[k]
-                ),
-            ));
-        }
-        if let Some(k) = mesh.texcoords.iter().position(|v| !v.is_finite()) {
-            return Err(Error::parse(
-                path,
-                format!(
-                    "object '{}': texture coordinate {} has a non-finite value ({}); expected finite numbers",
-                    model.name,
-                    k / 2,
-                    mesh.texcoords[k]
-                ),
-            ));
+        for (what, values, dims) in [
+            ("vertex", &mesh.positions, 3),
+            ("texture coordinate", &mesh.texcoords, 2),
+        ] {
+            if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+                return Err(Error::parse(
+                    path,
+                    format!(
+                        "object '{}': {what} {} has a non-finite value ({}); expected finite numbers",
+                        model.name,
+                        k / dims,
+                        values[k]
+                    ),
+                ));
+            }
         }
         let material = match material_override {
             Some(m) => m,
