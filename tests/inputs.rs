@@ -282,10 +282,28 @@ fn bad_scene_files_name_the_problem() {
         "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt nan 0\nf 1/1 2/2 3/1\n",
     )
     .unwrap();
+    let untextured = dir.join("nouv.obj");
+    std::fs::write(
+        &untextured,
+        "mtllib nouv.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl wood\nf 1 2 3\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("nouv.mtl"),
+        "newmtl wood\nKd 1 1 1\nmap_Kd wood.png\n",
+    )
+    .unwrap();
+    image::RgbImage::from_pixel(2, 2, image::Rgb([120, 80, 40]))
+        .save(dir.join("wood.png"))
+        .unwrap();
     let glb = dir.join("short.glb");
     std::fs::write(&glb, b"glTF\x02\x00\x00\x00\xff\x00\x00\x00").unwrap();
     for (mesh, needles) in [
         (&faceless, vec!["faceless.obj", "no triangles"]),
+        (
+            &untextured,
+            vec!["nouv.obj", "'wood' has a texture", "no texture coordinates"],
+        ),
         (
             &nan_uv,
             vec!["nanuv.obj", "texture coordinate 1", "non-finite", "NaN"],

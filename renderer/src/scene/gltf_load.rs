@@ -306,6 +306,15 @@ impl Ctx<'_> {
             let types = [DataType::F32, DataType::U8, DataType::U16];
             let what = format!("TEXCOORD_{set}");
             self.check_accessor(&uv, at, &what, (Dimensions::Vec2, &types), Some(vertices))?;
+            if uv.data_type() != DataType::F32 && !uv.normalized() {
+                return Err(Error::parse(
+                    self.path,
+                    format!(
+                        "{at}: {what} (accessor {}) holds integers that are not normalized; expected floats or normalized integers",
+                        uv.index()
+                    ),
+                ));
+            }
         }
         if let Some(indices) = prim.indices() {
             let types = [DataType::U8, DataType::U16, DataType::U32];
@@ -820,6 +829,19 @@ mod tests {
             json,
             vec![0.0; 8],
             vec!["POSITION", "12 bytes", "byteStride is 8"],
+        ));
+        // Unsigned-byte texture coordinates without `normalized`.
+        let mut json = one_mesh(
+            serde_json::json!({"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "material": 0}),
+            serde_json::json!([positions(), {"bufferView": 1, "componentType": 5121, "count": 4, "type": "VEC2"}]),
+        );
+        json["materials"] =
+            serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]);
+        cases.push((
+            "u8uv",
+            json,
+            vec![0.0; 8],
+            vec!["TEXCOORD_0", "not normalized"],
         ));
         // A textured material on a primitive without TEXCOORD_0.
         let mut json = one_mesh(

@@ -145,6 +145,16 @@ pub(super) fn load(
         };
         let has_n = mesh.normals.len() == mesh.positions.len();
         let has_uv = mesh.texcoords.len() / 2 == mesh.positions.len() / 3;
+        let m = &scene.materials[material as usize];
+        if !has_uv && !mesh.indices.is_empty() && matches!(m.base, ColorSource::Texture { .. }) {
+            return Err(Error::parse(
+                path,
+                format!(
+                    "object '{}': its material '{}' has a texture, but its faces have no texture coordinates; expected faces with vt indices (f v/vt ...)",
+                    model.name, m.name
+                ),
+            ));
+        }
         let corners = triangles(&mesh.positions, &mesh.indices, &mesh.face_arities);
         let tris = corners.chunks_exact(3).map(|f| {
             let p = [pos(f[0]), pos(f[1]), pos(f[2])];
