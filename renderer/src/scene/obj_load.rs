@@ -34,8 +34,20 @@ pub(super) fn load(
     let bytes = std::fs::read(path).map_err(|e| Error::parse(path, e))?;
     // The first MTL file that is there but does not parse, and why.
     let mtl_error = std::cell::RefCell::new(None);
+    // Each material's MTL directory, which its texture paths are relative to.
+    let mtl_dirs = std::cell::RefCell::new(std::collections::HashMap::new());
     let load_mtl = |mtl: &Path| match read_mtl(&dir.join(mtl)) {
-        Ok(loaded) => loaded,
+        Ok(loaded) => {
+            if let Ok((materials, _)) = &loaded {
+                let mtl_dir = dir.join(mtl).parent().map(Path::to_path_buf);
+                let mut dirs = mtl_dirs.borrow_mut();
+                for m in materials {
+                    dirs.entry(m.name.clone())
+                        .or_insert_with(|| mtl_dir.clone());
+                }
+            }
+            loaded
+        }
         Err(None) => Err(tobj::LoadError::OpenFileFailed),
         Err(Some(e)) => {
             mtl_error.borrow_mut().get_or_insert(e);
@@ -74,7 +86,14 @@ pub(super) fn load(
         let diffuse = m.diffuse.unwrap_or([0.7; 3]);
         let base = match &m.diffuse_texture {
             Some(tex) => {
-                let p = dir.join(tex.replace('\\', "/"));
+                // Relative to its MTL file (as exporters write it), or else to the OBJ, where
+                // the two differ and only the OBJ's has it.
+                let tex = tex.replace('\\', "/");
+                let mtl_dir = mtl_dirs.borrow().get(&m.name).cloned().flatten();
+                let p = match mtl_dir.map(|d| d.join(&tex)) {
+                    Some(p) if p.exists() || !dir.join(&tex).exists() => p,
+                    _ => dir.join(&tex),
+                };
                 let texture = crate::io::read_ldr_as_linear(&p).map_err(|e| {
                     Error::parse(
                         path,
@@ -631,6 +650,27 @@ mod tests {
             .sum();
         assert_eq!(scene.triangles.len(), 4 + 2 + 1);
         assert!((area - 4.5).abs() < 1e-5, "{area}");
+    }
+
+    /// A texture path in an MTL file is relative to that file: an MTL in a subdirectory finds
+    /// its texture beside it (before, it was looked for beside the OBJ and not found).
+    #[test]
+    fn textures_are_found_beside_their_mtl() {
+        let dir = std::env::temp_dir().join(format!("rigtrace-obj-{}-mtldir", std::process::id()));
+        std::fs::create_dir_all(dir.join("mats")).unwrap();
+        std::fs::write(
+            dir.join("box.obj"),
+            "mtllib mats/m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nusemtl wood\nf 1/1 2/1 3/1\n",
+        )
+        .unwrap();
+        std::fs::write(dir.join("mats/m.mtl"), "newmtl wood\nmap_Kd wood.png\n").unwrap();
+        image::RgbImage::from_pixel(1, 1, image::Rgb([255, 255, 255]))
+            .save(dir.join("mats/wood.png"))
+            .unwrap();
+        let scene = Scene::load(&dir.join("box.obj")).unwrap();
+        let m = &scene.materials[scene.triangles[0].material as usize];
+        assert!(matches!(m.base, ColorSource::Texture { .. }), "{m:?}");
+        assert_eq!(scene.textures.last().unwrap().pixels[0], [1.0; 3]);
     }
 
     /// Each bad OBJ gets tobj's own error, and `locate` finds the line that gave it.
