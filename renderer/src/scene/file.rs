@@ -474,29 +474,28 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 ));
             }
         }
-        for (field, given) in [
-            ("roughness", m.roughness.is_some()),
-            ("specular", m.specular.is_some()),
-            ("metallic", m.metallic.is_some()),
+        // Fields that only one type of material takes.
+        for (kind, takes, fields) in [
+            (
+                "glossy",
+                "a \"glossy\" material takes `roughness`, `specular` and `metallic`",
+                &[
+                    ("roughness", m.roughness.is_some()),
+                    ("specular", m.specular.is_some()),
+                    ("metallic", m.metallic.is_some()),
+                ][..],
+            ),
+            (
+                "emissive",
+                "an \"emissive\" material takes `emission` and `strength`",
+                &[
+                    ("emission", m.emission.is_some()),
+                    ("strength", m.strength.is_some()),
+                ],
+            ),
         ] {
-            if m.kind != "glossy" && given {
-                return Err(Error::field(
-                    path,
-                    loc(field),
-                    "only a \"glossy\" material takes `roughness`, `specular` and `metallic`",
-                ));
-            }
-        }
-        for (field, given) in [
-            ("emission", m.emission.is_some()),
-            ("strength", m.strength.is_some()),
-        ] {
-            if m.kind != "emissive" && given {
-                return Err(Error::field(
-                    path,
-                    loc(field),
-                    format!("only an \"emissive\" material takes `{field}`"),
-                ));
+            if let Some((field, _)) = fields.iter().find(|f| f.1 && m.kind != kind) {
+                return Err(Error::field(path, loc(field), format!("only {takes}")));
             }
         }
         let id = scene.add_material(material);

@@ -653,6 +653,18 @@ mod tests {
         })
     }
 
+    /// [`one_mesh`] of a primitive with `attributes` whose material 0 has a base colour
+    /// texture.
+    fn textured(attributes: serde_json::Value, accessors: serde_json::Value) -> serde_json::Value {
+        let mut json = one_mesh(
+            serde_json::json!({"attributes": attributes, "material": 0}),
+            accessors,
+        );
+        json["materials"] =
+            serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]);
+        json
+    }
+
     fn positions() -> serde_json::Value {
         serde_json::json!({"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [0.0, 0.0, 2.0], "max": [1.0, 1.0, 2.0]})
     }
@@ -739,12 +751,10 @@ mod tests {
             ("wrap", true, [Wrap::Clamp, Wrap::Mirror]),
             ("nowrap", false, [Wrap::Repeat; 2]),
         ] {
-            let mut json = one_mesh(
-                serde_json::json!({"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "material": 0}),
+            let mut json = textured(
+                serde_json::json!({"POSITION": 0, "TEXCOORD_0": 1}),
                 serde_json::json!([positions(), {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]),
             );
-            json["materials"] =
-                serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]);
             if sampler {
                 json["samplers"] = serde_json::json!([{"wrapS": 33071, "wrapT": 33648}]);
                 json["textures"] = serde_json::json!([{"source": 0, "sampler": 0}]);
@@ -831,12 +841,10 @@ mod tests {
             vec!["POSITION", "12 bytes", "byteStride is 8"],
         ));
         // Unsigned-byte texture coordinates without `normalized`.
-        let mut json = one_mesh(
-            serde_json::json!({"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "material": 0}),
+        let json = textured(
+            serde_json::json!({"POSITION": 0, "TEXCOORD_0": 1}),
             serde_json::json!([positions(), {"bufferView": 1, "componentType": 5121, "count": 4, "type": "VEC2"}]),
         );
-        json["materials"] =
-            serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]);
         cases.push((
             "u8uv",
             json,
@@ -844,12 +852,10 @@ mod tests {
             vec!["TEXCOORD_0", "not normalized"],
         ));
         // A textured material on a primitive without TEXCOORD_0.
-        let mut json = one_mesh(
-            serde_json::json!({"attributes": {"POSITION": 0}, "material": 0}),
+        let json = textured(
+            serde_json::json!({"POSITION": 0}),
             serde_json::json!([positions()]),
         );
-        json["materials"] =
-            serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]);
         cases.push((
             "nouv",
             json,
@@ -857,12 +863,10 @@ mod tests {
             vec!["TEXCOORD_0", "does not have"],
         ));
         // A non-finite texture coordinate.
-        let mut json = one_mesh(
-            serde_json::json!({"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "material": 0}),
+        let json = textured(
+            serde_json::json!({"POSITION": 0, "TEXCOORD_0": 1}),
             serde_json::json!([positions(), {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]),
         );
-        json["materials"] =
-            serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]);
         let mut uv = vec![0.5f32; 8];
         uv[2] = f32::NAN;
         cases.push(("nanuv", json, uv, vec!["vertex 1", "non-finite TEXCOORD_0"]));
