@@ -161,6 +161,31 @@ fn bad_scene_files_name_the_problem() {
             vec!["light 0", "position", "a directional light takes no"],
         ),
         (
+            "[[light]]\ntype = \"spot\"\nposition = [0, 0, 0]\nintensity = [1, 1, 1]\ndirection = [0, 0, 1]\n",
+            vec!["light 0", "outer_cone_deg", "missing: a spot light needs"],
+        ),
+        (
+            "[[light]]\ntype = \"spot\"\nposition = [0, 0, 0]\nintensity = [1, 1, 1]\ndirection = [0, 0, 1]\nouter_cone_deg = 30\ninner_cone_deg = 31\n",
+            vec![
+                "light 0",
+                "inner_cone_deg",
+                "[0, outer_cone_deg = 30]",
+                "31",
+            ],
+        ),
+        (
+            "[[light]]\ntype = \"spot\"\nposition = [0, 0, 0]\nintensity = [1, 1, 1]\ndirection = [0, 0, 1]\nouter_cone_deg = 100\n",
+            vec!["light 0", "outer_cone_deg", "(0, 90]", "100"],
+        ),
+        (
+            "[[light]]\ntype = \"spot\"\nposition = [0, 0, 0]\nintensity = [1, 1, 1]\ndirection = [0, 0, 0]\nouter_cone_deg = 30\n",
+            vec!["light 0", "direction", "non-zero"],
+        ),
+        (
+            "[[light]]\ntype = \"point\"\nposition = [0, 0, 0]\nintensity = [1, 1, 1]\nouter_cone_deg = 30\n",
+            vec!["light 0", "outer_cone_deg", "a point light takes no"],
+        ),
+        (
             "[[material]]\nname = \"m\"\ntype = \"diffuse\"\ntexture = \"notimage.png\"\n",
             vec![
                 "material 0",

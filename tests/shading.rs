@@ -61,18 +61,25 @@ fn lambertian_plane_under_a_sun_has_radiance_albedo_times_irradiance_over_pi() {
     }
 }
 
-#[test]
-fn lambertian_plane_under_a_point_light_falls_off_with_cosine_over_distance_squared() {
-    let dir = temp_dir("point");
-    // Light 1 m in front of the wall (z = 1), on the axis; intensity 4 W/sr.
-    let text = format!(
-        "{WALL}\n[[light]]\ntype = \"point\"\nposition = [0.0, 0.0, 1.0]\nintensity = [4.0, 4.0, 4.0]\n"
-    );
-    // 64 jittered rays average the falloff over the pixel to well under 1 %.
-    let exr = render(&dir, &text, 0.0, &["--spp", "64", "--bounces", "0"]);
-    let mut checked = 0;
-    for j in (0..exr.height).step_by(7) {
-        for i in (0..exr.width).step_by(7) {
+/// Renders [`WALL`] lit by `light`, a `[[light]]` section for a light 1 m in front of the
+/// wall (z = 1) on the camera's axis, of intensity 4 W/sr, and checks every pixel
+/// against albedo / pi * 4 * falloff(cos) * cos / d^2: the wall point at distance d from the
+/// light, whose rays meet the wall and leave the axis at the same angle (cosine cos).
+/// `falloff` gives the share of the light's intensity along a cosine and the relative
+/// tolerance there, or `None` to skip pixels too near a spot light's edge for one point to
+/// stand for the pixel. Returns how many pixels had each of no light, part and all of it.
+fn check_light_on_wall(
+    name: &str,
+    light: &str,
+    spp: &str,
+    falloff: impl Fn(f64) -> Option<(f64, f64)>,
+) -> [usize; 3] {
+    let dir = temp_dir(name);
+    let text = format!("{WALL}\n[[light]]\n{light}\n");
+    let exr = render(&dir, &text, 0.0, &["--spp", spp, "--bounces", "0"]);
+    let mut checked = [0; 3];
+    for j in 0..exr.height {
+        for i in 0..exr.width {
             // The surface point from the truth passes (point-sampled at the pixel centre).
             let d = exr.at("distance", i, j);
             let z = exr.at("Z", i, j);
@@ -84,16 +91,61 @@ fn lambertian_plane_under_a_point_light_falls_off_with_cosine_over_distance_squa
             let r2 = (2.0 * s).powi(2) - 4.0; // x^2 + y^2 on the wall
             let dist2 = r2 + 1.0;
             let cos = 1.0 / dist2.sqrt();
-            let expected = 0.5 / std::f64::consts::PI * 4.0 * cos / dist2;
+            let Some((share, tolerance)) = falloff(cos) else {
+                continue;
+            };
+            let expected = 0.5 / std::f64::consts::PI * 4.0 * share * cos / dist2;
             let v = exr.at("R", i, j);
             assert!(
-                (v - expected).abs() < 1e-2 * expected,
-                "({i},{j}): {v} vs {expected}"
+                (v - expected).abs() <= tolerance * expected,
+                "{name} ({i},{j}): {v} vs {expected}"
             );
-            checked += 1;
+            checked[if share == 0.0 {
+                0
+            } else if share < 1.0 {
+                1
+            } else {
+                2
+            }] += 1;
         }
     }
-    assert!(checked > 150);
+    checked
+}
+
+#[test]
+fn lambertian_plane_under_a_point_light_falls_off_with_cosine_over_distance_squared() {
+    let light = "type = \"point\"\nposition = [0.0, 0.0, 1.0]\nintensity = [4.0, 4.0, 4.0]";
+    // 64 jittered rays average the falloff over the pixel to well under 1 %.
+    let n = check_light_on_wall("point", light, "64", |_| Some((1.0, 0.01)));
+    assert!(n[2] > 5000, "{n:?}");
+}
+
+/// A spot light (inner cone 20 degrees, outer 35) lights the wall as a point light inside
+/// its inner cone, not at all outside its outer one, and between them by glTF's smooth edge:
+/// the square of where the cosine lies between the cones' cosines. Pixels up to about a
+/// pixel (0.75 degrees from the light) from either cone are skipped: across a cone the kink
+/// makes a pixel's mean differ from its centre's value. Inside the edge the light changes by
+/// 15 to 35 % from pixel to pixel, so the 256 jittered rays' means are up to 2 % off (in
+/// 1041 pixels) and the tolerance there is 3 %; a half-pixel shift of the cone would be off
+/// by 7 % or more. Outside the outer cone the wall is exactly black.
+#[test]
+fn a_spot_light_lights_its_cone_with_the_gltf_smooth_edge() {
+    let (ci, co) = (20f64.to_radians().cos(), 35f64.to_radians().cos());
+    let light = "type = \"spot\"\nposition = [0.0, 0.0, 1.0]\ndirection = [0.0, 0.0, 1.0]\n\
+                 intensity = [4.0, 4.0, 4.0]\nouter_cone_deg = 35.0\ninner_cone_deg = 20.0";
+    let n = check_light_on_wall("spot", light, "256", |cos| {
+        let t = (cos - co) / (ci - co);
+        match t {
+            ..-0.1 => Some((0.0, 0.0)),
+            0.4..0.9 => Some((t * t, 0.03)),
+            1.1.. => Some((1.0, 0.01)),
+            _ => None,
+        }
+    });
+    assert!(
+        n.iter().all(|&k| k > 500),
+        "{n:?} pixels dark, at the edge and lit"
+    );
 }
 
 /// Irradiance factor (the configuration factor F, E = pi L F) of a rectangle parallel to a

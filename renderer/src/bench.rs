@@ -68,6 +68,7 @@ pub fn generated_room(target_triangles: usize) -> Scene {
     scene.lights.push(crate::scene::Light::Point {
         position: Vec3::new(0.5, -1.0, 0.5),
         intensity: [5.0; 3],
+        spot: None,
     });
     scene
 }
@@ -270,6 +271,7 @@ mod tests {
         scene.lights.push(Light::Point {
             position: Vec3::new(1.0, -1.0, 1.5),
             intensity: [1.0; 3],
+            spot: None,
         });
         scene
     }

@@ -16,7 +16,7 @@
 //! - **Shadow catcher** (optional): the depth panorama gives each real pixel a surface point
 //!   (and a normal from its neighbours). The real pixel is multiplied by the unblocked share of
 //!   the irradiance that reaches that point from the light that lights the CG objects: the CG
-//!   point and directional lights; with image-based light, the brightest region of the
+//!   point, spot and directional lights; with image-based light, the brightest region of the
 //!   panorama as small Lambertian emitters placed by the depth panorama (their normals from
 //!   their neighbours); and the rest of the environment (the panorama, or the CG scene's own)
 //!   as ambient light from infinity: its irradiance integrated once per normal, less what
@@ -896,11 +896,15 @@ impl Context<'_> {
                 Light::Point {
                     position,
                     intensity,
+                    spot,
                 } => {
                     let d = position.as_dvec3() - o;
                     let dist = d.length();
                     if dist > 0.0 {
-                        let e = luminance(intensity) as f64 / (dist * dist);
+                        let mut e = luminance(intensity) as f64 / (dist * dist);
+                        if let Some(spot) = spot {
+                            e *= spot.falloff(-(d / dist).as_vec3()) as f64;
+                        }
                         add(d / dist, dist * (1.0 - 1e-4), e);
                     }
                 }

@@ -613,13 +613,22 @@ impl<'a> Integrator<'a> {
                 Light::Point {
                     position,
                     intensity,
+                    spot,
                 } => {
                     let d = position - s.p;
                     let dist = d.length();
                     if dist <= 0.0 {
                         continue;
                     }
-                    (d / dist, Some(position), to_v(intensity) / (dist * dist))
+                    let wi = d / dist;
+                    let mut li = to_v(intensity) / (dist * dist);
+                    if let Some(spot) = spot {
+                        li *= spot.falloff(-wi);
+                        if li == Vec3::ZERO {
+                            continue;
+                        }
+                    }
+                    (wi, Some(position), li)
                 }
                 Light::Directional {
                     direction,

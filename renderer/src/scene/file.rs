@@ -9,8 +9,8 @@ use glam::{EulerRot, Mat4, Quat, Vec3};
 use serde::Deserialize;
 
 use super::{
-    Animated, ColorSource, Environment, Glossy, Key, Light, Material, Rgb, Scene, Track, Wrap,
-    shapes, world_from_y_up,
+    Animated, ColorSource, Environment, Glossy, Key, Light, Material, Rgb, Scene, Spot, Track,
+    Wrap, shapes, world_from_y_up,
 };
 use crate::error::{Error, Result};
 
@@ -211,9 +211,12 @@ struct LightSpec {
     /// point
     position: Option<[f32; 3]>,
     intensity: Option<Rgb>,
-    /// directional
+    /// directional (and a spot light's axis)
     direction: Option<[f32; 3]>,
     irradiance: Option<Rgb>,
+    /// spot
+    outer_cone_deg: Option<f32>,
+    inner_cone_deg: Option<f32>,
 }
 
 /// Loads a scene TOML file; relative paths in it resolve against its directory.
@@ -689,7 +692,20 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 } else {
                     Mat4::IDENTITY
                 };
+                let lights = scene.lights.len();
                 scene.add_mesh_file(&p, &o.name, world_from_local * asset, material)?;
+                if moving.is_some() && scene.lights.len() > lights {
+                    return Err(Error::field(
+                        path,
+                        loc("keyframes"),
+                        format!(
+                            "{} brings {} lights (KHR_lights_punctual), which cannot move; \
+                             expected a moving mesh without lights",
+                            p.display(),
+                            scene.lights.len() - lights
+                        ),
+                    ));
+                }
             }
             other => {
                 return Err(Error::field(
@@ -715,45 +731,89 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
 
     for (i, l) in spec.lights.iter().enumerate() {
         let loc = |f: &str| format!("light {i}: field `{f}`");
-        check_type(path, loc("type"), &l.kind, &["point", "directional"])?;
+        check_type(
+            path,
+            loc("type"),
+            &l.kind,
+            &["point", "spot", "directional"],
+        )?;
         let fields = [
             ("position", l.position.is_some()),
             ("intensity", l.intensity.is_some()),
             ("direction", l.direction.is_some()),
             ("irradiance", l.irradiance.is_some()),
+            ("outer_cone_deg", l.outer_cone_deg.is_some()),
+            ("inner_cone_deg", l.inner_cone_deg.is_some()),
         ];
-        let required: &[&str] = match l.kind.as_str() {
-            "point" => &["position", "intensity"],
-            _ => &["direction", "irradiance"],
+        let (required, optional): (&[&str], &[&str]) = match l.kind.as_str() {
+            "point" => (&["position", "intensity"], &[]),
+            "spot" => (
+                &["position", "intensity", "direction", "outer_cone_deg"],
+                &["inner_cone_deg"],
+            ),
+            _ => (&["direction", "irradiance"], &[]),
         };
         let what = format!("a {} light", l.kind);
-        check_fields(path, &loc, &what, &fields, required, &[])?;
+        check_fields(path, &loc, &what, &fields, required, optional)?;
         let checked = "checked by check_fields";
+        let direction = || -> Result<Vec3> {
+            let direction = l.direction.expect(checked);
+            let d = Vec3::from_array(direction);
+            if !(d.is_finite() && d.length() > 0.0) {
+                return Err(Error::field(
+                    path,
+                    loc("direction"),
+                    format!("expected a non-zero direction, found {direction:?}"),
+                ));
+            }
+            Ok(d.normalize())
+        };
         let light = match l.kind.as_str() {
-            "point" => {
+            "point" | "spot" => {
                 let (position, intensity) =
                     (l.position.expect(checked), l.intensity.expect(checked));
                 finite(loc("position"), &position)?;
                 non_negative(loc("intensity"), &intensity)?;
+                let spot = match l.outer_cone_deg {
+                    None => None,
+                    Some(outer) => {
+                        let inner = l.inner_cone_deg.unwrap_or(0.0);
+                        if !(outer > 0.0 && outer <= 90.0) {
+                            return Err(Error::field(
+                                path,
+                                loc("outer_cone_deg"),
+                                format!("expected a half-angle in (0, 90] degrees, found {outer}"),
+                            ));
+                        }
+                        if !(inner >= 0.0 && inner <= outer) {
+                            return Err(Error::field(
+                                path,
+                                loc("inner_cone_deg"),
+                                format!(
+                                    "expected a half-angle in [0, outer_cone_deg = {outer}] \
+                                     degrees, found {inner}"
+                                ),
+                            ));
+                        }
+                        Some(Spot::new(
+                            direction()?,
+                            inner.to_radians(),
+                            outer.to_radians(),
+                        ))
+                    }
+                };
                 Light::Point {
                     position: Vec3::from_array(position),
                     intensity,
+                    spot,
                 }
             }
             _ => {
-                let (direction, irradiance) =
-                    (l.direction.expect(checked), l.irradiance.expect(checked));
-                let d = Vec3::from_array(direction);
-                if !(d.is_finite() && d.length() > 0.0) {
-                    return Err(Error::field(
-                        path,
-                        loc("direction"),
-                        format!("expected a non-zero direction, found {direction:?}"),
-                    ));
-                }
+                let irradiance = l.irradiance.expect(checked);
+                let direction = direction()?;
                 non_negative(loc("irradiance"), &irradiance)?;
                 Light::Directional {
-                    direction: d.normalize(),
+                    direction,
                     irradiance,
                 }
             }

@@ -4,7 +4,7 @@
 //! names, with its sampler's wrap modes; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`) and texture (through the same coordinate set), and a glossy coat for
 //! smooth or metallic materials (roughness^2 as GGX alpha; reflectance 0.04 at normal incidence
 //! blended to the base colour, and the diffuse base to black, by metalness). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
-//! OBJ does.
+//! OBJ does. `KHR_lights_punctual` lights are placed by their nodes ([`Ctx::light`]).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -75,6 +75,9 @@ impl Ctx<'_> {
             ));
         }
         let world = parent * self.local_transform(node)?;
+        if let Some(light) = node.light() {
+            self.light(&light, node, world)?;
+        }
         if let Some(mesh) = node.mesh() {
             for prim in mesh.primitives() {
                 use gltf::mesh::Mode;
@@ -97,6 +100,88 @@ impl Ctx<'_> {
             self.node(&child, world, ancestors)?;
         }
         ancestors.pop();
+        Ok(())
+    }
+
+    /// Adds a `KHR_lights_punctual` light placed by its node's `world` transform: at the node's
+    /// origin, shining along its -z axis. Candela (point and spot) are taken as W/sr and lux
+    /// (directional) as W/m^2, one to one, as glTF viewers do; `range` is not read (the light
+    /// falls off with the inverse square of the distance everywhere).
+    fn light(
+        &mut self,
+        light: &gltf::khr_lights_punctual::Light,
+        node: &gltf::Node,
+        world: Mat4,
+    ) -> Result<()> {
+        use gltf::khr_lights_punctual::Kind;
+        let fail = |what: String| {
+            Err(Error::parse(
+                self.path,
+                format!(
+                    "light {} ({:?}), on node {}: {what}",
+                    light.index(),
+                    light.name().unwrap_or(""),
+                    node.index()
+                ),
+            ))
+        };
+        let (color, intensity) = (light.color(), light.intensity());
+        if !color.iter().all(|c| c.is_finite() && *c >= 0.0) {
+            return fail(format!("`color` {color:?}; expected non-negative numbers"));
+        }
+        if !(intensity.is_finite() && intensity >= 0.0) {
+            return fail(format!(
+                "`intensity` {intensity}; expected a non-negative number"
+            ));
+        }
+        let rgb = color.map(|c| c * intensity);
+        let position = world.transform_point3(Vec3::ZERO);
+        let axis = world.transform_vector3(Vec3::NEG_Z).normalize_or_zero();
+        if !position.is_finite() || position.abs().max_element() > super::FAR {
+            return fail(format!(
+                "its node puts it at {position}; expected a position within {:e} m of the origin",
+                super::FAR
+            ));
+        }
+        if axis == Vec3::ZERO || !axis.is_finite() {
+            return fail("its node's transform has no -z direction (a zero scale)".into());
+        }
+        let spot = match light.kind() {
+            Kind::Directional => {
+                self.scene.lights.push(super::Light::Directional {
+                    direction: axis,
+                    irradiance: rgb,
+                });
+                return Ok(());
+            }
+            Kind::Point => None,
+            Kind::Spot {
+                inner_cone_angle: inner,
+                outer_cone_angle: outer,
+            } => {
+                if !(outer > 0.0 && outer <= std::f32::consts::FRAC_PI_2 * 1.0001) {
+                    return fail(format!(
+                        "`spot.outerConeAngle` {outer}; expected a half-angle in (0, pi/2] radians"
+                    ));
+                }
+                if !(inner >= 0.0 && inner <= outer) {
+                    return fail(format!(
+                        "`spot.innerConeAngle` {inner}; expected a half-angle in [0, \
+                         outerConeAngle = {outer}] radians"
+                    ));
+                }
+                Some(super::Spot::new(
+                    axis,
+                    inner,
+                    outer.min(std::f32::consts::FRAC_PI_2),
+                ))
+            }
+        };
+        self.scene.lights.push(super::Light::Point {
+            position,
+            intensity: rgb,
+            spot,
+        });
         Ok(())
     }
 
@@ -974,6 +1059,170 @@ mod tests {
                 e.contains(field) && e.contains(material) && e.contains(">= 0"),
                 "{e}"
             );
+        }
+    }
+
+    /// A mesh and `lights` (KHR_lights_punctual) on nodes 1 to 3: a point light at
+    /// (1, 2, 3); a spot light at (0, 1, 0) turned -90 degrees about x (its -z axis pointing
+    /// down, -y); a directional light turned 180 degrees about y (its -z axis now +z), under a
+    /// parent node moved to (5, 0, 0) and scaled 2.
+    fn with_lights(lights: serde_json::Value) -> serde_json::Value {
+        let mut json = one_mesh(
+            serde_json::json!({"attributes": {"POSITION": 0}}),
+            serde_json::json!([positions()]),
+        );
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let on = |light: usize| serde_json::json!({"KHR_lights_punctual": {"light": light}});
+        json["nodes"] = serde_json::json!([
+            {"mesh": 0},
+            {"translation": [1.0, 2.0, 3.0], "extensions": on(0)},
+            {"translation": [0.0, 1.0, 0.0], "rotation": [-h, 0.0, 0.0, h], "extensions": on(1)},
+            {"rotation": [0.0, 1.0, 0.0, 0.0], "extensions": on(2)},
+            {"translation": [5.0, 0.0, 0.0], "scale": [2.0, 2.0, 2.0], "children": [3]}
+        ]);
+        json["scenes"] = serde_json::json!([{"nodes": [0, 1, 2, 4]}]);
+        json["extensionsUsed"] = serde_json::json!(["KHR_lights_punctual"]);
+        json["extensions"] = serde_json::json!({"KHR_lights_punctual": {"lights": lights}});
+        json
+    }
+
+    #[test]
+    fn punctual_lights_are_placed_by_their_nodes_and_replace_the_default_sun() {
+        let json = with_lights(serde_json::json!([
+            {"type": "point", "color": [1.0, 0.5, 0.25], "intensity": 8.0},
+            {"type": "spot", "intensity": 2.0, "spot": {"innerConeAngle": 0.2, "outerConeAngle": 0.5}},
+            {"type": "directional", "intensity": 3.0}
+        ]));
+        let scene = load_gltf("lights", &square(&[0.0; 8]), json).unwrap();
+        // glTF's y up is the world's y down: (x, y, z) -> (x, -y, -z).
+        let near = |a: Vec3, b: [f32; 3]| (a - Vec3::from_array(b)).length() < 1e-6;
+        assert_eq!(scene.lights.len(), 3, "{:?}", scene.lights);
+        match scene.lights[0] {
+            super::super::Light::Point {
+                position,
+                intensity,
+                spot: None,
+            } => {
+                assert!(near(position, [1.0, -2.0, -3.0]), "{position}");
+                assert_eq!(intensity, [8.0, 4.0, 2.0]);
+            }
+            ref other => panic!("light 0: {other:?}"),
+        }
+        match scene.lights[1] {
+            super::super::Light::Point {
+                position,
+                intensity,
+                spot: Some(spot),
+            } => {
+                assert!(near(position, [0.0, -1.0, 0.0]), "{position}");
+                assert_eq!(intensity, [2.0; 3]);
+                // Pointing down in glTF: +y in the world.
+                assert!(near(spot.axis, [0.0, 1.0, 0.0]), "{}", spot.axis);
+                assert!((spot.cos_inner - 0.2f32.cos()).abs() < 1e-7);
+                assert!((spot.cos_outer - 0.5f32.cos()).abs() < 1e-7);
+            }
+            ref other => panic!("light 1: {other:?}"),
+        }
+        match scene.lights[2] {
+            super::super::Light::Directional {
+                direction,
+                irradiance,
+            } => {
+                assert!(near(direction, [0.0, 0.0, -1.0]), "{direction}");
+                assert_eq!(irradiance, [3.0; 3]);
+            }
+            ref other => panic!("light 2: {other:?}"),
+        }
+        // The bare file keeps the default sky but gets no sun beside its own lights.
+        assert!(matches!(
+            scene.environment,
+            super::super::Environment::Sky { .. }
+        ));
+        // Without lights it gets the sun.
+        let plain = one_mesh(
+            serde_json::json!({"attributes": {"POSITION": 0}}),
+            serde_json::json!([positions()]),
+        );
+        let scene = load_gltf("no-lights", &square(&[0.0; 8]), plain).unwrap();
+        assert_eq!(scene.lights.len(), 1);
+    }
+
+    #[test]
+    fn bad_punctual_lights_are_refused_by_name() {
+        for (name, light, want) in [
+            (
+                "light-neg",
+                serde_json::json!({"type": "point", "intensity": -1.0, "name": "bulb"}),
+                vec![
+                    "light 0 (\"bulb\")",
+                    "node 1",
+                    "`intensity` -1",
+                    "non-negative",
+                ],
+            ),
+            (
+                "light-colour",
+                serde_json::json!({"type": "point", "color": [1.0, -0.5, 0.0]}),
+                vec!["light 0", "`color`", "non-negative"],
+            ),
+            (
+                "light-inner",
+                serde_json::json!({"type": "spot", "spot": {"innerConeAngle": 0.6, "outerConeAngle": 0.5}}),
+                vec![
+                    "light 0",
+                    "`spot.innerConeAngle` 0.6",
+                    "[0, outerConeAngle = 0.5]",
+                ],
+            ),
+            (
+                "light-outer",
+                serde_json::json!({"type": "spot", "spot": {"outerConeAngle": 2.0}}),
+                vec!["light 0", "`spot.outerConeAngle` 2", "(0, pi/2]"],
+            ),
+        ] {
+            let ok = serde_json::json!({"type": "point"});
+            let json = with_lights(serde_json::json!([light, ok, ok]));
+            let e = load_gltf(name, &square(&[0.0; 8]), json)
+                .unwrap_err()
+                .to_string();
+            for w in want {
+                assert!(
+                    e.contains(w) && e.contains(&format!("{name}.gltf")),
+                    "{name}: {e} (wanted {w})"
+                );
+            }
+        }
+    }
+
+    /// Lights cannot follow a moving object's keyframes, so a moving mesh that brings lights
+    /// is refused, naming the scene file, the object and the mesh.
+    #[test]
+    fn a_moving_mesh_with_lights_is_refused() {
+        let json = with_lights(
+            serde_json::json!([{"type": "point"}, {"type": "point"}, {"type": "point"}]),
+        );
+        load_gltf("moving-lights", &square(&[0.0; 8]), json).unwrap();
+        let dir = std::env::temp_dir().join(format!(
+            "rigtrace-gltf-{}-moving-lights",
+            std::process::id()
+        ));
+        let toml = dir.join("scene.toml");
+        std::fs::write(
+            &toml,
+            "[[object]]\nname = \"lamp\"\nshape = \"mesh\"\nfile = \"moving-lights.gltf\"\n\
+             keyframes = [{ time = 0.0, position = [0.0, 0.0, 0.0] }, { time = 1.0, position = [1.0, 0.0, 0.0] }]\n",
+        )
+        .unwrap();
+        let e = Scene::load(&toml).unwrap_err().to_string();
+        for want in [
+            "scene.toml",
+            "object 0",
+            "keyframes",
+            "moving-lights.gltf",
+            "3 lights",
+            "cannot move",
+        ] {
+            assert!(e.contains(want), "{e} (wanted {want})");
         }
     }
 }

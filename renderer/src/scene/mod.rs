@@ -144,12 +144,14 @@ impl Material {
 /// A light that is not geometry.
 #[derive(Clone, Copy, Debug)]
 pub enum Light {
-    /// An isotropic point light.
+    /// A point light: isotropic, or a spot light if it has a cone.
     Point {
         /// Position, metres, world.
         position: Vec3,
-        /// Radiant intensity, W/sr per channel.
+        /// Radiant intensity, W/sr per channel (of a spot light: inside its inner cone).
         intensity: Rgb,
+        /// A spot light's cone; `None` for a light that shines the same in every direction.
+        spot: Option<Spot>,
     },
     /// A distant light such as the sun.
     Directional {
@@ -158,6 +160,39 @@ pub enum Light {
         /// Irradiance on a surface facing the light, W/m^2 per channel.
         irradiance: Rgb,
     },
+}
+
+/// A spot light's cone, with glTF's (`KHR_lights_punctual`) smooth edge: the intensity
+/// leaving along a unit direction at angle `a` from the axis is the light's intensity times
+/// `t * t`, with `t = (cos a - cos_outer) / max(cos_inner - cos_outer, 0.001)` clamped to
+/// [0, 1]: full inside the inner cone, none outside the outer one.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Spot {
+    /// Unit direction of the cone's axis, the way the light shines (world).
+    pub axis: Vec3,
+    /// Cosine of the inner cone's half-angle (where the edge begins).
+    pub cos_inner: f32,
+    /// Cosine of the outer cone's half-angle (where the light ends), below `cos_inner`.
+    pub cos_outer: f32,
+}
+
+impl Spot {
+    /// A cone about unit `axis` from half-angles in radians, `0 <= inner < outer <= pi / 2`
+    /// (checked by the loaders, which name the file and field).
+    pub fn new(axis: Vec3, inner: f32, outer: f32) -> Self {
+        Spot {
+            axis,
+            cos_inner: inner.cos(),
+            cos_outer: outer.cos(),
+        }
+    }
+
+    /// The share of the light's intensity that leaves along unit direction `dir`, in [0, 1].
+    pub fn falloff(&self, dir: Vec3) -> f32 {
+        let scale = 1.0 / (self.cos_inner - self.cos_outer).max(0.001);
+        let t = ((self.axis.dot(dir) - self.cos_outer) * scale).clamp(0.0, 1.0);
+        t * t
+    }
 }
 
 /// What rays that leave the scene see.
@@ -423,8 +458,9 @@ impl Scene {
     }
 
     /// Loads a scene TOML file, or a bare `.obj`, `.gltf` or `.glb` mesh. A bare mesh keeps its
-    /// own materials (a grey Lambertian where it has none) and gets the default setup: a
-    /// sky-like environment and one sun from above, in front and to the right
+    /// own materials (a grey Lambertian where it has none) and its own lights (glTF's
+    /// `KHR_lights_punctual`), and gets the default setup: a sky-like environment and, if it
+    /// brings no lights, one sun from above, in front and to the right
     /// ([`Scene::add_default_lighting`]).
     pub fn load(path: &Path) -> Result<Self> {
         Self::load_with(path, true)
@@ -466,14 +502,17 @@ impl Scene {
     }
 
     /// The setup a bare mesh gets: a sky (zenith 0.35/0.5/0.9, horizon 0.9/0.95/1.0, ground
-    /// 0.25/0.22/0.2) and a sun of irradiance 3 travelling along normalize(-0.4, 1, -0.3)
-    /// (from above, in front and to the right).
+    /// 0.25/0.22/0.2) and, if the scene has no lights yet, a sun of irradiance 3 travelling
+    /// along normalize(-0.4, 1, -0.3) (from above, in front and to the right).
     pub fn add_default_lighting(&mut self) {
         self.environment = Environment::Sky {
             zenith: [0.35, 0.5, 0.9],
             horizon: [0.9, 0.95, 1.0],
             ground: [0.25, 0.22, 0.2],
         };
+        if !self.lights.is_empty() {
+            return;
+        }
         self.lights.push(Light::Directional {
             direction: Vec3::new(-0.4, 1.0, -0.3).normalize(),
             irradiance: [3.0, 2.9, 2.7],
@@ -659,6 +698,46 @@ fn value_noise(p: Vec3) -> f32 {
 
 #[cfg(test)]
 mod tests {
+    /// glTF's smooth spot edge at known angles: full inside the inner cone (20 degrees),
+    /// nothing outside the outer one (40 degrees), and between them the square of where the
+    /// cosine lies between the two cones' cosines.
+    #[test]
+    fn a_spot_light_falls_off_between_its_cones_as_gltf_does() {
+        let axis = glam::Vec3::new(0.0, 1.0, 0.0);
+        let spot = super::Spot::new(axis, 20f32.to_radians(), 40f32.to_radians());
+        let at = |deg: f32| {
+            let a = deg.to_radians();
+            // Tilted away from the axis about z.
+            spot.falloff(glam::Vec3::new(a.sin(), a.cos(), 0.0))
+        };
+        let (ci, co) = (20f64.to_radians().cos(), 40f64.to_radians().cos());
+        for deg in [0.0, 10.0, 19.9] {
+            assert!((at(deg) - 1.0).abs() < 1e-6, "{deg} degrees: {}", at(deg));
+        }
+        for deg in [40.1, 60.0, 90.0, 180.0] {
+            assert_eq!(at(deg), 0.0, "{deg} degrees");
+        }
+        for deg in [25.0f64, 30.0, 35.0] {
+            let t = (deg.to_radians().cos() - co) / (ci - co);
+            let want = t * t;
+            let got = at(deg as f32) as f64;
+            assert!(
+                (got - want).abs() < 1e-5,
+                "{deg} degrees: {got}, expected {want}"
+            );
+        }
+        // The cosine halfway between the cones: a quarter.
+        let half = ((ci + co) / 2.0).acos().to_degrees() as f32;
+        assert!((at(half) - 0.25).abs() < 1e-4, "{}", at(half));
+        // Equal cones make a hard edge, not a division by zero.
+        let hard = super::Spot::new(axis, 0.5, 0.5);
+        assert_eq!(hard.falloff(axis), 1.0);
+        assert_eq!(
+            hard.falloff(glam::Vec3::new(0.6f32.sin(), 0.6f32.cos(), 0.0)),
+            0.0
+        );
+    }
+
     #[test]
     fn texture_wrap_modes_map_coordinates_outside_the_image() {
         // A 2 x 1 image: pixel 0 covers u in [0, 0.5), pixel 1 [0.5, 1).
