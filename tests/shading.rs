@@ -198,20 +198,12 @@ fn an_emissive_panel_close_to_a_wall_lights_it_by_its_configuration_factor() {
     );
 }
 
-/// The same panel from a glTF file whose emissive texture is white on its left half and
-/// black on its right: the wall gets the configuration factor of the left half alone, and the
-/// camera sees the panel's left half at radiance 2 and its right half black (before, glTF
-/// emissive textures were ignored and the whole panel glowed).
-#[test]
-fn a_gltf_emissive_texture_lights_only_where_it_is_bright() {
-    let dir = temp_dir("panel-texture");
-    // The panel in the x-y plane, x and y in [-0.25, 0.25], u = (x + 0.25) / 0.5.
-    let corners = [
-        [-0.25f32, -0.25],
-        [0.25, -0.25],
-        [0.25, 0.25],
-        [-0.25, 0.25],
-    ];
+/// Writes `panel.gltf` (with `panel.bin`): a square in the x-y plane, x and y in
+/// [-half, half], facing -z (towards a camera at the origin once placed at z > 0), of
+/// `material`, whose texture 0 is `image` (a file in `dir`) with clamped edges, mapped with
+/// u = (x + half) / (2 half) and v = (half - y) / (2 half).
+fn write_panel(dir: &std::path::Path, half: f32, material: serde_json::Value, image: &str) {
+    let corners = [[-half, -half], [half, -half], [half, half], [-half, half]];
     let mut bin: Vec<u8> = Vec::new();
     for c in corners {
         for v in [c[0], c[1], 0.0] {
@@ -219,7 +211,7 @@ fn a_gltf_emissive_texture_lights_only_where_it_is_bright() {
         }
     }
     for c in corners {
-        for v in [(c[0] + 0.25) / 0.5, (0.25 - c[1]) / 0.5] {
+        for v in [(c[0] + half) / (2.0 * half), (half - c[1]) / (2.0 * half)] {
             bin.extend(v.to_le_bytes());
         }
     }
@@ -227,19 +219,18 @@ fn a_gltf_emissive_texture_lights_only_where_it_is_bright() {
         bin.extend(i.to_le_bytes());
     }
     std::fs::write(dir.join("panel.bin"), &bin).unwrap();
-    image::RgbImage::from_fn(64, 2, |x, _| image::Rgb([if x < 32 { 255 } else { 0 }; 3]))
-        .save(dir.join("half.png"))
-        .unwrap();
-    let gltf = serde_json::json!({
+    let uses_emissive_strength = material
+        .to_string()
+        .contains("KHR_materials_emissive_strength");
+    let mut gltf = serde_json::json!({
         "asset": {"version": "2.0"},
         "scenes": [{"nodes": [0]}],
         "nodes": [{"mesh": 0}],
         "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "indices": 2, "material": 0}]}],
-        "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [0.0, 0.0, 0.0, 1.0]}, "emissiveFactor": [1.0, 1.0, 1.0], "emissiveTexture": {"index": 0}, "extensions": {"KHR_materials_emissive_strength": {"emissiveStrength": 2.0}}}],
-        "extensionsUsed": ["KHR_materials_emissive_strength"],
+        "materials": [material],
         "textures": [{"source": 0, "sampler": 0}],
         "samplers": [{"wrapS": 33071, "wrapT": 33071}],
-        "images": [{"uri": "half.png"}],
+        "images": [{"uri": image}],
         "buffers": [{"uri": "panel.bin", "byteLength": bin.len()}],
         "bufferViews": [
             {"buffer": 0, "byteOffset": 0, "byteLength": 48},
@@ -247,12 +238,29 @@ fn a_gltf_emissive_texture_lights_only_where_it_is_bright() {
             {"buffer": 0, "byteOffset": 80, "byteLength": 12}
         ],
         "accessors": [
-            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-0.25, -0.25, 0.0], "max": [0.25, 0.25, 0.0]},
+            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-half, -half, 0.0], "max": [half, half, 0.0]},
             {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"},
             {"bufferView": 2, "componentType": 5123, "count": 6, "type": "SCALAR"}
         ]
     });
+    if uses_emissive_strength {
+        gltf["extensionsUsed"] = serde_json::json!(["KHR_materials_emissive_strength"]);
+    }
     std::fs::write(dir.join("panel.gltf"), gltf.to_string()).unwrap();
+}
+
+/// The same panel from a glTF file whose emissive texture is white on its left half and
+/// black on its right: the wall gets the configuration factor of the left half alone, and the
+/// camera sees the panel's left half at radiance 2 and its right half black (before, glTF
+/// emissive textures were ignored and the whole panel glowed).
+#[test]
+fn a_gltf_emissive_texture_lights_only_where_it_is_bright() {
+    let dir = temp_dir("panel-texture");
+    image::RgbImage::from_fn(64, 2, |x, _| image::Rgb([if x < 32 { 255 } else { 0 }; 3]))
+        .save(dir.join("half.png"))
+        .unwrap();
+    let material = serde_json::json!({"pbrMetallicRoughness": {"baseColorFactor": [0.0, 0.0, 0.0, 1.0]}, "emissiveFactor": [1.0, 1.0, 1.0], "emissiveTexture": {"index": 0}, "extensions": {"KHR_materials_emissive_strength": {"emissiveStrength": 2.0}}});
+    write_panel(&dir, 0.25, material, "half.png");
     let text = format!(
         "{WALL}\n[[object]]\nname = \"panel\"\nshape = \"mesh\"\nfile = \"panel.gltf\"\ny_up = false\nposition = [0.4, 0.0, 1.5]\n"
     );
@@ -419,6 +427,63 @@ fn a_rough_metal_ball_reflects_the_closed_form_albedo_in_its_colour() {
         measured / n as f64,
         expected / n as f64
     );
+}
+
+/// A white glTF panel whose `metallicRoughnessTexture` has three columns, in a uniform
+/// environment L = 0.5 at one bounce, with factors roughness 1 and metallic 1:
+/// - green and blue 1, a rough white metal (alpha 1, F0 = 1): the closed form
+///   L 2 (1 - ln 2) / (1 + cos) at the angle cos between normal and view;
+/// - green 1, blue 0, a rough white dielectric: all the light, L (the coat's energy coupling);
+/// - green 0, blue 1, a smooth white metal (alpha at its least, 0.02): a mirror, L.
+///
+/// Without the texture every column would be the first.
+#[test]
+fn a_metallic_roughness_texture_sets_metal_and_roughness_per_texel() {
+    let dir = temp_dir("mr-panel");
+    let columns = [[255u8, 255, 255], [255, 255, 0], [255, 0, 255]];
+    image::RgbImage::from_fn(96, 2, |x, _| image::Rgb(columns[x as usize / 32]))
+        .save(dir.join("mr.png"))
+        .unwrap();
+    let material =
+        serde_json::json!({"pbrMetallicRoughness": {"metallicRoughnessTexture": {"index": 0}}});
+    write_panel(&dir, 0.6, material, "mr.png");
+    let text = "[environment]\ntype = \"constant\"\ncolor = [0.5, 0.5, 0.5]\n\n[[object]]\nname = \"panel\"\nshape = \"mesh\"\nfile = \"panel.gltf\"\ny_up = false\nposition = [0.0, 0.0, 2.0]\n";
+    let exr = render(&dir, text, 0.0, &["--spp", "64", "--bounces", "1"]);
+    let cam = &SpecCamera::all(&dir.join("rig.json"))[0];
+    let k = 2.0 * (1.0 - std::f64::consts::LN_2);
+    // Per column: the measured and expected sums, and the pixel count.
+    let mut sums = [[0.0f64; 2]; 3];
+    let mut counts = [0usize; 3];
+    for j in 0..exr.height {
+        for i in 0..exr.width {
+            let (d, z) = (exr.at("distance", i, j), exr.at("Z", i, j));
+            if !d.is_finite() {
+                continue;
+            }
+            let ray = cam.direction(i as f64 + 0.5, j as f64 + 0.5).unwrap();
+            let (x, y) = (ray.x * (2.0 / ray.z), ray.y * (2.0 / ray.z));
+            // u = (x + 0.6) / 1.2: columns at x < -0.2, -0.2..0.2, > 0.2; away from their
+            // edges and the panel's.
+            let c = ((x + 0.6) / 0.4).floor() as usize;
+            let inside = (x + 0.6) - 0.4 * c as f64;
+            if c > 2 || !(0.03..0.37).contains(&inside) || y.abs() > 0.57 {
+                continue;
+            }
+            let cos = z / d;
+            let expected = if c == 0 { 0.5 * k / (1.0 + cos) } else { 0.5 };
+            sums[c][0] += exr.at("R", i, j);
+            sums[c][1] += expected;
+            counts[c] += 1;
+        }
+    }
+    for c in 0..3 {
+        let [measured, expected] = sums[c].map(|v| v / counts[c] as f64);
+        assert!(counts[c] > 300, "column {c}: {} pixels", counts[c]);
+        assert!(
+            (measured / expected - 1.0).abs() < 0.015,
+            "column {c}: mean {measured}, expected {expected}"
+        );
+    }
 }
 
 #[test]

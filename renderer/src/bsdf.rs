@@ -130,6 +130,92 @@ impl CoatAlbedo {
     }
 }
 
+/// How many roughnesses [`CoatAlbedos`] tabulates.
+const ALBEDO_ROUGHNESSES: usize = 32;
+
+/// Coat albedo tables on a grid of roughness, for coats whose roughness varies over a surface
+/// (a texture): at perceptual roughness `r_k` evenly from `sqrt(MIN_ALPHA)` to 1, GGX alpha
+/// `r_k^2`. 32 tables; building them takes about 28 ms of CPU (0.86 ms a table).
+#[derive(Clone, Debug)]
+pub(crate) struct CoatAlbedos {
+    rows: Vec<CoatAlbedo>,
+}
+
+impl CoatAlbedos {
+    /// Integrates every table ([`CoatAlbedo::new`]) on all cores.
+    pub(crate) fn new() -> Self {
+        use rayon::prelude::*;
+        let rows = (0..ALBEDO_ROUGHNESSES)
+            .into_par_iter()
+            .map(|k| {
+                let r = Self::roughness(k);
+                CoatAlbedo::new(r * r)
+            })
+            .collect();
+        CoatAlbedos { rows }
+    }
+
+    /// The perceptual roughness of row `k`.
+    fn roughness(k: usize) -> f32 {
+        let r0 = MIN_ALPHA.sqrt();
+        r0 + (1.0 - r0) * k as f32 / (ALBEDO_ROUGHNESSES - 1) as f32
+    }
+
+    /// The albedo of a coat of GGX `alpha` (clamped to [`MIN_ALPHA`, 1]), interpolated
+    /// linearly in perceptual roughness between the two nearest tables.
+    pub(crate) fn at(&self, alpha: f32) -> Albedo<'_> {
+        let r0 = MIN_ALPHA.sqrt();
+        let r = alpha.clamp(MIN_ALPHA, 1.0).sqrt();
+        let x = ((r - r0) / (1.0 - r0)).clamp(0.0, 1.0) * (ALBEDO_ROUGHNESSES - 1) as f32;
+        let k = (x as usize).min(ALBEDO_ROUGHNESSES - 2);
+        Albedo {
+            lo: &self.rows[k],
+            hi: &self.rows[k + 1],
+            t: x - k as f32,
+        }
+    }
+}
+
+/// A coat's directional albedo: one [`CoatAlbedo`] table, or two neighbouring tables of
+/// [`CoatAlbedos`] and how far between them its roughness lies.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Albedo<'t> {
+    lo: &'t CoatAlbedo,
+    hi: &'t CoatAlbedo,
+    /// 0 at `lo`, 1 at `hi`.
+    t: f32,
+}
+
+impl<'t> Albedo<'t> {
+    /// The albedo of a coat of exactly `table`'s roughness.
+    pub(crate) fn of(table: &'t CoatAlbedo) -> Self {
+        Albedo {
+            lo: table,
+            hi: table,
+            t: 0.0,
+        }
+    }
+
+    fn mix(&self, f: impl Fn(&CoatAlbedo) -> Vec3) -> Vec3 {
+        let a = f(self.lo);
+        if self.t == 0.0 {
+            a
+        } else {
+            a + (f(self.hi) - a) * self.t
+        }
+    }
+
+    /// [`CoatAlbedo::at`], interpolated.
+    fn at(&self, mu: f32, f0: Vec3) -> Vec3 {
+        self.mix(|e| e.at(mu, f0))
+    }
+
+    /// [`CoatAlbedo::average`], interpolated.
+    fn average(&self, f0: Vec3) -> Vec3 {
+        self.mix(|e| e.average(f0))
+    }
+}
+
 /// A glossy coat at a surface point.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Coat<'t> {
@@ -138,7 +224,7 @@ pub(crate) struct Coat<'t> {
     /// Reflectance at normal incidence per channel, in [0, 1].
     pub f0: Vec3,
     /// The directional albedo of a coat of this alpha.
-    pub albedo: &'t CoatAlbedo,
+    pub albedo: Albedo<'t>,
 }
 
 /// A shading frame and the BSDF at a surface point.
@@ -253,7 +339,7 @@ mod tests {
             coat: coat.map(|(alpha, f0, albedo)| Coat {
                 alpha,
                 f0: Vec3::splat(f0),
-                albedo,
+                albedo: Albedo::of(albedo),
             }),
         }
     }
@@ -315,7 +401,7 @@ mod tests {
                 coat: Some(Coat {
                     alpha,
                     f0,
-                    albedo: &table,
+                    albedo: Albedo::of(&table),
                 }),
             };
             let rgb = reflected_rgb(&b, toward(cos_o), 800);
@@ -336,6 +422,47 @@ mod tests {
             } else {
                 assert!(rgb.x < rgb.y && rgb.y < rgb.z, "{rgb}");
             }
+        }
+    }
+
+    /// Between the grid's roughnesses, the interpolated albedo is the albedo integrated for
+    /// that roughness, to 0.5 % of the light; at a grid roughness it is that table's.
+    #[test]
+    fn the_roughness_grid_interpolates_the_albedo_between_its_tables() {
+        let grid = CoatAlbedos::new();
+        let mut worst = 0.0f32;
+        for k in 0..ALBEDO_ROUGHNESSES - 1 {
+            let r = 0.5 * (CoatAlbedos::roughness(k) + CoatAlbedos::roughness(k + 1));
+            let exact = CoatAlbedo::new(r * r);
+            let between = grid.at(r * r);
+            for f0 in [0.04f32, 1.0] {
+                let f0 = Vec3::splat(f0);
+                for mu in [0.05f32, 0.3, 0.7, 1.0] {
+                    worst = worst.max((between.at(mu, f0) - exact.at(mu, f0)).x.abs());
+                }
+                worst = worst.max((between.average(f0) - exact.average(f0)).x.abs());
+            }
+        }
+        assert!(worst < 0.005, "worst difference {worst}");
+        let on = CoatAlbedos::roughness(7);
+        assert_eq!(grid.at(on * on).lo, &CoatAlbedo::new(on * on));
+        // Clamped at both ends.
+        assert_eq!(grid.at(0.0).t, 0.0);
+        assert_eq!(grid.at(2.0).t, 1.0);
+        // A white surface with an interpolated coat reflects all the light, as with its own.
+        let r = 0.5 * (CoatAlbedos::roughness(10) + CoatAlbedos::roughness(11));
+        for cos_o in [1.0f32, 0.3] {
+            let b = Bsdf {
+                n: Vec3::Z,
+                albedo: Vec3::ONE,
+                coat: Some(Coat {
+                    alpha: r * r,
+                    f0: Vec3::splat(0.04),
+                    albedo: grid.at(r * r),
+                }),
+            };
+            let white = reflected(&b, toward(cos_o), 800);
+            assert!((white - 1.0).abs() < 0.015, "cos_o {cos_o}: {white}");
         }
     }
 

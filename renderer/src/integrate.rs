@@ -5,7 +5,7 @@
 
 use glam::{DVec3, Vec2, Vec3};
 
-use crate::bsdf::{Bsdf, Coat, CoatAlbedo, MIN_ALPHA, cosine_sample};
+use crate::bsdf::{Albedo, Bsdf, Coat, CoatAlbedo, CoatAlbedos, MIN_ALPHA, cosine_sample};
 use crate::bvh::{Bvh, Hit, Occluder, Segment};
 use crate::camera::Ray64;
 use crate::sampler::Rng;
@@ -67,8 +67,11 @@ pub struct Integrator<'a> {
     env_is_black: bool,
     /// Number of indirect bounces after the first hit (0 = direct lighting only).
     bounces: u32,
-    /// Per material of the scene, the directional albedo of its glossy coat, if it has one.
+    /// Per material of the scene, the directional albedo of its glossy coat, if it has one
+    /// of one roughness.
     coats: Vec<Option<CoatAlbedo>>,
+    /// Tables for coats whose roughness a texture sets, if the scene has any.
+    textured_coats: Option<CoatAlbedos>,
 }
 
 /// Ray counts of one evaluation, for throughput figures.
@@ -106,14 +109,15 @@ pub struct Truth {
     pub object: u32,
 }
 
-/// The coat albedo table of each material with a glossy coat, computed once per distinct
-/// roughness.
+/// The coat albedo table of each material with a glossy coat of one roughness (no texture),
+/// computed once per distinct roughness.
 fn coat_albedos(materials: &[Material]) -> Vec<Option<CoatAlbedo>> {
     let mut known: Vec<(f32, CoatAlbedo)> = Vec::new();
     materials
         .iter()
         .map(|m| {
-            let alpha = m.glossy?.roughness.max(MIN_ALPHA);
+            let g = m.glossy.filter(|g| g.map.is_none())?;
+            let alpha = g.roughness.max(MIN_ALPHA);
             if let Some((_, t)) = known.iter().find(|(a, _)| *a == alpha) {
                 return Some(t.clone());
             }
@@ -298,6 +302,11 @@ impl<'a> Integrator<'a> {
             env_is_black,
             bounces,
             coats: coat_albedos(&scene.materials),
+            textured_coats: scene
+                .materials
+                .iter()
+                .any(|m| m.glossy.is_some_and(|g| g.map.is_some()))
+                .then(CoatAlbedos::new),
         }
     }
 
@@ -346,22 +355,29 @@ impl<'a> Integrator<'a> {
         let uv = t.uv[0] * w + t.uv[1] * u + t.uv[2] * v;
         let material = &self.scene.materials[t.material as usize];
         let mut albedo = to_v(self.scene.base_color(material, p, uv));
-        let coat = material
-            .glossy
-            .zip(self.coats[t.material as usize].as_ref())
-            .map(|(g, table)| {
-                // Metalness moves the base colour from the diffuse base into the coat.
-                // (Clamped: a scene file's colour may exceed 1.)
-                let f0 = Vec3::splat(g.specular)
-                    .lerp(albedo, g.metallic)
-                    .clamp(Vec3::ZERO, Vec3::ONE);
-                albedo *= 1.0 - g.metallic;
-                Coat {
-                    alpha: g.roughness.max(MIN_ALPHA),
-                    f0,
-                    albedo: table,
-                }
-            });
+        let coat = material.glossy.map(|g| {
+            let (alpha, metallic) = self.scene.glossy_at(&g, uv);
+            let alpha = alpha.max(MIN_ALPHA);
+            let table = match &self.coats[t.material as usize] {
+                Some(table) => Albedo::of(table),
+                None => self
+                    .textured_coats
+                    .as_ref()
+                    .expect("built for every textured coat")
+                    .at(alpha),
+            };
+            // Metalness moves the base colour from the diffuse base into the coat.
+            // (Clamped: a scene file's colour may exceed 1.)
+            let f0 = Vec3::splat(g.specular)
+                .lerp(albedo, metallic)
+                .clamp(Vec3::ZERO, Vec3::ONE);
+            albedo *= 1.0 - metallic;
+            Coat {
+                alpha,
+                f0,
+                albedo: table,
+            }
+        });
         Surface {
             p,
             ng,

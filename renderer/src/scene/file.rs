@@ -448,6 +448,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     roughness,
                     specular,
                     metallic,
+                    map: None,
                 });
             }
             "emissive" => {

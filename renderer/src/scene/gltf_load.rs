@@ -3,7 +3,8 @@
 //! lines are skipped), base colour factor and texture (through the texture coordinate set it
 //! names, with its sampler's wrap modes; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`) and texture (through the same coordinate set), and a glossy coat for
 //! smooth or metallic materials (roughness^2 as GGX alpha; reflectance 0.04 at normal incidence
-//! blended to the base colour, and the diffuse base to black, by metalness). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
+//! blended to the base colour, and the diffuse base to black, by metalness), scaled per texel
+//! by a `metallicRoughnessTexture` (green: roughness, blue: metalness; linear). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
 //! OBJ does. `KHR_lights_punctual` lights are placed by their nodes ([`Ctx::light`]).
 
 use std::collections::HashMap;
@@ -56,7 +57,8 @@ struct Ctx<'a> {
     images: &'a [gltf::image::Data],
     buffers: &'a [gltf::buffer::Data],
     materials: HashMap<Option<usize>, u32>,
-    textures: HashMap<usize, u32>,
+    /// Scene texture of each (image, decoded from sRGB).
+    textures: HashMap<(usize, bool), u32>,
     material_override: Option<u32>,
 }
 
@@ -362,28 +364,36 @@ impl Ctx<'_> {
             let f32s = (Dimensions::Vec3, &[DataType::F32][..]);
             self.check_accessor(&normal, at, "NORMAL", f32s, Some(vertices))?;
         }
-        // The set the base colour and emissive textures read, if the primitive's own material
-        // has them (triangles carry one set).
+        // The set the base colour, emissive and metallic-roughness textures read, if the
+        // primitive's own material has them (triangles carry one set).
         let textured = match self.material_override {
             Some(_) => None,
             None => {
                 let m = prim.material();
-                let base = m.pbr_metallic_roughness().base_color_texture();
-                let sets = (
-                    base.map(|t| t.tex_coord()),
-                    m.emissive_texture().map(|t| t.tex_coord()),
-                );
-                if let (Some(b), Some(e)) = sets
-                    && b != e
-                {
+                let pbr = m.pbr_metallic_roughness();
+                let sets = [
+                    (
+                        "base colour",
+                        pbr.base_color_texture().map(|t| t.tex_coord()),
+                    ),
+                    ("emissive", m.emissive_texture().map(|t| t.tex_coord())),
+                    (
+                        "metallic-roughness",
+                        pbr.metallic_roughness_texture().map(|t| t.tex_coord()),
+                    ),
+                ];
+                let used: Vec<(&str, u32)> =
+                    sets.iter().filter_map(|&(n, s)| Some((n, s?))).collect();
+                if let Some(&(other, e)) = used.iter().find(|&&(_, s)| s != used[0].1) {
+                    let (first, b) = used[0];
                     return Err(Error::parse(
                         self.path,
                         format!(
-                            "{at}: its material reads its base colour texture through TEXCOORD_{b} and its emissive texture through TEXCOORD_{e}; expected one set for both"
+                            "{at}: its material reads its {first} texture through TEXCOORD_{b} and its {other} texture through TEXCOORD_{e}; expected one set for all"
                         ),
                     ));
                 }
-                sets.0.or(sets.1)
+                used.first().map(|&(_, s)| s)
             }
         };
         let set = textured.unwrap_or(0);
@@ -548,7 +558,7 @@ impl Ctx<'_> {
         let tint = [f[0], f[1], f[2]];
         let base = match pbr.base_color_texture() {
             Some(info) => {
-                let TextureMap { texture, wrap } = self.texture_map(&info.texture())?;
+                let TextureMap { texture, wrap } = self.texture_map(&info.texture(), true)?;
                 ColorSource::Texture {
                     texture,
                     tint,
@@ -558,16 +568,21 @@ impl Ctx<'_> {
             None => ColorSource::Constant(tint),
         };
         let emission_map = match m.emissive_texture() {
-            Some(info) => Some(self.texture_map(&info.texture())?),
+            Some(info) => Some(self.texture_map(&info.texture(), true)?),
             None => None,
         };
         let strength = m.emissive_strength().unwrap_or(1.0);
         let emission = m.emissive_factor().map(|e| e * strength);
         let (metal, rough) = (pbr.metallic_factor(), pbr.roughness_factor());
-        let glossy = (rough < 0.6 || metal > 0.5).then(|| Glossy {
+        let map = match pbr.metallic_roughness_texture() {
+            Some(info) => Some(self.texture_map(&info.texture(), false)?),
+            None => None,
+        };
+        let glossy = (map.is_some() || rough < 0.6 || metal > 0.5).then(|| Glossy {
             roughness: (rough * rough).clamp(0.02, 1.0),
             specular: 0.04,
             metallic: metal.clamp(0.0, 1.0),
+            map,
         });
         let id = self.scene.add_material(Material {
             name,
@@ -580,19 +595,19 @@ impl Ctx<'_> {
         Ok(id)
     }
 
-    /// A texture's image (decoded once per image, sRGB to linear) and its sampler's wrap
-    /// modes.
-    fn texture_map(&mut self, t: &gltf::Texture) -> Result<TextureMap> {
+    /// A texture's image (decoded once per image and decoding, from sRGB to linear if `srgb`)
+    /// and its sampler's wrap modes.
+    fn texture_map(&mut self, t: &gltf::Texture, srgb: bool) -> Result<TextureMap> {
         let img = t.source().index();
-        let texture = match self.textures.get(&img) {
+        let texture = match self.textures.get(&(img, srgb)) {
             Some(&t) => t,
             None => {
                 let data = self.images.get(img).ok_or_else(|| {
                     Error::parse(self.path, format!("texture image {img} is missing"))
                 })?;
-                self.scene.textures.push(convert_image(data));
+                self.scene.textures.push(convert_image(data, srgb));
                 let t = (self.scene.textures.len() - 1) as u32;
-                self.textures.insert(img, t);
+                self.textures.insert((img, srgb), t);
                 t
             }
         };
@@ -606,8 +621,8 @@ impl Ctx<'_> {
     }
 }
 
-/// A decoded glTF image (8/16-bit sRGB or float linear) as linear RGB.
-fn convert_image(d: &gltf::image::Data) -> RgbImage {
+/// A decoded glTF image (8/16-bit sRGB if `srgb`, else linear; floats linear) as linear RGB.
+fn convert_image(d: &gltf::image::Data, srgb: bool) -> RgbImage {
     use gltf::image::Format::*;
     let n = (d.width * d.height) as usize;
     let (channels, bytes_per) = match d.format {
@@ -625,11 +640,10 @@ fn convert_image(d: &gltf::image::Data) -> RgbImage {
     let sample = |i: usize, c: usize| -> f32 {
         let c = if channels < 3 { 0 } else { c };
         let o = (i * channels + c) * bytes_per;
+        let decode = |v: f32| if srgb { srgb_to_linear(v) } else { v };
         match bytes_per {
-            1 => srgb_to_linear(d.pixels[o] as f32 / 255.0),
-            2 => {
-                srgb_to_linear(u16::from_le_bytes([d.pixels[o], d.pixels[o + 1]]) as f32 / 65535.0)
-            }
+            1 => decode(d.pixels[o] as f32 / 255.0),
+            2 => decode(u16::from_le_bytes([d.pixels[o], d.pixels[o + 1]]) as f32 / 65535.0),
             _ => f32::from_le_bytes([
                 d.pixels[o],
                 d.pixels[o + 1],
@@ -1059,6 +1073,52 @@ mod tests {
                 e.contains(field) && e.contains(material) && e.contains(">= 0"),
                 "{e}"
             );
+        }
+    }
+
+    /// A `metallicRoughnessTexture` is read linear (not as sRGB) and scales the factors per
+    /// texel: the green channel the perceptual roughness, the blue channel the metalness. Its
+    /// material gets a coat even where its factors alone would not, and its texture
+    /// coordinates must be the base colour's.
+    #[test]
+    fn the_metallic_roughness_texture_scales_the_factors_per_texel() {
+        // The helper's texture is one texel (200, 100, 50).
+        let accessors = serde_json::json!([positions(), {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]);
+        let mut json = textured(
+            serde_json::json!({"POSITION": 0, "TEXCOORD_0": 1}),
+            accessors,
+        );
+        json["materials"] = serde_json::json!([{"pbrMetallicRoughness": {
+            "baseColorTexture": {"index": 0},
+            "roughnessFactor": 0.9, "metallicFactor": 0.4,
+            "metallicRoughnessTexture": {"index": 0}
+        }}]);
+        let scene = load_gltf("mr", &square(&[0.5; 8]), json.clone()).unwrap();
+        let g = scene.materials[0]
+            .glossy
+            .expect("a coat, though roughness 0.9 >= 0.6");
+        let map = g.map.expect("the texture");
+        let (alpha, metallic) = scene.glossy_at(&g, Vec2::new(0.5, 0.5));
+        let (green, blue) = (100.0f32 / 255.0, 50.0f32 / 255.0);
+        assert!((alpha - (0.9 * green).powi(2)).abs() < 1e-6, "{alpha}");
+        assert!((metallic - 0.4 * blue).abs() < 1e-6, "{metallic}");
+        // Its own image, linear; the base colour's is decoded from sRGB.
+        let ColorSource::Texture { texture, .. } = scene.materials[0].base else {
+            panic!("a base colour texture")
+        };
+        assert_ne!(texture, map.texture);
+        assert!((scene.textures[texture as usize].pixels[0][1] - 0.1270).abs() < 1e-3);
+        // Another set than the base colour's.
+        json["materials"][0]["pbrMetallicRoughness"]["metallicRoughnessTexture"]["texCoord"] =
+            serde_json::json!(1);
+        let e = load_gltf("mr-set", &square(&[0.5; 8]), json)
+            .unwrap_err()
+            .to_string();
+        for want in [
+            "base colour texture through TEXCOORD_0",
+            "metallic-roughness texture through TEXCOORD_1",
+        ] {
+            assert!(e.contains(want), "{e}");
         }
     }
 

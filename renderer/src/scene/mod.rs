@@ -121,6 +121,10 @@ pub struct Glossy {
     /// `specular` to the base colour (per channel), and the diffuse base from the base colour
     /// to black. 1 is a metal (glTF's metallic-roughness model).
     pub metallic: f32,
+    /// glTF's `metallicRoughnessTexture`, linear: per texel, its green channel multiplies the
+    /// perceptual roughness (so `roughness`, the alpha, by its square) and its blue channel
+    /// `metallic` ([`Scene::glossy_at`]).
+    pub map: Option<TextureMap>,
 }
 
 impl Material {
@@ -638,6 +642,20 @@ impl Scene {
                 let image = &self.textures[map.texture as usize];
                 let c = sample_bilinear(image, uv.x, uv.y, map.wrap[0], map.wrap[1]);
                 [0, 1, 2].map(|i| c[i] * m.emission[i])
+            }
+        }
+    }
+
+    /// A glossy coat's GGX alpha and metalness at texture coordinates `uv`: `g`'s own, or
+    /// scaled by its map's texel there ([`Glossy::map`]).
+    pub fn glossy_at(&self, g: &Glossy, uv: Vec2) -> (f32, f32) {
+        match g.map {
+            None => (g.roughness, g.metallic),
+            Some(map) => {
+                let image = &self.textures[map.texture as usize];
+                let c = sample_bilinear(image, uv.x, uv.y, map.wrap[0], map.wrap[1]);
+                let (rough, metal) = (c[1].clamp(0.0, 1.0), c[2].clamp(0.0, 1.0));
+                (g.roughness * rough * rough, g.metallic * metal)
             }
         }
     }

@@ -117,6 +117,7 @@ pub(super) fn load(
                 .clamp(0.02, 1.0),
             specular: spec.clamp(0.0, 1.0),
             metallic: 0.0,
+            map: None,
         });
         mat_ids.push(scene.add_material(Material {
             name: m.name.clone(),
