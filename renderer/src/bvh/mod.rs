@@ -115,10 +115,16 @@ impl Segment {
         Segment::ray(ray.origin.as_vec3(), ray.direction.as_vec3(), tmin)
     }
 
+    /// The segment as obvhs's ray. A direction component of -0.0 becomes +0.0: obvhs takes
+    /// its inverse as negative (`signum(-0.0)` is -1) while the traversals take its sign from
+    /// `direction < 0.0` (false), and the box tests with the two disagreeing missed every box,
+    /// so that such a ray (a shadow ray towards a sun with a zero component, negated) went
+    /// through everything.
     pub(super) fn to_ray(self) -> Ray {
         Ray::new(
             Vec3A::from(self.origin),
-            Vec3A::from(self.dir),
+            // x + 0.0 is x, but for -0.0, which it makes +0.0.
+            Vec3A::from(self.dir + Vec3::ZERO),
             self.tmin,
             self.tmax,
         )
@@ -1060,6 +1066,66 @@ mod tests {
         let empty = Bvh::build(&Scene::empty("<empty>"));
         empty.occluded_packets(&rows[0][..11], &mut Occluder::default(), &mut answers);
         assert_eq!(answers, vec![false; 11]);
+    }
+
+    /// Rays with a direction component of -0.0 get the answers of the same rays with +0.0,
+    /// from every query, and those hit what brute force over the triangles hits. (Before,
+    /// obvhs's inverse direction and the traversals' octant disagreed on the sign of -0.0
+    /// and such rays missed every box: a sun's shadow rays with a zero component passed
+    /// through everything.)
+    #[test]
+    fn a_direction_component_of_negative_zero_counts_as_zero() {
+        let (b, all) = room_20k();
+        let (mut pos, mut neg) = (Vec::new(), Vec::new());
+        for (k, s) in random_segments(11, 3000).into_iter().enumerate() {
+            let axis = k % 3;
+            let mut d = s.dir;
+            d[axis] = 0.0;
+            let Some(d) = d.try_normalize() else {
+                continue;
+            };
+            let mut minus = d;
+            minus[axis] = -0.0;
+            pos.push(Segment { dir: d, ..s });
+            neg.push(Segment { dir: minus, ..s });
+        }
+        let mut hits = 0;
+        for (k, (&p, &n)) in pos.iter().zip(&neg).enumerate() {
+            let want = b.closest_f32(p);
+            assert_eq!(b.closest_f32(n), want, "ray {k}");
+            assert_eq!(b.closest_f32_scattered(n), want, "ray {k}");
+            assert_eq!(b.occluded(n), want.is_some(), "ray {k}");
+            assert_eq!(b.occluded_scattered(n), want.is_some(), "ray {k}");
+            let ray = n.to_ray();
+            let brute = all
+                .iter()
+                .map(|t| t.intersect(&ray))
+                .fold(f32::INFINITY, f32::min);
+            assert_eq!(
+                want.map(|w| w.1),
+                (brute < ray.tmax).then_some(brute),
+                "ray {k}"
+            );
+            hits += want.is_some() as usize;
+        }
+        assert!(hits > pos.len() / 2, "{hits} of {}", pos.len());
+        let (mut a, mut c) = (Vec::new(), Vec::new());
+        b.closest_f32_packets(&pos, &mut a);
+        b.closest_f32_packets(&neg, &mut c);
+        assert_eq!(
+            a.iter().map(|h| h.map(|h| h.1)).collect::<Vec<_>>(),
+            c.iter().map(|h| h.map(|h| h.1)).collect::<Vec<_>>()
+        );
+        b.closest_f32_batch(&pos, &mut a);
+        b.closest_f32_batch(&neg, &mut c);
+        assert_eq!(a, c);
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        b.occluded_batch(&pos, &mut x);
+        b.occluded_batch(&neg, &mut y);
+        assert_eq!(x, y);
+        b.occluded_packets(&pos, &mut Occluder::default(), &mut x);
+        b.occluded_packets(&neg, &mut Occluder::default(), &mut y);
+        assert_eq!(x, y);
     }
 
     #[test]
