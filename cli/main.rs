@@ -631,7 +631,7 @@ fn run_bench(a: BenchArgs) -> Result<()> {
                 })
             };
             let bounce = timed(&|r| r.trace_bounces(&bvh));
-            let shadow = Some(timed(&|r| r.trace_shadows(&bvh))).filter(|s| s.0 > 0);
+            let shadow = Some(timed(&|r| r.trace_shadows(scene, &bvh))).filter(|s| s.0 > 0);
             drop(secondary);
             let render = (!a.no_render).then(|| {
                 let mut best = f64::INFINITY;

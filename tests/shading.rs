@@ -310,6 +310,73 @@ fn a_gltf_emissive_texture_lights_only_where_it_is_bright() {
     );
 }
 
+/// A glTF panel in front of the wall whose alpha MASK texture cuts away its left half
+/// (alpha 0; the right half 1), under a sun slanting to -x (direction (-0.5, 0, 1)): the
+/// camera sees the wall through the cut half (the truth's Z is the wall's), and on the wall
+/// behind it the shadow of the opaque half alone, shifted 0.25 m to -x: black where that
+/// shadow falls, lit as by the sun alone (albedo times the sun's cosine) where the cut
+/// half's would. Before, alpha was ignored and the whole panel was opaque.
+#[test]
+fn an_alpha_mask_cuts_away_a_surface_for_every_ray() {
+    let dir = temp_dir("cutout");
+    image::RgbaImage::from_fn(64, 2, |x, _| {
+        image::Rgba([255, 255, 255, if x < 32 { 0 } else { 255 }])
+    })
+    .save(dir.join("mask.png"))
+    .unwrap();
+    let material = serde_json::json!({"alphaMode": "MASK", "pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}});
+    write_panel(&dir, 0.25, material, "mask.png");
+    let pi = std::f64::consts::PI;
+    let text = format!(
+        "{WALL}\n[[object]]\nname = \"panel\"\nshape = \"mesh\"\nfile = \"panel.gltf\"\ny_up = false\nposition = [0.0, 0.0, 1.5]\n\n[[light]]\ntype = \"directional\"\ndirection = [-0.5, 0.0, 1.0]\nirradiance = [{pi}, {pi}, {pi}]\n"
+    );
+    let exr = render(&dir, &text, 0.0, &["--spp", "4", "--bounces", "0"]);
+    let cam = &SpecCamera::all(&dir.join("rig.json"))[0];
+    let lit = 0.5 / 1.25f64.sqrt();
+    let (mut through, mut opaque, mut shadowed, mut sunny) = (0, 0, 0, 0);
+    for j in 0..exr.height {
+        for i in 0..exr.width {
+            let ray = cam.direction(i as f64 + 0.5, j as f64 + 0.5).unwrap();
+            // Where the pixel's ray crosses the panel's plane, and the wall's.
+            let (px, py) = (ray.x * 1.5 / ray.z, ray.y * 1.5 / ray.z);
+            let (wx, wy) = (ray.x * 2.0 / ray.z, ray.y * 2.0 / ray.z);
+            let (z, r) = (exr.at("Z", i, j), exr.at("R", i, j));
+            if py.abs() < 0.22 && (0.03..0.22).contains(&px.abs()) {
+                if px < 0.0 {
+                    assert!(
+                        (z - 2.0).abs() < 1e-3,
+                        "({i},{j}) through the cut half: Z {z}"
+                    );
+                    through += 1;
+                } else {
+                    assert!(
+                        (z - 1.5).abs() < 1e-3,
+                        "({i},{j}) on the opaque half: Z {z}"
+                    );
+                    opaque += 1;
+                }
+            }
+            if (z - 2.0).abs() > 1e-3 || wy.abs() > 0.2 {
+                continue;
+            }
+            if (-0.22..-0.03).contains(&wx) {
+                assert_eq!(r, 0.0, "({i},{j}) in the opaque half's shadow at x {wx}");
+                shadowed += 1;
+            } else if (-0.47..-0.28).contains(&wx) {
+                assert!(
+                    (r - lit).abs() < 1e-4,
+                    "({i},{j}) where the cut half's shadow would be: {r}, expected {lit}"
+                );
+                sunny += 1;
+            }
+        }
+    }
+    assert!(
+        [through, opaque, shadowed, sunny].iter().all(|&n| n > 100),
+        "{through} pixels through, {opaque} opaque, {shadowed} shadowed, {sunny} sunny"
+    );
+}
+
 #[test]
 fn furnace_box_sums_the_bounces() {
     // Inside a closed box whose walls emit 1 and reflect 0.5: with B bounces the radiance is

@@ -26,6 +26,7 @@ pub fn generated_room(target_triangles: usize) -> Scene {
         emission: [0.0; 3],
         emission_map: None,
         glossy: None,
+        cutout: None,
     });
     let ball = scene.add_material(Material::diffuse("ball", [0.6, 0.3, 0.2]));
     let room = scene.add_object("room");
@@ -184,10 +185,10 @@ impl SecondaryRays {
     /// Traces the shadow rays (any hit) on all cores, in batches of 1024 with
     /// [`Bvh::occluded_batch`], the query the renderer traces those of bounce hits with; hits
     /// are blocked rays.
-    pub fn trace_shadows(&self, bvh: &Bvh) -> Traced {
+    pub fn trace_shadows(&self, scene: &Scene, bvh: &Bvh) -> Traced {
         count_in_batches(&self.shadow, |chunk| {
             let mut blocked = Vec::with_capacity(chunk.len());
-            bvh.occluded_batch(chunk, &mut blocked);
+            bvh.occluded_batch(scene, chunk, &mut blocked);
             blocked.iter().filter(|&&b| b).count()
         })
     }
@@ -286,7 +287,7 @@ mod tests {
         assert_eq!(rays.shadow.len(), rays.bounce.len());
         let (n, hits, _) = rays.trace_bounces(&bvh);
         assert_eq!((n, hits), (20_000, 20_000));
-        let (n, blocked, _) = rays.trace_shadows(&bvh);
+        let (n, blocked, _) = rays.trace_shadows(&scene, &bvh);
         assert_eq!((n, blocked), (20_000, 0));
         // Shadow rays end just short of the light.
         for s in &rays.shadow {
@@ -341,7 +342,7 @@ mod tests {
         let rays = SecondaryRays::prepare(&bvh, &scene, &FromPoint(DVec3::ZERO, 64), 2);
         let (n, hits, _) = rays.trace_bounces(&bvh);
         assert_eq!(hits, n, "the room is closed");
-        let (n, blocked, _) = rays.trace_shadows(&bvh);
+        let (n, blocked, _) = rays.trace_shadows(&scene, &bvh);
         assert!(blocked > n / 20 && blocked < n, "{blocked} of {n} blocked");
     }
 }

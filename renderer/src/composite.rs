@@ -950,12 +950,10 @@ impl Context<'_> {
     fn blocked(&self, ray: &LightRay, dist: f64, count: &mut RayCount) -> bool {
         count.shadow += 1;
         self.bounds.meets(ray.origin, ray.dir, dist)
-            && self.bvh.occluded(Segment::new(
-                ray.origin.as_vec3(),
-                ray.dir.as_vec3(),
-                0.0,
-                dist as f32,
-            ))
+            && self.bvh.occluded(
+                self.scene,
+                Segment::new(ray.origin.as_vec3(), ray.dir.as_vec3(), 0.0, dist as f32),
+            )
     }
 
     /// The unblocked share, in [0, 1], of the irradiance (luminance) that `rays` carry plus

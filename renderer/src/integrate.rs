@@ -193,15 +193,21 @@ impl DeferredDirect {
     /// triangle's direct test and the box tests that lead to it could not make an image
     /// depend on the thread count. Otherwise the rays scatter and are traced with
     /// [`Bvh::occluded_batch`].
-    fn resolve(&mut self, bvh: &Bvh, paths: &mut [Path], count: &mut RayCount, coherent: bool) {
+    fn resolve(
+        &mut self,
+        (scene, bvh): (&Scene, &Bvh),
+        paths: &mut [Path],
+        count: &mut RayCount,
+        coherent: bool,
+    ) {
         if self.vertices.is_empty() {
             return;
         }
         count.shadow += self.rays.len() as u64;
         if coherent {
-            self.trace_coherent(bvh);
+            self.trace_coherent(scene, bvh);
         } else {
-            bvh.occluded_batch(&self.rays, &mut self.blocked);
+            bvh.occluded_batch(scene, &self.rays, &mut self.blocked);
         }
         let mut answers = self.blocked.iter();
         for v in &self.vertices {
@@ -222,10 +228,15 @@ impl DeferredDirect {
 
     /// The coherent case of [`DeferredDirect::resolve`]: each light slot's rays in packets,
     /// in order, into `blocked`.
-    fn trace_coherent(&mut self, bvh: &Bvh) {
+    fn trace_coherent(&mut self, scene: &Scene, bvh: &Bvh) {
         let one = self.slots[..].first().copied().unwrap_or(0);
         if self.slots.iter().all(|&s| s == one) {
-            bvh.occluded_packets(&self.rays, &mut Occluder::default(), &mut self.blocked);
+            bvh.occluded_packets(
+                scene,
+                &self.rays,
+                &mut Occluder::default(),
+                &mut self.blocked,
+            );
             return;
         }
         self.blocked.clear();
@@ -243,7 +254,7 @@ impl DeferredDirect {
             if rays.is_empty() {
                 continue;
             }
-            bvh.occluded_packets(&rays, &mut Occluder::default(), &mut answers);
+            bvh.occluded_packets(scene, &rays, &mut Occluder::default(), &mut answers);
             for ((i, _), &a) in which().zip(&answers) {
                 self.blocked[i] = a;
             }
@@ -476,7 +487,7 @@ impl<'a> Integrator<'a> {
                     next_live.push(i);
                 }
             }
-            deferred.resolve(self.bvh, &mut paths, count, depth == 0);
+            deferred.resolve((self.scene, self.bvh), &mut paths, count, depth == 0);
             if next_live.is_empty() {
                 break;
             }
@@ -810,7 +821,7 @@ mod tests {
             integ.direct(&s, wo, rng, continues, |shadow, c| {
                 if let Some(r) = shadow {
                     count.shadow += 1;
-                    if integ.bvh.occluded(r.segment) {
+                    if integ.bvh.occluded(integ.scene, r.segment) {
                         return;
                     }
                 }

@@ -40,6 +40,9 @@ pub struct Bvh {
     phases: BuildPhases,
     /// Whether the batch queries interleave their rays (see [`l2_cache_bytes`]).
     interleave: bool,
+    /// Whether the scene has cut-away surfaces ([`crate::scene::Cutout`]): then the queries
+    /// that take the scene pass through them.
+    cutouts: bool,
 }
 
 /// Wall time of each step of a BVH build (see [`Bvh::build`]); they add up to nearly all of
@@ -160,6 +163,7 @@ impl Bvh {
             build_time: start.elapsed(),
             phases,
             interleave: false,
+            cutouts: scene.has_cutouts(),
         };
         bvh.interleave = bvh.memory_bytes() > 2 * l2_cache_bytes();
         bvh
@@ -189,7 +193,9 @@ impl Bvh {
     }
 
     /// Closest triangle hit in f32 on segment `s`: (scene triangle, t). Traversal only, tuned
-    /// for coherent rays; used by the benchmark and by [`Bvh::closest`].
+    /// for coherent rays; used by the benchmark and by [`Bvh::closest`]. The f32 queries do
+    /// not see the scene's materials: cut-away parts of surfaces ([`crate::scene::Cutout`])
+    /// are hit like the rest; the queries that take the scene pass through them.
     #[inline]
     pub fn closest_f32(&self, s: Segment) -> Option<(u32, f32)> {
         self.closest_f32_as::<false>(s)
@@ -228,8 +234,59 @@ impl Bvh {
         ray: &Ray64,
         tmin: f32,
     ) -> Option<Hit> {
-        let found = self.closest_f32_as::<SCATTERED>(Segment::of(ray, tmin))?;
-        Some(refined(scene, ray, found))
+        let found = self.closest_f32_as::<SCATTERED>(Segment::of(ray, tmin));
+        self.through_cutouts(scene, ray, tmin, found)
+    }
+
+    /// The hit `found` (scene triangle, f32 t) of `ray` from `tmin` on, refined in f64; where
+    /// it lies on a cut-away part of a surface ([`Scene::is_cut_out`]), the next hit beyond
+    /// it instead, until one is not cut away. (A triangle at the very same f32 t as a
+    /// cut-away hit is passed with it.)
+    fn through_cutouts(
+        &self,
+        scene: &Scene,
+        ray: &Ray64,
+        tmin: f32,
+        mut found: Option<(u32, f32)>,
+    ) -> Option<Hit> {
+        loop {
+            let (tri, t32) = found?;
+            let hit = refined(scene, ray, (tri, t32));
+            if !self.cutouts || !scene.is_cut_out(tri, hit.u as f32, hit.v as f32) {
+                return Some(hit);
+            }
+            found = self.closest_f32_as::<true>(Segment::of(ray, t32.next_up().max(tmin)));
+        }
+    }
+
+    /// Whether segment `s` is blocked, given `found`, the first hit an any-hit traversal
+    /// found on it (a BVH-ordered triangle): by it, unless it is on a surface with cutouts,
+    /// where the segment's hits are walked nearest first until one is not cut away.
+    fn blocks(&self, scene: &Scene, s: Segment, found: Option<(u32, f32)>) -> bool {
+        let Some((k, _)) = found else {
+            return false;
+        };
+        if !self.cutouts {
+            return true;
+        }
+        let tri = self.bvh.primitive_indices[k as usize];
+        let material = scene.triangles[tri as usize].material as usize;
+        if scene.materials[material].cutout.is_none() {
+            return true;
+        }
+        let ray = Ray64 {
+            origin: s.origin.as_dvec3(),
+            direction: s.dir.as_dvec3(),
+        };
+        let mut rest = s;
+        while let Some((tri, t)) = self.closest_f32_as::<true>(rest) {
+            let hit = refined(scene, &ray, (tri, t));
+            if !scene.is_cut_out(tri, hit.u as f32, hit.v as f32) {
+                return true;
+            }
+            rest.tmin = t.next_up();
+        }
+        false
     }
 
     /// [`Bvh::closest`] of every ray of `rays`, into `out` (cleared first), for coherent rays
@@ -250,7 +307,7 @@ impl Bvh {
             found
                 .iter()
                 .zip(rays)
-                .map(|(f, ray)| f.map(|found| refined(scene, ray, found))),
+                .map(|(&f, ray)| self.through_cutouts(scene, ray, tmin, f)),
         );
     }
 
@@ -285,7 +342,7 @@ impl Bvh {
             if let Some(ahead) = found.get(i + AHEAD) {
                 prefetch(ahead);
             }
-            f.map(|found| refined(scene, ray, found))
+            self.through_cutouts(scene, ray, tmin, *f)
         }));
     }
 
@@ -315,11 +372,16 @@ impl Bvh {
 
     /// [`Bvh::occluded_scattered`] of every segment of `rays`, into `out` (cleared first),
     /// several in flight at once as in [`Bvh::closest_batch`].
-    pub fn occluded_batch(&self, rays: &[Segment], out: &mut Vec<bool>) {
+    pub fn occluded_batch(&self, scene: &Scene, rays: &[Segment], out: &mut Vec<bool>) {
         let mut found = Vec::with_capacity(rays.len());
         self.batch::<true>(rays, &mut found);
         out.clear();
-        out.extend(found.iter().map(Option::is_some));
+        out.extend(
+            found
+                .iter()
+                .zip(rays)
+                .map(|(&f, &s)| self.blocks(scene, s, f)),
+        );
     }
 
     /// The traversal of the batch queries: each segment's closest (or, with `ANY`, first
@@ -335,19 +397,20 @@ impl Bvh {
         stream::traverse::<ANY, true>(&self.bvh.nodes, &self.tris, rays, out);
     }
 
-    /// Whether anything lies on segment `s` (any hit, early exit). Tuned for rays related to
-    /// the ones traced just before (the composite's shadow rays towards a light from
+    /// Whether anything of `scene` (the scene the BVH was built from) lies on segment `s`
+    /// (any hit, early exit; cut-away parts of surfaces do not count). Tuned for rays related
+    /// to the ones traced just before (the composite's shadow rays towards a light from
     /// neighbouring points; the renderer traces such rays in packets, [`Bvh::occluded_packets`]).
     #[inline]
-    pub fn occluded(&self, s: Segment) -> bool {
-        self.traverse::<true, false>(&s.to_ray()).is_some()
+    pub fn occluded(&self, scene: &Scene, s: Segment) -> bool {
+        self.blocks(scene, s, self.traverse::<true, false>(&s.to_ray()))
     }
 
     /// [`Bvh::occluded`] tuned for rays unrelated to the ones traced just before (such as the
     /// shadow rays of bounces; the renderer traces those in batches, [`Bvh::occluded_batch`]).
     #[inline]
-    pub fn occluded_scattered(&self, s: Segment) -> bool {
-        self.traverse::<true, true>(&s.to_ray()).is_some()
+    pub fn occluded_scattered(&self, scene: &Scene, s: Segment) -> bool {
+        self.blocks(scene, s, self.traverse::<true, true>(&s.to_ray()))
     }
 
     /// [`Bvh::occluded`] of every segment of `rays`, into `out` (cleared first), for coherent
@@ -357,14 +420,25 @@ impl Bvh {
     /// ray: shadow rays towards the same light from neighbouring points are often blocked by
     /// the same triangle, and then one triangle test answers. The same answers as one by one;
     /// they never depend on `last`.
-    pub fn occluded_packets(&self, rays: &[Segment], last: &mut Occluder, out: &mut Vec<bool>) {
+    pub fn occluded_packets(
+        &self,
+        scene: &Scene,
+        rays: &[Segment],
+        last: &mut Occluder,
+        out: &mut Vec<bool>,
+    ) {
         out.clear();
         // A packet at a time, so that nothing is allocated for the answers.
         let mut found = [None; packet::WIDTH];
         for chunk in rays.chunks(packet::WIDTH) {
             let found = &mut found[..chunk.len()];
             packet::any(&self.bvh.nodes, &self.tris, chunk, &mut last.0, found);
-            out.extend(found.iter().map(Option::is_some));
+            out.extend(
+                found
+                    .iter()
+                    .zip(chunk)
+                    .map(|(&f, &s)| self.blocks(scene, s, f)),
+            );
         }
     }
 
@@ -871,12 +945,12 @@ mod tests {
             for start in (0..rays.len()).step_by(size) {
                 let end = (start + size).min(rays.len());
                 b.closest_batch(&scene, &rays64[start..end], 1e-3, &mut closest);
-                b.occluded_batch(&rays[start..end], &mut occluded);
+                b.occluded_batch(&scene, &rays[start..end], &mut occluded);
                 assert_eq!((closest.len(), occluded.len()), (end - start, end - start));
                 for k in start..end {
                     let single = b.closest_scattered(&scene, &rays64[k], 1e-3);
                     assert_eq!(closest[k - start], single, "closest hit of ray {k}");
-                    let any = b.occluded_scattered(rays[k]);
+                    let any = b.occluded_scattered(&scene, rays[k]);
                     assert_eq!(occluded[k - start], any, "any hit of ray {k}");
                     hits += single.is_some() as u32;
                     blocked += any as u32;
@@ -889,24 +963,25 @@ mod tests {
         // No rays, and a BVH of no triangles.
         let (mut closest, mut occluded) = (vec![None], vec![true]);
         b.closest_batch(&scene, &[], 0.0, &mut closest);
-        b.occluded_batch(&[], &mut occluded);
+        b.occluded_batch(&scene, &[], &mut occluded);
         assert!(closest.is_empty() && occluded.is_empty());
         let empty = Scene::empty("<empty>");
         let mut e = Bvh::build(&empty);
         e.interleave = true;
         e.closest_batch(&empty, &rays64[..5], 0.0, &mut closest);
-        e.occluded_batch(&rays[..5], &mut occluded);
+        e.occluded_batch(&empty, &rays[..5], &mut occluded);
         assert_eq!((closest, occluded), (vec![None; 5], vec![false; 5]));
     }
 
-    /// The 20 k room's BVH, and its triangles as obvhs tests them, in scene order.
-    fn room_20k() -> (Bvh, Vec<RtTriangle>) {
+    /// The 20 k room, its BVH, and its triangles as obvhs tests them, in scene order.
+    fn room_20k() -> (Scene, Bvh, Vec<RtTriangle>) {
         let scene = crate::bench::generated_room(20_000);
         let all = fixtures::obvhs_triangles(&scene)
             .iter()
             .map(RtTriangle::from)
             .collect();
-        (Bvh::build(&scene), all)
+        let b = Bvh::build(&scene);
+        (scene, b, all)
     }
 
     /// Row `y` of a 203 x 61 equirect from `o`, pixel centres, as segments from `tmin` to
@@ -950,7 +1025,7 @@ mod tests {
     /// no multiple of 8; and brute force over every triangle for some of them.
     #[test]
     fn packets_answer_as_single_rays_do() {
-        let (b, all) = room_20k();
+        let (_, b, all) = room_20k();
         let mut rows: Vec<Vec<Segment>> = Vec::new();
         for (o, tmin, tmax) in [
             (Vec3::new(0.0, 0.1, 0.0), 0.0, f32::INFINITY),
@@ -1013,7 +1088,7 @@ mod tests {
     /// a stale one.
     #[test]
     fn occlusion_packets_answer_as_single_rays_do() {
-        let (b, all) = room_20k();
+        let (scene, b, all) = room_20k();
         let mut rows: Vec<Vec<Segment>> = Vec::new();
         let (o, light) = (Vec3::new(0.0, 0.1, 0.0), Vec3::new(0.5, -1.0, 0.5));
         let mut found = Vec::new();
@@ -1036,14 +1111,14 @@ mod tests {
         let mut answers = vec![true; 3];
         let mut last = Occluder::default();
         for (r, row) in rows.iter().enumerate() {
-            let single: Vec<bool> = row.iter().map(|s| b.occluded(*s)).collect();
+            let single: Vec<bool> = row.iter().map(|s| b.occluded(&scene, *s)).collect();
             // No occluder remembered, the last row's last one, and one from another row.
             let stale = Occluder((r as u32 * 7919) % all.len() as u32);
             for mut remember in [Occluder::default(), last, stale] {
-                b.occluded_packets(row, &mut remember, &mut answers);
+                b.occluded_packets(&scene, row, &mut remember, &mut answers);
                 assert_eq!(answers, single, "row {r}, remembering {remember:?}");
             }
-            b.occluded_packets(row, &mut last, &mut answers);
+            b.occluded_packets(&scene, row, &mut last, &mut answers);
             if answers.contains(&true) {
                 // A blocked ray leaves its blocker remembered.
                 assert_ne!(last, Occluder::default(), "row {r}");
@@ -1061,10 +1136,16 @@ mod tests {
             "{blocked} blocked of {rays}"
         );
         // No rays, and a BVH of no triangles.
-        b.occluded_packets(&[], &mut last, &mut answers);
+        b.occluded_packets(&scene, &[], &mut last, &mut answers);
         assert!(answers.is_empty());
-        let empty = Bvh::build(&Scene::empty("<empty>"));
-        empty.occluded_packets(&rows[0][..11], &mut Occluder::default(), &mut answers);
+        let none = Scene::empty("<empty>");
+        let empty = Bvh::build(&none);
+        empty.occluded_packets(
+            &none,
+            &rows[0][..11],
+            &mut Occluder::default(),
+            &mut answers,
+        );
         assert_eq!(answers, vec![false; 11]);
     }
 
@@ -1075,7 +1156,7 @@ mod tests {
     /// through everything.)
     #[test]
     fn a_direction_component_of_negative_zero_counts_as_zero() {
-        let (b, all) = room_20k();
+        let (scene, b, all) = room_20k();
         let (mut pos, mut neg) = (Vec::new(), Vec::new());
         for (k, s) in random_segments(11, 3000).into_iter().enumerate() {
             let axis = k % 3;
@@ -1094,8 +1175,8 @@ mod tests {
             let want = b.closest_f32(p);
             assert_eq!(b.closest_f32(n), want, "ray {k}");
             assert_eq!(b.closest_f32_scattered(n), want, "ray {k}");
-            assert_eq!(b.occluded(n), want.is_some(), "ray {k}");
-            assert_eq!(b.occluded_scattered(n), want.is_some(), "ray {k}");
+            assert_eq!(b.occluded(&scene, n), want.is_some(), "ray {k}");
+            assert_eq!(b.occluded_scattered(&scene, n), want.is_some(), "ray {k}");
             let ray = n.to_ray();
             let brute = all
                 .iter()
@@ -1120,12 +1201,99 @@ mod tests {
         b.closest_f32_batch(&neg, &mut c);
         assert_eq!(a, c);
         let (mut x, mut y) = (Vec::new(), Vec::new());
-        b.occluded_batch(&pos, &mut x);
-        b.occluded_batch(&neg, &mut y);
+        b.occluded_batch(&scene, &pos, &mut x);
+        b.occluded_batch(&scene, &neg, &mut y);
         assert_eq!(x, y);
-        b.occluded_packets(&pos, &mut Occluder::default(), &mut x);
-        b.occluded_packets(&neg, &mut Occluder::default(), &mut y);
+        b.occluded_packets(&scene, &pos, &mut Occluder::default(), &mut x);
+        b.occluded_packets(&scene, &neg, &mut Occluder::default(), &mut y);
         assert_eq!(x, y);
+    }
+
+    /// A quad (plane at z = 1) in front of a wall (z = 2) whose material is cut away
+    /// everywhere (alpha 0 under a cutoff of 0.5) is not there for any query: every ray
+    /// through it hits the wall or, as a shadow ray, is blocked by the wall alone; with alpha
+    /// 1 the same rays hit the quad.
+    #[test]
+    fn every_query_passes_through_cut_away_surfaces() {
+        use crate::scene::{Cutout, Material, shapes};
+        use glam::Mat4;
+        for alpha in [0.0f32, 1.0] {
+            let mut scene = Scene::empty("<cutout>");
+            let wall = scene.add_material(Material::diffuse("wall", [0.5; 3]));
+            let mut quad = Material::diffuse("quad", [0.5; 3]);
+            quad.cutout = Some(Cutout {
+                alpha,
+                map: None,
+                cutoff: 0.5,
+            });
+            let quad = scene.add_material(quad);
+            let o = scene.add_object("things");
+            let facing = Mat4::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+            for (m, size, z) in [(wall, 20.0, 2.0), (quad, 1.0, 1.0)] {
+                let place = Mat4::from_translation(Vec3::new(0.0, 0.0, z)) * facing;
+                scene
+                    .add_local_triangles(shapes::plane([size, size], m, o), place)
+                    .unwrap();
+            }
+            let mut b = Bvh::build(&scene);
+            // Rays from the origin through the quad, and segments that end before the wall.
+            let rays: Vec<Ray64> = (0..40)
+                .map(|k| Ray64 {
+                    origin: DVec3::ZERO,
+                    direction: DVec3::new(0.01 * k as f64 - 0.2, 0.3 - 0.013 * k as f64, 1.0)
+                        .normalize(),
+                })
+                .collect();
+            let want_z = if alpha == 0.0 { 2.0 } else { 1.0 };
+            let z_of = |h: Option<Hit>, k: usize| {
+                let h = h.expect("a hit");
+                h.t * rays[k].direction.z
+            };
+            let mut out = Vec::new();
+            b.closest_packets(&scene, &rays, 0.0, &mut out);
+            for interleave in [false, true] {
+                b.interleave = interleave;
+                let mut batch = Vec::new();
+                b.closest_batch(&scene, &rays, 0.0, &mut batch);
+                assert_eq!(batch, out, "alpha {alpha}, interleave {interleave}");
+            }
+            for (k, ray) in rays.iter().enumerate() {
+                for h in [
+                    out[k],
+                    b.closest(&scene, ray, 0.0),
+                    b.closest_scattered(&scene, ray, 0.0),
+                ] {
+                    let z = z_of(h, k);
+                    assert!((z - want_z).abs() < 1e-6, "alpha {alpha}, ray {k}: z {z}");
+                }
+            }
+            // Shadow rays: to z = 1.5 (blocked by the quad only if it is there) and to z = 3
+            // (blocked by the wall either way).
+            for (end, blocked) in [(1.5, alpha == 1.0), (3.0, true)] {
+                let segments: Vec<Segment> = rays
+                    .iter()
+                    .map(|r| {
+                        let s = Segment::of(r, 0.0);
+                        Segment {
+                            tmax: (end / r.direction.z) as f32,
+                            ..s
+                        }
+                    })
+                    .collect();
+                let (mut batch, mut packets) = (Vec::new(), Vec::new());
+                b.occluded_batch(&scene, &segments, &mut batch);
+                b.occluded_packets(&scene, &segments, &mut Occluder::default(), &mut packets);
+                for (k, &s) in segments.iter().enumerate() {
+                    let answers = [
+                        batch[k],
+                        packets[k],
+                        b.occluded(&scene, s),
+                        b.occluded_scattered(&scene, s),
+                    ];
+                    assert_eq!(answers, [blocked; 4], "alpha {alpha}, to z {end}, ray {k}");
+                }
+            }
+        }
     }
 
     #[test]
@@ -1147,8 +1315,8 @@ mod tests {
                 (None, None) => {}
                 _ => panic!("ray {k}, {segment:?}: {ours:?} vs obvhs {theirs:?}"),
             }
-            let occluded = b.occluded(segment);
-            assert_eq!(b.occluded_scattered(segment), occluded, "ray {k}");
+            let occluded = b.occluded(&scene, segment);
+            assert_eq!(b.occluded_scattered(&scene, segment), occluded, "ray {k}");
             let reference = !b
                 .bvh
                 .ray_traverse_miss(ray, |r, id| b.tris[id].intersect(r));

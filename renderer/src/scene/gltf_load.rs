@@ -4,7 +4,8 @@
 //! names, with its sampler's wrap modes; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`) and texture (through the same coordinate set), and a glossy coat for
 //! smooth or metallic materials (roughness^2 as GGX alpha; reflectance 0.04 at normal incidence
 //! blended to the base colour, and the diffuse base to black, by metalness), scaled per texel
-//! by a `metallicRoughnessTexture` (green: roughness, blue: metalness; linear). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
+//! by a `metallicRoughnessTexture` (green: roughness, blue: metalness; linear), and alpha
+//! mode MASK as a [`Cutout`] (the base colour's alpha against `alphaCutoff`). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
 //! OBJ does. `KHR_lights_punctual` lights are placed by their nodes ([`Ctx::light`]).
 
 use std::collections::HashMap;
@@ -13,7 +14,7 @@ use std::path::Path;
 use glam::{Mat4, Vec2, Vec3};
 use gltf::accessor::{DataType, Dimensions};
 
-use super::{ColorSource, Glossy, Material, Scene, TextureMap, Triangle, Wrap};
+use super::{AlphaImage, ColorSource, Cutout, Glossy, Material, Scene, TextureMap, Triangle, Wrap};
 use crate::error::{Error, Result};
 use crate::io::{RgbImage, srgb_to_linear};
 
@@ -42,6 +43,7 @@ pub(super) fn load(
         buffers: &buffers,
         materials: HashMap::new(),
         textures: HashMap::new(),
+        alpha_maps: HashMap::new(),
         material_override,
     };
     for node in gscene.nodes() {
@@ -59,6 +61,8 @@ struct Ctx<'a> {
     materials: HashMap<Option<usize>, u32>,
     /// Scene texture of each (image, decoded from sRGB).
     textures: HashMap<(usize, bool), u32>,
+    /// Scene alpha map of each image.
+    alpha_maps: HashMap<usize, u32>,
     material_override: Option<u32>,
 }
 
@@ -555,6 +559,8 @@ impl Ctx<'_> {
             "KHR_materials_emissive_strength",
             &[m.emissive_strength().unwrap_or(1.0)],
         )?;
+        let cutoff = m.alpha_cutoff().unwrap_or(0.5);
+        check("alphaCutoff", &[cutoff])?;
         let tint = [f[0], f[1], f[2]];
         let base = match pbr.base_color_texture() {
             Some(info) => {
@@ -584,15 +590,47 @@ impl Ctx<'_> {
             metallic: metal.clamp(0.0, 1.0),
             map,
         });
+        let cutout = match m.alpha_mode() {
+            gltf::material::AlphaMode::Mask => {
+                let map = pbr
+                    .base_color_texture()
+                    .map(|info| self.alpha_map(&info.texture()));
+                Some(Cutout {
+                    alpha: f[3],
+                    map,
+                    cutoff,
+                })
+            }
+            _ => None,
+        };
         let id = self.scene.add_material(Material {
             name,
             base,
             emission,
             emission_map,
             glossy,
+            cutout,
         });
         self.materials.insert(m.index(), id);
         Ok(id)
+    }
+
+    /// The alpha channel of a texture's image (1 where it has none, read once per image) as an
+    /// index into [`Scene::alpha_maps`], and its sampler's wrap modes. The texture's image was
+    /// read by [`Ctx::texture_map`] first.
+    fn alpha_map(&mut self, t: &gltf::Texture) -> (u32, [Wrap; 2]) {
+        let img = t.source().index();
+        let index = match self.alpha_maps.get(&img) {
+            Some(&a) => a,
+            None => {
+                let data = &self.images[img];
+                self.scene.alpha_maps.push(alpha_of(data));
+                let a = (self.scene.alpha_maps.len() - 1) as u32;
+                self.alpha_maps.insert(img, a);
+                a
+            }
+        };
+        (index, wraps(&t.sampler()))
     }
 
     /// A texture's image (decoded once per image and decoding, from sRGB to linear if `srgb`)
@@ -611,13 +649,60 @@ impl Ctx<'_> {
                 t
             }
         };
-        let sampler = t.sampler();
-        let wrap = [sampler.wrap_s(), sampler.wrap_t()].map(|m| match m {
-            gltf::texture::WrappingMode::Repeat => Wrap::Repeat,
-            gltf::texture::WrappingMode::ClampToEdge => Wrap::Clamp,
-            gltf::texture::WrappingMode::MirroredRepeat => Wrap::Mirror,
-        });
-        Ok(TextureMap { texture, wrap })
+        Ok(TextureMap {
+            texture,
+            wrap: wraps(&t.sampler()),
+        })
+    }
+}
+
+/// A sampler's wrap modes in u and v.
+fn wraps(sampler: &gltf::texture::Sampler) -> [Wrap; 2] {
+    [sampler.wrap_s(), sampler.wrap_t()].map(|m| match m {
+        gltf::texture::WrappingMode::Repeat => Wrap::Repeat,
+        gltf::texture::WrappingMode::ClampToEdge => Wrap::Clamp,
+        gltf::texture::WrappingMode::MirroredRepeat => Wrap::Mirror,
+    })
+}
+
+/// A decoded glTF image's alpha channel (the last of two or four; 1 for one or three) in
+/// 8 bits.
+fn alpha_of(d: &gltf::image::Data) -> AlphaImage {
+    use gltf::image::Format::*;
+    let n = (d.width * d.height) as usize;
+    let (channels, bytes_per) = match d.format {
+        R8G8 => (2, 1),
+        R8G8B8A8 => (4, 1),
+        R16G16 => (2, 2),
+        R16G16B16A16 => (4, 2),
+        R32G32B32A32FLOAT => (4, 4),
+        _ => (0, 0),
+    };
+    let alpha = |i: usize| -> u8 {
+        let o = (i * channels + channels - 1) * bytes_per;
+        match bytes_per {
+            1 => d.pixels[o],
+            // The high byte of a little-endian u16.
+            2 => d.pixels[o + 1],
+            _ => {
+                let a = f32::from_le_bytes([
+                    d.pixels[o],
+                    d.pixels[o + 1],
+                    d.pixels[o + 2],
+                    d.pixels[o + 3],
+                ]);
+                (a.clamp(0.0, 1.0) * 255.0).round() as u8
+            }
+        }
+    };
+    AlphaImage {
+        width: d.width,
+        height: d.height,
+        pixels: if channels == 0 {
+            vec![255; n]
+        } else {
+            (0..n).map(alpha).collect()
+        },
     }
 }
 
@@ -718,7 +803,9 @@ mod tests {
         json["asset"] = serde_json::json!({"version": "2.0"});
         json["buffers"] =
             serde_json::json!([{"byteLength": buffer.len(), "uri": format!("{name}.bin")}]);
-        json["images"] = serde_json::json!([{"uri": "tex.png"}]);
+        if json.get("images").is_none() {
+            json["images"] = serde_json::json!([{"uri": "tex.png"}]);
+        }
         if json.get("textures").is_none() {
             json["textures"] = serde_json::json!([{"source": 0}]);
         }
@@ -1120,6 +1207,62 @@ mod tests {
         ] {
             assert!(e.contains(want), "{e}");
         }
+    }
+
+    /// Alpha mode MASK: the alpha is the base colour factor's times the base colour
+    /// texture's alpha channel, cut away below `alphaCutoff` (0.5 if not given); OPAQUE and
+    /// BLEND cut nothing away.
+    #[test]
+    fn an_alpha_mask_cuts_away_where_the_alpha_is_below_its_cutoff() {
+        let name = "mask";
+        let dir = std::env::temp_dir().join(format!("rigtrace-gltf-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // Alpha 0 on the left texel, 1 on the right.
+        image::RgbaImage::from_fn(2, 1, |x, _| image::Rgba([255, 255, 255, 255 * x as u8]))
+            .save(dir.join("alpha.png"))
+            .unwrap();
+        let accessors = serde_json::json!([positions(), {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]);
+        let mut json = textured(
+            serde_json::json!({"POSITION": 0, "TEXCOORD_0": 1}),
+            accessors,
+        );
+        json["images"] = serde_json::json!([{"uri": "alpha.png"}]);
+        let material = |mode: &str, cutoff: Option<f32>| {
+            let mut m = serde_json::json!({"alphaMode": mode, "pbrMetallicRoughness": {
+                "baseColorTexture": {"index": 0}, "baseColorFactor": [1.0, 1.0, 1.0, 0.8]}});
+            if let Some(c) = cutoff {
+                m["alphaCutoff"] = serde_json::json!(c);
+            }
+            serde_json::json!([m])
+        };
+        json["materials"] = material("MASK", Some(0.7));
+        let mut scene = load_gltf(name, &square(&[0.5; 8]), json.clone()).unwrap();
+        let cutout = scene.materials[0].cutout.expect("a cutout");
+        assert_eq!((cutout.alpha, cutout.cutoff), (0.8, 0.7));
+        assert_eq!(
+            scene.alpha_maps[cutout.map.expect("the texture's alpha").0 as usize].pixels,
+            vec![0, 255]
+        );
+        // At u = 0.25 the left texel (alpha 0), at 0.75 the right (0.8 >= 0.7), at 0.6 the
+        // two mixed: 0.8 * 0.7 = 0.56 < 0.7.
+        for (u, cut) in [(0.25, true), (0.75, false), (0.6, true)] {
+            scene.triangles[0].uv = [Vec2::new(u, 0.5); 3];
+            assert_eq!(scene.is_cut_out(0, 0.2, 0.3), cut, "u {u}");
+        }
+        json["materials"] = material("MASK", None);
+        let scene = load_gltf(name, &square(&[0.5; 8]), json.clone()).unwrap();
+        assert_eq!(scene.materials[0].cutout.expect("a cutout").cutoff, 0.5);
+        for mode in ["OPAQUE", "BLEND"] {
+            json["materials"] = material(mode, Some(0.7));
+            let scene = load_gltf(name, &square(&[0.5; 8]), json.clone()).unwrap();
+            assert_eq!(scene.materials[0].cutout, None, "{mode}");
+            assert!(!scene.has_cutouts());
+        }
+        json["materials"] = material("MASK", Some(-1.0));
+        let e = load_gltf(name, &square(&[0.5; 8]), json)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("alphaCutoff") && e.contains(">= 0"), "{e}");
     }
 
     /// A mesh and `lights` (KHR_lights_punctual) on nodes 1 to 3: a point light at

@@ -99,6 +99,32 @@ pub struct Material {
     pub emission_map: Option<TextureMap>,
     /// Glossy coat, if any.
     pub glossy: Option<Glossy>,
+    /// Where the surface is cut away (glTF's alpha mode MASK), if anywhere.
+    pub cutout: Option<Cutout>,
+}
+
+/// glTF's alpha mode MASK: where the alpha is below `cutoff` the surface is not there, and
+/// every ray (camera, truth, bounce and shadow rays) passes through it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cutout {
+    /// The alpha, or the factor that multiplies `map`'s.
+    pub alpha: f32,
+    /// An image of alpha, looked up by UV: index into [`Scene::alpha_maps`], and the wrap
+    /// modes of u and v.
+    pub map: Option<(u32, [Wrap; 2])>,
+    /// Alpha below this is cut away.
+    pub cutoff: f32,
+}
+
+/// An image of alpha (opacity) in [0, 1], 8 bits a texel.
+#[derive(Clone, Debug)]
+pub struct AlphaImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `width * height` alphas, row by row, 0 to 255 for 0 to 1.
+    pub pixels: Vec<u8>,
 }
 
 /// An image texture looked up by UV.
@@ -136,6 +162,7 @@ impl Material {
             emission: [0.0; 3],
             emission_map: None,
             glossy: None,
+            cutout: None,
         }
     }
 
@@ -316,12 +343,27 @@ impl Wrap {
 /// Bilinear lookup in an image at (u, v) in [0, 1] (pixel centres at (i + 0.5) / w), with the
 /// u and v axes mapped outside [0, 1] as `wrap_u` and `wrap_v` say.
 pub fn sample_bilinear(img: &RgbImage, u: f32, v: f32, wrap_u: Wrap, wrap_v: Wrap) -> Rgb {
-    let (w, h) = (img.width as i64, img.height as i64);
+    bilinear(
+        (img.width, img.height),
+        |i| img.pixels[i],
+        [u, v],
+        [wrap_u, wrap_v],
+    )
+}
+
+/// [`sample_bilinear`] of an image of `size` whose pixel `i` (row by row) is `texel(i)`.
+fn bilinear<const N: usize>(
+    size: (u32, u32),
+    texel: impl Fn(usize) -> [f32; N],
+    [u, v]: [f32; 2],
+    [wrap_u, wrap_v]: [Wrap; 2],
+) -> [f32; N] {
+    let (w, h) = (size.0 as i64, size.1 as i64);
     let x = u * w as f32 - 0.5;
     let y = v * h as f32 - 0.5;
     let (x0, y0) = (floor(x), floor(y));
     let (fx, fy) = (x - x0, y - y0);
-    let px = |i: i64, j: i64| img.pixels[(wrap_v.index(j, h) * w + wrap_u.index(i, w)) as usize];
+    let px = |i: i64, j: i64| texel((wrap_v.index(j, h) * w + wrap_u.index(i, w)) as usize);
     let (x0, y0) = (x0 as i64, y0 as i64);
     let (a, b, c, d) = (
         px(x0, y0),
@@ -329,7 +371,7 @@ pub fn sample_bilinear(img: &RgbImage, u: f32, v: f32, wrap_u: Wrap, wrap_v: Wra
         px(x0, y0 + 1),
         px(x0 + 1, y0 + 1),
     );
-    [0, 1, 2].map(|k| {
+    std::array::from_fn(|k| {
         let top = a[k] + (b[k] - a[k]) * fx;
         let bot = c[k] + (d[k] - c[k]) * fx;
         top + (bot - top) * fy
@@ -416,6 +458,8 @@ pub struct Scene {
     pub materials: Vec<Material>,
     /// Image textures referenced by materials.
     pub textures: Vec<RgbImage>,
+    /// Alpha images of [`Cutout`]s.
+    pub alpha_maps: Vec<AlphaImage>,
     /// Object names; object id `i + 1` is `objects[i]`.
     pub objects: Vec<String>,
     /// Point and directional lights.
@@ -443,6 +487,7 @@ impl Scene {
             triangles: Vec::new(),
             materials: Vec::new(),
             textures: Vec::new(),
+            alpha_maps: Vec::new(),
             objects: Vec::new(),
             lights: Vec::new(),
             environment: Environment::Constant([0.0; 3]),
@@ -644,6 +689,30 @@ impl Scene {
                 [0, 1, 2].map(|i| c[i] * m.emission[i])
             }
         }
+    }
+
+    /// Whether triangle `tri` is cut away ([`Cutout`]) at barycentric coordinates `(b1, b2)`
+    /// (the weights of its second and third corners).
+    pub fn is_cut_out(&self, tri: u32, b1: f32, b2: f32) -> bool {
+        let t = &self.triangles[tri as usize];
+        let Some(c) = self.materials[t.material as usize].cutout else {
+            return false;
+        };
+        let alpha = match c.map {
+            None => c.alpha,
+            Some((image, wrap)) => {
+                let uv = t.uv[0] * (1.0 - b1 - b2) + t.uv[1] * b1 + t.uv[2] * b2;
+                let img = &self.alpha_maps[image as usize];
+                let texel = |i: usize| [img.pixels[i] as f32 / 255.0];
+                c.alpha * bilinear((img.width, img.height), texel, uv.to_array(), wrap)[0]
+            }
+        };
+        alpha < c.cutoff
+    }
+
+    /// Whether any material has a [`Cutout`].
+    pub fn has_cutouts(&self) -> bool {
+        self.materials.iter().any(|m| m.cutout.is_some())
     }
 
     /// A glossy coat's GGX alpha and metalness at texture coordinates `uv`: `g`'s own, or

@@ -125,6 +125,7 @@ pub(super) fn load(
             emission: m.emissive.unwrap_or([0.0; 3]),
             emission_map: None,
             glossy,
+            cutout: None,
         }));
     }
     let mut default = None;
