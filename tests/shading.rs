@@ -501,14 +501,21 @@ fn a_rough_metal_ball_reflects_the_closed_form_albedo_in_its_colour() {
 /// - green and blue 1, a rough white metal (alpha 1, F0 = 1): the closed form
 ///   L 2 (1 - ln 2) / (1 + cos) at the angle cos between normal and view;
 /// - green 1, blue 0, a rough white dielectric: all the light, L (the coat's energy coupling);
-/// - green 0, blue 1, a smooth white metal (alpha at its least, 0.02): a mirror, L.
+/// - green 0, blue 1, a smooth white metal (alpha at its least, 0.02): a mirror, L;
+/// - green 0.5, blue 0, a white dielectric of alpha 0.25 (between the grid's rows): L.
 ///
-/// Without the texture every column would be the first.
+/// Without the texture every column would be the first; with green and blue swapped the last
+/// would be a half-metal mirror, 0.38 L.
 #[test]
 fn a_metallic_roughness_texture_sets_metal_and_roughness_per_texel() {
     let dir = temp_dir("mr-panel");
-    let columns = [[255u8, 255, 255], [255, 255, 0], [255, 0, 255]];
-    image::RgbImage::from_fn(96, 2, |x, _| image::Rgb(columns[x as usize / 32]))
+    let columns = [
+        [255u8, 255, 255],
+        [255, 255, 0],
+        [255, 0, 255],
+        [255, 128, 0],
+    ];
+    image::RgbImage::from_fn(128, 2, |x, _| image::Rgb(columns[x as usize / 32]))
         .save(dir.join("mr.png"))
         .unwrap();
     let material =
@@ -519,8 +526,8 @@ fn a_metallic_roughness_texture_sets_metal_and_roughness_per_texel() {
     let cam = &SpecCamera::all(&dir.join("rig.json"))[0];
     let k = 2.0 * (1.0 - std::f64::consts::LN_2);
     // Per column: the measured and expected sums, and the pixel count.
-    let mut sums = [[0.0f64; 2]; 3];
-    let mut counts = [0usize; 3];
+    let mut sums = [[0.0f64; 2]; 4];
+    let mut counts = [0usize; 4];
     for j in 0..exr.height {
         for i in 0..exr.width {
             let (d, z) = (exr.at("distance", i, j), exr.at("Z", i, j));
@@ -529,11 +536,11 @@ fn a_metallic_roughness_texture_sets_metal_and_roughness_per_texel() {
             }
             let ray = cam.direction(i as f64 + 0.5, j as f64 + 0.5).unwrap();
             let (x, y) = (ray.x * (2.0 / ray.z), ray.y * (2.0 / ray.z));
-            // u = (x + 0.6) / 1.2: columns at x < -0.2, -0.2..0.2, > 0.2; away from their
+            // u = (x + 0.6) / 1.2: columns 0.3 m wide from x = -0.6; away from their
             // edges and the panel's.
-            let c = ((x + 0.6) / 0.4).floor() as usize;
-            let inside = (x + 0.6) - 0.4 * c as f64;
-            if c > 2 || !(0.03..0.37).contains(&inside) || y.abs() > 0.57 {
+            let c = ((x + 0.6) / 0.3).floor() as usize;
+            let inside = (x + 0.6) - 0.3 * c as f64;
+            if c > 3 || !(0.03..0.27).contains(&inside) || y.abs() > 0.57 {
                 continue;
             }
             let cos = z / d;
@@ -543,7 +550,7 @@ fn a_metallic_roughness_texture_sets_metal_and_roughness_per_texel() {
             counts[c] += 1;
         }
     }
-    for c in 0..3 {
+    for c in 0..4 {
         let [measured, expected] = sums[c].map(|v| v / counts[c] as f64);
         assert!(counts[c] > 300, "column {c}: {} pixels", counts[c]);
         assert!(

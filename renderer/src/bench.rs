@@ -156,6 +156,9 @@ impl SecondaryRays {
                 .par_iter()
                 .filter_map(|&b| {
                     let (p, n) = surface(b.origin, b.dir, bvh.closest_f32_scattered(b))?;
+                    // Towards the light (a spot light's cone is not looked at: these rays
+                    // measure traversal, as do the f32 queries, which take cut-away
+                    // surfaces for solid).
                     let (wi, len) = match light {
                         Light::Point { position, .. } => {
                             let v = position - p;

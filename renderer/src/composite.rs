@@ -875,7 +875,7 @@ impl Context<'_> {
     }
 
     /// The rays of one sample of the light reaching real surface point `o` (already offset)
-    /// with normal `n`, appended to `rays`: one to each of the CG scene's point and directional
+    /// with normal `n`, appended to `rays`: one to each of the CG scene's point, spot and directional
     /// lights (exact), one to a [`Patch`] of the panorama's bright region, and
     /// probes of the ambient light (the rest of the environment, from infinity, as it lights
     /// the CG objects).

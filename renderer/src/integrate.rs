@@ -679,7 +679,8 @@ impl<'a> Integrator<'a> {
         // One sample on the emissive triangles.
         if self.emitters.total > 0.0 {
             let k = self.emitters.pick(rng.next_f64());
-            let tri = &self.scene.triangles[self.emitters.triangles[k] as usize];
+            let index = self.emitters.triangles[k];
+            let tri = &self.scene.triangles[index as usize];
             let (mut b1, mut b2) = (rng.next_f32(), rng.next_f32());
             if b1 + b2 > 1.0 {
                 b1 = 1.0 - b1;
@@ -688,7 +689,8 @@ impl<'a> Integrator<'a> {
             let q = tri.p[0] + (tri.p[1] - tri.p[0]) * b1 + (tri.p[2] - tri.p[0]) * b2;
             let d = q - s.p;
             let dist = d.length();
-            if dist > 0.0 {
+            // A cut-away point emits nothing (camera and bounce rays pass through it).
+            if dist > 0.0 && !self.scene.is_cut_out(index, b1, b2) {
                 let wi = d / dist;
                 let nl = (tri.p[1] - tri.p[0]).cross(tri.p[2] - tri.p[0]).normalize();
                 let cos = s.bsdf.n.dot(wi);
@@ -756,6 +758,54 @@ mod tests {
 
     /// The emitters' intervals are their weights, for a million equal emitters (in f32 they
     /// were off by up to 25 %) and for one a 1e-9 of its neighbours (never picked in f32).
+    /// An emissive panel cut away everywhere (alpha 0) lights nothing, at any bounce count:
+    /// its light samples land on cut-away points, and bounce rays pass through it. With
+    /// alpha 1 the same panel lights the wall.
+    #[test]
+    fn a_cut_away_emitter_emits_nothing() {
+        use crate::scene::{Cutout, shapes};
+        use glam::Mat4;
+        for alpha in [0.0f32, 1.0] {
+            let mut scene = Scene::empty("<cut-away emitter>");
+            let wall = scene.add_material(Material::diffuse("wall", [0.5; 3]));
+            let mut panel = Material::diffuse("panel", [0.0; 3]);
+            panel.emission = [4.0; 3];
+            panel.cutout = Some(Cutout {
+                alpha,
+                map: None,
+                cutoff: 0.5,
+            });
+            let panel = scene.add_material(panel);
+            let o = scene.add_object("things");
+            let facing = Mat4::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+            for (m, size, z) in [(wall, 20.0, 2.0), (panel, 1.0, 1.0)] {
+                let place = Mat4::from_translation(Vec3::new(0.5, 0.0, z)) * facing;
+                scene
+                    .add_local_triangles(shapes::plane([size, size], m, o), place)
+                    .unwrap();
+            }
+            let bvh = Bvh::build(&scene);
+            // From beside the panel, at the wall.
+            let ray = Ray64 {
+                origin: DVec3::new(-0.6, 0.0, 0.0),
+                direction: DVec3::Z,
+            };
+            for bounces in [0, 2] {
+                let integ = Integrator::new(&scene, &bvh, bounces);
+                let mut sum = 0.0;
+                for k in 0..64 {
+                    let mut rng = Rng::new(0, 0, k, 0);
+                    sum += integ.radiance(&ray, &mut rng, &mut RayCount::default())[0];
+                }
+                if alpha == 0.0 {
+                    assert_eq!(sum, 0.0, "bounces {bounces}");
+                } else {
+                    assert!(sum > 1.0, "bounces {bounces}: {sum}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn emitters_are_picked_in_proportion_to_their_weight() {
         let n = 3_000_000;

@@ -149,7 +149,7 @@ impl Ctx<'_> {
                 super::FAR
             ));
         }
-        if axis == Vec3::ZERO || !axis.is_finite() {
+        if !matches!(light.kind(), Kind::Point) && (axis == Vec3::ZERO || !axis.is_finite()) {
             return fail("its node's transform has no -z direction (a zero scale)".into());
         }
         let spot = match light.kind() {
@@ -595,7 +595,8 @@ impl Ctx<'_> {
                 let map = pbr
                     .base_color_texture()
                     .map(|info| self.alpha_map(&info.texture()));
-                Some(Cutout {
+                // Without a texture the alpha is one number: all cut away, or nothing.
+                (map.is_some() || f[3] < cutoff).then_some(Cutout {
                     alpha: f[3],
                     map,
                     cutoff,
@@ -1258,6 +1259,13 @@ mod tests {
             assert_eq!(scene.materials[0].cutout, None, "{mode}");
             assert!(!scene.has_cutouts());
         }
+        // Without a texture the alpha is one number: a cutout only if it is below the cutoff.
+        for (factor, cut) in [(0.8, false), (0.3, true)] {
+            json["materials"] = serde_json::json!([{"alphaMode": "MASK", "alphaCutoff": 0.5,
+                "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, factor]}}]);
+            let scene = load_gltf(name, &square(&[0.5; 8]), json.clone()).unwrap();
+            assert_eq!(scene.has_cutouts(), cut, "alpha {factor}");
+        }
         json["materials"] = material("MASK", Some(-1.0));
         let e = load_gltf(name, &square(&[0.5; 8]), json)
             .unwrap_err()
@@ -1341,6 +1349,21 @@ mod tests {
             scene.environment,
             super::super::Environment::Sky { .. }
         ));
+        // A point light's node may be scaled to nothing (a spot's may not: it has no axis).
+        let mut json = with_lights(serde_json::json!([
+            {"type": "point"}, {"type": "spot", "spot": {}}, {"type": "directional"}
+        ]));
+        json["nodes"][1]["scale"] = serde_json::json!([0.0, 0.0, 0.0]);
+        let scene = load_gltf("lights-flat", &square(&[0.0; 8]), json.clone()).unwrap();
+        assert_eq!(scene.lights.len(), 3);
+        json["nodes"][2]["scale"] = serde_json::json!([0.0, 0.0, 0.0]);
+        let e = load_gltf("lights-flat", &square(&[0.0; 8]), json)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("light 1") && e.contains("no -z direction"),
+            "{e}"
+        );
         // Without lights it gets the sun.
         let plain = one_mesh(
             serde_json::json!({"attributes": {"POSITION": 0}}),

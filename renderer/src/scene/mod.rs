@@ -203,12 +203,13 @@ pub struct Spot {
     pub axis: Vec3,
     /// Cosine of the inner cone's half-angle (where the edge begins).
     pub cos_inner: f32,
-    /// Cosine of the outer cone's half-angle (where the light ends), below `cos_inner`.
+    /// Cosine of the outer cone's half-angle (where the light ends), at most `cos_inner`
+    /// (equal: a hard edge).
     pub cos_outer: f32,
 }
 
 impl Spot {
-    /// A cone about unit `axis` from half-angles in radians, `0 <= inner < outer <= pi / 2`
+    /// A cone about unit `axis` from half-angles in radians, `0 <= inner <= outer <= pi / 2`
     /// (checked by the loaders, which name the file and field).
     pub fn new(axis: Vec3, inner: f32, outer: f32) -> Self {
         Spot {
@@ -462,7 +463,7 @@ pub struct Scene {
     pub alpha_maps: Vec<AlphaImage>,
     /// Object names; object id `i + 1` is `objects[i]`.
     pub objects: Vec<String>,
-    /// Point and directional lights.
+    /// Point (and spot) and directional lights.
     pub lights: Vec<Light>,
     /// The environment.
     pub environment: Environment,
