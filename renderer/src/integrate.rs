@@ -763,11 +763,8 @@ mod tests {
     /// alpha 1 the same panel lights the wall.
     #[test]
     fn a_cut_away_emitter_emits_nothing() {
-        use crate::scene::{Cutout, shapes};
-        use glam::Mat4;
+        use crate::scene::Cutout;
         for alpha in [0.0f32, 1.0] {
-            let mut scene = Scene::empty("<cut-away emitter>");
-            let wall = scene.add_material(Material::diffuse("wall", [0.5; 3]));
             let mut panel = Material::diffuse("panel", [0.0; 3]);
             panel.emission = [4.0; 3];
             panel.cutout = Some(Cutout {
@@ -775,15 +772,7 @@ mod tests {
                 map: None,
                 cutoff: 0.5,
             });
-            let panel = scene.add_material(panel);
-            let o = scene.add_object("things");
-            let facing = Mat4::from_rotation_x(-std::f32::consts::FRAC_PI_2);
-            for (m, size, z) in [(wall, 20.0, 2.0), (panel, 1.0, 1.0)] {
-                let place = Mat4::from_translation(Vec3::new(0.5, 0.0, z)) * facing;
-                scene
-                    .add_local_triangles(shapes::plane([size, size], m, o), place)
-                    .unwrap();
-            }
+            let scene = crate::bvh::fixtures::wall_and_quad(panel, 0.5);
             let bvh = Bvh::build(&scene);
             // From beside the panel, at the wall.
             let ray = Ray64 {

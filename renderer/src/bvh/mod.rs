@@ -842,10 +842,29 @@ fn project_barycentric(ray: &Ray64, p: [DVec3; 3], t: f64) -> (f64, f64, f64) {
     (t, u, v)
 }
 
-/// Triangle sets shared by the BVH tests.
+/// Triangle sets and scenes shared by the BVH tests (and the integrator's).
 #[cfg(test)]
-mod fixtures {
+pub(crate) mod fixtures {
     use obvhs::triangle::Triangle;
+
+    /// A grey wall 20 m wide at z = 2 and a 1 m quad of material `quad` at z = 1, both
+    /// facing -z and centred on x = `x`, y = 0.
+    pub fn wall_and_quad(quad: crate::scene::Material, x: f32) -> crate::scene::Scene {
+        use crate::scene::{Material, Scene, shapes};
+        use glam::{Mat4, Vec3};
+        let mut scene = Scene::empty("<a wall and a quad>");
+        let wall = scene.add_material(Material::diffuse("wall", [0.5; 3]));
+        let quad = scene.add_material(quad);
+        let o = scene.add_object("things");
+        let facing = Mat4::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+        for (m, size, z) in [(wall, 20.0, 2.0), (quad, 1.0, 1.0)] {
+            let place = Mat4::from_translation(Vec3::new(x, 0.0, z)) * facing;
+            scene
+                .add_local_triangles(shapes::plane([size, size], m, o), place)
+                .unwrap();
+        }
+        scene
+    }
 
     /// The scene's triangles as obvhs triangles, in scene order.
     pub fn obvhs_triangles(scene: &crate::scene::Scene) -> Vec<Triangle> {
@@ -1215,26 +1234,15 @@ mod tests {
     /// 1 the same rays hit the quad.
     #[test]
     fn every_query_passes_through_cut_away_surfaces() {
-        use crate::scene::{Cutout, Material, shapes};
-        use glam::Mat4;
+        use crate::scene::{Cutout, Material};
         for alpha in [0.0f32, 1.0] {
-            let mut scene = Scene::empty("<cutout>");
-            let wall = scene.add_material(Material::diffuse("wall", [0.5; 3]));
             let mut quad = Material::diffuse("quad", [0.5; 3]);
             quad.cutout = Some(Cutout {
                 alpha,
                 map: None,
                 cutoff: 0.5,
             });
-            let quad = scene.add_material(quad);
-            let o = scene.add_object("things");
-            let facing = Mat4::from_rotation_x(-std::f32::consts::FRAC_PI_2);
-            for (m, size, z) in [(wall, 20.0, 2.0), (quad, 1.0, 1.0)] {
-                let place = Mat4::from_translation(Vec3::new(0.0, 0.0, z)) * facing;
-                scene
-                    .add_local_triangles(shapes::plane([size, size], m, o), place)
-                    .unwrap();
-            }
+            let scene = fixtures::wall_and_quad(quad, 0.0);
             let mut b = Bvh::build(&scene);
             // Rays from the origin through the quad, and segments that end before the wall.
             let rays: Vec<Ray64> = (0..40)

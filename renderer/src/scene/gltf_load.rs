@@ -666,52 +666,10 @@ fn wraps(sampler: &gltf::texture::Sampler) -> [Wrap; 2] {
     })
 }
 
-/// A decoded glTF image's alpha channel (the last of two or four; 1 for one or three) in
-/// 8 bits.
-fn alpha_of(d: &gltf::image::Data) -> AlphaImage {
+/// A decoded glTF image's channels per pixel and bytes per channel.
+fn layout(d: &gltf::image::Data) -> (usize, usize) {
     use gltf::image::Format::*;
-    let n = (d.width * d.height) as usize;
-    let (channels, bytes_per) = match d.format {
-        R8G8 => (2, 1),
-        R8G8B8A8 => (4, 1),
-        R16G16 => (2, 2),
-        R16G16B16A16 => (4, 2),
-        R32G32B32A32FLOAT => (4, 4),
-        _ => (0, 0),
-    };
-    let alpha = |i: usize| -> u8 {
-        let o = (i * channels + channels - 1) * bytes_per;
-        match bytes_per {
-            1 => d.pixels[o],
-            // The high byte of a little-endian u16.
-            2 => d.pixels[o + 1],
-            _ => {
-                let a = f32::from_le_bytes([
-                    d.pixels[o],
-                    d.pixels[o + 1],
-                    d.pixels[o + 2],
-                    d.pixels[o + 3],
-                ]);
-                (a.clamp(0.0, 1.0) * 255.0).round() as u8
-            }
-        }
-    };
-    AlphaImage {
-        width: d.width,
-        height: d.height,
-        pixels: if channels == 0 {
-            vec![255; n]
-        } else {
-            (0..n).map(alpha).collect()
-        },
-    }
-}
-
-/// A decoded glTF image (8/16-bit sRGB if `srgb`, else linear; floats linear) as linear RGB.
-fn convert_image(d: &gltf::image::Data, srgb: bool) -> RgbImage {
-    use gltf::image::Format::*;
-    let n = (d.width * d.height) as usize;
-    let (channels, bytes_per) = match d.format {
+    match d.format {
         R8 => (1, 1),
         R8G8 => (2, 1),
         R8G8B8 => (3, 1),
@@ -722,20 +680,56 @@ fn convert_image(d: &gltf::image::Data, srgb: bool) -> RgbImage {
         R16G16B16A16 => (4, 2),
         R32G32B32FLOAT => (3, 4),
         R32G32B32A32FLOAT => (4, 4),
-    };
+    }
+}
+
+/// Channel `c` of pixel `i` of a decoded glTF image of `layout`: 8 and 16-bit integers
+/// mapped to [0, 1], floats as they are.
+fn channel(
+    d: &gltf::image::Data,
+    (channels, bytes_per): (usize, usize),
+    i: usize,
+    c: usize,
+) -> f32 {
+    let o = (i * channels + c) * bytes_per;
+    let p = &d.pixels;
+    match bytes_per {
+        1 => p[o] as f32 / 255.0,
+        2 => u16::from_le_bytes([p[o], p[o + 1]]) as f32 / 65535.0,
+        _ => f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]),
+    }
+}
+
+/// A decoded glTF image's alpha channel (the last of two or four; 1 for one or three) in
+/// 8 bits.
+fn alpha_of(d: &gltf::image::Data) -> AlphaImage {
+    let n = (d.width * d.height) as usize;
+    let layout = layout(d);
+    let channels = layout.0;
+    let alpha =
+        |i: usize| (channel(d, layout, i, channels - 1).clamp(0.0, 1.0) * 255.0).round() as u8;
+    AlphaImage {
+        width: d.width,
+        height: d.height,
+        pixels: if channels % 2 == 0 {
+            (0..n).map(alpha).collect()
+        } else {
+            vec![255; n]
+        },
+    }
+}
+
+/// A decoded glTF image (8/16-bit sRGB if `srgb`, else linear; floats linear) as linear RGB.
+fn convert_image(d: &gltf::image::Data, srgb: bool) -> RgbImage {
+    let n = (d.width * d.height) as usize;
+    let layout = layout(d);
+    let (channels, bytes_per) = layout;
     let sample = |i: usize, c: usize| -> f32 {
-        let c = if channels < 3 { 0 } else { c };
-        let o = (i * channels + c) * bytes_per;
-        let decode = |v: f32| if srgb { srgb_to_linear(v) } else { v };
-        match bytes_per {
-            1 => decode(d.pixels[o] as f32 / 255.0),
-            2 => decode(u16::from_le_bytes([d.pixels[o], d.pixels[o + 1]]) as f32 / 65535.0),
-            _ => f32::from_le_bytes([
-                d.pixels[o],
-                d.pixels[o + 1],
-                d.pixels[o + 2],
-                d.pixels[o + 3],
-            ]),
+        let v = channel(d, layout, i, if channels < 3 { 0 } else { c });
+        if srgb && bytes_per < 4 {
+            srgb_to_linear(v)
+        } else {
+            v
         }
     };
     RgbImage {
