@@ -496,7 +496,7 @@ fn a_rough_metal_ball_reflects_the_closed_form_albedo_in_its_colour() {
     );
 }
 
-/// A white glTF panel whose `metallicRoughnessTexture` has three columns, in a uniform
+/// A white glTF panel whose `metallicRoughnessTexture` has four columns, in a uniform
 /// environment L = 0.5 at one bounce, with factors roughness 1 and metallic 1:
 /// - green and blue 1, a rough white metal (alpha 1, F0 = 1): the closed form
 ///   L 2 (1 - ln 2) / (1 + cos) at the angle cos between normal and view;
