@@ -668,7 +668,7 @@ impl Bounds {
     }
 }
 
-/// Probes of the ambient light per sample of a real pixel ([`ambient_probes`]).
+/// Probes of the ambient light per sample of a real pixel (`ambient_probes`).
 pub const AMBIENT_PROBES: u32 = 1;
 
 /// The share of a real point's cosine-weighted hemisphere (solid angle) below which the CG

@@ -246,7 +246,7 @@ pub struct Errors {
     pub bad: [f64; 4],
 }
 
-/// The thresholds of [`ErrorStats::bad`].
+/// The thresholds of [`Errors::bad`].
 pub const BAD_THRESHOLDS: [f64; 4] = [0.5, 1.0, 2.0, 4.0];
 
 /// Error statistics of `estimate` against `truth` over `mask` (non-finite truth pixels are

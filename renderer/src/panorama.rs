@@ -40,7 +40,7 @@ impl Eye {
     }
 }
 
-/// The shape of the pole ramps of k(phi). **[choice]** (spec 4.1 leaves it open): smoothstep.
+/// The shape of the pole ramps of k(phi). **\[choice\]** (spec 4.1 leaves it open): smoothstep.
 /// This is the one place the shape is named; another shape is another variant here.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RampShape {

@@ -135,7 +135,7 @@ impl Segment {
 }
 
 impl Bvh {
-    /// Builds the BVH on all cores (see [`build_cwbvh`]); the tree depends on the scene only,
+    /// Builds the BVH on all cores (see `build_cwbvh`); the tree depends on the scene only,
     /// not on the thread count. (obvhs's `fast_build` parameters: on the generated rooms its
     /// trees traversed as fast as `medium_build`'s and the pre-splitting presets', or faster,
     /// in 70 % of the build time.)

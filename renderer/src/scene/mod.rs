@@ -1,5 +1,5 @@
 //! Scenes: triangles in world space (metres, +y down) with materials, lights and an
-//! environment. Loaded from a scene TOML file ([`file`], documented in `scenes/README.md`) or a
+//! environment. Loaded from a scene TOML file ([`file`](mod@file), documented in `scenes/README.md`) or a
 //! bare OBJ/glTF/GLB mesh, which gets the default setup of [`Scene::load`].
 //!
 //! Objects are numbered from 1 in the order they are added; object id 0 means "nothing".
