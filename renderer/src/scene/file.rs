@@ -9,8 +9,8 @@ use glam::{EulerRot, Mat4, Quat, Vec3};
 use serde::Deserialize;
 
 use super::{
-    Animated, ColorSource, Environment, Glossy, Key, Light, Material, Rgb, Scene, Spot, Track,
-    Wrap, shapes, world_from_y_up,
+    Animated, ColorSource, Environment, Glossy, Key, Light, Material, Rgb, Scene, Spot, TextureMap,
+    Track, Wrap, shapes, world_from_y_up,
 };
 use crate::error::{Error, Result};
 
@@ -381,9 +381,8 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             })?;
             scene.textures.push(image);
             ColorSource::Texture {
-                texture: (scene.textures.len() - 1) as u32,
+                map: TextureMap::new((scene.textures.len() - 1) as u32, [Wrap::Repeat; 2]),
                 tint: m.color.unwrap_or([1.0; 3]),
-                wrap: [Wrap::Repeat; 2],
             }
         } else if let Some(pat) = m.checker.as_ref().or(m.noise.as_ref()) {
             non_negative(loc("color2"), &pat.color2)?;

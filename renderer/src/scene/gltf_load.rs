@@ -1,7 +1,7 @@
 //! glTF 2.0 (`.gltf` with its buffers, or `.glb`) through the `gltf` crate: the default scene's
 //! node hierarchy with its transforms, triangle primitives (lists, strips and fans; points and
 //! lines are skipped), base colour factor and texture (through the texture coordinate set it
-//! names, with its sampler's wrap modes; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`) and texture (through the same coordinate set), and a glossy coat for
+//! names, with its sampler's wrap modes and `KHR_texture_transform`; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`) and texture (through the same coordinate set), and a glossy coat for
 //! smooth or metallic materials (roughness^2 as GGX alpha; reflectance 0.04 at normal incidence
 //! blended to the base colour, and the diffuse base to black, by metalness), scaled per texel
 //! by a `metallicRoughnessTexture` (green: roughness, blue: metalness; linear), and alpha
@@ -14,7 +14,10 @@ use std::path::Path;
 use glam::{Mat4, Vec2, Vec3};
 use gltf::accessor::{DataType, Dimensions};
 
-use super::{AlphaImage, ColorSource, Cutout, Glossy, Material, Scene, TextureMap, Triangle, Wrap};
+use super::{
+    AlphaImage, ColorSource, Cutout, Glossy, Material, Scene, TextureMap, Triangle, UvTransform,
+    Wrap,
+};
 use crate::error::{Error, Result};
 use crate::io::{RgbImage, srgb_to_linear};
 
@@ -376,14 +379,11 @@ impl Ctx<'_> {
                 let m = prim.material();
                 let pbr = m.pbr_metallic_roughness();
                 let sets = [
-                    (
-                        "base colour",
-                        pbr.base_color_texture().map(|t| t.tex_coord()),
-                    ),
-                    ("emissive", m.emissive_texture().map(|t| t.tex_coord())),
+                    ("base colour", pbr.base_color_texture().map(|t| set_of(&t))),
+                    ("emissive", m.emissive_texture().map(|t| set_of(&t))),
                     (
                         "metallic-roughness",
-                        pbr.metallic_roughness_texture().map(|t| t.tex_coord()),
+                        pbr.metallic_roughness_texture().map(|t| set_of(&t)),
                     ),
                 ];
                 let used: Vec<(&str, u32)> =
@@ -563,25 +563,21 @@ impl Ctx<'_> {
         check("alphaCutoff", &[cutoff])?;
         let tint = [f[0], f[1], f[2]];
         let base = match pbr.base_color_texture() {
-            Some(info) => {
-                let TextureMap { texture, wrap } = self.texture_map(&info.texture(), true)?;
-                ColorSource::Texture {
-                    texture,
-                    tint,
-                    wrap,
-                }
-            }
+            Some(info) => ColorSource::Texture {
+                map: self.texture_map(&info, true)?,
+                tint,
+            },
             None => ColorSource::Constant(tint),
         };
         let emission_map = match m.emissive_texture() {
-            Some(info) => Some(self.texture_map(&info.texture(), true)?),
+            Some(info) => Some(self.texture_map(&info, true)?),
             None => None,
         };
         let strength = m.emissive_strength().unwrap_or(1.0);
         let emission = m.emissive_factor().map(|e| e * strength);
         let (metal, rough) = (pbr.metallic_factor(), pbr.roughness_factor());
         let map = match pbr.metallic_roughness_texture() {
-            Some(info) => Some(self.texture_map(&info.texture(), false)?),
+            Some(info) => Some(self.texture_map(&info, false)?),
             None => None,
         };
         let glossy = (map.is_some() || rough < 0.6 || metal > 0.5).then(|| Glossy {
@@ -592,9 +588,7 @@ impl Ctx<'_> {
         });
         let cutout = match m.alpha_mode() {
             gltf::material::AlphaMode::Mask => {
-                let map = pbr
-                    .base_color_texture()
-                    .map(|info| self.alpha_map(&info.texture()));
+                let map = pbr.base_color_texture().map(|info| self.alpha_map(&info));
                 // Without a texture the alpha is one number: all cut away, or nothing.
                 (map.is_some() || f[3] < cutoff).then_some(Cutout {
                     alpha: f[3],
@@ -616,10 +610,11 @@ impl Ctx<'_> {
         Ok(id)
     }
 
-    /// The alpha channel of a texture's image (1 where it has none, read once per image) as an
-    /// index into [`Scene::alpha_maps`], and its sampler's wrap modes. The texture's image was
-    /// read by [`Ctx::texture_map`] first.
-    fn alpha_map(&mut self, t: &gltf::Texture) -> (u32, [Wrap; 2]) {
+    /// The alpha channel of a texture's image (1 where it has none, read once per image) as a
+    /// map into [`Scene::alpha_maps`], with its sampler's wrap modes and its
+    /// `KHR_texture_transform`. The texture's image was read by [`Ctx::texture_map`] first.
+    fn alpha_map(&mut self, info: &gltf::texture::Info) -> TextureMap {
+        let t = info.texture();
         let img = t.source().index();
         let index = match self.alpha_maps.get(&img) {
             Some(&a) => a,
@@ -631,12 +626,27 @@ impl Ctx<'_> {
                 a
             }
         };
-        (index, wraps(&t.sampler()))
+        TextureMap {
+            texture: index,
+            wrap: wraps(&t.sampler()),
+            uv: Self::uv_transform(info),
+        }
     }
 
-    /// A texture's image (decoded once per image and decoding, from sRGB to linear if `srgb`)
-    /// and its sampler's wrap modes.
-    fn texture_map(&mut self, t: &gltf::Texture, srgb: bool) -> Result<TextureMap> {
+    /// A texture reference's `KHR_texture_transform`; `None` without one. (Its numbers are
+    /// finite: JSON has no others, and the parser refuses those beyond f32.)
+    fn uv_transform(info: &gltf::texture::Info) -> Option<UvTransform> {
+        info.texture_transform().map(|t| UvTransform {
+            offset: Vec2::from_array(t.offset()),
+            rotation: t.rotation(),
+            scale: Vec2::from_array(t.scale()),
+        })
+    }
+
+    /// A texture's image (decoded once per image and decoding, from sRGB to linear if `srgb`),
+    /// its sampler's wrap modes and its `KHR_texture_transform`.
+    fn texture_map(&mut self, info: &gltf::texture::Info, srgb: bool) -> Result<TextureMap> {
+        let t = info.texture();
         let img = t.source().index();
         let texture = match self.textures.get(&(img, srgb)) {
             Some(&t) => t,
@@ -653,8 +663,17 @@ impl Ctx<'_> {
         Ok(TextureMap {
             texture,
             wrap: wraps(&t.sampler()),
+            uv: Self::uv_transform(info),
         })
     }
+}
+
+/// The texture coordinate set a texture reference reads: its own, or its
+/// `KHR_texture_transform`'s.
+fn set_of(info: &gltf::texture::Info) -> u32 {
+    info.texture_transform()
+        .and_then(|t| t.tex_coord())
+        .unwrap_or(info.tex_coord())
 }
 
 /// A sampler's wrap modes in u and v.
@@ -942,7 +961,7 @@ mod tests {
             }
             let scene = load_gltf(name, &square(&[0.5; 8]), json).unwrap();
             match &scene.materials[0].base {
-                ColorSource::Texture { wrap, .. } => assert_eq!(*wrap, want, "{name}"),
+                ColorSource::Texture { map, .. } => assert_eq!(map.wrap, want, "{name}"),
                 other => panic!("{name}: {other:?}"),
             }
         }
@@ -1185,11 +1204,11 @@ mod tests {
         assert!((alpha - (0.9 * green).powi(2)).abs() < 1e-6, "{alpha}");
         assert!((metallic - 0.4 * blue).abs() < 1e-6, "{metallic}");
         // Its own image, linear; the base colour's is decoded from sRGB.
-        let ColorSource::Texture { texture, .. } = scene.materials[0].base else {
+        let ColorSource::Texture { map: base, .. } = scene.materials[0].base else {
             panic!("a base colour texture")
         };
-        assert_ne!(texture, map.texture);
-        assert!((scene.textures[texture as usize].pixels[0][1] - 0.1270).abs() < 1e-3);
+        assert_ne!(base.texture, map.texture);
+        assert!((scene.textures[base.texture as usize].pixels[0][1] - 0.1270).abs() < 1e-3);
         // Another set than the base colour's.
         json["materials"][0]["pbrMetallicRoughness"]["metallicRoughnessTexture"]["texCoord"] =
             serde_json::json!(1);
@@ -1235,7 +1254,7 @@ mod tests {
         let cutout = scene.materials[0].cutout.expect("a cutout");
         assert_eq!((cutout.alpha, cutout.cutoff), (0.8, 0.7));
         assert_eq!(
-            scene.alpha_maps[cutout.map.expect("the texture's alpha").0 as usize].pixels,
+            scene.alpha_maps[cutout.map.expect("the texture's alpha").texture as usize].pixels,
             vec![0, 255]
         );
         // At u = 0.25 the left texel (alpha 0), at 0.75 the right (0.8 >= 0.7), at 0.6 the
@@ -1265,6 +1284,49 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("alphaCutoff") && e.contains(">= 0"), "{e}");
+    }
+
+    /// A texture's `KHR_texture_transform` moves its lookup, per texture, and its `texCoord`
+    /// overrides the texture's set.
+    #[test]
+    fn a_texture_transform_moves_the_lookup() {
+        let name = "transform";
+        let dir = std::env::temp_dir().join(format!("rigtrace-gltf-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // Left texel red, right texel blue.
+        image::RgbImage::from_fn(2, 1, |x, _| {
+            image::Rgb(if x == 0 { [255, 0, 0] } else { [0, 0, 255] })
+        })
+        .save(dir.join("two.png"))
+        .unwrap();
+        let accessors = serde_json::json!([positions(), {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]);
+        let mut json = textured(
+            serde_json::json!({"POSITION": 0, "TEXCOORD_0": 1}),
+            accessors,
+        );
+        json["images"] = serde_json::json!([{"uri": "two.png"}]);
+        json["extensionsUsed"] = serde_json::json!(["KHR_texture_transform"]);
+        json["samplers"] = serde_json::json!([{"wrapS": 33071, "wrapT": 33071}]);
+        json["textures"] = serde_json::json!([{"source": 0, "sampler": 0}]);
+        let with = |transform: serde_json::Value| {
+            serde_json::json!([{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0,
+                "extensions": {"KHR_texture_transform": transform}}}}])
+        };
+        // Every vertex at u = 0.25 (the red texel); moved by 0.5 it reads the blue one.
+        json["materials"] = with(serde_json::json!({"offset": [0.5, 0.0]}));
+        let scene = load_gltf(name, &square(&[0.25; 8]), json.clone()).unwrap();
+        let m = &scene.materials[0];
+        let c = scene.base_color(m, Vec3::ZERO, Vec2::new(0.25, 0.5));
+        assert!(c[2] > 0.99 && c[0] < 0.01, "{c:?}");
+        // texCoord 1 in the transform: the primitive has no TEXCOORD_1.
+        json["materials"] = with(serde_json::json!({"offset": [0.5, 0.0], "texCoord": 1}));
+        let e = load_gltf(name, &square(&[0.25; 8]), json)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("TEXCOORD_1") && e.contains("does not have"),
+            "{e}"
+        );
     }
 
     /// A mesh and `lights` (KHR_lights_punctual) on nodes 1 to 3: a point light at

@@ -54,14 +54,12 @@ pub struct Triangle {
 pub enum ColorSource {
     /// One colour.
     Constant(Rgb),
-    /// An image texture (index into [`Scene::textures`]) looked up by UV, times a tint.
+    /// An image texture looked up by UV, times a tint.
     Texture {
-        /// Texture index.
-        texture: u32,
+        /// The image and how it is looked up.
+        map: TextureMap,
         /// Multiplies the texture.
         tint: Rgb,
-        /// How u and v outside [0, 1] map onto the image.
-        wrap: [Wrap; 2],
     },
     /// A 3D checkerboard in world space with cubes of `scale` metres.
     Checker {
@@ -109,9 +107,8 @@ pub struct Material {
 pub struct Cutout {
     /// The alpha, or the factor that multiplies `map`'s.
     pub alpha: f32,
-    /// An image of alpha, looked up by UV: index into [`Scene::alpha_maps`], and the wrap
-    /// modes of u and v.
-    pub map: Option<(u32, [Wrap; 2])>,
+    /// An image of alpha, looked up by UV (its `texture` an index into [`Scene::alpha_maps`]).
+    pub map: Option<TextureMap>,
     /// Alpha below this is cut away.
     pub cutoff: f32,
 }
@@ -134,6 +131,47 @@ pub struct TextureMap {
     pub texture: u32,
     /// How u and v outside [0, 1] map onto the image.
     pub wrap: [Wrap; 2],
+    /// A transform of the texture coordinates before the lookup, if any.
+    pub uv: Option<UvTransform>,
+}
+
+impl TextureMap {
+    /// An image looked up by UV with these wrap modes, untransformed.
+    pub fn new(texture: u32, wrap: [Wrap; 2]) -> Self {
+        TextureMap {
+            texture,
+            wrap,
+            uv: None,
+        }
+    }
+
+    /// The coordinates in the image that texture coordinates `uv` look up.
+    pub fn coords(&self, uv: Vec2) -> Vec2 {
+        self.uv.map_or(uv, |t| t.apply(uv))
+    }
+}
+
+/// glTF's `KHR_texture_transform`: texture coordinates scaled, rotated by `rotation` radians
+/// and offset before the lookup, `u' = cos(r) sx u + sin(r) sy v + ox` and
+/// `v' = -sin(r) sx u + cos(r) sy v + oy`. (This is the rotation of the extension's example and
+/// of its implementations; its GLSL listing has the matrix transposed, KhronosGroup/glTF#1563.)
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UvTransform {
+    /// Added last.
+    pub offset: Vec2,
+    /// Radians.
+    pub rotation: f32,
+    /// Multiplies u and v first.
+    pub scale: Vec2,
+}
+
+impl UvTransform {
+    /// The transformed coordinates of `uv`.
+    pub fn apply(&self, uv: Vec2) -> Vec2 {
+        let (s, c) = self.rotation.sin_cos();
+        let x = uv * self.scale;
+        Vec2::new(c * x.x + s * x.y, -s * x.x + c * x.y) + self.offset
+    }
 }
 
 /// A glossy (microfacet GGX) coat over the diffuse base.
@@ -685,8 +723,7 @@ impl Scene {
         match m.emission_map {
             None => m.emission,
             Some(map) => {
-                let image = &self.textures[map.texture as usize];
-                let c = sample_bilinear(image, uv.x, uv.y, map.wrap[0], map.wrap[1]);
+                let c = self.texel(&map, uv);
                 [0, 1, 2].map(|i| c[i] * m.emission[i])
             }
         }
@@ -701,11 +738,11 @@ impl Scene {
         };
         let alpha = match c.map {
             None => c.alpha,
-            Some((image, wrap)) => {
-                let uv = t.uv[0] * (1.0 - b1 - b2) + t.uv[1] * b1 + t.uv[2] * b2;
-                let img = &self.alpha_maps[image as usize];
+            Some(map) => {
+                let uv = map.coords(t.uv[0] * (1.0 - b1 - b2) + t.uv[1] * b1 + t.uv[2] * b2);
+                let img = &self.alpha_maps[map.texture as usize];
                 let texel = |i: usize| [img.pixels[i] as f32 / 255.0];
-                c.alpha * bilinear((img.width, img.height), texel, uv.to_array(), wrap)[0]
+                c.alpha * bilinear((img.width, img.height), texel, uv.to_array(), map.wrap)[0]
             }
         };
         alpha < c.cutoff
@@ -722,25 +759,26 @@ impl Scene {
         match g.map {
             None => (g.roughness, g.metallic),
             Some(map) => {
-                let image = &self.textures[map.texture as usize];
-                let c = sample_bilinear(image, uv.x, uv.y, map.wrap[0], map.wrap[1]);
+                let c = self.texel(&map, uv);
                 let (rough, metal) = (c[1].clamp(0.0, 1.0), c[2].clamp(0.0, 1.0));
                 (g.roughness * rough * rough, g.metallic * metal)
             }
         }
     }
 
+    /// The texel of `map` (into [`Scene::textures`]) at texture coordinates `uv`, bilinear.
+    fn texel(&self, map: &TextureMap, uv: Vec2) -> Rgb {
+        let uv = map.coords(uv);
+        let image = &self.textures[map.texture as usize];
+        sample_bilinear(image, uv.x, uv.y, map.wrap[0], map.wrap[1])
+    }
+
     /// Base colour of material `m` at world point `p` with texture coordinates `uv`.
     pub fn base_color(&self, m: &Material, p: Vec3, uv: Vec2) -> Rgb {
         match &m.base {
             ColorSource::Constant(c) => *c,
-            ColorSource::Texture {
-                texture,
-                tint,
-                wrap,
-            } => {
-                let image = &self.textures[*texture as usize];
-                let c = sample_bilinear(image, uv.x, uv.y, wrap[0], wrap[1]);
+            ColorSource::Texture { map, tint } => {
+                let c = self.texel(map, uv);
                 [0, 1, 2].map(|i| c[i] * tint[i])
             }
             ColorSource::Checker { a, b, scale } => {
@@ -786,6 +824,40 @@ fn value_noise(p: Vec3) -> f32 {
 
 #[cfg(test)]
 mod tests {
+    /// KHR_texture_transform's two examples: offset (0, 1), rotation pi/2 and scale 0.5 map
+    /// the unit square onto "the lower left quadrant of the source image, rotated clockwise
+    /// 90 degrees" (u in [0, 0.5], v in [0.5, 1], v down); offset (0, 1) and scale (1, -1)
+    /// turn v upside down.
+    #[test]
+    fn texture_transforms_map_the_extensions_examples() {
+        use glam::Vec2;
+        let quadrant = super::UvTransform {
+            offset: Vec2::new(0.0, 1.0),
+            rotation: std::f32::consts::FRAC_PI_2,
+            scale: Vec2::splat(0.5),
+        };
+        // The image's top left corner (0, 0) of the square goes to the quadrant's bottom left,
+        // its top right (1, 0) to the quadrant's top left: turned clockwise.
+        for (uv, want) in [
+            ([0.0, 0.0], [0.0, 1.0]),
+            ([1.0, 0.0], [0.0, 0.5]),
+            ([0.0, 1.0], [0.5, 1.0]),
+            ([1.0, 1.0], [0.5, 0.5]),
+        ] {
+            let got = quadrant.apply(Vec2::from_array(uv));
+            assert!(
+                (got - Vec2::from_array(want)).length() < 1e-6,
+                "{uv:?}: {got}"
+            );
+        }
+        let flip = super::UvTransform {
+            offset: Vec2::new(0.0, 1.0),
+            rotation: 0.0,
+            scale: Vec2::new(1.0, -1.0),
+        };
+        assert_eq!(flip.apply(Vec2::new(0.25, 0.125)), Vec2::new(0.25, 0.875));
+    }
+
     /// glTF's smooth spot edge at known angles: full inside the inner cone (20 degrees),
     /// nothing outside the outer one (40 degrees), and between them the square of where the
     /// cosine lies between the two cones' cosines.

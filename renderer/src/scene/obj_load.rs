@@ -8,7 +8,7 @@ use std::path::Path;
 
 use glam::{Mat4, Vec2, Vec3};
 
-use super::{ColorSource, Glossy, Material, Scene, Triangle, Wrap};
+use super::{ColorSource, Glossy, Material, Scene, TextureMap, Triangle, Wrap};
 use crate::error::{Error, Result};
 
 pub(super) fn load(
@@ -102,9 +102,8 @@ pub(super) fn load(
                 })?;
                 scene.textures.push(texture);
                 ColorSource::Texture {
-                    texture: (scene.textures.len() - 1) as u32,
+                    map: TextureMap::new((scene.textures.len() - 1) as u32, [Wrap::Repeat; 2]),
                     tint: [1.0; 3],
-                    wrap: [Wrap::Repeat; 2],
                 }
             }
             None => ColorSource::Constant(diffuse),
