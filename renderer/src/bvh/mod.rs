@@ -239,14 +239,27 @@ impl Bvh {
     }
 
     /// The hit `found` (scene triangle, f32 t) of `ray` from `tmin` on, refined in f64; where
-    /// it lies on a cut-away part of a surface ([`Scene::is_cut_out`]), the next hit beyond
-    /// it instead, until one is not cut away. (A triangle at the very same f32 t as a
-    /// cut-away hit is passed with it.)
+    /// it lies on a cut-away part of a surface, the next one that does not ([`Bvh::walk`]).
     fn through_cutouts(
         &self,
         scene: &Scene,
         ray: &Ray64,
         tmin: f32,
+        found: Option<(u32, f32)>,
+    ) -> Option<Hit> {
+        self.walk(scene, ray, Segment::of(ray, tmin), found)
+    }
+
+    /// Starting from `found` (the closest hit on segment `s` of `ray`: scene triangle, f32 t),
+    /// the closest hit on `s`, refined in f64, that is not on a cut-away part of a surface
+    /// ([`Scene::is_cut_out`]): the hits are taken nearest first, each next one searched from
+    /// the float after the last. (A triangle at the very same f32 t as a cut-away hit is
+    /// passed with it.) Without cutouts in the scene, `found` refined.
+    fn walk(
+        &self,
+        scene: &Scene,
+        ray: &Ray64,
+        mut s: Segment,
         mut found: Option<(u32, f32)>,
     ) -> Option<Hit> {
         loop {
@@ -255,13 +268,14 @@ impl Bvh {
             if !self.cutouts || !scene.is_cut_out(tri, hit.u as f32, hit.v as f32) {
                 return Some(hit);
             }
-            found = self.closest_f32_as::<true>(Segment::of(ray, t32.next_up().max(tmin)));
+            s.tmin = t32.next_up().max(s.tmin);
+            found = self.closest_f32_as::<true>(s);
         }
     }
 
     /// Whether segment `s` is blocked, given `found`, the first hit an any-hit traversal
-    /// found on it (a BVH-ordered triangle): by it, unless it is on a surface with cutouts,
-    /// where the segment's hits are walked nearest first until one is not cut away.
+    /// found on it (a BVH-ordered triangle): by it, unless it is on a surface with cutouts;
+    /// then by the first hit of [`Bvh::walk`] along the whole segment.
     fn blocks(&self, scene: &Scene, s: Segment, found: Option<(u32, f32)>) -> bool {
         let Some((k, _)) = found else {
             return false;
@@ -278,15 +292,8 @@ impl Bvh {
             origin: s.origin.as_dvec3(),
             direction: s.dir.as_dvec3(),
         };
-        let mut rest = s;
-        while let Some((tri, t)) = self.closest_f32_as::<true>(rest) {
-            let hit = refined(scene, &ray, (tri, t));
-            if !scene.is_cut_out(tri, hit.u as f32, hit.v as f32) {
-                return true;
-            }
-            rest.tmin = t.next_up();
-        }
-        false
+        self.walk(scene, &ray, s, self.closest_f32_as::<true>(s))
+            .is_some()
     }
 
     /// [`Bvh::closest`] of every ray of `rays`, into `out` (cleared first), for coherent rays
