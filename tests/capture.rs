@@ -4,7 +4,7 @@ use std::path::Path;
 
 use glam::DVec3;
 
-use crate::common::{Exr, SpecCamera, data, render_scene, rigtrace_ok, temp_dir};
+use crate::common::{Exr, SpecCamera, TempDir, data, render_scene, rigtrace_ok, temp_dir};
 
 /// The analytic room of tests/data/box_room.toml: (normal, offset) with n . p = offset.
 const ROOM_PLANES: [(DVec3, f64); 6] = [
@@ -16,7 +16,7 @@ const ROOM_PLANES: [(DVec3, f64); 6] = [
     (DVec3::Z, -2.5),
 ];
 
-fn capture_box_room(name: &str, extra: &[&str]) -> std::path::PathBuf {
+fn capture_box_room(name: &str, extra: &[&str]) -> TempDir {
     let out = temp_dir(name);
     let (scene, rig) = (data("box_room.toml"), data("small_rig.json"));
     render_scene("capture", &scene, &rig, &out, extra);

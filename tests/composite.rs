@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
-use crate::common::{Exr, SpecOds, data, ods_small_rig, rigtrace, temp_dir};
+use crate::common::{Exr, SpecOds, TempDir, data, ods_small_rig, rigtrace, temp_dir};
 
 /// Eye width of the test panoramas.
 const W: usize = 512;
@@ -202,6 +202,8 @@ fn object_id(truth: &Path, name: &str) -> u32 {
 }
 
 struct Loop {
+    /// Owns the files below (removed when the test is done).
+    _dir: TempDir,
     bg: PathBuf,
     reference: PathBuf,
     comp: PathBuf,
@@ -232,6 +234,7 @@ fn emissive_loop(name: &str) -> Loop {
         String::from_utf8_lossy(&out.stderr)
     );
     Loop {
+        _dir: dir,
         bg,
         reference,
         comp,
@@ -440,6 +443,8 @@ struct Renders {
     ref_exr: Exr,
     ref_truth: PathBuf,
     comp_dir: PathBuf,
+    /// Owns `ref_truth` and `comp_dir` (removed when the test is done).
+    _dir: TempDir,
 }
 
 fn render_with_and_composite(
@@ -474,6 +479,7 @@ fn render_with_and_composite(
         ref_exr: Exr::read(&reference.join("000000.exr")),
         ref_truth: reference.join("truth.json"),
         comp_dir: comp,
+        _dir: dir,
     }
 }
 

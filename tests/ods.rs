@@ -2,9 +2,9 @@
 
 use glam::DVec3;
 
-use crate::common::{Exr, SpecOds, data, ods_small_rig, temp_dir};
+use crate::common::{Exr, SpecOds, TempDir, data, ods_small_rig, temp_dir};
 
-fn ods(name: &str, scene: &str, extra: &[&str]) -> std::path::PathBuf {
+fn ods(name: &str, scene: &str, extra: &[&str]) -> TempDir {
     let out = temp_dir(name);
     ods_small_rig(scene, &out, extra);
     out

@@ -135,8 +135,7 @@ mod tests {
 
     #[test]
     fn reads_8_and_16_bit_depth_pngs_and_rejects_colour() {
-        let dir = std::env::temp_dir().join(format!("rigtrace-depth-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::scratch::ScratchDir::new("depth");
         let p16 = dir.join("d16.png");
         // 0.5 m, 1 m, 2 m and infinity with a minimum encodable depth of 0.5 m.
         write_png16(&p16, 2, 2, &[0.5, 1.0, 2.0, f32::INFINITY], 0.5).unwrap();

@@ -104,8 +104,7 @@ mod tests {
 
     #[test]
     fn pfm_round_trips_with_rows_flipped_on_disk() {
-        let dir = std::env::temp_dir().join(format!("rigtrace-pfm-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::scratch::ScratchDir::new("disparity-pfm");
         let map = DisparityMap {
             width: 3,
             height: 2,

@@ -978,7 +978,7 @@ mod tests {
     /// directory; files elsewhere are written at once.
     #[test]
     fn output_sets_stage_commit_and_drop() {
-        let root = std::env::temp_dir().join(format!("rigtrace-outset-{}", std::process::id()));
+        let root = crate::scratch::ScratchDir::new("outset");
         let (dir, other) = (root.join("out"), root.join("elsewhere"));
         let read = |p: &Path| std::fs::read_to_string(p).ok();
         let temporaries = |d: &Path| {
@@ -1033,8 +1033,7 @@ mod tests {
     /// conversion; a greyscale PNG (the general path) as through `image`'s conversion.
     #[test]
     fn ldr_images_decode_every_code_through_the_srgb_formula() {
-        let dir = std::env::temp_dir().join(format!("rigtrace-ldr-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::scratch::ScratchDir::new("ldr");
         let formula = |v: f32| {
             if v <= 0.04045 {
                 v / 12.92
@@ -1125,7 +1124,7 @@ mod tests {
         special[n - 1] = f32::NEG_INFINITY;
         let ids: Vec<u32> = (0..n).map(|k| (k / 100) as u32).collect();
         let noise_ids: Vec<u32> = (0..n).map(|_| next() as u32).collect();
-        let dir = std::env::temp_dir().join(format!("rigtrace-zip-{}", std::process::id()));
+        let dir = crate::scratch::ScratchDir::new("zip");
         let path = dir.join("t.exr");
         let channels = vec![
             ExrChannel::f32("smooth", &smooth),
@@ -1232,7 +1231,7 @@ mod tests {
     /// the channel, and nothing is written: not even the directory is created.
     #[test]
     fn mismatched_exr_channels_are_errors() {
-        let dir = std::env::temp_dir().join(format!("rigtrace-exr-bad-{}", std::process::id()));
+        let dir = crate::scratch::ScratchDir::new("exr-bad");
         let path = dir.join("bad.exr");
         for compression in [ExrCompression::Zip, ExrCompression::Piz] {
             let write = |channels| write_exr_with(&path, 4, 3, channels, compression);
@@ -1252,7 +1251,8 @@ mod tests {
             ];
             let err = write(twice).unwrap_err().to_string();
             assert!(err.contains("two EXR channels named Z"), "{err}");
-            assert!(!dir.exists());
+            // Nothing was written, not even a temporary.
+            assert_eq!(std::fs::read_dir(&*dir).unwrap().count(), 0);
         }
     }
 

@@ -41,6 +41,8 @@ pub mod render;
 pub mod rigs;
 pub mod sampler;
 pub mod scene;
+#[cfg(test)]
+mod scratch;
 pub mod truth;
 
 pub use error::{Error, Result};

@@ -140,8 +140,7 @@ mod tests {
     /// name, before any sample is read.
     #[test]
     fn oversized_and_scale_zero_headers_are_refused() {
-        let dir = std::env::temp_dir().join(format!("rigtrace-pfm-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::scratch::ScratchDir::new("pfm");
         for (name, header, needle) in [
             (
                 "huge.pfm",
@@ -164,8 +163,7 @@ mod tests {
     /// or left over is refused (both were misread).
     #[test]
     fn crlf_headers_read_and_wrong_lengths_are_refused() {
-        let dir = std::env::temp_dir().join(format!("rigtrace-pfm-crlf-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::scratch::ScratchDir::new("pfm-crlf");
         let samples: Vec<u8> = [1.5f32, -2.0, 0.25, 7.0]
             .iter()
             .flat_map(|v| v.to_le_bytes())

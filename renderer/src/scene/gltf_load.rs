@@ -804,12 +804,21 @@ fn truncated_glb(path: &Path) -> Option<String> {
 mod tests {
     use super::*;
 
-    /// Writes `name.gltf` in a fresh directory with `buffer` as `name.bin`, a 1 x 1 PNG
-    /// `tex.png`, and the given glTF JSON (its `buffers` and `images` filled in, and
-    /// `textures` unless given); loads it as a bare mesh.
-    fn load_gltf(name: &str, buffer: &[u8], mut json: serde_json::Value) -> Result<Scene> {
-        let dir = std::env::temp_dir().join(format!("rigtrace-gltf-{}-{name}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+    /// [`load_gltf_in`] a fresh directory, removed afterwards.
+    fn load_gltf(name: &str, buffer: &[u8], json: serde_json::Value) -> Result<Scene> {
+        let dir = crate::scratch::ScratchDir::new(&format!("gltf-{name}"));
+        load_gltf_in(&dir, name, buffer, json)
+    }
+
+    /// Writes `name.gltf` in `dir` with `buffer` as `name.bin`, a 1 x 1 PNG `tex.png`, and
+    /// the given glTF JSON (its `buffers` and `images` filled in, and `textures` unless
+    /// given); loads it as a bare mesh.
+    fn load_gltf_in(
+        dir: &Path,
+        name: &str,
+        buffer: &[u8],
+        mut json: serde_json::Value,
+    ) -> Result<Scene> {
         std::fs::write(dir.join(format!("{name}.bin")), buffer).unwrap();
         image::RgbImage::from_pixel(1, 1, image::Rgb([200, 100, 50]))
             .save(dir.join("tex.png"))
@@ -1229,8 +1238,7 @@ mod tests {
     #[test]
     fn an_alpha_mask_cuts_away_where_the_alpha_is_below_its_cutoff() {
         let name = "mask";
-        let dir = std::env::temp_dir().join(format!("rigtrace-gltf-{}-{name}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::scratch::ScratchDir::new(&format!("gltf-{name}"));
         // Alpha 0 on the left texel, 1 on the right.
         image::RgbaImage::from_fn(2, 1, |x, _| image::Rgba([255, 255, 255, 255 * x as u8]))
             .save(dir.join("alpha.png"))
@@ -1250,7 +1258,7 @@ mod tests {
             serde_json::json!([m])
         };
         json["materials"] = material("MASK", Some(0.7));
-        let mut scene = load_gltf(name, &square(&[0.5; 8]), json.clone()).unwrap();
+        let mut scene = load_gltf_in(&dir, name, &square(&[0.5; 8]), json.clone()).unwrap();
         let cutout = scene.materials[0].cutout.expect("a cutout");
         assert_eq!((cutout.alpha, cutout.cutoff), (0.8, 0.7));
         assert_eq!(
@@ -1264,11 +1272,11 @@ mod tests {
             assert_eq!(scene.is_cut_out(0, 0.2, 0.3), cut, "u {u}");
         }
         json["materials"] = material("MASK", None);
-        let scene = load_gltf(name, &square(&[0.5; 8]), json.clone()).unwrap();
+        let scene = load_gltf_in(&dir, name, &square(&[0.5; 8]), json.clone()).unwrap();
         assert_eq!(scene.materials[0].cutout.expect("a cutout").cutoff, 0.5);
         for mode in ["OPAQUE", "BLEND"] {
             json["materials"] = material(mode, Some(0.7));
-            let scene = load_gltf(name, &square(&[0.5; 8]), json.clone()).unwrap();
+            let scene = load_gltf_in(&dir, name, &square(&[0.5; 8]), json.clone()).unwrap();
             assert_eq!(scene.materials[0].cutout, None, "{mode}");
             assert!(!scene.has_cutouts());
         }
@@ -1276,11 +1284,11 @@ mod tests {
         for (factor, cut) in [(0.8, false), (0.3, true)] {
             json["materials"] = serde_json::json!([{"alphaMode": "MASK", "alphaCutoff": 0.5,
                 "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, factor]}}]);
-            let scene = load_gltf(name, &square(&[0.5; 8]), json.clone()).unwrap();
+            let scene = load_gltf_in(&dir, name, &square(&[0.5; 8]), json.clone()).unwrap();
             assert_eq!(scene.has_cutouts(), cut, "alpha {factor}");
         }
         json["materials"] = material("MASK", Some(-1.0));
-        let e = load_gltf(name, &square(&[0.5; 8]), json)
+        let e = load_gltf_in(&dir, name, &square(&[0.5; 8]), json)
             .unwrap_err()
             .to_string();
         assert!(e.contains("alphaCutoff") && e.contains(">= 0"), "{e}");
@@ -1291,8 +1299,7 @@ mod tests {
     #[test]
     fn a_texture_transform_moves_the_lookup() {
         let name = "transform";
-        let dir = std::env::temp_dir().join(format!("rigtrace-gltf-{}-{name}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::scratch::ScratchDir::new(&format!("gltf-{name}"));
         // Left texel red, right texel blue.
         image::RgbImage::from_fn(2, 1, |x, _| {
             image::Rgb(if x == 0 { [255, 0, 0] } else { [0, 0, 255] })
@@ -1314,13 +1321,13 @@ mod tests {
         };
         // Every vertex at u = 0.25 (the red texel); moved by 0.5 it reads the blue one.
         json["materials"] = with(serde_json::json!({"offset": [0.5, 0.0]}));
-        let scene = load_gltf(name, &square(&[0.25; 8]), json.clone()).unwrap();
+        let scene = load_gltf_in(&dir, name, &square(&[0.25; 8]), json.clone()).unwrap();
         let m = &scene.materials[0];
         let c = scene.base_color(m, Vec3::ZERO, Vec2::new(0.25, 0.5));
         assert!(c[2] > 0.99 && c[0] < 0.01, "{c:?}");
         // texCoord 1 in the transform: the primitive has no TEXCOORD_1.
         json["materials"] = with(serde_json::json!({"offset": [0.5, 0.0], "texCoord": 1}));
-        let e = load_gltf(name, &square(&[0.25; 8]), json)
+        let e = load_gltf_in(&dir, name, &square(&[0.25; 8]), json)
             .unwrap_err()
             .to_string();
         assert!(
@@ -1483,11 +1490,8 @@ mod tests {
         let json = with_lights(
             serde_json::json!([{"type": "point"}, {"type": "point"}, {"type": "point"}]),
         );
-        load_gltf("moving-lights", &square(&[0.0; 8]), json).unwrap();
-        let dir = std::env::temp_dir().join(format!(
-            "rigtrace-gltf-{}-moving-lights",
-            std::process::id()
-        ));
+        let dir = crate::scratch::ScratchDir::new("gltf-moving-lights");
+        load_gltf_in(&dir, "moving-lights", &square(&[0.0; 8]), json).unwrap();
         let toml = dir.join("scene.toml");
         std::fs::write(
             &toml,

@@ -505,9 +505,7 @@ mod tests {
     /// Loads `tri.obj` (one red triangle, material `red` from `tri.mtl`) with `mtl` as the
     /// MTL file's text (None: no MTL file) from a fresh directory.
     fn load_with_mtl(name: &str, mtl: Option<&str>) -> Result<Scene> {
-        let dir = std::env::temp_dir().join(format!("rigtrace-mtl-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::scratch::ScratchDir::new(&format!("mtl-{name}"));
         let obj = "mtllib tri.mtl\nv 0 0 2\nv 1 0 2\nv 0 1 2\nusemtl red\nf 1 2 3\n";
         std::fs::write(dir.join("tri.obj"), obj).unwrap();
         if let Some(mtl) = mtl {
@@ -634,8 +632,7 @@ mod tests {
     /// their areas (3, 1 and 0.5), and a line gives no triangle.
     #[test]
     fn an_obj_of_polygons_keeps_its_area() {
-        let dir = std::env::temp_dir().join(format!("rigtrace-obj-{}-poly", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::scratch::ScratchDir::new("obj-poly");
         let path = dir.join("poly.obj");
         std::fs::write(
             &path,
@@ -657,7 +654,7 @@ mod tests {
     /// its texture beside it (before, it was looked for beside the OBJ and not found).
     #[test]
     fn textures_are_found_beside_their_mtl() {
-        let dir = std::env::temp_dir().join(format!("rigtrace-obj-{}-mtldir", std::process::id()));
+        let dir = crate::scratch::ScratchDir::new("obj-mtldir");
         std::fs::create_dir_all(dir.join("mats")).unwrap();
         std::fs::write(
             dir.join("box.obj"),
