@@ -360,11 +360,21 @@ impl<'a> Integrator<'a> {
         if ns == Vec3::ZERO {
             ns = ng;
         }
-        if ns.dot(ng) < 0.0 {
-            ns = -ns;
-        }
         let uv = t.uv[0] * w + t.uv[1] * u + t.uv[2] * v;
         let material = &self.scene.materials[t.material as usize];
+        // The side is chosen by the interpolated normal; the mapped one is turned with it
+        // (seen from behind, a tilt is mirrored through the surface as a whole), and left
+        // out where it would face away from the ray's side of the surface.
+        let flip = ns.dot(ng) < 0.0;
+        if let Some(nm) = &material.normal_map {
+            let mapped = self.scene.mapped_normal(nm, t, ns, uv);
+            if (if flip { -mapped } else { mapped }).dot(ng) > 0.0 {
+                ns = mapped;
+            }
+        }
+        if flip {
+            ns = -ns;
+        }
         let mut albedo = to_v(self.scene.base_color(material, p, uv));
         let coat = material.glossy.map(|g| {
             let (alpha, metallic) = self.scene.glossy_at(&g, uv);
@@ -792,6 +802,90 @@ mod tests {
                     assert!(sum > 1.0, "bounces {bounces}: {sum}");
                 }
             }
+        }
+    }
+
+    /// A Lambertian quad at z = 1, seen from the origin (x right, y down, the image unmirrored:
+    /// u along +x, v along +y), under a normal map of one texel, lit by a directional light:
+    /// the radiance is albedo / pi * E * cos against the normal the glTF convention gives
+    /// (tangent x along +x, y, the image's up, along -y, z towards the viewer, -z), written
+    /// out here from the map's texel. With u running the other way the tangent x is -x; seen
+    /// from behind, the whole normal turns.
+    #[test]
+    fn a_normal_map_tilts_the_shading_normal_by_the_gltf_convention() {
+        use crate::scene::{NormalMap, TextureMap, Triangle, Wrap};
+        let a = 30f32.to_radians();
+        let (s, c) = a.sin_cos();
+        // (tangent-space normal, scale, mirrored u, seen from behind, expected world normal)
+        let front = |x: f32, y: f32, z: f32| Vec3::new(x, -y, -z).normalize();
+        let cases = [
+            (Vec3::Z, 1.0, false, false, Vec3::NEG_Z),
+            (Vec3::new(s, 0.0, c), 1.0, false, false, front(s, 0.0, c)),
+            (Vec3::new(0.0, s, c), 1.0, false, false, front(0.0, s, c)),
+            (Vec3::new(-s, 0.0, c), 1.0, false, false, front(-s, 0.0, c)),
+            (
+                Vec3::new(s, s, c),
+                0.5,
+                false,
+                false,
+                front(0.5 * s, 0.5 * s, c),
+            ),
+            (Vec3::new(s, 0.0, c), 1.0, true, false, front(-s, 0.0, c)),
+            (Vec3::new(s, s, c), 1.0, false, true, -front(s, s, c)),
+        ];
+        for (k, (m, scale, mirrored, behind, want)) in cases.into_iter().enumerate() {
+            let mut scene = Scene::empty("<a normal-mapped quad>");
+            scene.textures.push(crate::io::RgbImage {
+                width: 1,
+                height: 1,
+                pixels: vec![((m.normalize() + 1.0) / 2.0).to_array()],
+            });
+            let mut bumpy = Material::diffuse("bumpy", [0.5; 3]);
+            bumpy.normal_map = Some(NormalMap {
+                map: TextureMap::new(0, [Wrap::Clamp; 2]),
+                scale,
+            });
+            let material = scene.add_material(bumpy);
+            let object = scene.add_object("quad");
+            let p = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+                .map(|(x, y)| Vec3::new(x, y, 1.0));
+            let u = |x: f32| {
+                if mirrored {
+                    (1.0 - x) / 2.0
+                } else {
+                    (x + 1.0) / 2.0
+                }
+            };
+            let uv = p.map(|q| Vec2::new(u(q.x), (q.y + 1.0) / 2.0));
+            let tri = |i: [usize; 3]| Triangle {
+                p: i.map(|i| p[i]),
+                n: [Vec3::NEG_Z; 3],
+                uv: i.map(|i| uv[i]),
+                material,
+                object,
+            };
+            scene
+                .add_local_triangles([tri([0, 1, 2]), tri([0, 2, 3])], glam::Mat4::IDENTITY)
+                .unwrap();
+            // Towards the light: from the viewer's side, up and to the right.
+            let (origin, side) = if behind { (2.0, 1.0) } else { (0.0, -1.0) };
+            let l = Vec3::new(0.3, -0.5, side).normalize();
+            scene.lights.push(Light::Directional {
+                direction: -l,
+                irradiance: [2.0; 3],
+            });
+            let bvh = Bvh::build(&scene);
+            let integ = Integrator::new(&scene, &bvh, 0);
+            let ray = Ray64 {
+                origin: DVec3::new(0.1, 0.2, origin),
+                direction: DVec3::new(0.0, 0.0, -side as f64),
+            };
+            let got = integ.radiance(&ray, &mut Rng::new(0, 0, 0, 0), &mut RayCount::default());
+            let expected = 0.5 * FRAC_1_PI * 2.0 * want.dot(l).max(0.0);
+            assert!(
+                (got[0] - expected).abs() < 1e-5,
+                "case {k}: {got:?}, expected {expected} (normal {want})"
+            );
         }
     }
 

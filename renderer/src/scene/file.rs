@@ -416,6 +416,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             emission_map: None,
             glossy: None,
             cutout: None,
+            normal_map: None,
         };
         match m.kind.as_str() {
             "diffuse" => {}

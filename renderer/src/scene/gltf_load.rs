@@ -15,8 +15,8 @@ use glam::{Mat4, Vec2, Vec3};
 use gltf::accessor::{DataType, Dimensions};
 
 use super::{
-    AlphaImage, ColorSource, Cutout, Glossy, Material, Scene, TextureMap, Triangle, UvTransform,
-    Wrap,
+    AlphaImage, ColorSource, Cutout, Glossy, Material, NormalMap, Scene, TextureMap, Triangle,
+    UvTransform, Wrap,
 };
 use crate::error::{Error, Result};
 use crate::io::{RgbImage, srgb_to_linear};
@@ -371,8 +371,8 @@ impl Ctx<'_> {
             let f32s = (Dimensions::Vec3, &[DataType::F32][..]);
             self.check_accessor(&normal, at, "NORMAL", f32s, Some(vertices))?;
         }
-        // The set the base colour, emissive and metallic-roughness textures read, if the
-        // primitive's own material has them (triangles carry one set).
+        // The set the base colour, emissive, metallic-roughness and normal textures read, if
+        // the primitive's own material has them (triangles carry one set).
         let textured = match self.material_override {
             Some(_) => None,
             None => {
@@ -385,6 +385,7 @@ impl Ctx<'_> {
                         "metallic-roughness",
                         pbr.metallic_roughness_texture().map(|t| set_of(&t)),
                     ),
+                    ("normal", m.normal_texture().map(|t| normal_set(&t))),
                 ];
                 let used: Vec<(&str, u32)> =
                     sets.iter().filter_map(|&(n, s)| Some((n, s?))).collect();
@@ -598,6 +599,10 @@ impl Ctx<'_> {
             }
             _ => None,
         };
+        let normal_map = match m.normal_texture() {
+            Some(nt) => Some(self.normal_map(&nt, &name)?),
+            None => None,
+        };
         let id = self.scene.add_material(Material {
             name,
             base,
@@ -605,6 +610,7 @@ impl Ctx<'_> {
             emission_map,
             glossy,
             cutout,
+            normal_map,
         });
         self.materials.insert(m.index(), id);
         Ok(id)
@@ -646,7 +652,16 @@ impl Ctx<'_> {
     /// A texture's image (decoded once per image and decoding, from sRGB to linear if `srgb`),
     /// its sampler's wrap modes and its `KHR_texture_transform`.
     fn texture_map(&mut self, info: &gltf::texture::Info, srgb: bool) -> Result<TextureMap> {
-        let t = info.texture();
+        self.image_map(&info.texture(), Self::uv_transform(info), srgb)
+    }
+
+    /// [`Ctx::texture_map`] of a texture and its transform.
+    fn image_map(
+        &mut self,
+        t: &gltf::Texture,
+        uv: Option<UvTransform>,
+        srgb: bool,
+    ) -> Result<TextureMap> {
         let img = t.source().index();
         let texture = match self.textures.get(&(img, srgb)) {
             Some(&t) => t,
@@ -663,9 +678,47 @@ impl Ctx<'_> {
         Ok(TextureMap {
             texture,
             wrap: wraps(&t.sampler()),
-            uv: Self::uv_transform(info),
+            uv,
         })
     }
+
+    /// A material's normal texture as a [`NormalMap`] (its image read linear).
+    fn normal_map(&mut self, nt: &gltf::material::NormalTexture, name: &str) -> Result<NormalMap> {
+        let transform = normal_transform(nt).map_err(|e| {
+            Error::parse(
+                self.path,
+                format!("{name:?}: normalTexture's KHR_texture_transform: {e}"),
+            )
+        })?;
+        let uv = transform.as_ref().map(|t| UvTransform {
+            offset: Vec2::from_array(t.offset.0),
+            rotation: t.rotation.0,
+            scale: Vec2::from_array(t.scale.0),
+        });
+        Ok(NormalMap {
+            map: self.image_map(&nt.texture(), uv, false)?,
+            scale: nt.scale(),
+        })
+    }
+}
+
+/// A normal texture's `KHR_texture_transform` (the gltf crate reads it for other textures
+/// only), if it has one.
+fn normal_transform(
+    nt: &gltf::material::NormalTexture,
+) -> std::result::Result<Option<gltf::json::extensions::texture::TextureTransform>, String> {
+    nt.extension_value("KHR_texture_transform")
+        .map(|v| serde_json::from_value(v.clone()).map_err(|e| e.to_string()))
+        .transpose()
+}
+
+/// The texture coordinate set a normal texture reads: its own, or its transform's.
+fn normal_set(nt: &gltf::material::NormalTexture) -> u32 {
+    normal_transform(nt)
+        .ok()
+        .flatten()
+        .and_then(|t| t.tex_coord)
+        .unwrap_or(nt.tex_coord())
 }
 
 /// The texture coordinate set a texture reference reads: its own, or its
@@ -1229,6 +1282,69 @@ mod tests {
             "metallic-roughness texture through TEXCOORD_1",
         ] {
             assert!(e.contains(want), "{e}");
+        }
+    }
+
+    /// The normal texture: read linear (its own copy beside the base colour's sRGB one), with
+    /// its scale and its `KHR_texture_transform` (which the gltf crate does not read for it),
+    /// and on the base colour's coordinate set.
+    #[test]
+    fn the_normal_texture_is_read_linear_with_its_scale_and_transform() {
+        let accessors = serde_json::json!([positions(), {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]);
+        let mut json = textured(
+            serde_json::json!({"POSITION": 0, "TEXCOORD_0": 1}),
+            accessors,
+        );
+        json["materials"][0]["normalTexture"] = serde_json::json!({"index": 0, "scale": 0.25,
+            "extensions": {"KHR_texture_transform": {"offset": [0.5, 0.0], "rotation": 0.5, "scale": [2.0, 3.0]}}});
+        let scene = load_gltf("normal", &square(&[0.5; 8]), json.clone()).unwrap();
+        let nm = scene.materials[0].normal_map.expect("a normal map");
+        assert_eq!(nm.scale, 0.25);
+        assert_eq!(
+            nm.map.uv,
+            Some(UvTransform {
+                offset: Vec2::new(0.5, 0.0),
+                rotation: 0.5,
+                scale: Vec2::new(2.0, 3.0)
+            })
+        );
+        let texel = scene.textures[nm.map.texture as usize].pixels[0];
+        assert_eq!(texel, [200.0 / 255.0, 100.0 / 255.0, 50.0 / 255.0]);
+        // Without a transform or scale: none, and glTF's scale 1.
+        json["materials"][0]["normalTexture"] = serde_json::json!({"index": 0});
+        let scene = load_gltf("normal-plain", &square(&[0.5; 8]), json.clone()).unwrap();
+        let nm = scene.materials[0].normal_map.expect("a normal map");
+        assert_eq!((nm.scale, nm.map.uv), (1.0, None));
+        // Another set than the base colour's, by its own texCoord or its transform's.
+        for (name, texture) in [
+            ("normal-set", serde_json::json!({"index": 0, "texCoord": 1})),
+            (
+                "normal-set-ext",
+                serde_json::json!({"index": 0, "extensions": {"KHR_texture_transform": {"texCoord": 1}}}),
+            ),
+        ] {
+            json["materials"][0]["normalTexture"] = texture;
+            let e = load_gltf(name, &square(&[0.5; 8]), json.clone())
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("normal texture through TEXCOORD_1"),
+                "{name}: {e}"
+            );
+        }
+        // A malformed transform names the material, the texture and the extension.
+        json["materials"][0]["normalTexture"] = serde_json::json!({"index": 0,
+            "extensions": {"KHR_texture_transform": {"scale": "big"}}});
+        let e = load_gltf("normal-bad", &square(&[0.5; 8]), json)
+            .unwrap_err()
+            .to_string();
+        for want in [
+            "normal-bad.gltf",
+            "material 0",
+            "normalTexture",
+            "KHR_texture_transform",
+        ] {
+            assert!(e.contains(want), "{e} (wanted {want})");
         }
     }
 

@@ -99,6 +99,41 @@ pub struct Material {
     pub glossy: Option<Glossy>,
     /// Where the surface is cut away (glTF's alpha mode MASK), if anywhere.
     pub cutout: Option<Cutout>,
+    /// A tangent-space normal map that tilts the shading normal (glTF's `normalTexture`).
+    pub normal_map: Option<NormalMap>,
+}
+
+/// glTF's `normalTexture`: per texel, a unit normal in the surface's tangent frame, x toward
+/// increasing u (the image's right), y toward decreasing v (the image's up, since v runs down
+/// the image), z along the interpolated normal, stored as `(n + 1) / 2` in red, green and blue
+/// (linear). It tilts the shading normal only; the truth passes keep the geometric normal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NormalMap {
+    /// The image (linear) and how it is looked up.
+    pub map: TextureMap,
+    /// Multiplies the decoded normal's x and y before it is renormalised (glTF's `scale`).
+    pub scale: f32,
+}
+
+/// The tangent frame of triangle `t` about the unit normal `n`: `(tangent, bitangent)`, unit and
+/// orthogonal to `n`, the tangent along increasing u (`dp/du` with `n`'s part removed) and the
+/// bitangent along decreasing v (`-dp/dv`, made orthogonal to `n` and the tangent), both from
+/// the triangle's positions and texture coordinates. This is MikkTSpace's per-triangle tangent
+/// without its averaging over the triangles that share a vertex. `None` where the triangle's
+/// texture coordinates are degenerate (zero area in uv) or its `dp/du` lies along `n`.
+pub fn tangent_frame(t: &Triangle, n: Vec3) -> Option<(Vec3, Vec3)> {
+    let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
+    let (d1, d2) = (t.uv[1] - t.uv[0], t.uv[2] - t.uv[0]);
+    let det = d1.x * d2.y - d2.x * d1.y;
+    if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    let dpdu = (e1 * d2.y - e2 * d1.y) / det;
+    let dpdv = (e2 * d1.x - e1 * d2.x) / det;
+    let tangent = (dpdu - n * n.dot(dpdu)).normalize_or_zero();
+    let up = -dpdv;
+    let bitangent = (up - n * n.dot(up) - tangent * tangent.dot(up)).normalize_or_zero();
+    (tangent != Vec3::ZERO && bitangent != Vec3::ZERO).then_some((tangent, bitangent))
 }
 
 /// glTF's alpha mode MASK: where the alpha is below `cutoff` the surface is not there, and
@@ -201,6 +236,7 @@ impl Material {
             emission_map: None,
             glossy: None,
             cutout: None,
+            normal_map: None,
         }
     }
 
@@ -764,6 +800,24 @@ impl Scene {
                 (g.roughness * rough * rough, g.metallic * metal)
             }
         }
+    }
+
+    /// The shading normal of triangle `t` at texture coordinates `uv` under normal map `nm`:
+    /// the map's normal there (x and y times its scale) carried from the triangle's
+    /// [`tangent_frame`] about `n` (the unit interpolated normal) into the world, unit. `n`
+    /// itself where the frame or the texel is degenerate.
+    pub fn mapped_normal(&self, nm: &NormalMap, t: &Triangle, n: Vec3, uv: Vec2) -> Vec3 {
+        let Some((tangent, bitangent)) = tangent_frame(t, n) else {
+            return n;
+        };
+        let c = self.texel(&nm.map, uv);
+        let m = Vec3::new(
+            (2.0 * c[0] - 1.0) * nm.scale,
+            (2.0 * c[1] - 1.0) * nm.scale,
+            2.0 * c[2] - 1.0,
+        );
+        let world = (tangent * m.x + bitangent * m.y + n * m.z).normalize_or_zero();
+        if world == Vec3::ZERO { n } else { world }
     }
 
     /// The texel of `map` (into [`Scene::textures`]) at texture coordinates `uv`, bilinear.

@@ -125,6 +125,7 @@ pub(super) fn load(
             emission_map: None,
             glossy,
             cutout: None,
+            normal_map: None,
         }));
     }
     let mut default = None;
