@@ -376,6 +376,9 @@ impl<'a> Integrator<'a> {
             ns = -ns;
         }
         let mut albedo = to_v(self.scene.base_color(material, p, uv));
+        if let Some(c) = self.scene.vertex_color(hit.triangle, u, v) {
+            albedo *= to_v(c);
+        }
         let coat = material.glossy.map(|g| {
             let (alpha, metallic) = self.scene.glossy_at(&g, uv);
             let alpha = alpha.max(MIN_ALPHA);
@@ -886,6 +889,53 @@ mod tests {
                 (got[0] - expected).abs() < 1e-5,
                 "case {k}: {got:?}, expected {expected} (normal {want})"
             );
+        }
+    }
+
+    /// Vertex colours multiply the base colour, interpolated by the hit's barycentrics: a
+    /// triangle at z = 1 with red, green and blue corners, lit head-on, seen at known points.
+    #[test]
+    fn vertex_colours_multiply_the_base_colour() {
+        use crate::scene::Triangle;
+        let mut scene = Scene::empty("<a coloured triangle>");
+        let material = scene.add_material(Material::diffuse("base", [0.8, 0.6, 0.4]));
+        let object = scene.add_object("triangle");
+        let t = Triangle {
+            p: [
+                Vec3::new(0.0, 0.0, 1.0),
+                Vec3::new(1.0, 0.0, 1.0),
+                Vec3::new(0.0, 1.0, 1.0),
+            ],
+            n: [Vec3::NEG_Z; 3],
+            uv: [Vec2::ZERO; 3],
+            material,
+            object,
+        };
+        let corners = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        scene
+            .add_local_colored_triangles([(t, Some(corners))], glam::Mat4::IDENTITY)
+            .unwrap();
+        scene.lights.push(Light::Directional {
+            direction: Vec3::Z,
+            irradiance: [2.0; 3],
+        });
+        let bvh = Bvh::build(&scene);
+        let integ = Integrator::new(&scene, &bvh, 0);
+        for (x, y) in [(0.25, 0.5), (0.1, 0.1), (0.6, 0.3)] {
+            let ray = Ray64 {
+                origin: DVec3::new(x, y, 0.0),
+                direction: DVec3::Z,
+            };
+            let got = integ.radiance(&ray, &mut Rng::new(0, 0, 0, 0), &mut RayCount::default());
+            // At (x, y) the corners weigh 1 - x - y, x and y: red, green and blue.
+            let weights = [1.0 - x - y, x, y].map(|w| w as f32);
+            for c in 0..3 {
+                let want = [0.8, 0.6, 0.4][c] * weights[c] * FRAC_1_PI * 2.0;
+                assert!(
+                    (got[c] - want).abs() < 1e-5,
+                    "({x}, {y}) channel {c}: {got:?}, expected {want}"
+                );
+            }
         }
     }
 

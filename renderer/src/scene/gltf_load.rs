@@ -416,6 +416,27 @@ impl Ctx<'_> {
                 ));
             }
         }
+        // Vertex colours multiply the primitive's own material's base colour only.
+        let color = prim
+            .get(&Semantic::Colors(0))
+            .filter(|_| self.material_override.is_none());
+        if let Some(color) = &color {
+            let dims = match color.dimensions() {
+                Dimensions::Vec4 => Dimensions::Vec4,
+                _ => Dimensions::Vec3,
+            };
+            let types = [DataType::F32, DataType::U8, DataType::U16];
+            self.check_accessor(color, at, "COLOR_0", (dims, &types), Some(vertices))?;
+            if color.data_type() != DataType::F32 && !color.normalized() {
+                return Err(Error::parse(
+                    self.path,
+                    format!(
+                        "{at}: COLOR_0 (accessor {}) holds integers that are not normalized; expected floats or normalized integers",
+                        color.index()
+                    ),
+                ));
+            }
+        }
         if let Some(indices) = prim.indices() {
             let types = [DataType::U8, DataType::U16, DataType::U32];
             self.check_accessor(&indices, at, "indices", (Dimensions::Scalar, &types), None)?;
@@ -466,6 +487,23 @@ impl Ctx<'_> {
                 ),
             ));
         }
+        let colors: Option<Vec<[f32; 3]>> = match color {
+            Some(_) => reader.read_colors(0).map(|c| c.into_rgb_f32().collect()),
+            None => None,
+        };
+        if let Some(k) = colors
+            .iter()
+            .flatten()
+            .position(|c| !c.iter().all(|x| x.is_finite() && *x >= 0.0))
+        {
+            return Err(Error::parse(
+                self.path,
+                format!(
+                    "{at}: vertex {k} has COLOR_0 {:?}; expected finite numbers >= 0",
+                    colors.as_ref().expect("read")[k]
+                ),
+            ));
+        }
         let listed: Vec<u32> = match reader.read_indices() {
             Some(i) => i.into_u32().collect(),
             None => (0..positions.len() as u32).collect(),
@@ -497,7 +535,7 @@ impl Ctx<'_> {
             None => self.material(&prim.material())?,
         };
         let object = self.object;
-        let tris: Vec<Triangle> = indices
+        let tris: Vec<(Triangle, Option<[[f32; 3]; 3]>)> = indices
             .chunks_exact(3)
             .map(|f| {
                 let p = [0, 1, 2].map(|k| positions[f[k] as usize]);
@@ -510,17 +548,19 @@ impl Ctx<'_> {
                     Some(t) => [0, 1, 2].map(|k| t[f[k] as usize]),
                     None => [Vec2::ZERO; 3],
                 };
-                Triangle {
+                let corners = colors.as_ref().map(|c| [0, 1, 2].map(|k| c[f[k] as usize]));
+                let t = Triangle {
                     p,
                     n,
                     uv,
                     material,
                     object,
-                }
+                };
+                (t, corners)
             })
             .collect();
         self.scene
-            .add_local_triangles(tris, world)
+            .add_local_colored_triangles(tris, world)
             .map_err(|p| Error::parse(self.path, format!("{at}: {}", super::far_vertex(p))))?;
         Ok(())
     }
@@ -1346,6 +1386,83 @@ mod tests {
         ] {
             assert!(e.contains(want), "{e} (wanted {want})");
         }
+    }
+
+    /// `COLOR_0`, as floats (VEC4, its alpha dropped) or normalized bytes (VEC3, 4-byte
+    /// stride), gives each triangle's corner colours; a scene's triangles without colours read
+    /// white; a TOML object's own material drops them; integers not normalized and negative
+    /// colours are refused.
+    #[test]
+    fn vertex_colours_are_read_per_corner() {
+        let dir = crate::scratch::ScratchDir::new("gltf-colours");
+        let rgba = [
+            1.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.5, 0.2, 0.2, 0.2, 1.0,
+        ];
+        let colored = |acc: serde_json::Value, view: serde_json::Value| {
+            let mut json = one_mesh(
+                serde_json::json!({"attributes": {"POSITION": 0, "COLOR_0": 1}}),
+                serde_json::json!([positions(), acc]),
+            );
+            json["bufferViews"][1] = view;
+            json
+        };
+        let floats = colored(
+            serde_json::json!({"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC4"}),
+            serde_json::json!({"buffer": 0, "byteOffset": 48, "byteLength": 64}),
+        );
+        let scene = load_gltf_in(&dir, "rgba", &square(&rgba), floats.clone()).unwrap();
+        assert_eq!(
+            scene.vertex_colors,
+            vec![[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]]
+        );
+        assert_eq!(scene.vertex_color(0, 0.25, 0.5), Some([0.25, 0.25, 0.5]));
+        let mut bytes = square(&[]);
+        bytes.extend([255, 0, 0, 0, 0, 51, 0, 0, 0, 0, 102, 0, 0, 0, 0, 0]);
+        let u8s = |normalized: bool| {
+            colored(
+                serde_json::json!({"bufferView": 1, "componentType": 5121, "count": 4, "type": "VEC3", "normalized": normalized}),
+                serde_json::json!({"buffer": 0, "byteOffset": 48, "byteLength": 16, "byteStride": 4}),
+            )
+        };
+        let scene = load_gltf_in(&dir, "rgb8", &bytes, u8s(true)).unwrap();
+        let want = [[1.0, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.4]];
+        assert_eq!(scene.vertex_colors.len(), 1);
+        for (got, want) in scene.vertex_colors[0]
+            .iter()
+            .flatten()
+            .zip(want.iter().flatten())
+        {
+            assert!((got - want).abs() < 1e-6, "{:?}", scene.vertex_colors);
+        }
+        let e = load_gltf_in(&dir, "rgb8-raw", &bytes, u8s(false))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("COLOR_0") && e.contains("not normalized"), "{e}");
+        let mut negative = rgba;
+        negative[4] = -0.5;
+        let e = load_gltf_in(&dir, "negative", &square(&negative), floats)
+            .unwrap_err()
+            .to_string();
+        for want in ["negative.gltf", "vertex 1", "COLOR_0", ">= 0"] {
+            assert!(e.contains(want), "{e} (wanted {want})");
+        }
+        // Beside a plain quad, and under a TOML material.
+        let toml = dir.join("scene.toml");
+        let object = |name: &str, file: &str, material: &str| {
+            format!(
+                "[[object]]\nname = \"{name}\"\nshape = \"mesh\"\nfile = \"{file}\"\n{material}"
+            )
+        };
+        let plain = "[[object]]\nname = \"plain\"\nshape = \"plane\"\nsize = [1.0, 1.0]\n";
+        std::fs::write(&toml, format!("{plain}{}", object("c", "rgba.gltf", ""))).unwrap();
+        let scene = Scene::load_with(&toml, false).unwrap();
+        assert_eq!(scene.vertex_colors.len(), scene.triangles.len());
+        assert_eq!(&scene.vertex_colors[..2], &[[[1.0; 3]; 3]; 2]);
+        assert_eq!(scene.vertex_colors[2][1], [0.0, 1.0, 0.0]);
+        let own = "material = \"grey\"\n[[material]]\nname = \"grey\"\ntype = \"diffuse\"\ncolor = [0.5, 0.5, 0.5]\n";
+        std::fs::write(&toml, object("c", "rgba.gltf", own)).unwrap();
+        let scene = Scene::load_with(&toml, false).unwrap();
+        assert!(scene.vertex_colors.is_empty());
     }
 
     /// Alpha mode MASK: the alpha is the base colour factor's times the base colour

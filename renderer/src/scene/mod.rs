@@ -535,6 +535,10 @@ pub struct Scene {
     pub textures: Vec<RgbImage>,
     /// Alpha images of [`Cutout`]s.
     pub alpha_maps: Vec<AlphaImage>,
+    /// Linear RGB at the corners of each triangle (glTF's `COLOR_0`), multiplying its base
+    /// colour: empty while no triangle has any, else one entry per triangle, in the order of
+    /// `triangles`, white for the triangles without ([`Scene::add_local_colored_triangles`]).
+    pub vertex_colors: Vec<[Rgb; 3]>,
     /// Object names; object id `i + 1` is `objects[i]`.
     pub objects: Vec<String>,
     /// Point (and spot) and directional lights.
@@ -563,6 +567,7 @@ impl Scene {
             materials: Vec::new(),
             textures: Vec::new(),
             alpha_maps: Vec::new(),
+            vertex_colors: Vec::new(),
             objects: Vec::new(),
             lights: Vec::new(),
             environment: Environment::Constant([0.0; 3]),
@@ -690,8 +695,18 @@ impl Scene {
         local: impl IntoIterator<Item = Triangle>,
         world_from_local: Mat4,
     ) -> std::result::Result<(), Vec3> {
+        self.add_local_colored_triangles(local.into_iter().map(|t| (t, None)), world_from_local)
+    }
+
+    /// [`Scene::add_local_triangles`] with each triangle's corner colours, if it has them
+    /// (linear RGB, into [`Scene::vertex_colors`]).
+    pub fn add_local_colored_triangles(
+        &mut self,
+        local: impl IntoIterator<Item = (Triangle, Option<[Rgb; 3]>)>,
+        world_from_local: Mat4,
+    ) -> std::result::Result<(), Vec3> {
         let normal_m = Mat3::from_mat4(world_from_local).inverse().transpose();
-        for t in local {
+        for (t, colors) in local {
             let p = t.p.map(|v| world_from_local.transform_point3(v));
             if let Some(far) = p.into_iter().find(|v| !(v.abs().max_element() <= FAR)) {
                 return Err(far);
@@ -705,9 +720,28 @@ impl Scene {
                 let m = (normal_m * n).normalize_or_zero();
                 if m == Vec3::ZERO { ng } else { m }
             });
+            match colors {
+                Some(c) => {
+                    if self.vertex_colors.is_empty() {
+                        self.vertex_colors
+                            .resize(self.triangles.len(), [[1.0; 3]; 3]);
+                    }
+                    self.vertex_colors.push(c);
+                }
+                None if !self.vertex_colors.is_empty() => self.vertex_colors.push([[1.0; 3]; 3]),
+                None => {}
+            }
             self.triangles.push(Triangle { p, n, ..t });
         }
         Ok(())
+    }
+
+    /// The vertex colour of triangle `tri` at barycentric coordinates `(b1, b2)` (the weights
+    /// of its second and third corners), linear RGB; `None` if the scene has none.
+    pub fn vertex_color(&self, tri: u32, b1: f32, b2: f32) -> Option<Rgb> {
+        let c = self.vertex_colors.get(tri as usize)?;
+        let b0 = 1.0 - b1 - b2;
+        Some([0, 1, 2].map(|i| c[0][i] * b0 + c[1][i] * b1 + c[2][i] * b2))
     }
 
     /// Loads an OBJ, glTF or GLB file as one object named `name`. `world_from_asset` places
