@@ -10,6 +10,7 @@ use glam::{Mat4, Vec2, Vec3};
 
 use super::{ColorSource, Glossy, Material, Scene, TextureMap, Triangle, Wrap};
 use crate::error::{Error, Result};
+use crate::io::srgb_to_linear;
 
 pub(super) fn load(
     scene: &mut Scene,
@@ -165,6 +166,26 @@ pub(super) fn load(
             )
         };
         let has_n = mesh.normals.len() == mesh.positions.len();
+        // Vertex colours (`v x y z r g b`) multiply the file's own materials only. They are
+        // taken as sRGB, as Blender's importer takes them, and decoded to linear.
+        let has_color =
+            material_override.is_none() && mesh.vertex_color.len() == mesh.positions.len();
+        if has_color
+            && let Some(k) = mesh
+                .vertex_color
+                .iter()
+                .position(|c| !(c.is_finite() && *c >= 0.0))
+        {
+            return Err(Error::parse(
+                path,
+                format!(
+                    "object '{}': vertex {} has the colour component {}; expected finite numbers >= 0",
+                    model.name,
+                    k / 3,
+                    mesh.vertex_color[k]
+                ),
+            ));
+        }
         let has_uv = mesh.texcoords.len() / 2 == mesh.positions.len() / 3;
         let m = &scene.materials[material as usize];
         if !has_uv && !mesh.indices.is_empty() && matches!(m.base, ColorSource::Texture { .. }) {
@@ -196,17 +217,24 @@ pub(super) fn load(
             } else {
                 [Vec2::ZERO; 3]
             };
-            Triangle {
+            let colors = has_color.then(|| {
+                [f[0], f[1], f[2]].map(|i| {
+                    let i = i as usize * 3;
+                    [0, 1, 2].map(|c| srgb_to_linear(mesh.vertex_color[i + c]))
+                })
+            });
+            let t = Triangle {
                 p,
                 n,
                 uv,
                 material,
                 object,
-            }
+            };
+            (t, colors)
         });
         let tris: Vec<_> = tris.collect();
         scene
-            .add_local_triangles(tris, world_from_asset)
+            .add_local_colored_triangles(tris, world_from_asset)
             .map_err(|p| {
                 Error::parse(
                     path,
@@ -627,6 +655,39 @@ mod tests {
                 "{name}: area {total}, expected {want}"
             );
         }
+    }
+
+    /// Vertex colours (`v x y z r g b`) are decoded from sRGB per corner; a negative one is
+    /// refused naming its object and vertex; a file without them leaves the scene without.
+    #[test]
+    fn vertex_colours_are_decoded_from_srgb() {
+        let dir = crate::scratch::ScratchDir::new("obj-colours");
+        let path = dir.join("c.obj");
+        let obj = "o tri\nv 0 0 2 1 0 0\nv 1 0 2 0 0.5 0\nv 0 1 2 0 0 0.2\nf 1 2 3\n";
+        std::fs::write(&path, obj).unwrap();
+        let scene = Scene::load(&path).unwrap();
+        // The sRGB decoding, ((c + 0.055) / 1.055)^2.4 above 0.04045.
+        let decoded = |c: f32| ((c + 0.055) / 1.055f32).powf(2.4);
+        let want = [
+            [1.0, 0.0, 0.0],
+            [0.0, decoded(0.5), 0.0],
+            [0.0, 0.0, decoded(0.2)],
+        ];
+        assert_eq!(scene.vertex_colors.len(), 1);
+        for (got, want) in scene.vertex_colors[0]
+            .iter()
+            .flatten()
+            .zip(want.iter().flatten())
+        {
+            assert!((got - want).abs() < 1e-6, "{:?}", scene.vertex_colors);
+        }
+        std::fs::write(&path, obj.replace("0 0.5 0", "0 -0.5 0")).unwrap();
+        let e = Scene::load(&path).unwrap_err().to_string();
+        for want in ["c.obj", "object 'tri'", "vertex 1", "-0.5", ">= 0"] {
+            assert!(e.contains(want), "{e} (wanted {want})");
+        }
+        std::fs::write(&path, "v 0 0 2\nv 1 0 2\nv 0 1 2\nf 1 2 3\n").unwrap();
+        assert!(Scene::load(&path).unwrap().vertex_colors.is_empty());
     }
 
     /// Through the loader: the L-shaped hexagon, a quad and a triangle of one file keep
