@@ -812,54 +812,111 @@ mod tests {
     /// u along +x, v along +y), under a normal map of one texel, lit by a directional light:
     /// the radiance is albedo / pi * E * cos against the normal the glTF convention gives
     /// (tangent x along +x, y, the image's up, along -y, z towards the viewer, -z), written
-    /// out here from the map's texel. With u running the other way the tangent x is -x; seen
-    /// from behind, the whole normal turns.
+    /// out here from the map's texel. With u running the other way the tangent x is -x; with
+    /// the map's coordinates turned a quarter (u' = v, v' = -u) its x runs along +y and its up
+    /// along +x; seen from behind, the whole normal turns. A normal that would face away from
+    /// the viewer, and a triangle without a uv frame, keep the interpolated normal.
     #[test]
     fn a_normal_map_tilts_the_shading_normal_by_the_gltf_convention() {
-        use crate::scene::{NormalMap, TextureMap, Triangle, Wrap};
+        use crate::scene::{NormalMap, TextureMap, Triangle, UvTransform, Wrap};
+        #[derive(Clone, Copy, PartialEq)]
+        enum Uv {
+            Plain,
+            Mirrored,
+            Turned,
+            Degenerate,
+        }
         let a = 30f32.to_radians();
         let (s, c) = a.sin_cos();
-        // (tangent-space normal, scale, mirrored u, seen from behind, expected world normal)
         let front = |x: f32, y: f32, z: f32| Vec3::new(x, -y, -z).normalize();
+        // (tangent-space normal, scale, texture coordinates, seen from behind, world normal)
         let cases = [
-            (Vec3::Z, 1.0, false, false, Vec3::NEG_Z),
-            (Vec3::new(s, 0.0, c), 1.0, false, false, front(s, 0.0, c)),
-            (Vec3::new(0.0, s, c), 1.0, false, false, front(0.0, s, c)),
-            (Vec3::new(-s, 0.0, c), 1.0, false, false, front(-s, 0.0, c)),
+            (Vec3::Z, 1.0, Uv::Plain, false, Vec3::NEG_Z),
+            (
+                Vec3::new(s, 0.0, c),
+                1.0,
+                Uv::Plain,
+                false,
+                front(s, 0.0, c),
+            ),
+            (
+                Vec3::new(0.0, s, c),
+                1.0,
+                Uv::Plain,
+                false,
+                front(0.0, s, c),
+            ),
+            (
+                Vec3::new(-s, 0.0, c),
+                1.0,
+                Uv::Plain,
+                false,
+                front(-s, 0.0, c),
+            ),
             (
                 Vec3::new(s, s, c),
                 0.5,
-                false,
+                Uv::Plain,
                 false,
                 front(0.5 * s, 0.5 * s, c),
             ),
-            (Vec3::new(s, 0.0, c), 1.0, true, false, front(-s, 0.0, c)),
-            (Vec3::new(s, s, c), 1.0, false, true, -front(s, s, c)),
+            (
+                Vec3::new(s, 0.0, c),
+                1.0,
+                Uv::Mirrored,
+                false,
+                front(-s, 0.0, c),
+            ),
+            (
+                Vec3::new(s, 0.0, c),
+                1.0,
+                Uv::Turned,
+                false,
+                Vec3::new(0.0, s, -c),
+            ),
+            (
+                Vec3::new(0.0, s, c),
+                1.0,
+                Uv::Turned,
+                false,
+                Vec3::new(s, 0.0, -c),
+            ),
+            (Vec3::new(s, s, c), 1.0, Uv::Plain, true, -front(s, s, c)),
+            (Vec3::new(c, 0.0, -s), 1.0, Uv::Plain, false, Vec3::NEG_Z),
+            (
+                Vec3::new(s, 0.0, c),
+                1.0,
+                Uv::Degenerate,
+                false,
+                Vec3::NEG_Z,
+            ),
         ];
-        for (k, (m, scale, mirrored, behind, want)) in cases.into_iter().enumerate() {
+        for (k, (m, scale, mode, behind, want)) in cases.into_iter().enumerate() {
             let mut scene = Scene::empty("<a normal-mapped quad>");
             scene.textures.push(crate::io::RgbImage {
                 width: 1,
                 height: 1,
                 pixels: vec![((m.normalize() + 1.0) / 2.0).to_array()],
             });
+            let mut map = TextureMap::new(0, [Wrap::Clamp; 2]);
+            if mode == Uv::Turned {
+                map.uv = Some(UvTransform {
+                    offset: Vec2::ZERO,
+                    rotation: std::f32::consts::FRAC_PI_2,
+                    scale: Vec2::ONE,
+                });
+            }
             let mut bumpy = Material::diffuse("bumpy", [0.5; 3]);
-            bumpy.normal_map = Some(NormalMap {
-                map: TextureMap::new(0, [Wrap::Clamp; 2]),
-                scale,
-            });
+            bumpy.normal_map = Some(NormalMap { map, scale });
             let material = scene.add_material(bumpy);
             let object = scene.add_object("quad");
             let p = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
                 .map(|(x, y)| Vec3::new(x, y, 1.0));
-            let u = |x: f32| {
-                if mirrored {
-                    (1.0 - x) / 2.0
-                } else {
-                    (x + 1.0) / 2.0
-                }
-            };
-            let uv = p.map(|q| Vec2::new(u(q.x), (q.y + 1.0) / 2.0));
+            let uv = p.map(|q| match mode {
+                Uv::Mirrored => Vec2::new((1.0 - q.x) / 2.0, (q.y + 1.0) / 2.0),
+                Uv::Degenerate => Vec2::splat(0.5),
+                _ => Vec2::new((q.x + 1.0) / 2.0, (q.y + 1.0) / 2.0),
+            });
             let tri = |i: [usize; 3]| Triangle {
                 p: i.map(|i| p[i]),
                 n: [Vec3::NEG_Z; 3],

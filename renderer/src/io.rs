@@ -1232,7 +1232,7 @@ mod tests {
     #[test]
     fn mismatched_exr_channels_are_errors() {
         let dir = crate::scratch::ScratchDir::new("exr-bad");
-        let path = dir.join("bad.exr");
+        let path = dir.join("out/bad.exr");
         for compression in [ExrCompression::Zip, ExrCompression::Piz] {
             let write = |channels| write_exr_with(&path, 4, 3, channels, compression);
             let short = ExrChannel::f32("depth", vec![1.0; 11]);
@@ -1251,8 +1251,7 @@ mod tests {
             ];
             let err = write(twice).unwrap_err().to_string();
             assert!(err.contains("two EXR channels named Z"), "{err}");
-            // Nothing was written, not even a temporary.
-            assert_eq!(std::fs::read_dir(&*dir).unwrap().count(), 0);
+            assert!(!dir.join("out").exists());
         }
     }
 

@@ -1459,6 +1459,12 @@ mod tests {
         assert_eq!(scene.vertex_colors.len(), scene.triangles.len());
         assert_eq!(&scene.vertex_colors[..2], &[[[1.0; 3]; 3]; 2]);
         assert_eq!(scene.vertex_colors[2][1], [0.0, 1.0, 0.0]);
+        // And before one.
+        std::fs::write(&toml, format!("{}{plain}", object("c", "rgba.gltf", ""))).unwrap();
+        let scene = Scene::load_with(&toml, false).unwrap();
+        assert_eq!(scene.vertex_colors.len(), 3);
+        assert_eq!(scene.vertex_colors[0][2], [0.0, 0.0, 1.0]);
+        assert_eq!(&scene.vertex_colors[1..], &[[[1.0; 3]; 3]; 2]);
         let own = "material = \"grey\"\n[[material]]\nname = \"grey\"\ntype = \"diffuse\"\ncolor = [0.5, 0.5, 0.5]\n";
         std::fs::write(&toml, object("c", "rgba.gltf", own)).unwrap();
         let scene = Scene::load_with(&toml, false).unwrap();

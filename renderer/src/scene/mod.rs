@@ -115,15 +115,15 @@ pub struct NormalMap {
     pub scale: f32,
 }
 
-/// The tangent frame of triangle `t` about the unit normal `n`: `(tangent, bitangent)`, unit and
-/// orthogonal to `n`, the tangent along increasing u (`dp/du` with `n`'s part removed) and the
-/// bitangent along decreasing v (`-dp/dv`, made orthogonal to `n` and the tangent), both from
-/// the triangle's positions and texture coordinates. This is MikkTSpace's per-triangle tangent
-/// without its averaging over the triangles that share a vertex. `None` where the triangle's
-/// texture coordinates are degenerate (zero area in uv) or its `dp/du` lies along `n`.
-pub fn tangent_frame(t: &Triangle, n: Vec3) -> Option<(Vec3, Vec3)> {
-    let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
-    let (d1, d2) = (t.uv[1] - t.uv[0], t.uv[2] - t.uv[0]);
+/// The tangent frame of a triangle with corners `p` and texture coordinates `uv` about the unit
+/// normal `n`: `(tangent, bitangent)`, unit and orthogonal to `n`, the tangent along increasing
+/// u (`dp/du` with `n`'s part removed) and the bitangent along decreasing v (`-dp/dv`, made
+/// orthogonal to `n` and the tangent). This is MikkTSpace's per-triangle tangent without its
+/// averaging over the triangles that share a vertex. `None` where the texture coordinates are
+/// degenerate (zero area in uv) or `dp/du` lies along `n`.
+pub fn tangent_frame(p: &[Vec3; 3], uv: &[Vec2; 3], n: Vec3) -> Option<(Vec3, Vec3)> {
+    let (e1, e2) = (p[1] - p[0], p[2] - p[0]);
+    let (d1, d2) = (uv[1] - uv[0], uv[2] - uv[0]);
     let det = d1.x * d2.y - d2.x * d1.y;
     if det == 0.0 || !det.is_finite() {
         return None;
@@ -838,10 +838,13 @@ impl Scene {
 
     /// The shading normal of triangle `t` at texture coordinates `uv` under normal map `nm`:
     /// the map's normal there (x and y times its scale) carried from the triangle's
-    /// [`tangent_frame`] about `n` (the unit interpolated normal) into the world, unit. `n`
+    /// [`tangent_frame`] about `n` (the unit interpolated normal) into the world, unit. The
+    /// frame follows the image: it is built from the coordinates the map looks up (after its
+    /// `KHR_texture_transform`), as the glTF sample viewer builds it without tangents. `n`
     /// itself where the frame or the texel is degenerate.
     pub fn mapped_normal(&self, nm: &NormalMap, t: &Triangle, n: Vec3, uv: Vec2) -> Vec3 {
-        let Some((tangent, bitangent)) = tangent_frame(t, n) else {
+        let looked_up = t.uv.map(|q| nm.map.coords(q));
+        let Some((tangent, bitangent)) = tangent_frame(&t.p, &looked_up, n) else {
             return n;
         };
         let c = self.texel(&nm.map, uv);
