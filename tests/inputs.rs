@@ -194,6 +194,22 @@ fn bad_scene_files_name_the_problem() {
             ],
         ),
         (
+            "[[material]]\nname = \"m\"\ntype = \"diffuse\"\nnormal_map = \"notimage.png\"\n",
+            vec![
+                "material 0",
+                "normal_map",
+                "could not be read as a PNG or JPEG image",
+            ],
+        ),
+        (
+            "[[material]]\nname = \"m\"\ntype = \"diffuse\"\nnormal_scale = 2.0\n",
+            vec![
+                "material 0",
+                "normal_scale",
+                "only a material with a `normal_map`",
+            ],
+        ),
+        (
             "[environment]\ntype = \"map\"\npath = \"missing.exr\"\nintensity = -1.0\n",
             vec!["[environment]", "intensity", "non-negative", "-1"],
         ),

@@ -817,6 +817,18 @@ pub fn read_ldr_as_linear(path: &Path) -> Result<RgbImage> {
     Ok(ldr_to_linear(img))
 }
 
+/// Reads a PNG or JPEG image of data, not colours (a normal map): each code `c` of a channel
+/// of `max` as `c / max`, with no sRGB decoding; grey images give three equal channels.
+pub fn read_ldr_as_data(path: &Path) -> Result<RgbImage> {
+    let img = image::open(path).map_err(|e| Error::parse(path, e))?;
+    let rgb = img.to_rgb32f();
+    Ok(RgbImage {
+        width: rgb.width(),
+        height: rgb.height(),
+        pixels: rgb.pixels().map(|p| p.0).collect(),
+    })
+}
+
 /// Converts a decoded image (sRGB encoded) to linear RGB. 8- and 16-bit RGB images, the
 /// kinds rigtrace writes, go through a table (built once) of each code `c`'s
 /// `srgb_to_linear(c as f32 / max as f32)`: exactly what `image`'s conversion to f32 and

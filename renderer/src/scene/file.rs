@@ -9,8 +9,8 @@ use glam::{EulerRot, Mat4, Quat, Vec3};
 use serde::Deserialize;
 
 use super::{
-    Animated, ColorSource, Environment, Glossy, Key, Light, Material, Rgb, Scene, Spot, TextureMap,
-    Track, Wrap, shapes, world_from_y_up,
+    Animated, ColorSource, Environment, Glossy, Key, Light, Material, NormalMap, Rgb, Scene, Spot,
+    TextureMap, Track, Wrap, shapes, world_from_y_up,
 };
 use crate::error::{Error, Result};
 
@@ -160,6 +160,8 @@ struct MaterialSpec {
     roughness: Option<f32>,
     specular: Option<f32>,
     metallic: Option<f32>,
+    normal_map: Option<String>,
+    normal_scale: Option<f32>,
 }
 
 /// `scale`: one factor or three. (Untagged, serde's error for anything else would not say
@@ -478,6 +480,35 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     format!("expected \"diffuse\", \"glossy\" or \"emissive\", found {other:?}"),
                 ));
             }
+        }
+        if let Some(file) = &m.normal_map {
+            let p = resolve(&loc("normal_map"), file)?;
+            let image = crate::io::read_ldr_as_data(&p).map_err(|e| {
+                Error::field(
+                    path,
+                    loc("normal_map"),
+                    format!("could not be read as a PNG or JPEG image: {e}"),
+                )
+            })?;
+            let scale = m.normal_scale.unwrap_or(1.0);
+            if !scale.is_finite() {
+                return Err(Error::field(
+                    path,
+                    loc("normal_scale"),
+                    format!("expected a finite number, found {scale}"),
+                ));
+            }
+            scene.textures.push(image);
+            material.normal_map = Some(NormalMap {
+                map: TextureMap::new((scene.textures.len() - 1) as u32, [Wrap::Repeat; 2]),
+                scale,
+            });
+        } else if m.normal_scale.is_some() {
+            return Err(Error::field(
+                path,
+                loc("normal_scale"),
+                "only a material with a `normal_map` takes it",
+            ));
         }
         // Fields that only one type of material takes.
         for (kind, takes, fields) in [

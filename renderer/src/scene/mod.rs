@@ -915,6 +915,29 @@ fn value_noise(p: Vec3) -> f32 {
 
 #[cfg(test)]
 mod tests {
+    /// A scene file's `normal_map` is read as data (codes over 255, no sRGB decoding) with its
+    /// `normal_scale` (1 if not given), on the material's own textures.
+    #[test]
+    fn a_scene_files_normal_map_is_read_as_data() {
+        let dir = crate::scratch::ScratchDir::new("toml-normal");
+        image::RgbImage::from_pixel(1, 1, image::Rgb([200, 100, 255]))
+            .save(dir.join("bumps.png"))
+            .unwrap();
+        let toml = dir.join("scene.toml");
+        let material =
+            "[[material]]\nname = \"m\"\ntype = \"diffuse\"\nnormal_map = \"bumps.png\"\n";
+        for (extra, scale) in [("", 1.0), ("normal_scale = -0.5\n", -0.5)] {
+            std::fs::write(&toml, format!("{material}{extra}")).unwrap();
+            let scene = super::Scene::load_with(&toml, false).unwrap();
+            let nm = scene.materials[0].normal_map.expect("a normal map");
+            assert_eq!(nm.scale, scale);
+            assert_eq!(
+                scene.textures[nm.map.texture as usize].pixels,
+                vec![[200.0 / 255.0, 100.0 / 255.0, 1.0]]
+            );
+        }
+    }
+
     /// KHR_texture_transform's two examples: offset (0, 1), rotation pi/2 and scale 0.5 map
     /// the unit square onto "the lower left quadrant of the source image, rotated clockwise
     /// 90 degrees" (u in [0, 0.5], v in [0.5, 1], v down); offset (0, 1) and scale (1, -1)
