@@ -364,11 +364,13 @@ impl<'a> Integrator<'a> {
         let material = &self.scene.materials[t.material as usize];
         // The side is chosen by the interpolated normal; the mapped one is turned with it
         // (seen from behind, a tilt is mirrored through the surface as a whole), and left
-        // out where it would face away from the ray's side of the surface.
+        // out where it would face away from the ray's side of the surface or from the
+        // viewer (who would see the surface black there).
         let flip = ns.dot(ng) < 0.0;
         if let Some(nm) = &material.normal_map {
             let mapped = self.scene.mapped_normal(nm, t, ns, uv);
-            if (if flip { -mapped } else { mapped }).dot(ng) > 0.0 {
+            let oriented = if flip { -mapped } else { mapped };
+            if oriented.dot(ng) > 0.0 && oriented.dot(dir) < 0.0 {
                 ns = mapped;
             }
         }
@@ -815,7 +817,8 @@ mod tests {
     /// out here from the map's texel. With u running the other way the tangent x is -x; with
     /// the map's coordinates turned a quarter (u' = v, v' = -u) its x runs along +y and its up
     /// along +x; seen from behind, the whole normal turns. A normal that would face away from
-    /// the viewer, and a triangle without a uv frame, keep the interpolated normal.
+    /// the surface's side or from an oblique viewer, and a triangle without a uv frame, keep
+    /// the interpolated normal.
     #[test]
     fn a_normal_map_tilts_the_shading_normal_by_the_gltf_convention() {
         use crate::scene::{NormalMap, TextureMap, Triangle, UvTransform, Wrap};
@@ -826,72 +829,121 @@ mod tests {
             Turned,
             Degenerate,
         }
-        let a = 30f32.to_radians();
-        let (s, c) = a.sin_cos();
+        #[derive(Clone, Copy, PartialEq)]
+        enum View {
+            Front,
+            Behind,
+            /// From the left (-x), 72 degrees from the normal.
+            Oblique,
+        }
+        use View::*;
+        let (s, c) = 30f32.to_radians().sin_cos();
+        let (s60, c60) = 60f32.to_radians().sin_cos();
         let front = |x: f32, y: f32, z: f32| Vec3::new(x, -y, -z).normalize();
-        // (tangent-space normal, scale, texture coordinates, seen from behind, world normal)
+        struct Case {
+            /// The map's tangent-space normal.
+            m: Vec3,
+            scale: f32,
+            uv: Uv,
+            view: View,
+            /// The shading normal, world.
+            want: Vec3,
+        }
+        let case = |m: Vec3, scale: f32, uv: Uv, view: View, want: Vec3| Case {
+            m,
+            scale,
+            uv,
+            view,
+            want,
+        };
         let cases = [
-            (Vec3::Z, 1.0, Uv::Plain, false, Vec3::NEG_Z),
-            (
+            case(Vec3::Z, 1.0, Uv::Plain, Front, Vec3::NEG_Z),
+            case(
                 Vec3::new(s, 0.0, c),
                 1.0,
                 Uv::Plain,
-                false,
+                Front,
                 front(s, 0.0, c),
             ),
-            (
+            case(
                 Vec3::new(0.0, s, c),
                 1.0,
                 Uv::Plain,
-                false,
+                Front,
                 front(0.0, s, c),
             ),
-            (
+            case(
                 Vec3::new(-s, 0.0, c),
                 1.0,
                 Uv::Plain,
-                false,
+                Front,
                 front(-s, 0.0, c),
             ),
-            (
+            case(
                 Vec3::new(s, s, c),
                 0.5,
                 Uv::Plain,
-                false,
-                front(0.5 * s, 0.5 * s, c),
+                Front,
+                front(s / 2.0, s / 2.0, c),
             ),
-            (
+            case(
                 Vec3::new(s, 0.0, c),
                 1.0,
                 Uv::Mirrored,
-                false,
+                Front,
                 front(-s, 0.0, c),
             ),
-            (
+            case(
                 Vec3::new(s, 0.0, c),
                 1.0,
                 Uv::Turned,
-                false,
+                Front,
                 Vec3::new(0.0, s, -c),
             ),
-            (
+            case(
                 Vec3::new(0.0, s, c),
                 1.0,
                 Uv::Turned,
-                false,
+                Front,
                 Vec3::new(s, 0.0, -c),
             ),
-            (Vec3::new(s, s, c), 1.0, Uv::Plain, true, -front(s, s, c)),
-            (Vec3::new(c, 0.0, -s), 1.0, Uv::Plain, false, Vec3::NEG_Z),
-            (
+            case(Vec3::new(s, s, c), 1.0, Uv::Plain, Behind, -front(s, s, c)),
+            case(Vec3::new(c, 0.0, -s), 1.0, Uv::Plain, Front, Vec3::NEG_Z),
+            case(
                 Vec3::new(s, 0.0, c),
                 1.0,
                 Uv::Degenerate,
-                false,
+                Front,
                 Vec3::NEG_Z,
             ),
+            // Tilted away from the viewer on the left ((0.87, 0, -0.5) . wo < 0): not kept.
+            case(
+                Vec3::new(s60, 0.0, c60),
+                1.0,
+                Uv::Plain,
+                Oblique,
+                Vec3::NEG_Z,
+            ),
+            // Tilted towards them: kept.
+            case(
+                Vec3::new(-s, 0.0, c),
+                1.0,
+                Uv::Plain,
+                Oblique,
+                front(-s, 0.0, c),
+            ),
         ];
-        for (k, (m, scale, mode, behind, want)) in cases.into_iter().enumerate() {
+        for (
+            k,
+            Case {
+                m,
+                scale,
+                uv,
+                view,
+                want,
+            },
+        ) in cases.into_iter().enumerate()
+        {
             let mut scene = Scene::empty("<a normal-mapped quad>");
             scene.textures.push(crate::io::RgbImage {
                 width: 1,
@@ -899,7 +951,7 @@ mod tests {
                 pixels: vec![((m.normalize() + 1.0) / 2.0).to_array()],
             });
             let mut map = TextureMap::new(0, [Wrap::Clamp; 2]);
-            if mode == Uv::Turned {
+            if uv == Uv::Turned {
                 map.uv = Some(UvTransform {
                     offset: Vec2::ZERO,
                     rotation: std::f32::consts::FRAC_PI_2,
@@ -912,7 +964,7 @@ mod tests {
             let object = scene.add_object("quad");
             let p = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
                 .map(|(x, y)| Vec3::new(x, y, 1.0));
-            let uv = p.map(|q| match mode {
+            let coords = p.map(|q| match uv {
                 Uv::Mirrored => Vec2::new((1.0 - q.x) / 2.0, (q.y + 1.0) / 2.0),
                 Uv::Degenerate => Vec2::splat(0.5),
                 _ => Vec2::new((q.x + 1.0) / 2.0, (q.y + 1.0) / 2.0),
@@ -920,7 +972,7 @@ mod tests {
             let tri = |i: [usize; 3]| Triangle {
                 p: i.map(|i| p[i]),
                 n: [Vec3::NEG_Z; 3],
-                uv: i.map(|i| uv[i]),
+                uv: i.map(|i| coords[i]),
                 material,
                 object,
             };
@@ -928,7 +980,7 @@ mod tests {
                 .add_local_triangles([tri([0, 1, 2]), tri([0, 2, 3])], glam::Mat4::IDENTITY)
                 .unwrap();
             // Towards the light: from the viewer's side, up and to the right.
-            let (origin, side) = if behind { (2.0, 1.0) } else { (0.0, -1.0) };
+            let side = if view == Behind { 1.0 } else { -1.0 };
             let l = Vec3::new(0.3, -0.5, side).normalize();
             scene.lights.push(Light::Directional {
                 direction: -l,
@@ -936,9 +988,15 @@ mod tests {
             });
             let bvh = Bvh::build(&scene);
             let integ = Integrator::new(&scene, &bvh, 0);
+            // Every view looks at (0.1, 0.2) on the quad.
+            let origin = match view {
+                Front => DVec3::new(0.1, 0.2, 0.0),
+                Behind => DVec3::new(0.1, 0.2, 2.0),
+                Oblique => DVec3::new(0.1 - 3.0, 0.2, 0.0),
+            };
             let ray = Ray64 {
-                origin: DVec3::new(0.1, 0.2, origin),
-                direction: DVec3::new(0.0, 0.0, -side as f64),
+                origin,
+                direction: (DVec3::new(0.1, 0.2, 1.0) - origin).normalize(),
             };
             let got = integ.radiance(&ray, &mut Rng::new(0, 0, 0, 0), &mut RayCount::default());
             let expected = 0.5 * FRAC_1_PI * 2.0 * want.dot(l).max(0.0);
