@@ -1426,14 +1426,7 @@ mod tests {
         };
         let scene = load_gltf_in(&dir, "rgb8", &bytes, u8s(true)).unwrap();
         let want = [[1.0, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.4]];
-        assert_eq!(scene.vertex_colors.len(), 1);
-        for (got, want) in scene.vertex_colors[0]
-            .iter()
-            .flatten()
-            .zip(want.iter().flatten())
-        {
-            assert!((got - want).abs() < 1e-6, "{:?}", scene.vertex_colors);
-        }
+        crate::scene::assert_one_triangles_colors(&scene, want);
         let e = load_gltf_in(&dir, "rgb8-raw", &bytes, u8s(false))
             .unwrap_err()
             .to_string();

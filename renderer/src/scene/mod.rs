@@ -913,6 +913,16 @@ fn value_noise(p: Vec3) -> f32 {
     l(l(x00, x10, s.y), l(x01, x11, s.y), s.z)
 }
 
+/// Asserts that `scene` has one triangle's vertex colours, `want` within 1e-6.
+#[cfg(test)]
+pub(crate) fn assert_one_triangles_colors(scene: &Scene, want: [Rgb; 3]) {
+    assert_eq!(scene.vertex_colors.len(), 1, "{:?}", scene.vertex_colors);
+    let got = scene.vertex_colors[0].iter().flatten();
+    for (got, want) in got.zip(want.iter().flatten()) {
+        assert!((got - want).abs() < 1e-6, "{:?}", scene.vertex_colors);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     /// A scene file's `normal_map` is read as data (codes over 255, no sRGB decoding) with its

@@ -673,14 +673,7 @@ mod tests {
             [0.0, decoded(0.5), 0.0],
             [0.0, 0.0, decoded(0.2)],
         ];
-        assert_eq!(scene.vertex_colors.len(), 1);
-        for (got, want) in scene.vertex_colors[0]
-            .iter()
-            .flatten()
-            .zip(want.iter().flatten())
-        {
-            assert!((got - want).abs() < 1e-6, "{:?}", scene.vertex_colors);
-        }
+        crate::scene::assert_one_triangles_colors(&scene, want);
         std::fs::write(&path, obj.replace("0 0.5 0", "0 -0.5 0")).unwrap();
         let e = Scene::load(&path).unwrap_err().to_string();
         for want in ["c.obj", "object 'tri'", "vertex 1", "-0.5", ">= 0"] {
