@@ -71,6 +71,7 @@ pub fn generated_room(target_triangles: usize) -> Scene {
         position: Vec3::new(0.5, -1.0, 0.5),
         intensity: [5.0; 3],
         spot: None,
+        range: None,
     });
     scene
 }
@@ -277,6 +278,7 @@ mod tests {
             position: Vec3::new(1.0, -1.0, 1.5),
             intensity: [1.0; 3],
             spot: None,
+            range: None,
         });
         scene
     }

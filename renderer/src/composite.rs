@@ -897,11 +897,15 @@ impl Context<'_> {
                     position,
                     intensity,
                     spot,
+                    range,
                 } => {
                     let d = position.as_dvec3() - o;
                     let dist = d.length();
                     if dist > 0.0 {
                         let mut e = luminance(intensity) as f64 / (dist * dist);
+                        if let Some(range) = range {
+                            e *= crate::scene::range_window(range, dist as f32) as f64;
+                        }
                         if let Some(spot) = spot {
                             e *= spot.falloff(-(d / dist).as_vec3()) as f64;
                         }

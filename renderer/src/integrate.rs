@@ -656,6 +656,7 @@ impl<'a> Integrator<'a> {
                     position,
                     intensity,
                     spot,
+                    range,
                 } => {
                     let d = position - s.p;
                     let dist = d.length();
@@ -664,6 +665,12 @@ impl<'a> Integrator<'a> {
                     }
                     let wi = d / dist;
                     let mut li = to_v(intensity) / (dist * dist);
+                    if let Some(range) = range {
+                        li *= crate::scene::range_window(range, dist);
+                        if li == Vec3::ZERO {
+                            continue;
+                        }
+                    }
                     if let Some(spot) = spot {
                         li *= spot.falloff(-wi);
                         if li == Vec3::ZERO {
@@ -1004,6 +1011,35 @@ mod tests {
                 (got[0] - expected).abs() < 1e-5,
                 "case {k}: {got:?}, expected {expected} (normal {want})"
             );
+        }
+    }
+
+    /// A point light's range windows its inverse-square light: a Lambertian quad at z = 1 lit
+    /// head-on by a light 1 m before it, ranges 1.5 (the window (1 - (1 / 1.5)^4)^2), 0.9
+    /// (nothing) and none.
+    #[test]
+    fn a_point_lights_range_ends_its_light() {
+        let mut scene = crate::bvh::fixtures::wall_and_quad(Material::diffuse("q", [0.5; 3]), 0.0);
+        for (range, window) in [
+            (Some(1.5f32), (1.0f32 - (1.0f32 / 1.5).powi(4)).powi(2)),
+            (Some(0.9), 0.0),
+            (None, 1.0),
+        ] {
+            scene.lights = vec![Light::Point {
+                position: Vec3::new(0.1, 0.2, 0.0),
+                intensity: [3.0; 3],
+                spot: None,
+                range,
+            }];
+            let bvh = Bvh::build(&scene);
+            let integ = Integrator::new(&scene, &bvh, 0);
+            let ray = Ray64 {
+                origin: DVec3::new(0.1, 0.2, 0.0),
+                direction: DVec3::Z,
+            };
+            let got = integ.radiance(&ray, &mut Rng::new(0, 0, 0, 0), &mut RayCount::default());
+            let want = 0.5 * FRAC_1_PI * 3.0 * window;
+            assert!((got[0] - want).abs() < 1e-5, "{range:?}: {got:?} vs {want}");
         }
     }
 

@@ -839,6 +839,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     position: Vec3::from_array(position),
                     intensity,
                     spot,
+                    range: None,
                 }
             }
             _ => {

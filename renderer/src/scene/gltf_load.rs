@@ -186,10 +186,17 @@ impl Ctx<'_> {
                 ))
             }
         };
+        let range = light.range();
+        if let Some(r) = range
+            && !(r > 0.0 && r.is_finite())
+        {
+            return fail(format!("`range` {r}; expected a positive distance"));
+        }
         self.scene.lights.push(super::Light::Point {
             position,
             intensity: rgb,
             spot,
+            range,
         });
         Ok(())
     }
@@ -1596,7 +1603,7 @@ mod tests {
     fn punctual_lights_are_placed_by_their_nodes_and_replace_the_default_sun() {
         let json = with_lights(serde_json::json!([
             {"type": "point", "color": [1.0, 0.5, 0.25], "intensity": 8.0},
-            {"type": "spot", "intensity": 2.0, "spot": {"innerConeAngle": 0.2, "outerConeAngle": 0.5}},
+            {"type": "spot", "intensity": 2.0, "range": 7.5, "spot": {"innerConeAngle": 0.2, "outerConeAngle": 0.5}},
             {"type": "directional", "intensity": 3.0}
         ]));
         let scene = load_gltf("lights", &square(&[0.0; 8]), json).unwrap();
@@ -1608,6 +1615,7 @@ mod tests {
                 position,
                 intensity,
                 spot: None,
+                range: None,
             } => {
                 assert!(near(position, [1.0, -2.0, -3.0]), "{position}");
                 assert_eq!(intensity, [8.0, 4.0, 2.0]);
@@ -1619,6 +1627,7 @@ mod tests {
                 position,
                 intensity,
                 spot: Some(spot),
+                range: Some(7.5),
             } => {
                 assert!(near(position, [0.0, -1.0, 0.0]), "{position}");
                 assert_eq!(intensity, [2.0; 3]);
@@ -1699,6 +1708,11 @@ mod tests {
                 "light-outer",
                 serde_json::json!({"type": "spot", "spot": {"outerConeAngle": 2.0}}),
                 vec!["light 0", "`spot.outerConeAngle` 2", "(0, pi/2]"],
+            ),
+            (
+                "light-range",
+                serde_json::json!({"type": "point", "range": 0.0}),
+                vec!["light 0", "`range` 0", "positive distance"],
             ),
         ] {
             let ok = serde_json::json!({"type": "point"});

@@ -115,6 +115,14 @@ pub struct NormalMap {
     pub scale: f32,
 }
 
+/// The window of a point light with `range` at distance `d` (both metres):
+/// `clamp(1 - (d / range)^4, 0, 1)^2`, 1 at the light and 0 from `range` on, the falloff
+/// `KHR_lights_punctual` recommends on top of the inverse square law.
+pub fn range_window(range: f32, d: f32) -> f32 {
+    let r = d / range;
+    (1.0 - r * r * r * r).clamp(0.0, 1.0).powi(2)
+}
+
 /// The tangent frame of a triangle with corners `p` and texture coordinates `uv` about the unit
 /// normal `n`: `(tangent, bitangent)`, unit and orthogonal to `n`, the tangent along increasing
 /// u (`dp/du` with `n`'s part removed) and the bitangent along decreasing v (`-dp/dv`, made
@@ -257,6 +265,9 @@ pub enum Light {
         intensity: Rgb,
         /// A spot light's cone; `None` for a light that shines the same in every direction.
         spot: Option<Spot>,
+        /// Where the light ends, metres (glTF's `range`): its inverse-square falloff is
+        /// windowed to reach zero there ([`range_window`]). `None`: it never ends.
+        range: Option<f32>,
     },
     /// A distant light such as the sun.
     Directional {
@@ -925,6 +936,21 @@ pub(crate) fn assert_one_triangles_colors(scene: &Scene, want: [Rgb; 3]) {
 
 #[cfg(test)]
 mod tests {
+    /// The range window at known distances: 1 at the light, (1 - 1/16)^2 at half the range,
+    /// 0 at and beyond it.
+    #[test]
+    fn a_lights_range_windows_its_falloff() {
+        for (d, want) in [
+            (0.0, 1.0),
+            (1.0, (15.0f32 / 16.0).powi(2)),
+            (2.0, 0.0),
+            (3.0, 0.0),
+        ] {
+            let got = super::range_window(2.0, d);
+            assert!((got - want).abs() < 1e-7, "{d}: {got} vs {want}");
+        }
+    }
+
     /// A scene file's `normal_map` is read as data (codes over 255, no sRGB decoding) with its
     /// `normal_scale` (1 if not given), on the material's own textures.
     #[test]
