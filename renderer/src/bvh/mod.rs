@@ -678,6 +678,28 @@ fn intersect_children<const SCATTERED: bool>(
     (mask, tnear)
 }
 
+/// Where `ray` hits `tri` within its [tmin, tmax], or infinity: obvhs's
+/// `RtTriangle::intersect` (Moller-Trumbore) operation for operation, but for its inside
+/// test, which took a barycentric of -0.0 as outside. A ray exactly on the edge two triangles
+/// share, from the side where both computed -0.0 there, then passed between them; here 0.0
+/// and -0.0 are inside, so it hits both (at the same distance).
+#[inline(always)]
+pub(crate) fn hit_distance(tri: &RtTriangle, ray: &Ray) -> f32 {
+    let c = tri.v0 - ray.origin;
+    let r = ray.direction.cross(c);
+    let inv_det = 1.0 / tri.ng.dot(ray.direction);
+    let u = r.dot(tri.e2) * inv_det;
+    let v = r.dot(tri.e1) * inv_det;
+    let w = 1.0 - u - v;
+    if inv_det != 0.0 && u >= 0.0 && v >= 0.0 && w >= 0.0 {
+        let t = tri.ng.dot(c) * inv_det;
+        if t >= ray.tmin && t <= ray.tmax {
+            return t;
+        }
+    }
+    f32::INFINITY
+}
+
 /// Leaf slot `i` of node `n`: its BVH-ordered triangles.
 #[inline(always)]
 fn leaf(n: &CwBvhNode, i: usize) -> std::ops::Range<u32> {
@@ -759,7 +781,7 @@ macro_rules! traverse_nodes {
                 let i = leaves.trailing_zeros() as usize;
                 leaves &= leaves - 1;
                 for k in leaf(n, i) {
-                    let t = tris[k as usize].intersect(&test);
+                    let t = hit_distance(&tris[k as usize], &test);
                     if t < test.tmax {
                         test.tmax = t;
                         best = k;
@@ -1076,7 +1098,7 @@ mod tests {
                         if *tri != tri1 {
                             // A tie: the packet's triangle is hit at the same t.
                             assert_eq!(
-                                all[*tri as usize].intersect(&s.to_ray()),
+                                hit_distance(&all[*tri as usize], &s.to_ray()),
                                 *t,
                                 "row {r} ray {k}"
                             );
@@ -1091,7 +1113,7 @@ mod tests {
                     let ray = s.to_ray();
                     let brute = all
                         .iter()
-                        .map(|t| t.intersect(&ray))
+                        .map(|t| hit_distance(t, &ray))
                         .fold(f32::INFINITY, f32::min);
                     let want = (brute < ray.tmax).then_some(brute);
                     assert_eq!(packet.map(|p| p.1), want, "row {r} ray {k}, brute force");
@@ -1151,7 +1173,7 @@ mod tests {
             }
             for (k, s) in row.iter().enumerate().step_by(97) {
                 let ray = s.to_ray();
-                let brute = all.iter().any(|t| t.intersect(&ray) < ray.tmax);
+                let brute = all.iter().any(|t| hit_distance(t, &ray) < ray.tmax);
                 assert_eq!(answers[k], brute, "row {r} ray {k}, brute force");
             }
             rays += row.len();
@@ -1206,7 +1228,7 @@ mod tests {
             let ray = n.to_ray();
             let brute = all
                 .iter()
-                .map(|t| t.intersect(&ray))
+                .map(|t| hit_distance(t, &ray))
                 .fold(f32::INFINITY, f32::min);
             assert_eq!(
                 want.map(|w| w.1),
@@ -1233,6 +1255,68 @@ mod tests {
         b.occluded_packets(&scene, &pos, &mut Occluder::default(), &mut x);
         b.occluded_packets(&scene, &neg, &mut Occluder::default(), &mut y);
         assert_eq!(x, y);
+    }
+
+    /// Rays exactly through a quad's diagonals (the shared edge of its two triangles, and the
+    /// other one), along the axis, from in front and from behind, hit the quad in every query.
+    /// (Before, a ray on the shared edge from the side where both triangles computed a
+    /// barycentric of -0.0 passed between them and saw the wall, or nothing.)
+    #[test]
+    fn rays_along_a_shared_edge_hit_one_of_its_triangles() {
+        let scene = fixtures::wall_and_quad(crate::scene::Material::diffuse("q", [0.5; 3]), 0.0);
+        let mut b = Bvh::build(&scene);
+        let mut rays = Vec::new();
+        for s in [-0.25, 0.0, 0.125, 0.375] {
+            for (x, y) in [(s, s), (s, -s)] {
+                rays.push(Ray64 {
+                    origin: DVec3::new(x, y, 0.0),
+                    direction: DVec3::Z,
+                });
+                rays.push(Ray64 {
+                    origin: DVec3::new(x, y, 1.5),
+                    direction: DVec3::NEG_Z,
+                });
+            }
+        }
+        let t_quad = |r: &Ray64| if r.origin.z == 0.0 { 1.0 } else { 0.5 };
+        let mut packets = Vec::new();
+        b.closest_packets(&scene, &rays, 0.0, &mut packets);
+        for interleave in [false, true] {
+            b.interleave = interleave;
+            let mut batch = Vec::new();
+            b.closest_batch(&scene, &rays, 0.0, &mut batch);
+            assert_eq!(batch, packets, "interleave {interleave}");
+        }
+        for (k, ray) in rays.iter().enumerate() {
+            for h in [
+                packets[k],
+                b.closest(&scene, ray, 0.0),
+                b.closest_scattered(&scene, ray, 0.0),
+            ] {
+                let t = h.map(|h| h.t);
+                assert_eq!(t, Some(t_quad(ray)), "ray {k} {ray:?}");
+            }
+        }
+        // Shadow rays to 0.75 m past the quad's distance, blocked by the quad alone.
+        let segments: Vec<Segment> = rays
+            .iter()
+            .map(|r| Segment {
+                tmax: t_quad(r) as f32 + 0.25,
+                ..Segment::of(r, 0.0)
+            })
+            .collect();
+        let (mut batch, mut packets) = (Vec::new(), Vec::new());
+        b.occluded_batch(&scene, &segments, &mut batch);
+        b.occluded_packets(&scene, &segments, &mut Occluder::default(), &mut packets);
+        for (k, &s) in segments.iter().enumerate() {
+            let answers = [
+                batch[k],
+                packets[k],
+                b.occluded(&scene, s),
+                b.occluded_scattered(&scene, s),
+            ];
+            assert_eq!(answers, [true; 4], "ray {k}");
+        }
     }
 
     /// A quad (plane at z = 1) in front of a wall (z = 2) whose material is cut away
@@ -1392,13 +1476,13 @@ mod tests {
             let ray = segment.to_ray();
             let brute = all
                 .iter()
-                .map(|t| t.intersect(&ray))
+                .map(|t| hit_distance(t, &ray))
                 .fold(f32::INFINITY, f32::min);
             let ours = b.closest_f32(segment);
             assert_eq!(ours.map(|h| h.1), Some(brute), "ray {k}");
             // The triangle reported is one at that distance.
             let (tri, t) = ours.unwrap();
-            assert_eq!(all[tri as usize].intersect(&ray), t, "ray {k}");
+            assert_eq!(hit_distance(&all[tri as usize], &ray), t, "ray {k}");
         }
     }
 

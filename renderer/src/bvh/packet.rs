@@ -8,7 +8,7 @@
 //! order (as the one-ray any-hit traversal does), and a ray leaves it at its first hit.
 //!
 //! Each lane's box and triangle tests are its ray's own (`intersect_children` in
-//! `bvh/mod.rs`, obvhs's `RtTriangle::intersect`), operation for operation, and it accepts
+//! `bvh/mod.rs`, `hit_distance` there), operation for operation, and it accepts
 //! a triangle under the same rule (tmin <= t < tmax). Only the order in which a ray meets
 //! the nodes can differ from its own traversal's, and with it which of two ties it keeps:
 //! two triangles hit at exactly the same t, or (since a box's entry distance and a
@@ -67,7 +67,7 @@ struct Lanes {
 }
 
 /// `tri` against every lane: `Some` lanes whose ray hits it with tmin <= t < tmax get t.
-/// Each lane's arithmetic is `RtTriangle::intersect`'s, operation for operation (glam's
+/// Each lane's arithmetic is [`super::hit_distance`]'s, operation for operation (glam's
 /// cross and dot products, unfused), so a lane's t is the bits a single ray gets.
 #[inline(always)]
 fn intersect_lanes(tri: &RtTriangle, l: &Lanes) -> [f32; WIDTH] {
@@ -85,9 +85,9 @@ fn intersect_lanes(tri: &RtTriangle, l: &Lanes) -> [f32; WIDTH] {
         let u = ((rx * e2.x + ry * e2.y) + rz * e2.z) * inv_det;
         let v = ((rx * e1.x + ry * e1.y) + rz * e1.z) * inv_det;
         let w = 1.0 - u - v;
-        let signs = u.to_bits() | v.to_bits() | w.to_bits();
+        let inside = u >= 0.0 && v >= 0.0 && w >= 0.0;
         let t = ((ng.x * cx + ng.y * cy) + ng.z * cz) * inv_det;
-        let hit = inv_det != 0.0 && signs & 0x8000_0000 == 0 && t >= l.tmin[k] && t < l.tmax[k];
+        let hit = inv_det != 0.0 && inside && t >= l.tmin[k] && t < l.tmax[k];
         out[k] = if hit { t } else { f32::INFINITY };
     }
     out

@@ -19,7 +19,7 @@ use std::mem::MaybeUninit;
 
 use obvhs::{cwbvh::node::CwBvhNode, ray::Ray, rt_triangle::RtTriangle};
 
-use super::{STACK, Segment, inner_children, intersect_children, leaf};
+use super::{STACK, Segment, hit_distance, inner_children, intersect_children, leaf};
 
 /// Rays in flight at once.
 const LANES: usize = 16;
@@ -100,7 +100,7 @@ fn test_leaves<const ANY: bool>(
         let i = leaves.trailing_zeros() as usize;
         leaves &= leaves - 1;
         for k in leaf(n, i) {
-            let t = tris[k as usize].intersect(&lane.ray);
+            let t = hit_distance(&tris[k as usize], &lane.ray);
             if t < lane.ray.tmax {
                 lane.ray.tmax = t;
                 lane.best = k;
