@@ -1257,6 +1257,48 @@ mod tests {
         assert_eq!(x, y);
     }
 
+    /// Every closest-hit query's answer for each of `rays` from tmin 0: packets, one by one,
+    /// scattered (in that order), after checking that the batches (interleaved and not)
+    /// answer as the packets do.
+    fn every_closest(b: &mut Bvh, scene: &Scene, rays: &[Ray64]) -> Vec<[Option<Hit>; 3]> {
+        let mut packets = Vec::new();
+        b.closest_packets(scene, rays, 0.0, &mut packets);
+        for interleave in [false, true] {
+            b.interleave = interleave;
+            let mut batch = Vec::new();
+            b.closest_batch(scene, rays, 0.0, &mut batch);
+            assert_eq!(batch, packets, "interleave {interleave}");
+        }
+        rays.iter()
+            .zip(packets)
+            .map(|(ray, p)| {
+                [
+                    p,
+                    b.closest(scene, ray, 0.0),
+                    b.closest_scattered(scene, ray, 0.0),
+                ]
+            })
+            .collect()
+    }
+
+    /// Every any-hit query's answer for each of `segments`: batch, packets, one by one,
+    /// scattered.
+    fn every_occluded(b: &Bvh, scene: &Scene, segments: &[Segment]) -> Vec<[bool; 4]> {
+        let (mut batch, mut packets) = (Vec::new(), Vec::new());
+        b.occluded_batch(scene, segments, &mut batch);
+        b.occluded_packets(scene, segments, &mut Occluder::default(), &mut packets);
+        (0..segments.len())
+            .map(|k| {
+                [
+                    batch[k],
+                    packets[k],
+                    b.occluded(scene, segments[k]),
+                    b.occluded_scattered(scene, segments[k]),
+                ]
+            })
+            .collect()
+    }
+
     /// Rays exactly through a quad's diagonals (the shared edge of its two triangles, and the
     /// other one), along the axis, from in front and from behind, hit the quad in every query.
     /// (Before, a ray on the shared edge from the side where both triangles computed a
@@ -1279,22 +1321,13 @@ mod tests {
             }
         }
         let t_quad = |r: &Ray64| if r.origin.z == 0.0 { 1.0 } else { 0.5 };
-        let mut packets = Vec::new();
-        b.closest_packets(&scene, &rays, 0.0, &mut packets);
-        for interleave in [false, true] {
-            b.interleave = interleave;
-            let mut batch = Vec::new();
-            b.closest_batch(&scene, &rays, 0.0, &mut batch);
-            assert_eq!(batch, packets, "interleave {interleave}");
-        }
-        for (k, ray) in rays.iter().enumerate() {
-            for h in [
-                packets[k],
-                b.closest(&scene, ray, 0.0),
-                b.closest_scattered(&scene, ray, 0.0),
-            ] {
-                let t = h.map(|h| h.t);
-                assert_eq!(t, Some(t_quad(ray)), "ray {k} {ray:?}");
+        for (k, (ray, hits)) in rays
+            .iter()
+            .zip(every_closest(&mut b, &scene, &rays))
+            .enumerate()
+        {
+            for h in hits {
+                assert_eq!(h.map(|h| h.t), Some(t_quad(ray)), "ray {k} {ray:?}");
             }
         }
         // Shadow rays to 0.75 m past the quad's distance, blocked by the quad alone.
@@ -1305,16 +1338,10 @@ mod tests {
                 ..Segment::of(r, 0.0)
             })
             .collect();
-        let (mut batch, mut packets) = (Vec::new(), Vec::new());
-        b.occluded_batch(&scene, &segments, &mut batch);
-        b.occluded_packets(&scene, &segments, &mut Occluder::default(), &mut packets);
-        for (k, &s) in segments.iter().enumerate() {
-            let answers = [
-                batch[k],
-                packets[k],
-                b.occluded(&scene, s),
-                b.occluded_scattered(&scene, s),
-            ];
+        for (k, answers) in every_occluded(&b, &scene, &segments)
+            .into_iter()
+            .enumerate()
+        {
             assert_eq!(answers, [true; 4], "ray {k}");
         }
     }
@@ -1348,20 +1375,8 @@ mod tests {
                 let h = h.expect("a hit");
                 h.t * rays[k].direction.z
             };
-            let mut out = Vec::new();
-            b.closest_packets(&scene, &rays, 0.0, &mut out);
-            for interleave in [false, true] {
-                b.interleave = interleave;
-                let mut batch = Vec::new();
-                b.closest_batch(&scene, &rays, 0.0, &mut batch);
-                assert_eq!(batch, out, "alpha {alpha}, interleave {interleave}");
-            }
-            for (k, ray) in rays.iter().enumerate() {
-                for h in [
-                    out[k],
-                    b.closest(&scene, ray, 0.0),
-                    b.closest_scattered(&scene, ray, 0.0),
-                ] {
+            for (k, hits) in every_closest(&mut b, &scene, &rays).into_iter().enumerate() {
+                for h in hits {
                     let z = z_of(h, k);
                     assert!((z - want_z).abs() < 1e-6, "alpha {alpha}, ray {k}: z {z}");
                 }
@@ -1379,16 +1394,8 @@ mod tests {
                         }
                     })
                     .collect();
-                let (mut batch, mut packets) = (Vec::new(), Vec::new());
-                b.occluded_batch(&scene, &segments, &mut batch);
-                b.occluded_packets(&scene, &segments, &mut Occluder::default(), &mut packets);
-                for (k, &s) in segments.iter().enumerate() {
-                    let answers = [
-                        batch[k],
-                        packets[k],
-                        b.occluded(&scene, s),
-                        b.occluded_scattered(&scene, s),
-                    ];
+                let answers = every_occluded(&b, &scene, &segments);
+                for (k, answers) in answers.into_iter().enumerate() {
                     assert_eq!(answers, [blocked; 4], "alpha {alpha}, to z {end}, ray {k}");
                 }
             }
