@@ -1015,13 +1015,13 @@ mod tests {
     }
 
     /// A point light's range windows its inverse-square light: a Lambertian quad at z = 1 lit
-    /// head-on by a light 1 m before it, ranges 1.5 (the window (1 - (1 / 1.5)^4)^2), 0.9
+    /// head-on by a light 1 m before it, ranges 1.5 (the window 1 - (1 / 1.5)^4), 0.9
     /// (nothing) and none.
     #[test]
     fn a_point_lights_range_ends_its_light() {
         let mut scene = crate::bvh::fixtures::wall_and_quad(Material::diffuse("q", [0.5; 3]), 0.0);
         for (range, window) in [
-            (Some(1.5f32), (1.0f32 - (1.0f32 / 1.5).powi(4)).powi(2)),
+            (Some(1.5f32), 1.0f32 - (1.0f32 / 1.5).powi(4)),
             (Some(0.9), 0.0),
             (None, 1.0),
         ] {

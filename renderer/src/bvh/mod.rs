@@ -1263,6 +1263,7 @@ mod tests {
     fn every_closest(b: &mut Bvh, scene: &Scene, rays: &[Ray64]) -> Vec<[Option<Hit>; 3]> {
         let mut packets = Vec::new();
         b.closest_packets(scene, rays, 0.0, &mut packets);
+        assert_eq!(packets.len(), rays.len());
         for interleave in [false, true] {
             b.interleave = interleave;
             let mut batch = Vec::new();

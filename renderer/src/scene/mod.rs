@@ -116,11 +116,12 @@ pub struct NormalMap {
 }
 
 /// The window of a point light with `range` at distance `d` (both metres):
-/// `clamp(1 - (d / range)^4, 0, 1)^2`, 1 at the light and 0 from `range` on, the falloff
-/// `KHR_lights_punctual` recommends on top of the inverse square law.
+/// `clamp(1 - (d / range)^4, 0, 1)`, 1 at the light and 0 from `range` on, the falloff that
+/// `KHR_lights_punctual` recommends on top of the inverse square law (and the glTF sample
+/// viewer uses; the squared window of some engines is darker inside the range).
 pub fn range_window(range: f32, d: f32) -> f32 {
     let r = d / range;
-    (1.0 - r * r * r * r).clamp(0.0, 1.0).powi(2)
+    (1.0 - r * r * r * r).clamp(0.0, 1.0)
 }
 
 /// The tangent frame of a triangle with corners `p` and texture coordinates `uv` about the unit
@@ -936,13 +937,14 @@ pub(crate) fn assert_one_triangles_colors(scene: &Scene, want: [Rgb; 3]) {
 
 #[cfg(test)]
 mod tests {
-    /// The range window at known distances: 1 at the light, (1 - 1/16)^2 at half the range,
-    /// 0 at and beyond it.
+    /// The range window at known distances: 1 at the light, 1 - 1/16 at half the range,
+    /// 1 - 0.8^4 at 0.8 of it, 0 at and beyond it.
     #[test]
     fn a_lights_range_windows_its_falloff() {
         for (d, want) in [
             (0.0, 1.0),
-            (1.0, (15.0f32 / 16.0).powi(2)),
+            (1.0, 15.0 / 16.0),
+            (1.6, 0.5904),
             (2.0, 0.0),
             (3.0, 0.0),
         ] {
