@@ -347,6 +347,24 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
     let mut by_name: HashMap<String, u32> = HashMap::new();
     for (i, m) in spec.materials.iter().enumerate() {
         let loc = |f: &str| format!("material {i} (\"{}\"): field `{f}`", m.name);
+        // The image that field `field` names, read by `read` into the scene's textures, as a
+        // map that repeats.
+        let image_map = |scene: &mut Scene,
+                         field: &str,
+                         file: &str,
+                         read: fn(&Path) -> Result<crate::io::RgbImage>|
+         -> Result<TextureMap> {
+            let image = read(&resolve(&loc(field), file)?).map_err(|e| {
+                Error::field(
+                    path,
+                    loc(field),
+                    format!("could not be read as a PNG or JPEG image: {e}"),
+                )
+            })?;
+            scene.textures.push(image);
+            let index = (scene.textures.len() - 1) as u32;
+            Ok(TextureMap::new(index, [Wrap::Repeat; 2]))
+        };
         if by_name.contains_key(&m.name) {
             return Err(Error::field(
                 path,
@@ -373,17 +391,8 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             ));
         }
         let base = if let Some(tex) = &m.texture {
-            let p = resolve(&loc("texture"), tex)?;
-            let image = crate::io::read_ldr_as_linear(&p).map_err(|e| {
-                Error::field(
-                    path,
-                    loc("texture"),
-                    format!("could not be read as a PNG or JPEG image: {e}"),
-                )
-            })?;
-            scene.textures.push(image);
             ColorSource::Texture {
-                map: TextureMap::new((scene.textures.len() - 1) as u32, [Wrap::Repeat; 2]),
+                map: image_map(&mut scene, "texture", tex, crate::io::read_ldr_as_linear)?,
                 tint: m.color.unwrap_or([1.0; 3]),
             }
         } else if let Some(pat) = m.checker.as_ref().or(m.noise.as_ref()) {
@@ -482,14 +491,6 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             }
         }
         if let Some(file) = &m.normal_map {
-            let p = resolve(&loc("normal_map"), file)?;
-            let image = crate::io::read_ldr_as_data(&p).map_err(|e| {
-                Error::field(
-                    path,
-                    loc("normal_map"),
-                    format!("could not be read as a PNG or JPEG image: {e}"),
-                )
-            })?;
             let scale = m.normal_scale.unwrap_or(1.0);
             if !scale.is_finite() {
                 return Err(Error::field(
@@ -498,9 +499,8 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     format!("expected a finite number, found {scale}"),
                 ));
             }
-            scene.textures.push(image);
             material.normal_map = Some(NormalMap {
-                map: TextureMap::new((scene.textures.len() - 1) as u32, [Wrap::Repeat; 2]),
+                map: image_map(&mut scene, "normal_map", file, crate::io::read_ldr_as_data)?,
                 scale,
             });
         } else if m.normal_scale.is_some() {
