@@ -39,7 +39,7 @@ use std::time::{Duration, Instant};
 use glam::DVec3;
 use rayon::prelude::*;
 
-use crate::bvh::{Bvh, Segment};
+use crate::bvh::{Blend, Bvh, Segment};
 use crate::error::{Error, Result};
 use crate::integrate::{Integrator, RayCount};
 use crate::io::{ExrChannel, RgbImage, linear_to_srgb, srgb_to_linear, srgb8};
@@ -681,12 +681,13 @@ const MIN_PROBED_SHARE: f64 = 0.01;
 const SHADOW_OFFSET: f64 = 1e-4;
 
 impl Context<'_> {
-    /// The closest CG hit of a ray (tmin 0), skipping the BVH for rays that miss its box.
-    fn closest(&self, ray: &crate::camera::Ray64) -> Option<crate::bvh::Hit> {
+    /// The closest CG hit of a ray (tmin 0), passing semi-transparent CG as `blend` says,
+    /// skipping the BVH for rays that miss its box.
+    fn closest(&self, ray: &crate::camera::Ray64, blend: Blend) -> Option<crate::bvh::Hit> {
         if !self.bounds.meets(ray.origin, ray.direction, f64::INFINITY) {
             return None;
         }
-        self.bvh.closest(self.scene, ray, 0.0)
+        self.bvh.closest(self.scene, ray, 0.0, blend)
     }
 
     fn eye_index(&self, eye: Eye, i: u32, ey: u32) -> usize {
@@ -808,7 +809,7 @@ impl Context<'_> {
         // The point-sampled truth at the pixel centre, as `rigtrace ods` samples it.
         let centre = self.panorama.ray(i as f64 + 0.5, j as f64 + 0.5);
         count.primary += 1;
-        if let Some(hit) = self.closest(&centre) {
+        if let Some(hit) = self.closest(&centre, Blend::Median) {
             out.cg_depth = hit.t as f32;
             if hit.t < real_t {
                 out.center = true;
@@ -838,7 +839,7 @@ impl Context<'_> {
             );
             let (jx, jy) = (rng.next_f64(), rng.next_f64());
             let ray = self.panorama.ray(i as f64 + jx, j as f64 + jy);
-            let hit = self.closest(&ray);
+            let hit = self.closest(&ray, Blend::Sampled);
             if let Some(h) = hit.filter(|h| h.t < real_t) {
                 cg_paths.push((ray, Some(h)));
                 cg_rngs.push(rng);

@@ -6,7 +6,7 @@
 use glam::{DVec3, Vec2, Vec3};
 
 use crate::bsdf::{Albedo, Bsdf, Coat, CoatAlbedo, CoatAlbedos, MIN_ALPHA, cosine_sample};
-use crate::bvh::{Bvh, Hit, Occluder, Segment};
+use crate::bvh::{Blend, Bvh, Hit, Occluder, Segment};
 use crate::camera::Ray64;
 use crate::sampler::Rng;
 use crate::scene::{Environment, Light, Material, Rgb, Scene};
@@ -417,23 +417,24 @@ impl<'a> Integrator<'a> {
         }
     }
 
-    /// The first hit of a camera ray ([`Bvh::closest`] with tmin 0), as
-    /// [`Integrator::radiance_from_hit`] takes it.
-    pub fn first_hit(&self, ray: &Ray64) -> Option<Hit> {
-        self.bvh.closest(self.scene, ray, 0.0)
+    /// The first hit of a camera ray ([`Bvh::closest`] with tmin 0), passing semi-transparent
+    /// surfaces as `blend` says ([`Blend::Sampled`] for the rays of samples, as
+    /// [`Integrator::radiance_from_hit`] takes them; [`Blend::Median`] for truth rays).
+    pub fn first_hit(&self, ray: &Ray64, blend: Blend) -> Option<Hit> {
+        self.bvh.closest(self.scene, ray, 0.0, blend)
     }
 
     /// [`Integrator::first_hit`] of every ray of `rays` into `out` (cleared first), for
     /// neighbouring camera rays in order ([`Bvh::closest_packets`]: the same hits but for
     /// ties between triangles hit at the same distance).
-    pub fn first_hits(&self, rays: &[Ray64], out: &mut Vec<Option<Hit>>) {
-        self.bvh.closest_packets(self.scene, rays, 0.0, out);
+    pub fn first_hits(&self, rays: &[Ray64], blend: Blend, out: &mut Vec<Option<Hit>>) {
+        self.bvh.closest_packets(self.scene, rays, 0.0, blend, out);
     }
 
     /// Radiance arriving along `ray` (from the scene towards the ray origin), estimated with
     /// the random stream `rng`; `count` gets the rays traced.
     pub fn radiance(&self, ray: &Ray64, rng: &mut Rng, count: &mut RayCount) -> Rgb {
-        let hit = self.first_hit(ray);
+        let hit = self.first_hit(ray, Blend::Sampled);
         self.radiance_from_hit(ray, hit, rng, count)
     }
 
@@ -711,8 +712,10 @@ impl<'a> Integrator<'a> {
             let q = tri.p[0] + (tri.p[1] - tri.p[0]) * b1 + (tri.p[2] - tri.p[0]) * b2;
             let d = q - s.p;
             let dist = d.length();
-            // A cut-away point emits nothing (camera and bounce rays pass through it).
-            if dist > 0.0 && !self.scene.is_cut_out(index, b1, b2) {
+            // A cut-away point emits nothing (camera and bounce rays pass through it), and a
+            // semi-transparent one its opacity's share (the share of rays that meet it).
+            let opacity = self.scene.opacity(index, b1, b2);
+            if dist > 0.0 && opacity > 0.0 {
                 let wi = d / dist;
                 let nl = (tri.p[1] - tri.p[0]).cross(tri.p[2] - tri.p[0]).normalize();
                 let cos = s.bsdf.n.dot(wi);
@@ -722,7 +725,7 @@ impl<'a> Integrator<'a> {
                     let m = &self.scene.materials[tri.material as usize];
                     let uv =
                         tri.uv[0] + (tri.uv[1] - tri.uv[0]) * b1 + (tri.uv[2] - tri.uv[0]) * b2;
-                    let e = to_v(self.scene.emission(m, uv));
+                    let e = to_v(self.scene.emission(m, uv)) * opacity;
                     let pdf_l = luminance(m.emission) / self.emitters.total * dist * dist / cos_l;
                     let f = s.bsdf.eval(wo, wi);
                     if f != Vec3::ZERO {
@@ -785,14 +788,14 @@ mod tests {
     /// alpha 1 the same panel lights the wall.
     #[test]
     fn a_cut_away_emitter_emits_nothing() {
-        use crate::scene::Cutout;
+        use crate::scene::{AlphaMode, Cutout};
         for alpha in [0.0f32, 1.0] {
             let mut panel = Material::diffuse("panel", [0.0; 3]);
             panel.emission = [4.0; 3];
             panel.cutout = Some(Cutout {
                 alpha,
                 map: None,
-                cutoff: 0.5,
+                mode: AlphaMode::Mask { cutoff: 0.5 },
             });
             let scene = crate::bvh::fixtures::wall_and_quad(panel, 0.5);
             let bvh = Bvh::build(&scene);
@@ -813,6 +816,57 @@ mod tests {
                 } else {
                     assert!(sum > 1.0, "bounces {bounces}: {sum}");
                 }
+            }
+        }
+    }
+
+    /// A semi-transparent emissive panel (BLEND, alpha 0.25, emission 4) lights the wall as
+    /// an opaque one of emission 1 does: the same estimate exactly with light samples alone
+    /// (each weighted by the opacity, from the same random numbers), and within the noise
+    /// with bounces (which meet the panel in a quarter of the cases).
+    #[test]
+    fn a_blended_emitter_lights_by_its_opacity() {
+        use crate::scene::{AlphaMode, Cutout};
+        let panel = |blend: bool| {
+            let mut m = Material::diffuse("panel", [0.0; 3]);
+            m.emission = [if blend { 4.0 } else { 1.0 }; 3];
+            m.cutout = blend.then_some(Cutout {
+                alpha: 0.25,
+                map: None,
+                mode: AlphaMode::Blend,
+            });
+            crate::bvh::fixtures::wall_and_quad(m, 0.5)
+        };
+        let (blended, opaque) = (panel(true), panel(false));
+        let (bvh_b, bvh_o) = (Bvh::build(&blended), Bvh::build(&opaque));
+        let ray = Ray64 {
+            origin: DVec3::new(-0.6, 0.0, 0.0),
+            direction: DVec3::Z,
+        };
+        for (bounces, n) in [(0, 64), (2, 20_000)] {
+            let stats = |scene: &Scene, bvh: &Bvh| {
+                let integ = Integrator::new(scene, bvh, bounces);
+                let v: Vec<f64> = (0..n)
+                    .map(|k| {
+                        let mut rng = Rng::new(0, 0, k, 0);
+                        integ.radiance(&ray, &mut rng, &mut RayCount::default())[0] as f64
+                    })
+                    .collect();
+                let mean = v.iter().sum::<f64>() / n as f64;
+                let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+                (v, mean, (var / n as f64).sqrt())
+            };
+            let (vb, mb, eb) = stats(&blended, &bvh_b);
+            let (vo, mo, eo) = stats(&opaque, &bvh_o);
+            assert!(mo > 0.01, "the panel lights the wall: {mo}");
+            if bounces == 0 {
+                for (k, (b, o)) in vb.iter().zip(&vo).enumerate() {
+                    assert!((b - o).abs() <= 1e-6 * o, "sample {k}: {b} vs {o}");
+                }
+            } else {
+                let se = (eb * eb + eo * eo).sqrt();
+                assert!(se < 0.02 * mo, "too noisy to tell: {se} of {mo}");
+                assert!((mb - mo).abs() < 4.0 * se, "{mb} vs {mo} (se {se})");
             }
         }
     }
@@ -1182,7 +1236,9 @@ mod tests {
                 origin,
                 direction: dir.as_dvec3(),
             };
-            hit = integ.bvh.closest(integ.scene, &next, RAY_EPSILON);
+            hit = integ
+                .bvh
+                .closest(integ.scene, &next, RAY_EPSILON, Blend::Sampled);
         }
         result.to_array()
     }
@@ -1199,7 +1255,7 @@ mod tests {
                     origin: origin * (k % 3) as f64,
                     direction: d,
                 };
-                (ray, integrator.first_hit(&ray))
+                (ray, integrator.first_hit(&ray, Blend::Sampled))
             })
             .collect();
         let rng = |k: usize| Rng::new(1, 2, k as u64, 0);

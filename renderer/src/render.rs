@@ -10,7 +10,7 @@ use std::time::Duration;
 use glam::{DAffine3, DVec2, DVec3};
 use rayon::prelude::*;
 
-use crate::bvh::{Bvh, Hit};
+use crate::bvh::{Blend, Bvh, Hit};
 use crate::camera::Ray64;
 use crate::error::Result;
 use crate::film::Film;
@@ -261,13 +261,13 @@ pub fn render(
                         rngs.push(rng);
                     }
                 }
-                integrator.first_hits(&traced, &mut hits);
+                integrator.first_hits(&traced, Blend::Sampled, &mut hits);
                 paths.clear();
                 paths.extend(traced.iter().copied().zip(hits.iter().copied()));
                 // The pixel centres' first hits, for the truth passes.
                 traced.clear();
                 traced.extend(centres.iter().flatten());
-                integrator.first_hits(&traced, &mut hits);
+                integrator.first_hits(&traced, Blend::Median, &mut hits);
                 let mut centre_hits = hits.iter();
                 colours.clear();
                 colours.resize(paths.len(), [0.0; 3]);
@@ -388,6 +388,71 @@ mod tests {
         }
         fn depth_axis(&self) -> Option<DVec3> {
             self.0
+        }
+    }
+
+    /// An 8 x 8 view from the origin into a cone of about 0.2 rad around +z.
+    struct Grid;
+
+    impl Sensor for Grid {
+        fn size(&self) -> (u32, u32) {
+            (8, 8)
+        }
+        fn ray(&self, x: f64, y: f64) -> Option<Ray64> {
+            Some(Ray64 {
+                origin: DVec3::ZERO,
+                direction: DVec3::new(0.05 * x - 0.2, 0.05 * y - 0.2, 1.0).normalize(),
+            })
+        }
+    }
+
+    /// A semi-transparent emissive quad (BLEND, alpha a, emission 4, at z = 1) over an
+    /// emissive wall (emission 1, at z = 2), both black otherwise: each pixel's samples
+    /// average to 4 a + (1 - a), the pixels differing by their noise, while the truth is
+    /// one answer everywhere: the wall for a = 0.25, the quad for a = 0.75.
+    #[test]
+    fn a_blended_surface_averages_over_samples_and_is_seen_by_truth_past_half_alpha() {
+        use crate::scene::{AlphaMode, Cutout};
+        for alpha in [0.25f32, 0.75] {
+            let mut quad = Material::diffuse("quad", [0.0; 3]);
+            quad.emission = [4.0; 3];
+            quad.cutout = Some(Cutout {
+                alpha,
+                map: None,
+                mode: AlphaMode::Blend,
+            });
+            let mut scene = crate::bvh::fixtures::wall_and_quad(quad, 0.0);
+            scene.materials[0] = Material::diffuse("wall", [0.0; 3]);
+            scene.materials[0].emission = [1.0; 3];
+            let bvh = Bvh::build(&scene);
+            let integrator = Integrator::new(&scene, &bvh, 0);
+            let settings = RenderSettings {
+                spp: 64,
+                bounces: 0,
+                exr_compression: Default::default(),
+            };
+            let (film, _) = render(&integrator, &Grid, 0, 0, &settings, &|| {});
+            let want = 4.0 * alpha as f64 + (1.0 - alpha as f64);
+            let colours: Vec<f64> = film.color.iter().map(|c| c[0] as f64).collect();
+            let mean = colours.iter().sum::<f64>() / colours.len() as f64;
+            // Per sample the variance is 9 a (1 - a); 4096 samples in all.
+            let sigma = (9.0 * (alpha * (1.0 - alpha)) as f64 / 4096.0).sqrt();
+            assert!(
+                (mean - want).abs() < 4.0 * sigma,
+                "alpha {alpha}: {mean} for {want}"
+            );
+            assert!(colours.iter().any(|&c| (c - colours[0]).abs() > 0.1));
+            let z = if alpha > 0.5 { 1.0 } else { 2.0 };
+            for (k, &d) in film.distance.iter().enumerate() {
+                let ray = Grid
+                    .ray((k % 8) as f64 + 0.5, (k / 8) as f64 + 0.5)
+                    .unwrap();
+                let want = z / ray.direction.z;
+                assert!(
+                    (d as f64 - want).abs() < 1e-5,
+                    "alpha {alpha}, pixel {k}: {d}"
+                );
+            }
         }
     }
 

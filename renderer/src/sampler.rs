@@ -18,6 +18,16 @@ pub fn camera_stream(name: &str) -> u32 {
     })
 }
 
+/// A uniform number in [0, 1) that is a pure function of `keys`: for draws that must come
+/// out the same wherever and in whatever order they are made (a ray's draw for a
+/// semi-transparent triangle, in every query that traces that ray).
+pub fn hashed_f32(keys: impl IntoIterator<Item = u64>) -> f32 {
+    let h = keys
+        .into_iter()
+        .fold(0xA1FA_0000_0000_0000, |h, k| mix(h ^ k));
+    (h >> 40) as f32 * (1.0 / (1u64 << 24) as f32)
+}
+
 /// A small random stream (SplitMix64) keyed by its coordinates.
 #[derive(Clone, Debug)]
 pub struct Rng {
@@ -65,6 +75,26 @@ mod tests {
         assert_eq!(camera_stream(""), 0x811C_9DC5);
         assert_eq!(camera_stream("a"), 0xE40C_292C);
         assert_eq!(camera_stream("foobar"), 0xBF9C_F968);
+    }
+
+    /// Hashed draws are the same for the same keys, and uniform over 16 bins for keys that
+    /// differ in one low bit (as neighbouring rays' float bits do).
+    #[test]
+    fn hashed_draws_are_pure_and_uniform() {
+        assert_eq!(hashed_f32([1, 2, 3]), hashed_f32([1, 2, 3]));
+        assert_ne!(hashed_f32([1, 2, 3]), hashed_f32([1, 2, 4]));
+        assert_ne!(hashed_f32([1, 2, 3]), hashed_f32([3, 2, 1]));
+        const N: u64 = 64_000;
+        let mut bins = [0u32; 16];
+        for k in 0..N {
+            let x = hashed_f32([0x3F80_0000_3F80_0000 + k, 7]);
+            assert!((0.0..1.0).contains(&x));
+            bins[(x * 16.0) as usize] += 1;
+        }
+        // Each bin holds 4000 on average, with a standard deviation of about 61.
+        for (b, &n) in bins.iter().enumerate() {
+            assert!((n as f64 - 4000.0).abs() < 5.0 * 61.0, "bin {b}: {n}");
+        }
     }
 
     #[test]

@@ -45,6 +45,27 @@ pub struct Bvh {
     cutouts: bool,
 }
 
+/// How a query's rays pass surfaces whose alpha mode is BLEND
+/// ([`crate::scene::AlphaMode::Blend`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Blend {
+    /// A ray meets such a surface with probability its alpha: its draw for a triangle is a
+    /// hash of its f32 origin and direction and of the triangle ([`blend_draw`]), so the
+    /// same ray decides the same way in every query, batch and thread. For the rays of
+    /// samples, bounces and shadows.
+    Sampled,
+    /// A ray meets such a surface where its alpha is above one half (a draw of 0.5): one
+    /// answer per pixel, without noise. For truth rays.
+    Median,
+}
+
+/// Ray `s`'s draw for triangle `tri` under [`Blend::Sampled`], uniform in [0, 1).
+fn blend_draw(s: &Segment, tri: u32) -> f32 {
+    let bits = |a: f32, b: f32| (a.to_bits() as u64) << 32 | b.to_bits() as u64;
+    let (o, d) = (s.origin, s.dir);
+    crate::sampler::hashed_f32([bits(o.x, o.y), bits(o.z, d.x), bits(d.y, d.z), tri as u64])
+}
+
 /// Wall time of each step of a BVH build (see [`Bvh::build`]); they add up to nearly all of
 /// [`Bvh::build_time`].
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -216,16 +237,18 @@ impl Bvh {
     }
 
     /// Closest hit of a world ray beyond `tmin` metres, refined in f64 against the scene's
-    /// triangle. Tuned for coherent rays (camera rays traced along a row of pixels); for rays
-    /// that scatter, [`Bvh::closest_scattered`] gives the same hit faster.
-    pub fn closest(&self, scene: &Scene, ray: &Ray64, tmin: f32) -> Option<Hit> {
-        self.closest_as::<false>(scene, ray, tmin)
+    /// triangle, passing semi-transparent surfaces as `blend` says. Tuned for coherent rays
+    /// (camera rays traced along a row of pixels); for rays that scatter,
+    /// [`Bvh::closest_scattered`] gives the same hit faster.
+    pub fn closest(&self, scene: &Scene, ray: &Ray64, tmin: f32, blend: Blend) -> Option<Hit> {
+        self.closest_as::<false>(scene, ray, tmin, blend)
     }
 
-    /// [`Bvh::closest`] tuned for rays unrelated to the ones traced just before (such as
-    /// bounces; the renderer traces those in batches, [`Bvh::closest_batch`]).
+    /// [`Bvh::closest`] with [`Blend::Sampled`], tuned for rays unrelated to the ones traced
+    /// just before (such as bounces; the renderer traces those in batches,
+    /// [`Bvh::closest_batch`]).
     pub fn closest_scattered(&self, scene: &Scene, ray: &Ray64, tmin: f32) -> Option<Hit> {
-        self.closest_as::<true>(scene, ray, tmin)
+        self.closest_as::<true>(scene, ray, tmin, Blend::Sampled)
     }
 
     fn closest_as<const SCATTERED: bool>(
@@ -233,9 +256,10 @@ impl Bvh {
         scene: &Scene,
         ray: &Ray64,
         tmin: f32,
+        blend: Blend,
     ) -> Option<Hit> {
         let found = self.closest_f32_as::<SCATTERED>(Segment::of(ray, tmin));
-        self.through_cutouts(scene, ray, tmin, found)
+        self.through_cutouts(scene, ray, tmin, found, blend)
     }
 
     /// The hit `found` (scene triangle, f32 t) of `ray` from `tmin` on, refined in f64; where
@@ -246,26 +270,37 @@ impl Bvh {
         ray: &Ray64,
         tmin: f32,
         found: Option<(u32, f32)>,
+        blend: Blend,
     ) -> Option<Hit> {
-        self.walk(scene, ray, Segment::of(ray, tmin), found)
+        self.walk(scene, ray, Segment::of(ray, tmin), found, blend)
     }
 
     /// Starting from `found` (the closest hit on segment `s` of `ray`: scene triangle, f32 t),
     /// the closest hit on `s`, refined in f64, that is not on a cut-away part of a surface
     /// ([`Scene::is_cut_out`]): the hits are taken nearest first, each next one searched from
     /// the float after the last. (A triangle at the very same f32 t as a cut-away hit is
-    /// passed with it.) Without cutouts in the scene, `found` refined.
+    /// passed with it.) Semi-transparent surfaces are passed as `blend` says, with the draws
+    /// of segment `s` as it was given. Without cutouts in the scene, `found` refined.
     fn walk(
         &self,
         scene: &Scene,
         ray: &Ray64,
         mut s: Segment,
         mut found: Option<(u32, f32)>,
+        blend: Blend,
     ) -> Option<Hit> {
+        let drawn = s;
         loop {
             let (tri, t32) = found?;
             let hit = refined(scene, ray, (tri, t32));
-            if !self.cutouts || !scene.is_cut_out(tri, hit.u as f32, hit.v as f32) {
+            if !self.cutouts {
+                return Some(hit);
+            }
+            let draw = match blend {
+                Blend::Sampled => blend_draw(&drawn, tri),
+                Blend::Median => 0.5,
+            };
+            if !scene.is_cut_out(tri, hit.u as f32, hit.v as f32, draw) {
                 return Some(hit);
             }
             s.tmin = t32.next_up().max(s.tmin);
@@ -292,8 +327,14 @@ impl Bvh {
             origin: s.origin.as_dvec3(),
             direction: s.dir.as_dvec3(),
         };
-        self.walk(scene, &ray, s, self.closest_f32_as::<true>(s))
-            .is_some()
+        self.walk(
+            scene,
+            &ray,
+            s,
+            self.closest_f32_as::<true>(s),
+            Blend::Sampled,
+        )
+        .is_some()
     }
 
     /// [`Bvh::closest`] of every ray of `rays`, into `out` (cleared first), for coherent rays
@@ -304,6 +345,7 @@ impl Bvh {
         scene: &Scene,
         rays: &[Ray64],
         tmin: f32,
+        blend: Blend,
         out: &mut Vec<Option<Hit>>,
     ) {
         let segments: Vec<_> = rays.iter().map(|r| Segment::of(r, tmin)).collect();
@@ -314,11 +356,12 @@ impl Bvh {
             found
                 .iter()
                 .zip(rays)
-                .map(|(&f, ray)| self.through_cutouts(scene, ray, tmin, f)),
+                .map(|(&f, ray)| self.through_cutouts(scene, ray, tmin, f, blend)),
         );
     }
 
-    /// [`Bvh::closest_scattered`] of every ray of `rays`, into `out` (cleared first): several
+    /// [`Bvh::closest_scattered`] of every ray of `rays` (so with [`Blend::Sampled`]), into
+    /// `out` (cleared first): several
     /// rays in flight at once, each one's cache misses overlapping the others' work (see
     /// the `stream` module). The same hits as one by one.
     pub fn closest_batch(
@@ -349,7 +392,7 @@ impl Bvh {
             if let Some(ahead) = found.get(i + AHEAD) {
                 prefetch(ahead);
             }
-            self.through_cutouts(scene, ray, tmin, *f)
+            self.through_cutouts(scene, ray, tmin, *f, Blend::Sampled)
         }));
     }
 
@@ -405,7 +448,8 @@ impl Bvh {
     }
 
     /// Whether anything of `scene` (the scene the BVH was built from) lies on segment `s`
-    /// (any hit, early exit; cut-away parts of surfaces do not count). Tuned for rays related
+    /// (any hit, early exit; cut-away parts of surfaces do not count, semi-transparent ones
+    /// as [`Blend::Sampled`] draws). Tuned for rays related
     /// to the ones traced just before (the composite's shadow rays towards a light from
     /// neighbouring points; the renderer traces such rays in packets, [`Bvh::occluded_packets`]).
     #[inline]
@@ -1262,7 +1306,7 @@ mod tests {
     /// answer as the packets do.
     fn every_closest(b: &mut Bvh, scene: &Scene, rays: &[Ray64]) -> Vec<[Option<Hit>; 3]> {
         let mut packets = Vec::new();
-        b.closest_packets(scene, rays, 0.0, &mut packets);
+        b.closest_packets(scene, rays, 0.0, Blend::Sampled, &mut packets);
         assert_eq!(packets.len(), rays.len());
         for interleave in [false, true] {
             b.interleave = interleave;
@@ -1275,7 +1319,7 @@ mod tests {
             .map(|(ray, p)| {
                 [
                     p,
-                    b.closest(scene, ray, 0.0),
+                    b.closest(scene, ray, 0.0, Blend::Sampled),
                     b.closest_scattered(scene, ray, 0.0),
                 ]
             })
@@ -1353,13 +1397,13 @@ mod tests {
     /// 1 the same rays hit the quad.
     #[test]
     fn every_query_passes_through_cut_away_surfaces() {
-        use crate::scene::{Cutout, Material};
+        use crate::scene::{AlphaMode, Cutout, Material};
         for alpha in [0.0f32, 1.0] {
             let mut quad = Material::diffuse("quad", [0.5; 3]);
             quad.cutout = Some(Cutout {
                 alpha,
                 map: None,
-                cutoff: 0.5,
+                mode: AlphaMode::Mask { cutoff: 0.5 },
             });
             let scene = fixtures::wall_and_quad(quad, 0.0);
             let mut b = Bvh::build(&scene);
@@ -1400,6 +1444,94 @@ mod tests {
                     assert_eq!(answers, [blocked; 4], "alpha {alpha}, to z {end}, ray {k}");
                 }
             }
+        }
+    }
+
+    /// Two semi-transparent quads (BLEND, alpha a, at z = 1 and z = 1.5) in front of the
+    /// wall (z = 2): a ray meets the first with probability a, the second with (1 - a) a and
+    /// the wall with (1 - a)^2 (independent draws per triangle), every query of a ray giving
+    /// the same answer; a shadow ray to z = 1.8 is blocked with probability 1 - (1 - a)^2.
+    /// Truth rays ([`Blend::Median`]) meet the quads only where a > 0.5, with no noise.
+    #[test]
+    fn rays_meet_a_blended_surface_with_probability_its_alpha() {
+        use crate::scene::{AlphaMode, Cutout, Material, shapes};
+        use glam::Mat4;
+        const N: usize = 4000;
+        for alpha in [0.3f32, 0.7] {
+            let mut quad = Material::diffuse("quad", [0.5; 3]);
+            quad.cutout = Some(Cutout {
+                alpha,
+                map: None,
+                mode: AlphaMode::Blend,
+            });
+            let mut scene = fixtures::wall_and_quad(quad, 0.0);
+            let second = Mat4::from_translation(Vec3::new(0.0, 0.0, 1.5))
+                * Mat4::from_rotation_x(-std::f32::consts::FRAC_PI_2);
+            scene
+                .add_local_triangles(shapes::plane([1.0, 1.0], 1, 0), second)
+                .unwrap();
+            let mut b = Bvh::build(&scene);
+            // Rays from spread origins through the middle of the quads, both triangles.
+            let rays: Vec<Ray64> = (0..N)
+                .map(|k| {
+                    let (i, j) = ((k % 63) as f64 / 63.0, (k / 63) as f64 / 64.0);
+                    Ray64 {
+                        origin: DVec3::new(0.4 * i - 0.2, 0.4 * j - 0.2, 0.0),
+                        direction: DVec3::new(0.1 * j - 0.05, 0.05 - 0.1 * i, 1.0).normalize(),
+                    }
+                })
+                .collect();
+            let z_of = |h: Option<Hit>, r: &Ray64| h.expect("a hit").t * r.direction.z;
+            let mut met = [0usize; 3];
+            for (k, hits) in every_closest(&mut b, &scene, &rays).into_iter().enumerate() {
+                assert!(hits.iter().all(|h| *h == hits[0]), "alpha {alpha}, ray {k}");
+                let z = z_of(hits[0], &rays[k]);
+                let layer = [1.0, 1.5, 2.0].iter().position(|l| (z - l).abs() < 1e-6);
+                met[layer.unwrap_or_else(|| panic!("ray {k} at z {z}"))] += 1;
+            }
+            let a = alpha as f64;
+            let want = [a, (1.0 - a) * a, (1.0 - a) * (1.0 - a)];
+            for (layer, (&m, p)) in met.iter().zip(want).enumerate() {
+                let (share, sigma) = (m as f64 / N as f64, (p * (1.0 - p) / N as f64).sqrt());
+                assert!(
+                    (share - p).abs() < 4.0 * sigma,
+                    "alpha {alpha}, layer {layer}: {share} for {p}"
+                );
+            }
+            // Truth rays: one answer, the quad where its alpha is above one half.
+            let want_z = if alpha > 0.5 { 1.0 } else { 2.0 };
+            let mut packets = Vec::new();
+            b.closest_packets(&scene, &rays, 0.0, Blend::Median, &mut packets);
+            for (k, (ray, p)) in rays.iter().zip(packets).enumerate() {
+                assert_eq!(p, b.closest(&scene, ray, 0.0, Blend::Median), "ray {k}");
+                assert!(
+                    (z_of(p, ray) - want_z).abs() < 1e-6,
+                    "alpha {alpha}, ray {k}"
+                );
+            }
+            // Shadow rays to z = 1.8.
+            let segments: Vec<Segment> = rays
+                .iter()
+                .map(|r| Segment {
+                    tmax: (1.8 / r.direction.z) as f32,
+                    ..Segment::of(r, 0.0)
+                })
+                .collect();
+            let mut blocked = 0;
+            for (k, answers) in every_occluded(&b, &scene, &segments)
+                .into_iter()
+                .enumerate()
+            {
+                assert!(answers.iter().all(|&x| x == answers[0]), "ray {k}");
+                blocked += answers[0] as usize;
+            }
+            let p = 1.0 - want[2];
+            let share = blocked as f64 / N as f64;
+            let sigma = (p * (1.0 - p) / N as f64).sqrt();
+            assert!(
+                (share - p).abs() < 4.0 * sigma,
+                "alpha {alpha}: blocked {share} for {p}"
+            );
         }
     }
 

@@ -15,8 +15,8 @@ use glam::{Mat4, Vec2, Vec3};
 use gltf::accessor::{DataType, Dimensions};
 
 use super::{
-    AlphaImage, ColorSource, Cutout, Glossy, Material, NormalMap, Scene, TextureMap, Triangle,
-    UvTransform, Wrap,
+    AlphaImage, AlphaMode, ColorSource, Cutout, Glossy, Material, NormalMap, Scene, TextureMap,
+    Triangle, UvTransform, Wrap,
 };
 use crate::error::{Error, Result};
 use crate::io::{RgbImage, srgb_to_linear};
@@ -634,18 +634,32 @@ impl Ctx<'_> {
             metallic: metal.clamp(0.0, 1.0),
             map,
         });
-        let cutout = match m.alpha_mode() {
-            gltf::material::AlphaMode::Mask => {
-                let map = pbr.base_color_texture().map(|info| self.alpha_map(&info));
-                // Without a texture the alpha is one number: all cut away, or nothing.
-                (map.is_some() || f[3] < cutoff).then_some(Cutout {
-                    alpha: f[3],
-                    map,
-                    cutoff,
-                })
-            }
-            _ => None,
+        let mode = match m.alpha_mode() {
+            gltf::material::AlphaMode::Opaque => None,
+            gltf::material::AlphaMode::Mask => Some(AlphaMode::Mask { cutoff }),
+            gltf::material::AlphaMode::Blend => Some(AlphaMode::Blend),
         };
+        let cutout = mode.and_then(|mode| {
+            // A texture opaque everywhere (or without alpha) leaves the factor alone.
+            let map = pbr
+                .base_color_texture()
+                .map(|info| self.alpha_map(&info))
+                .filter(|map| {
+                    let img = &self.scene.alpha_maps[map.texture as usize];
+                    img.pixels.iter().any(|&a| a < 255)
+                });
+            // Without one the alpha is one number: then there is a cutout only if it leaves
+            // something out (all of a MASK surface, or a share of the rays for BLEND).
+            let cuts = match mode {
+                AlphaMode::Mask { cutoff } => f[3] < cutoff,
+                AlphaMode::Blend => f[3] < 1.0,
+            };
+            (map.is_some() || cuts).then_some(Cutout {
+                alpha: f[3],
+                map,
+                mode,
+            })
+        });
         let normal_map = match m.normal_texture() {
             Some(nt) => Some(self.normal_map(&nt, &name)?),
             None => None,
@@ -1499,26 +1513,61 @@ mod tests {
         json["materials"] = material("MASK", Some(0.7));
         let mut scene = load_gltf_in(&dir, name, &square(&[0.5; 8]), json.clone()).unwrap();
         let cutout = scene.materials[0].cutout.expect("a cutout");
-        assert_eq!((cutout.alpha, cutout.cutoff), (0.8, 0.7));
+        assert_eq!(
+            (cutout.alpha, cutout.mode),
+            (0.8, AlphaMode::Mask { cutoff: 0.7 })
+        );
         assert_eq!(
             scene.alpha_maps[cutout.map.expect("the texture's alpha").texture as usize].pixels,
             vec![0, 255]
         );
         // At u = 0.25 the left texel (alpha 0), at 0.75 the right (0.8 >= 0.7), at 0.6 the
         // two mixed: 0.8 * 0.7 = 0.56 < 0.7.
+        // The draw does not matter to a mask.
         for (u, cut) in [(0.25, true), (0.75, false), (0.6, true)] {
             scene.triangles[0].uv = [Vec2::new(u, 0.5); 3];
-            assert_eq!(scene.is_cut_out(0, 0.2, 0.3), cut, "u {u}");
+            for draw in [0.0, 0.99] {
+                assert_eq!(scene.is_cut_out(0, 0.2, 0.3, draw), cut, "u {u}");
+            }
         }
         json["materials"] = material("MASK", None);
         let scene = load_gltf_in(&dir, name, &square(&[0.5; 8]), json.clone()).unwrap();
-        assert_eq!(scene.materials[0].cutout.expect("a cutout").cutoff, 0.5);
-        for mode in ["OPAQUE", "BLEND"] {
-            json["materials"] = material(mode, Some(0.7));
-            let scene = load_gltf_in(&dir, name, &square(&[0.5; 8]), json.clone()).unwrap();
-            assert_eq!(scene.materials[0].cutout, None, "{mode}");
-            assert!(!scene.has_cutouts());
+        let cutout = scene.materials[0].cutout.expect("a cutout");
+        assert_eq!(cutout.mode, AlphaMode::Mask { cutoff: 0.5 });
+        json["materials"] = material("OPAQUE", Some(0.7));
+        let scene = load_gltf_in(&dir, name, &square(&[0.5; 8]), json.clone()).unwrap();
+        assert_eq!(scene.materials[0].cutout, None);
+        assert!(!scene.has_cutouts());
+        // BLEND: the surface is there for a draw below the alpha (0.8 at u = 0.75, 0 at 0.25),
+        // whatever the cutoff.
+        json["materials"] = material("BLEND", Some(0.7));
+        let mut scene = load_gltf_in(&dir, name, &square(&[0.5; 8]), json.clone()).unwrap();
+        let cutout = scene.materials[0].cutout.expect("a cutout");
+        assert_eq!((cutout.alpha, cutout.mode), (0.8, AlphaMode::Blend));
+        for (u, draw, cut) in [(0.75, 0.79, false), (0.75, 0.81, true), (0.25, 0.0, true)] {
+            scene.triangles[0].uv = [Vec2::new(u, 0.5); 3];
+            assert_eq!(
+                scene.is_cut_out(0, 0.2, 0.3, draw),
+                cut,
+                "u {u}, draw {draw}"
+            );
         }
+        // A texture without alpha leaves the factor: a BLEND of 1 is opaque, of 0.4 is not.
+        image::RgbImage::from_pixel(2, 1, image::Rgb([255, 255, 255]))
+            .save(dir.join("rgb.png"))
+            .unwrap();
+        json["images"] = serde_json::json!([{"uri": "rgb.png"}]);
+        for (factor, cut) in [(1.0, None), (0.4, Some(0.4))] {
+            json["materials"] = serde_json::json!([{"alphaMode": "BLEND", "pbrMetallicRoughness": {
+                "baseColorTexture": {"index": 0}, "baseColorFactor": [1.0, 1.0, 1.0, factor]}}]);
+            let scene = load_gltf_in(&dir, name, &square(&[0.5; 8]), json.clone()).unwrap();
+            let cutout = scene.materials[0].cutout;
+            assert_eq!(
+                cutout.map(|c| (c.alpha, c.map, c.mode)),
+                cut.map(|a| (a, None, AlphaMode::Blend))
+            );
+        }
+        json["images"] = serde_json::json!([{"uri": "alpha.png"}]);
         // Without a texture the alpha is one number: a cutout only if it is below the cutoff.
         for (factor, cut) in [(0.8, false), (0.3, true)] {
             json["materials"] = serde_json::json!([{"alphaMode": "MASK", "alphaCutoff": 0.5,

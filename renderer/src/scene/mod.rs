@@ -145,16 +145,32 @@ pub fn tangent_frame(p: &[Vec3; 3], uv: &[Vec2; 3], n: Vec3) -> Option<(Vec3, Ve
     (tangent != Vec3::ZERO && bitangent != Vec3::ZERO).then_some((tangent, bitangent))
 }
 
-/// glTF's alpha mode MASK: where the alpha is below `cutoff` the surface is not there, and
-/// every ray (camera, truth, bounce and shadow rays) passes through it.
+/// A surface that is partly not there, by its alpha (glTF's alpha modes MASK and BLEND):
+/// where it is not, every ray (camera, truth, bounce and shadow rays) passes through it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Cutout {
     /// The alpha, or the factor that multiplies `map`'s.
     pub alpha: f32,
     /// An image of alpha, looked up by UV (its `texture` an index into [`Scene::alpha_maps`]).
     pub map: Option<TextureMap>,
-    /// Alpha below this is cut away.
-    pub cutoff: f32,
+    /// How the alpha decides where the surface is.
+    pub mode: AlphaMode,
+}
+
+/// How a [`Cutout`]'s alpha decides where its surface is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum AlphaMode {
+    /// glTF's MASK: not there where the alpha is below `cutoff`, there elsewhere.
+    Mask {
+        /// Alpha below this is cut away.
+        cutoff: f32,
+    },
+    /// glTF's BLEND, rendered as stochastic transparency: a ray meets the surface with
+    /// probability alpha (where its draw for the triangle is below the alpha), so that a
+    /// pixel's samples average to the surface blended over what lies behind it, and shadows
+    /// are transmitted by 1 - alpha. Truth rays see it where the alpha is above one half
+    /// (see [`crate::bvh::Blend`]).
+    Blend,
 }
 
 /// An image of alpha (opacity) in [0, 1], 8 bits a texel.
@@ -811,13 +827,11 @@ impl Scene {
         }
     }
 
-    /// Whether triangle `tri` is cut away ([`Cutout`]) at barycentric coordinates `(b1, b2)`
-    /// (the weights of its second and third corners).
-    pub fn is_cut_out(&self, tri: u32, b1: f32, b2: f32) -> bool {
+    /// Triangle `tri`'s [`Cutout`] alpha at barycentric coordinates `(b1, b2)` (the weights
+    /// of its second and third corners), with its mode; `None` where its material has none.
+    fn alpha_at(&self, tri: u32, b1: f32, b2: f32) -> Option<(f32, AlphaMode)> {
         let t = &self.triangles[tri as usize];
-        let Some(c) = self.materials[t.material as usize].cutout else {
-            return false;
-        };
+        let c = self.materials[t.material as usize].cutout?;
         let alpha = match c.map {
             None => c.alpha,
             Some(map) => {
@@ -827,7 +841,31 @@ impl Scene {
                 c.alpha * bilinear((img.width, img.height), texel, uv.to_array(), map.wrap)[0]
             }
         };
-        alpha < c.cutoff
+        Some((alpha, c.mode))
+    }
+
+    /// Whether triangle `tri` is cut away ([`Cutout`]) at barycentric coordinates `(b1, b2)`
+    /// for a ray whose draw for this triangle is `draw` (in [0, 1)): a MASK surface where its
+    /// alpha is below its cutoff, whatever the draw; a BLEND one where the draw is not below
+    /// its alpha.
+    pub fn is_cut_out(&self, tri: u32, b1: f32, b2: f32, draw: f32) -> bool {
+        match self.alpha_at(tri, b1, b2) {
+            None => false,
+            Some((alpha, AlphaMode::Mask { cutoff })) => alpha < cutoff,
+            Some((alpha, AlphaMode::Blend)) => !(draw < alpha),
+        }
+    }
+
+    /// How much of triangle `tri` is there at barycentric coordinates `(b1, b2)`, in [0, 1]:
+    /// 0 where a MASK cuts it away, a BLEND surface's alpha, 1 elsewhere. What a light sample
+    /// on an emissive triangle weights its emission by: on average, what rays that meet the
+    /// point see of it.
+    pub fn opacity(&self, tri: u32, b1: f32, b2: f32) -> f32 {
+        match self.alpha_at(tri, b1, b2) {
+            None => 1.0,
+            Some((alpha, AlphaMode::Mask { cutoff })) => (alpha >= cutoff) as u8 as f32,
+            Some((alpha, AlphaMode::Blend)) => alpha.clamp(0.0, 1.0),
+        }
     }
 
     /// Whether any material has a [`Cutout`].
