@@ -9,8 +9,8 @@ use glam::{EulerRot, Mat4, Quat, Vec3};
 use serde::Deserialize;
 
 use super::{
-    Animated, ColorSource, Environment, Glossy, Key, Light, Material, NormalMap, Rgb, Scene, Spot,
-    TextureMap, Track, Wrap, shapes, world_from_y_up,
+    AlphaMode, Animated, ColorSource, Cutout, Environment, Glossy, Key, Light, Material, NormalMap,
+    Rgb, Scene, Spot, TextureMap, Track, Wrap, shapes, world_from_y_up,
 };
 use crate::error::{Error, Result};
 
@@ -162,6 +162,7 @@ struct MaterialSpec {
     metallic: Option<f32>,
     normal_map: Option<String>,
     normal_scale: Option<f32>,
+    opacity: Option<f32>,
 }
 
 /// `scale`: one factor or three. (Untagged, serde's error for anything else would not say
@@ -509,6 +510,20 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 loc("normal_scale"),
                 "only a material with a `normal_map` takes it",
             ));
+        }
+        if let Some(alpha) = m.opacity {
+            if !(0.0..=1.0).contains(&alpha) {
+                return Err(Error::field(
+                    path,
+                    loc("opacity"),
+                    format!("expected a number in [0, 1], found {alpha}"),
+                ));
+            }
+            material.cutout = (alpha < 1.0).then_some(Cutout {
+                alpha,
+                map: None,
+                mode: AlphaMode::Blend,
+            });
         }
         // Fields that only one type of material takes.
         for (kind, takes, fields) in [

@@ -1014,6 +1014,37 @@ mod tests {
         }
     }
 
+    /// A scene file's `opacity` below 1 makes the material BLEND with that alpha; 1 leaves it
+    /// opaque, and a number outside [0, 1] is refused with the file, material and field named.
+    #[test]
+    fn a_scene_files_opacity_blends() {
+        use super::{AlphaMode, Cutout};
+        let dir = crate::scratch::ScratchDir::new("toml-opacity");
+        let toml = dir.join("scene.toml");
+        let load = |opacity: &str| {
+            let text = format!("[[material]]\nname = \"glass\"\ntype = \"glossy\"\n{opacity}");
+            std::fs::write(&toml, text).unwrap();
+            super::Scene::load_with(&toml, false)
+        };
+        let cutout = |o: &str| load(o).unwrap().materials[0].cutout;
+        let blend = Cutout {
+            alpha: 0.3,
+            map: None,
+            mode: AlphaMode::Blend,
+        };
+        assert_eq!(cutout("opacity = 0.3"), Some(blend));
+        assert_eq!(cutout("opacity = 1.0"), None);
+        assert_eq!(cutout(""), None);
+        for bad in ["1.5", "-0.1", "nan"] {
+            let e = load(&format!("opacity = {bad}")).unwrap_err().to_string();
+            assert!(
+                e.contains("scene.toml") && e.contains("\"glass\"") && e.contains("`opacity`"),
+                "{e}"
+            );
+            assert!(e.contains("expected a number in [0, 1]"), "{e}");
+        }
+    }
+
     /// KHR_texture_transform's two examples: offset (0, 1), rotation pi/2 and scale 0.5 map
     /// the unit square onto "the lower left quadrant of the source image, rotated clockwise
     /// 90 degrees" (u in [0, 0.5], v in [0.5, 1], v down); offset (0, 1) and scale (1, -1)
