@@ -368,7 +368,7 @@ impl<'a> Integrator<'a> {
         // viewer (who would see the surface black there).
         let flip = ns.dot(ng) < 0.0;
         if let Some(nm) = &material.normal_map {
-            let mapped = self.scene.mapped_normal(nm, t, ns, uv);
+            let mapped = self.scene.mapped_normal(nm, hit.triangle, ns, uv, (u, v));
             let oriented = if flip { -mapped } else { mapped };
             if oriented.dot(ng) > 0.0 && oriented.dot(dir) < 0.0 {
                 ns = mapped;
@@ -879,10 +879,12 @@ mod tests {
     /// the map's coordinates turned a quarter (u' = v, v' = -u) its x runs along +y and its up
     /// along +x; seen from behind, the whole normal turns. A normal that would face away from
     /// the surface's side or from an oblique viewer, and a triangle without a uv frame, keep
-    /// the interpolated normal.
+    /// the interpolated normal. With vertex tangents (glTF's `TANGENT`) the frame is theirs,
+    /// the bitangent n x t * w, unless the map's transform turns the texture.
     #[test]
     fn a_normal_map_tilts_the_shading_normal_by_the_gltf_convention() {
         use crate::scene::{NormalMap, TextureMap, Triangle, UvTransform, Wrap};
+        use glam::Vec4;
         #[derive(Clone, Copy, PartialEq)]
         enum Uv {
             Plain,
@@ -909,6 +911,8 @@ mod tests {
             view: View,
             /// The shading normal, world.
             want: Vec3,
+            /// The vertex tangent of every corner, if any.
+            tangent: Option<Vec4>,
         }
         let case = |m: Vec3, scale: f32, uv: Uv, view: View, want: Vec3| Case {
             m,
@@ -916,6 +920,13 @@ mod tests {
             uv,
             view,
             want,
+            tangent: None,
+        };
+        // With vertex tangents (x, y, z, w): the frame is the tangent made orthogonal to the
+        // normal (-z) and n x tangent * w.
+        let given = |tangent: [f32; 4], m: Vec3, uv: Uv, view: View, want: Vec3| Case {
+            tangent: Some(Vec4::from_array(tangent)),
+            ..case(m, 1.0, uv, view, want)
         };
         let cases = [
             case(Vec3::Z, 1.0, Uv::Plain, Front, Vec3::NEG_Z),
@@ -993,6 +1004,61 @@ mod tests {
                 Oblique,
                 front(-s, 0.0, c),
             ),
+            // Tangent +y: the bitangent -z x y = +x.
+            given(
+                [0.0, 1.0, 0.0, 1.0],
+                Vec3::new(s, 0.0, c),
+                Uv::Plain,
+                Front,
+                Vec3::new(0.0, s, -c),
+            ),
+            given(
+                [0.0, 1.0, 0.0, 1.0],
+                Vec3::new(0.0, s, c),
+                Uv::Plain,
+                Front,
+                Vec3::new(s, 0.0, -c),
+            ),
+            // Tangent +x, left-handed: the bitangent -(-z x x) = +y.
+            given(
+                [1.0, 0.0, 0.0, -1.0],
+                Vec3::new(0.0, s, c),
+                Uv::Plain,
+                Front,
+                Vec3::new(0.0, s, -c),
+            ),
+            // Not unit, partly along the normal: made orthogonal to it.
+            given(
+                [2.0, 0.0, -2.0, 1.0],
+                Vec3::new(s, 0.0, c),
+                Uv::Plain,
+                Front,
+                front(s, 0.0, c),
+            ),
+            // Zero: the triangle's own frame.
+            given(
+                [0.0, 0.0, 0.0, 1.0],
+                Vec3::new(s, 0.0, c),
+                Uv::Plain,
+                Front,
+                front(s, 0.0, c),
+            ),
+            // A map turned by its transform: the triangle's own (turned) frame, not the tangents.
+            given(
+                [1.0, 0.0, 0.0, -1.0],
+                Vec3::new(s, 0.0, c),
+                Uv::Turned,
+                Front,
+                Vec3::new(0.0, s, -c),
+            ),
+            // From behind, the whole mapped normal turns.
+            given(
+                [0.0, 1.0, 0.0, 1.0],
+                Vec3::new(s, s, c),
+                Uv::Plain,
+                Behind,
+                -Vec3::new(s, s, -c).normalize(),
+            ),
         ];
         for (
             k,
@@ -1002,6 +1068,7 @@ mod tests {
                 uv,
                 view,
                 want,
+                tangent,
             },
         ) in cases.into_iter().enumerate()
         {
@@ -1037,8 +1104,13 @@ mod tests {
                 material,
                 object,
             };
+            let corners = crate::scene::Corners {
+                colors: None,
+                tangents: tangent.map(|t| [t; 3]),
+            };
+            let tris = [(tri([0, 1, 2]), corners), (tri([0, 2, 3]), corners)];
             scene
-                .add_local_triangles([tri([0, 1, 2]), tri([0, 2, 3])], glam::Mat4::IDENTITY)
+                .add_local_triangles_with(tris, glam::Mat4::IDENTITY)
                 .unwrap();
             // Towards the light: from the viewer's side, up and to the right.
             let side = if view == Behind { 1.0 } else { -1.0 };
@@ -1116,9 +1188,12 @@ mod tests {
             material,
             object,
         };
-        let corners = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let corners = crate::scene::Corners {
+            colors: Some([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),
+            tangents: None,
+        };
         scene
-            .add_local_colored_triangles([(t, Some(corners))], glam::Mat4::IDENTITY)
+            .add_local_triangles_with([(t, corners)], glam::Mat4::IDENTITY)
             .unwrap();
         scene.lights.push(Light::Directional {
             direction: Vec3::Z,

@@ -11,12 +11,12 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use glam::{Mat4, Vec2, Vec3};
+use glam::{Mat4, Vec2, Vec3, Vec4};
 use gltf::accessor::{DataType, Dimensions};
 
 use super::{
-    AlphaImage, AlphaMode, ColorSource, Cutout, Glossy, Material, NormalMap, Scene, TextureMap,
-    Triangle, UvTransform, Wrap,
+    AlphaImage, AlphaMode, ColorSource, Corners, Cutout, Glossy, Material, NormalMap, Scene,
+    TextureMap, Triangle, UvTransform, Wrap,
 };
 use crate::error::{Error, Result};
 use crate::io::{RgbImage, srgb_to_linear};
@@ -423,6 +423,14 @@ impl Ctx<'_> {
                 ));
             }
         }
+        // Tangents orient the primitive's own material's normal map only.
+        let tangent = prim.get(&Semantic::Tangents).filter(|_| {
+            self.material_override.is_none() && prim.material().normal_texture().is_some()
+        });
+        if let Some(tangent) = &tangent {
+            let f32s = (Dimensions::Vec4, &[DataType::F32][..]);
+            self.check_accessor(tangent, at, "TANGENT", f32s, Some(vertices))?;
+        }
         // Vertex colours multiply the primitive's own material's base colour only.
         let color = prim
             .get(&Semantic::Colors(0))
@@ -511,6 +519,22 @@ impl Ctx<'_> {
                 ),
             ));
         }
+        // Tangents only matter to a normal map; their handedness is w's sign.
+        let tangents: Option<Vec<Vec4>> = match tangent {
+            Some(_) => reader
+                .read_tangents()
+                .map(|t| t.map(Vec4::from_array).collect()),
+            None => None,
+        };
+        if let Some(k) = tangents.iter().flatten().position(|t| !t.is_finite()) {
+            return Err(Error::parse(
+                self.path,
+                format!(
+                    "{at}: vertex {k} has a non-finite TANGENT {}; expected finite numbers",
+                    tangents.as_ref().expect("read")[k]
+                ),
+            ));
+        }
         let listed: Vec<u32> = match reader.read_indices() {
             Some(i) => i.into_u32().collect(),
             None => (0..positions.len() as u32).collect(),
@@ -542,7 +566,7 @@ impl Ctx<'_> {
             None => self.material(&prim.material())?,
         };
         let object = self.object;
-        let tris: Vec<(Triangle, Option<[[f32; 3]; 3]>)> = indices
+        let tris: Vec<(Triangle, Corners)> = indices
             .chunks_exact(3)
             .map(|f| {
                 let p = [0, 1, 2].map(|k| positions[f[k] as usize]);
@@ -555,7 +579,12 @@ impl Ctx<'_> {
                     Some(t) => [0, 1, 2].map(|k| t[f[k] as usize]),
                     None => [Vec2::ZERO; 3],
                 };
-                let corners = colors.as_ref().map(|c| [0, 1, 2].map(|k| c[f[k] as usize]));
+                let corners = Corners {
+                    colors: colors.as_ref().map(|c| [0, 1, 2].map(|k| c[f[k] as usize])),
+                    tangents: tangents
+                        .as_ref()
+                        .map(|t| [0, 1, 2].map(|k| t[f[k] as usize])),
+                };
                 let t = Triangle {
                     p,
                     n,
@@ -567,7 +596,7 @@ impl Ctx<'_> {
             })
             .collect();
         self.scene
-            .add_local_colored_triangles(tris, world)
+            .add_local_triangles_with(tris, world)
             .map_err(|p| Error::parse(self.path, format!("{at}: {}", super::far_vertex(p))))?;
         Ok(())
     }
@@ -1405,6 +1434,67 @@ mod tests {
             "normalTexture",
             "KHR_texture_transform",
         ] {
+            assert!(e.contains(want), "{e} (wanted {want})");
+        }
+    }
+
+    /// `TANGENT` (VEC4 floats) is read for a primitive whose material has a normal texture:
+    /// carried into the world as a direction (glTF's y up turned into y down), its
+    /// handedness w turned by a mirroring node; it is not read without a normal texture, and
+    /// a non-finite or mistyped one is refused.
+    #[test]
+    fn tangents_are_read_for_normal_maps() {
+        let dir = crate::scratch::ScratchDir::new("gltf-tangents");
+        let tangents = [0.0f32, 1.0, 0.0, -1.0].repeat(4);
+        let mut extra = vec![0.5; 8];
+        extra.extend(&tangents);
+        let json = |normal: bool, scale: [f32; 3], kind: &str| {
+            let accessors = serde_json::json!([positions(),
+                {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"},
+                {"bufferView": 2, "componentType": 5126, "count": 4, "type": kind}]);
+            let mut json = textured(
+                serde_json::json!({"POSITION": 0, "TEXCOORD_0": 1, "TANGENT": 2}),
+                accessors,
+            );
+            json["bufferViews"]
+                .as_array_mut()
+                .unwrap()
+                .push(serde_json::json!({"buffer": 0, "byteOffset": 80, "byteLength": 64}));
+            json["nodes"][0]["scale"] = serde_json::json!(scale);
+            if normal {
+                json["materials"][0]["normalTexture"] = serde_json::json!({"index": 0});
+            }
+            json
+        };
+        // The world tangent the coefficients stand for, and the handedness.
+        let tangent = |scene: &Scene| {
+            let t = &scene.triangles[0];
+            let k = scene.vertex_tangents[0][1];
+            let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
+            let world = e1 * k.x + e2 * k.y + e1.cross(e2).normalize() * k.z;
+            (world, k.w)
+        };
+        for (scale, w) in [([1.0, 1.0, 1.0], -1.0), ([-1.0, 1.0, 1.0], 1.0)] {
+            let scene =
+                load_gltf_in(&dir, "t", &square(&extra), json(true, scale, "VEC4")).unwrap();
+            assert_eq!(scene.vertex_tangents.len(), scene.triangles.len());
+            let (world, handedness) = tangent(&scene);
+            // Asset +y is world -y.
+            assert!((world - Vec3::NEG_Y).length() < 1e-6, "{scale:?}: {world}");
+            assert_eq!(handedness, w, "{scale:?}");
+        }
+        let scene =
+            load_gltf_in(&dir, "t", &square(&extra), json(false, [1.0; 3], "VEC4")).unwrap();
+        assert!(scene.vertex_tangents.is_empty());
+        let e = load_gltf_in(&dir, "t", &square(&extra), json(true, [1.0; 3], "VEC3"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("TANGENT"), "{e}");
+        extra[8 + 5] = f32::NAN;
+        let e = load_gltf_in(&dir, "t", &square(&extra), json(true, [1.0; 3], "VEC4"))
+            .unwrap_err()
+            .to_string();
+        for want in ["t.gltf", "vertex 1", "TANGENT", "finite"] {
             assert!(e.contains(want), "{e} (wanted {want})");
         }
     }

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use std::ops::Range;
 
-use glam::{DAffine3, DQuat, DVec3, Mat3, Mat4, Vec2, Vec3};
+use glam::{DAffine3, DQuat, DVec3, Mat3, Mat4, Vec2, Vec3, Vec4};
 
 use crate::error::{Error, Result};
 use crate::io::RgbImage;
@@ -565,8 +565,15 @@ pub struct Scene {
     pub alpha_maps: Vec<AlphaImage>,
     /// Linear RGB at the corners of each triangle (glTF's `COLOR_0`), multiplying its base
     /// colour: empty while no triangle has any, else one entry per triangle, in the order of
-    /// `triangles`, white for the triangles without ([`Scene::add_local_colored_triangles`]).
+    /// `triangles`, white for the triangles without ([`Scene::add_local_triangles_with`]).
     pub vertex_colors: Vec<[Rgb; 3]>,
+    /// Tangents at the corners of each triangle (glTF's `TANGENT`), for its normal map, in
+    /// the triangle's own terms so that they move with it ([`Scene::set_time`]): xyz the
+    /// coefficients `(a, b, c)` of the tangent `a e1 + b e2 + c ng` over its edges `e1 = p1 -
+    /// p0`, `e2 = p2 - p0` and its unit geometric normal `ng`, and w the bitangent's sign
+    /// (`bitangent = n x tangent * w`). Empty while no triangle has any, else one entry per
+    /// triangle, zero for the triangles without ([`Scene::add_local_triangles_with`]).
+    pub vertex_tangents: Vec<[Vec4; 3]>,
     /// Object names; object id `i + 1` is `objects[i]`.
     pub objects: Vec<String>,
     /// Point (and spot) and directional lights.
@@ -587,6 +594,46 @@ pub fn world_from_y_up() -> Mat4 {
     Mat4::from_rotation_x(std::f32::consts::PI)
 }
 
+/// Per-corner attributes a triangle may carry beyond [`Triangle`]'s own, in the mesh's
+/// local frame, for [`Scene::add_local_triangles_with`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Corners {
+    /// Linear RGB multiplying the base colour (glTF's `COLOR_0`, OBJ's vertex colours).
+    pub colors: Option<[Rgb; 3]>,
+    /// Tangents (glTF's `TANGENT`): xyz along increasing u, w the bitangent's sign.
+    pub tangents: Option<[Vec4; 3]>,
+}
+
+/// Pushes `value` (or `default` without one) onto `list`, a per-triangle list that is
+/// empty until some triangle has a value: then it is filled with `default` for the `len`
+/// triangles before, and kept parallel to them after.
+fn push_parallel<T: Copy>(list: &mut Vec<T>, len: usize, value: Option<T>, default: T) {
+    match value {
+        Some(v) => {
+            list.resize(len, default);
+            list.push(v);
+        }
+        None if !list.is_empty() => list.push(default),
+        None => {}
+    }
+}
+
+/// `v` as the coefficients `(a, b, c)` of `a e1 + b e2 + c ng` (edges `e1`, `e2` of a
+/// triangle of unit normal `ng`); `None` if `v` is not finite or is zero.
+fn in_triangle_terms(v: Vec3, e1: Vec3, e2: Vec3, ng: Vec3) -> Option<Vec3> {
+    if !v.is_finite() || v == Vec3::ZERO {
+        return None;
+    }
+    let c = v.dot(ng);
+    let flat = v - ng * c;
+    // The 2x2 normal equations of flat = a e1 + b e2 (e1 and e2 are not parallel).
+    let (g11, g12, g22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+    let (r1, r2) = (flat.dot(e1), flat.dot(e2));
+    let det = g11 * g22 - g12 * g12;
+    let coefficients = Vec3::new((r1 * g22 - r2 * g12) / det, (g11 * r2 - g12 * r1) / det, c);
+    coefficients.is_finite().then_some(coefficients)
+}
+
 impl Scene {
     /// An empty scene with a black environment.
     pub fn empty(source: impl Into<PathBuf>) -> Self {
@@ -596,6 +643,7 @@ impl Scene {
             textures: Vec::new(),
             alpha_maps: Vec::new(),
             vertex_colors: Vec::new(),
+            vertex_tangents: Vec::new(),
             objects: Vec::new(),
             lights: Vec::new(),
             environment: Environment::Constant([0.0; 3]),
@@ -723,23 +771,28 @@ impl Scene {
         local: impl IntoIterator<Item = Triangle>,
         world_from_local: Mat4,
     ) -> std::result::Result<(), Vec3> {
-        self.add_local_colored_triangles(local.into_iter().map(|t| (t, None)), world_from_local)
+        let plain = local.into_iter().map(|t| (t, Corners::default()));
+        self.add_local_triangles_with(plain, world_from_local)
     }
 
-    /// [`Scene::add_local_triangles`] with each triangle's corner colours, if it has them
-    /// (linear RGB, into [`Scene::vertex_colors`]).
-    pub fn add_local_colored_triangles(
+    /// [`Scene::add_local_triangles`] with each triangle's [`Corners`]: its colours go into
+    /// [`Scene::vertex_colors`], its tangents (transformed as directions, their handedness
+    /// turned by a mirroring transform) into [`Scene::vertex_tangents`].
+    pub fn add_local_triangles_with(
         &mut self,
-        local: impl IntoIterator<Item = (Triangle, Option<[Rgb; 3]>)>,
+        local: impl IntoIterator<Item = (Triangle, Corners)>,
         world_from_local: Mat4,
     ) -> std::result::Result<(), Vec3> {
-        let normal_m = Mat3::from_mat4(world_from_local).inverse().transpose();
-        for (t, colors) in local {
+        let linear = Mat3::from_mat4(world_from_local);
+        let normal_m = linear.inverse().transpose();
+        let handedness = linear.determinant().signum();
+        for (t, corners) in local {
             let p = t.p.map(|v| world_from_local.transform_point3(v));
             if let Some(far) = p.into_iter().find(|v| !(v.abs().max_element() <= FAR)) {
                 return Err(far);
             }
-            let ng = (p[1] - p[0]).cross(p[2] - p[0]);
+            let (e1, e2) = (p[1] - p[0], p[2] - p[0]);
+            let ng = e1.cross(e2);
             if ng.length_squared() == 0.0 {
                 continue;
             }
@@ -748,17 +801,25 @@ impl Scene {
                 let m = (normal_m * n).normalize_or_zero();
                 if m == Vec3::ZERO { ng } else { m }
             });
-            match colors {
-                Some(c) => {
-                    if self.vertex_colors.is_empty() {
-                        self.vertex_colors
-                            .resize(self.triangles.len(), [[1.0; 3]; 3]);
-                    }
-                    self.vertex_colors.push(c);
-                }
-                None if !self.vertex_colors.is_empty() => self.vertex_colors.push([[1.0; 3]; 3]),
-                None => {}
-            }
+            let tangents = corners.tangents.map(|tangents| {
+                tangents.map(|t| {
+                    let world = linear * t.truncate();
+                    let w = if t.w < 0.0 { -handedness } else { handedness };
+                    in_triangle_terms(world, e1, e2, ng).map_or(Vec4::ZERO, |c| c.extend(w))
+                })
+            });
+            push_parallel(
+                &mut self.vertex_colors,
+                self.triangles.len(),
+                corners.colors,
+                [[1.0; 3]; 3],
+            );
+            push_parallel(
+                &mut self.vertex_tangents,
+                self.triangles.len(),
+                tangents,
+                [Vec4::ZERO; 3],
+            );
             self.triangles.push(Triangle { p, n, ..t });
         }
         Ok(())
@@ -886,15 +947,33 @@ impl Scene {
         }
     }
 
-    /// The shading normal of triangle `t` at texture coordinates `uv` under normal map `nm`:
-    /// the map's normal there (x and y times its scale) carried from the triangle's
-    /// [`tangent_frame`] about `n` (the unit interpolated normal) into the world, unit. The
-    /// frame follows the image: it is built from the coordinates the map looks up (after its
+    /// The shading normal of triangle `tri` at barycentric coordinates `(b1, b2)` (texture
+    /// coordinates `uv` there) under normal map `nm`: the map's normal there (x and y times
+    /// its scale) carried from the tangent frame about `n` (the unit interpolated normal)
+    /// into the world, unit. The frame is the triangle's interpolated vertex tangents
+    /// ([`Scene::vertex_tangents`]) where it has them and the map's texture transform turns
+    /// and mirrors nothing (the tangents were made for the coordinates as they are); else its
+    /// [`tangent_frame`], built from the coordinates the map looks up (after its
     /// `KHR_texture_transform`), as the glTF sample viewer builds it without tangents. `n`
     /// itself where the frame or the texel is degenerate.
-    pub fn mapped_normal(&self, nm: &NormalMap, t: &Triangle, n: Vec3, uv: Vec2) -> Vec3 {
-        let looked_up = t.uv.map(|q| nm.map.coords(q));
-        let Some((tangent, bitangent)) = tangent_frame(&t.p, &looked_up, n) else {
+    pub fn mapped_normal(
+        &self,
+        nm: &NormalMap,
+        tri: u32,
+        n: Vec3,
+        uv: Vec2,
+        b: (f32, f32),
+    ) -> Vec3 {
+        let t = &self.triangles[tri as usize];
+        let upright = nm
+            .map
+            .uv
+            .is_none_or(|x| x.rotation == 0.0 && x.scale.cmpgt(Vec2::ZERO).all());
+        let given = upright
+            .then(|| self.vertex_tangent_frame(tri, n, b))
+            .flatten();
+        let frame = given.or_else(|| tangent_frame(&t.p, &t.uv.map(|q| nm.map.coords(q)), n));
+        let Some((tangent, bitangent)) = frame else {
             return n;
         };
         let c = self.texel(&nm.map, uv);
@@ -905,6 +984,30 @@ impl Scene {
         );
         let world = (tangent * m.x + bitangent * m.y + n * m.z).normalize_or_zero();
         if world == Vec3::ZERO { n } else { world }
+    }
+
+    /// The tangent frame about the unit normal `n` from triangle `tri`'s vertex tangents at
+    /// barycentric coordinates `(b1, b2)`: the interpolated tangent made orthogonal to `n`,
+    /// and `n x tangent` times its handedness (glTF's bitangent). `None` where the triangle has
+    /// no tangents or the interpolated one lies along `n`.
+    fn vertex_tangent_frame(
+        &self,
+        tri: u32,
+        n: Vec3,
+        (b1, b2): (f32, f32),
+    ) -> Option<(Vec3, Vec3)> {
+        let c = self.vertex_tangents.get(tri as usize)?;
+        let k = c[0] * (1.0 - b1 - b2) + c[1] * b1 + c[2] * b2;
+        let t = &self.triangles[tri as usize];
+        let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
+        let ng = e1.cross(e2).normalize();
+        let along = e1 * k.x + e2 * k.y + ng * k.z;
+        let tangent = (along - n * n.dot(along)).normalize_or_zero();
+        if tangent == Vec3::ZERO {
+            return None;
+        }
+        let w = if k.w < 0.0 { -1.0 } else { 1.0 };
+        Some((tangent, n.cross(tangent) * w))
     }
 
     /// The texel of `map` (into [`Scene::textures`]) at texture coordinates `uv`, bilinear.
@@ -1012,6 +1115,72 @@ mod tests {
                 vec![[200.0 / 255.0, 100.0 / 255.0, 1.0]]
             );
         }
+    }
+
+    /// Vertex tangents are kept in the triangle's own terms: under a rotation, with a mirror
+    /// or without, the frame is the unmoved one carried by the rotation (a mirror turning the
+    /// handedness with it), and a triangle moved afterwards, as [`Scene::set_time`] moves
+    /// it, takes its frame along. The unmoved frame is the tangent (1, 0.5, 0) normalized
+    /// and z x t, for the normal +z.
+    #[test]
+    fn vertex_tangents_follow_mirrors_and_motion() {
+        use super::{Corners, Material, Scene, Triangle};
+        use glam::{Mat3, Mat4, Vec2, Vec3, Vec4};
+        let tri = Triangle {
+            p: [Vec3::ZERO, Vec3::X, Vec3::Y],
+            n: [Vec3::Z; 3],
+            uv: [Vec2::ZERO; 3],
+            material: 0,
+            object: 1,
+        };
+        let corners = Corners {
+            colors: None,
+            tangents: Some([Vec4::new(1.0, 0.5, 0.0, 1.0); 3]),
+        };
+        let placed = |m: Mat4| {
+            let mut scene = Scene::empty("<a triangle>");
+            scene.add_material(Material::diffuse("m", [0.5; 3]));
+            scene.add_object("o");
+            scene.add_local_triangles_with([(tri, corners)], m).unwrap();
+            scene
+        };
+        let frame = |scene: &Scene| {
+            let n = scene.triangles[0].n[0];
+            scene
+                .vertex_tangent_frame(0, n, (0.2, 0.3))
+                .expect("a frame")
+        };
+        let close = |a: Vec3, b: Vec3, what: &str| {
+            assert!((a - b).length() < 1e-5, "{what}: {a} vs {b}");
+        };
+        let t0 = Vec3::new(1.0, 0.5, 0.0).normalize();
+        let (t, b) = frame(&placed(Mat4::IDENTITY));
+        close(t, t0, "tangent");
+        close(b, Vec3::Z.cross(t0), "bitangent");
+        let turn = Mat4::from_axis_angle(Vec3::new(0.3, -0.8, 0.5).normalize(), 1.1);
+        for (name, m) in [
+            ("turned", turn),
+            (
+                "mirrored",
+                turn * Mat4::from_scale(Vec3::new(-1.0, 1.0, 1.0)),
+            ),
+            ("mirrored in z", Mat4::from_scale(Vec3::new(1.0, 1.0, -1.0))),
+        ] {
+            let l = Mat3::from_mat4(m);
+            let (t, b) = frame(&placed(m));
+            close(t, l * t0, name);
+            close(b, l * Vec3::Z.cross(t0), name);
+        }
+        let mut scene = placed(Mat4::IDENTITY);
+        let l = Mat3::from_mat4(turn);
+        let moved = &mut scene.triangles[0];
+        moved.p = moved
+            .p
+            .map(|p| turn.transform_point3(p) + Vec3::new(1.0, 2.0, 3.0));
+        moved.n = moved.n.map(|n| l * n);
+        let (t, b) = frame(&scene);
+        close(t, l * t0, "moved");
+        close(b, l * Vec3::Z.cross(t0), "moved");
     }
 
     /// A scene file's `opacity` below 1 makes the material BLEND with that alpha; 1 leaves it

@@ -230,11 +230,15 @@ pub(super) fn load(
                 material,
                 object,
             };
-            (t, colors)
+            let corners = super::Corners {
+                colors,
+                tangents: None,
+            };
+            (t, corners)
         });
         let tris: Vec<_> = tris.collect();
         scene
-            .add_local_colored_triangles(tris, world_from_asset)
+            .add_local_triangles_with(tris, world_from_asset)
             .map_err(|p| {
                 Error::parse(
                     path,
