@@ -439,7 +439,7 @@ impl<'a> Integrator<'a> {
     }
 
     /// [`Integrator::radiance`] for a camera ray whose first hit `hit` (from
-    /// [`Bvh::closest`] with tmin 0) is already known.
+    /// [`Bvh::closest`] with tmin 0 and [`Blend::Sampled`]) is already known.
     pub fn radiance_from_hit(
         &self,
         ray: &Ray64,
@@ -822,8 +822,11 @@ mod tests {
 
     /// A semi-transparent emissive panel (BLEND, alpha 0.25, emission 4) lights the wall as
     /// an opaque one of emission 1 does: the same estimate exactly with light samples alone
-    /// (each weighted by the opacity, from the same random numbers), and within the noise
-    /// with bounces (which meet the panel in a quarter of the cases).
+    /// (each weighted by the opacity, from the same random numbers), and with bounces the
+    /// same on average. There the two renders differ only where a bounce heads for the panel
+    /// (which the blended one meets in a quarter of the cases, with four times the light),
+    /// so the paired differences have mean zero; without the blend's draws the bounces would
+    /// see the opaque panel's light four times over, or none of it.
     #[test]
     fn a_blended_emitter_lights_by_its_opacity() {
         use crate::scene::{AlphaMode, Cutout};
@@ -844,30 +847,47 @@ mod tests {
             direction: DVec3::Z,
         };
         for (bounces, n) in [(0, 64), (2, 20_000)] {
-            let stats = |scene: &Scene, bvh: &Bvh| {
+            let render = |scene: &Scene, bvh: &Bvh| -> Vec<f64> {
                 let integ = Integrator::new(scene, bvh, bounces);
-                let v: Vec<f64> = (0..n)
+                (0..n)
                     .map(|k| {
                         let mut rng = Rng::new(0, 0, k, 0);
                         integ.radiance(&ray, &mut rng, &mut RayCount::default())[0] as f64
                     })
-                    .collect();
-                let mean = v.iter().sum::<f64>() / n as f64;
-                let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
-                (v, mean, (var / n as f64).sqrt())
+                    .collect()
             };
-            let (vb, mb, eb) = stats(&blended, &bvh_b);
-            let (vo, mo, eo) = stats(&opaque, &bvh_o);
-            assert!(mo > 0.01, "the panel lights the wall: {mo}");
+            let (vb, vo) = (render(&blended, &bvh_b), render(&opaque, &bvh_o));
+            let mean_o = vo.iter().sum::<f64>() / n as f64;
+            assert!(mean_o > 0.01, "the panel lights the wall: {mean_o}");
             if bounces == 0 {
                 for (k, (b, o)) in vb.iter().zip(&vo).enumerate() {
                     assert!((b - o).abs() <= 1e-6 * o, "sample {k}: {b} vs {o}");
                 }
-            } else {
-                let se = (eb * eb + eo * eo).sqrt();
-                assert!(se < 0.02 * mo, "too noisy to tell: {se} of {mo}");
-                assert!((mb - mo).abs() < 4.0 * se, "{mb} vs {mo} (se {se})");
+                continue;
             }
+            let d: Vec<f64> = vb.iter().zip(&vo).map(|(b, o)| b - o).collect();
+            let differing = d.iter().filter(|x| x.abs() > 1e-6 * mean_o).count();
+            assert!(
+                differing > n as usize / 20,
+                "{differing} bounces towards the panel"
+            );
+            let mean = d.iter().sum::<f64>() / n as f64;
+            let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+            let se = (var / n as f64).sqrt();
+            // The bounces' share of the light, as the opaque render has it: the part of each
+            // differing sample that the blended one lacks where it passes the panel.
+            let share: f64 = vb
+                .iter()
+                .zip(&vo)
+                .filter(|(b, o)| *b < *o)
+                .map(|(b, o)| o - b)
+                .sum::<f64>()
+                / n as f64;
+            assert!(
+                se < share / 4.0,
+                "too noisy to tell: se {se}, bounce light {share}"
+            );
+            assert!(mean.abs() < 4.0 * se, "mean difference {mean} (se {se})");
         }
     }
 

@@ -293,14 +293,11 @@ impl Bvh {
         loop {
             let (tri, t32) = found?;
             let hit = refined(scene, ray, (tri, t32));
-            if !self.cutouts {
-                return Some(hit);
-            }
-            let draw = match blend {
+            let draw = || match blend {
                 Blend::Sampled => blend_draw(&drawn, tri),
                 Blend::Median => 0.5,
             };
-            if !scene.is_cut_out(tri, hit.u as f32, hit.v as f32, draw) {
+            if !self.cutouts || !scene.is_cut_out(tri, hit.u as f32, hit.v as f32, draw) {
                 return Some(hit);
             }
             s.tmin = t32.next_up().max(s.tmin);

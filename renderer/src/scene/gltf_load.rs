@@ -4,8 +4,10 @@
 //! names, with its sampler's wrap modes and `KHR_texture_transform`; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`) and texture (through the same coordinate set), and a glossy coat for
 //! smooth or metallic materials (roughness^2 as GGX alpha; reflectance 0.04 at normal incidence
 //! blended to the base colour, and the diffuse base to black, by metalness), scaled per texel
-//! by a `metallicRoughnessTexture` (green: roughness, blue: metalness; linear), and alpha
-//! mode MASK as a [`Cutout`] (the base colour's alpha against `alphaCutoff`). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
+//! by a `metallicRoughnessTexture` (green: roughness, blue: metalness; linear), alpha
+//! modes MASK and BLEND as a [`Cutout`] (the base colour's alpha against `alphaCutoff`, or
+//! as the chance that a ray meets the surface), a normal texture (with the mesh's `TANGENT`s
+//! where it has them) and vertex colours (`COLOR_0`). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
 //! OBJ does. `KHR_lights_punctual` lights are placed by their nodes ([`Ctx::light`]).
 
 use std::collections::HashMap;
@@ -64,8 +66,8 @@ struct Ctx<'a> {
     materials: HashMap<Option<usize>, u32>,
     /// Scene texture of each (image, decoded from sRGB).
     textures: HashMap<(usize, bool), u32>,
-    /// Scene alpha map of each image.
-    alpha_maps: HashMap<usize, u32>,
+    /// Scene alpha map of each image (`None`: its alpha is 1 everywhere).
+    alpha_maps: HashMap<usize, Option<u32>>,
     material_override: Option<u32>,
 }
 
@@ -669,14 +671,9 @@ impl Ctx<'_> {
             gltf::material::AlphaMode::Blend => Some(AlphaMode::Blend),
         };
         let cutout = mode.and_then(|mode| {
-            // A texture opaque everywhere (or without alpha) leaves the factor alone.
             let map = pbr
                 .base_color_texture()
-                .map(|info| self.alpha_map(&info))
-                .filter(|map| {
-                    let img = &self.scene.alpha_maps[map.texture as usize];
-                    img.pixels.iter().any(|&a| a < 255)
-                });
+                .and_then(|info| self.alpha_map(&info));
             // Without one the alpha is one number: then there is a cutout only if it leaves
             // something out (all of a MASK surface, or a share of the rays for BLEND).
             let cuts = match mode {
@@ -706,27 +703,30 @@ impl Ctx<'_> {
         Ok(id)
     }
 
-    /// The alpha channel of a texture's image (1 where it has none, read once per image) as a
-    /// map into [`Scene::alpha_maps`], with its sampler's wrap modes and its
-    /// `KHR_texture_transform`. The texture's image was read by [`Ctx::texture_map`] first.
-    fn alpha_map(&mut self, info: &gltf::texture::Info) -> TextureMap {
+    /// The alpha channel of a texture's image (read once per image) as a map into
+    /// [`Scene::alpha_maps`], with its sampler's wrap modes and its `KHR_texture_transform`;
+    /// `None` where the alpha is 1 everywhere (or the image has none), which leaves the
+    /// material's factor alone. The texture's image was read by [`Ctx::texture_map`] first.
+    fn alpha_map(&mut self, info: &gltf::texture::Info) -> Option<TextureMap> {
         let t = info.texture();
         let img = t.source().index();
         let index = match self.alpha_maps.get(&img) {
             Some(&a) => a,
             None => {
-                let data = &self.images[img];
-                self.scene.alpha_maps.push(alpha_of(data));
-                let a = (self.scene.alpha_maps.len() - 1) as u32;
+                let alpha = alpha_of(&self.images[img]);
+                let a = alpha.pixels.iter().any(|&a| a < 255).then(|| {
+                    self.scene.alpha_maps.push(alpha);
+                    (self.scene.alpha_maps.len() - 1) as u32
+                });
                 self.alpha_maps.insert(img, a);
                 a
             }
         };
-        TextureMap {
-            texture: index,
+        Some(TextureMap {
+            texture: index?,
             wrap: wraps(&t.sampler()),
             uv: Self::uv_transform(info),
-        }
+        })
     }
 
     /// A texture reference's `KHR_texture_transform`; `None` without one. (Its numbers are
@@ -1575,11 +1575,12 @@ mod tests {
         assert!(scene.vertex_colors.is_empty());
     }
 
-    /// Alpha mode MASK: the alpha is the base colour factor's times the base colour
-    /// texture's alpha channel, cut away below `alphaCutoff` (0.5 if not given); OPAQUE and
-    /// BLEND cut nothing away.
+    /// Alpha modes: the alpha is the base colour factor's times the base colour texture's
+    /// alpha channel; MASK cuts away below `alphaCutoff` (0.5 if not given), whatever the
+    /// ray's draw; BLEND is there for a draw below the alpha; OPAQUE cuts nothing away. A
+    /// texture without alpha leaves the factor alone.
     #[test]
-    fn an_alpha_mask_cuts_away_where_the_alpha_is_below_its_cutoff() {
+    fn alpha_modes_cut_away_or_blend_by_the_alpha() {
         let name = "mask";
         let dir = crate::scratch::ScratchDir::new(&format!("gltf-{name}"));
         // Alpha 0 on the left texel, 1 on the right.
@@ -1617,7 +1618,7 @@ mod tests {
         for (u, cut) in [(0.25, true), (0.75, false), (0.6, true)] {
             scene.triangles[0].uv = [Vec2::new(u, 0.5); 3];
             for draw in [0.0, 0.99] {
-                assert_eq!(scene.is_cut_out(0, 0.2, 0.3, draw), cut, "u {u}");
+                assert_eq!(scene.is_cut_out(0, 0.2, 0.3, || draw), cut, "u {u}");
             }
         }
         json["materials"] = material("MASK", None);
@@ -1637,7 +1638,7 @@ mod tests {
         for (u, draw, cut) in [(0.75, 0.79, false), (0.75, 0.81, true), (0.25, 0.0, true)] {
             scene.triangles[0].uv = [Vec2::new(u, 0.5); 3];
             assert_eq!(
-                scene.is_cut_out(0, 0.2, 0.3, draw),
+                scene.is_cut_out(0, 0.2, 0.3, || draw),
                 cut,
                 "u {u}, draw {draw}"
             );

@@ -97,7 +97,8 @@ pub struct Material {
     pub emission_map: Option<TextureMap>,
     /// Glossy coat, if any.
     pub glossy: Option<Glossy>,
-    /// Where the surface is cut away (glTF's alpha mode MASK), if anywhere.
+    /// Where the surface is cut away or semi-transparent (glTF's alpha modes MASK and
+    /// BLEND), if anywhere.
     pub cutout: Option<Cutout>,
     /// A tangent-space normal map that tilts the shading normal (glTF's `normalTexture`).
     pub normal_map: Option<NormalMap>,
@@ -906,14 +907,14 @@ impl Scene {
     }
 
     /// Whether triangle `tri` is cut away ([`Cutout`]) at barycentric coordinates `(b1, b2)`
-    /// for a ray whose draw for this triangle is `draw` (in [0, 1)): a MASK surface where its
-    /// alpha is below its cutoff, whatever the draw; a BLEND one where the draw is not below
-    /// its alpha.
-    pub fn is_cut_out(&self, tri: u32, b1: f32, b2: f32, draw: f32) -> bool {
+    /// for a ray whose draw for this triangle is `draw()` (in [0, 1); asked for on BLEND
+    /// surfaces only): a MASK surface where its alpha is below its cutoff; a BLEND one where
+    /// the draw is not below its alpha.
+    pub fn is_cut_out(&self, tri: u32, b1: f32, b2: f32, draw: impl FnOnce() -> f32) -> bool {
         match self.alpha_at(tri, b1, b2) {
             None => false,
             Some((alpha, AlphaMode::Mask { cutoff })) => alpha < cutoff,
-            Some((alpha, AlphaMode::Blend)) => !(draw < alpha),
+            Some((alpha, AlphaMode::Blend)) => !(draw() < alpha),
         }
     }
 
@@ -924,7 +925,7 @@ impl Scene {
     pub fn opacity(&self, tri: u32, b1: f32, b2: f32) -> f32 {
         match self.alpha_at(tri, b1, b2) {
             None => 1.0,
-            Some((alpha, AlphaMode::Mask { cutoff })) => (alpha >= cutoff) as u8 as f32,
+            Some((alpha, AlphaMode::Mask { cutoff })) => !(alpha < cutoff) as u8 as f32,
             Some((alpha, AlphaMode::Blend)) => alpha.clamp(0.0, 1.0),
         }
     }
