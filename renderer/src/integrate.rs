@@ -1125,8 +1125,8 @@ mod tests {
                 object,
             };
             let corners = crate::scene::Corners {
-                colors: None,
                 tangents: tangent.map(|t| [t; 3]),
+                ..Default::default()
             };
             let tris = [(tri([0, 1, 2]), corners), (tri([0, 2, 3]), corners)];
             scene
@@ -1210,7 +1210,7 @@ mod tests {
         };
         let corners = crate::scene::Corners {
             colors: Some([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),
-            tangents: None,
+            ..Default::default()
         };
         scene
             .add_local_triangles_with([(t, corners)], glam::Mat4::IDENTITY)

@@ -504,11 +504,11 @@ impl Ctx<'_> {
                 ),
             ));
         }
-        let colors: Option<Vec<[f32; 3]>> = match color {
-            Some(_) => reader.read_colors(0).map(|c| c.into_rgb_f32().collect()),
+        let rgba: Option<Vec<[f32; 4]>> = match color {
+            Some(_) => reader.read_colors(0).map(|c| c.into_rgba_f32().collect()),
             None => None,
         };
-        if let Some(k) = colors
+        if let Some(k) = rgba
             .iter()
             .flatten()
             .position(|c| !c.iter().all(|x| x.is_finite() && *x >= 0.0))
@@ -517,10 +517,18 @@ impl Ctx<'_> {
                 self.path,
                 format!(
                     "{at}: vertex {k} has COLOR_0 {:?}; expected finite numbers >= 0",
-                    colors.as_ref().expect("read")[k]
+                    rgba.as_ref().expect("read")[k]
                 ),
             ));
         }
+        let colors: Option<Vec<[f32; 3]>> = rgba
+            .as_ref()
+            .map(|c| c.iter().map(|c| [c[0], c[1], c[2]]).collect());
+        // The alpha multiplies the material's where its alpha mode reads alpha at all.
+        let alpha_mode = self.cutout_mode(&prim.material());
+        let alphas: Option<Vec<f32>> = rgba
+            .filter(|c| alpha_mode.is_some() && c.iter().any(|c| c[3] < 1.0))
+            .map(|c| c.iter().map(|c| c[3]).collect());
         // Tangents only matter to a normal map; their handedness is w's sign.
         let tangents: Option<Vec<Vec4>> = match tangent {
             Some(_) => reader
@@ -567,6 +575,18 @@ impl Ctx<'_> {
             Some(m) => m,
             None => self.material(&prim.material())?,
         };
+        // A material whose own alpha leaves all of it there still cuts or blends by the
+        // vertices' alpha.
+        if let (Some(mode), Some(_)) = (alpha_mode, &alphas) {
+            let m = &mut self.scene.materials[material as usize];
+            if m.cutout.is_none() {
+                m.cutout = Some(Cutout {
+                    alpha: prim.material().pbr_metallic_roughness().base_color_factor()[3],
+                    map: None,
+                    mode,
+                });
+            }
+        }
         let object = self.object;
         let tris: Vec<(Triangle, Corners)> = indices
             .chunks_exact(3)
@@ -586,6 +606,7 @@ impl Ctx<'_> {
                     tangents: tangents
                         .as_ref()
                         .map(|t| [0, 1, 2].map(|k| t[f[k] as usize])),
+                    alphas: alphas.as_ref().map(|a| [0, 1, 2].map(|k| a[f[k] as usize])),
                 };
                 let t = Triangle {
                     p,
@@ -665,12 +686,7 @@ impl Ctx<'_> {
             metallic: metal.clamp(0.0, 1.0),
             map,
         });
-        let mode = match m.alpha_mode() {
-            gltf::material::AlphaMode::Opaque => None,
-            gltf::material::AlphaMode::Mask => Some(AlphaMode::Mask { cutoff }),
-            gltf::material::AlphaMode::Blend => Some(AlphaMode::Blend),
-        };
-        let cutout = mode.and_then(|mode| {
+        let cutout = self.cutout_mode(m).and_then(|mode| {
             let map = pbr
                 .base_color_texture()
                 .and_then(|info| self.alpha_map(&info));
@@ -701,6 +717,21 @@ impl Ctx<'_> {
         });
         self.materials.insert(m.index(), id);
         Ok(id)
+    }
+
+    /// How a material's alpha mode cuts or blends ([`Cutout`]); `None` for OPAQUE, and for a
+    /// primitive whose material the scene file overrides.
+    fn cutout_mode(&self, m: &gltf::Material) -> Option<AlphaMode> {
+        if self.material_override.is_some() {
+            return None;
+        }
+        match m.alpha_mode() {
+            gltf::material::AlphaMode::Opaque => None,
+            gltf::material::AlphaMode::Mask => Some(AlphaMode::Mask {
+                cutoff: m.alpha_cutoff().unwrap_or(0.5),
+            }),
+            gltf::material::AlphaMode::Blend => Some(AlphaMode::Blend),
+        }
     }
 
     /// The alpha channel of a texture's image (read once per image) as a map into
@@ -1573,6 +1604,74 @@ mod tests {
         std::fs::write(&toml, object("c", "rgba.gltf", own)).unwrap();
         let scene = Scene::load_with(&toml, false).unwrap();
         assert!(scene.vertex_colors.is_empty());
+    }
+
+    /// `COLOR_0`'s alpha multiplies the material's alpha where its mode is MASK or BLEND,
+    /// interpolated across the triangle, and makes a cutout of a material whose own alpha
+    /// leaves it all there; OPAQUE and colours without alpha keep none.
+    #[test]
+    fn vertex_alpha_multiplies_the_materials() {
+        let dir = crate::scratch::ScratchDir::new("gltf-vertex-alpha");
+        // One triangle (vertices 0, 1, 2) with alphas 1, 0 and 1.
+        let rgba = [
+            1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0,
+        ];
+        let json = |material: serde_json::Value, kind: &str| {
+            let mut json = one_mesh(
+                serde_json::json!({"attributes": {"POSITION": 0, "COLOR_0": 1}, "material": 0}),
+                serde_json::json!([positions(),
+                    {"bufferView": 1, "componentType": 5126, "count": 4, "type": kind}]),
+            );
+            json["bufferViews"][1] = serde_json::json!({"buffer": 0, "byteOffset": 48, "byteLength": 64, "byteStride": 16});
+            json["materials"] = serde_json::json!([material]);
+            json
+        };
+        let load = |material: serde_json::Value, kind: &str| {
+            load_gltf_in(&dir, "a", &square(&rgba), json(material, kind)).unwrap()
+        };
+        let blend = load(serde_json::json!({"alphaMode": "BLEND"}), "VEC4");
+        assert_eq!(blend.vertex_alphas, vec![[1.0, 0.0, 1.0]]);
+        let cutout = blend.materials[0].cutout.expect("a cutout");
+        assert_eq!((cutout.alpha, cutout.mode), (1.0, AlphaMode::Blend));
+        // At corner 1 (alpha 0), at corner 0 (1), halfway between them (0.5).
+        for (b1, draw, cut) in [
+            (1.0, 0.0, true),
+            (0.0, 0.99, false),
+            (0.5, 0.4, false),
+            (0.5, 0.6, true),
+        ] {
+            assert_eq!(
+                blend.is_cut_out(0, b1, 0.0, || draw),
+                cut,
+                "b1 {b1}, draw {draw}"
+            );
+        }
+        // MASK against 0.5, with the factor 1 and 0.8: alpha (1 - b1) times it.
+        for (factor, b1, cut) in [
+            (1.0, 0.25, false),
+            (1.0, 0.75, true),
+            (0.8, 0.25, false),
+            (0.8, 0.5, true),
+        ] {
+            let mask = load(
+                serde_json::json!({"alphaMode": "MASK",
+                "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, factor]}}),
+                "VEC4",
+            );
+            assert_eq!(
+                mask.is_cut_out(0, b1, 0.0, || 0.0),
+                cut,
+                "factor {factor}, b1 {b1}"
+            );
+        }
+        for (material, kind) in [
+            (serde_json::json!({"alphaMode": "OPAQUE"}), "VEC4"),
+            (serde_json::json!({"alphaMode": "BLEND"}), "VEC3"),
+        ] {
+            let scene = load(material.clone(), kind);
+            assert!(scene.vertex_alphas.is_empty(), "{material} {kind}");
+            assert!(!scene.has_cutouts(), "{material} {kind}");
+        }
     }
 
     /// Alpha modes: the alpha is the base colour factor's times the base colour texture's

@@ -575,6 +575,10 @@ pub struct Scene {
     /// (`bitangent = n x tangent * w`). Empty while no triangle has any, else one entry per
     /// triangle, zero for the triangles without ([`Scene::add_local_triangles_with`]).
     pub vertex_tangents: Vec<[Vec4; 3]>,
+    /// Alpha at the corners of each triangle (glTF's `COLOR_0` alpha), multiplying its
+    /// [`Cutout`]'s (without a cutout it does nothing): empty while no triangle has any, else
+    /// one entry per triangle, 1 for the triangles without.
+    pub vertex_alphas: Vec<[f32; 3]>,
     /// Object names; object id `i + 1` is `objects[i]`.
     pub objects: Vec<String>,
     /// Point (and spot) and directional lights.
@@ -603,6 +607,8 @@ pub struct Corners {
     pub colors: Option<[Rgb; 3]>,
     /// Tangents (glTF's `TANGENT`): xyz along increasing u, w the bitangent's sign.
     pub tangents: Option<[Vec4; 3]>,
+    /// Alpha multiplying the material's [`Cutout`] alpha (glTF's `COLOR_0` alpha).
+    pub alphas: Option<[f32; 3]>,
 }
 
 /// Pushes `value` (or `default` without one) onto `list`, a per-triangle list that is
@@ -645,6 +651,7 @@ impl Scene {
             alpha_maps: Vec::new(),
             vertex_colors: Vec::new(),
             vertex_tangents: Vec::new(),
+            vertex_alphas: Vec::new(),
             objects: Vec::new(),
             lights: Vec::new(),
             environment: Environment::Constant([0.0; 3]),
@@ -778,7 +785,8 @@ impl Scene {
 
     /// [`Scene::add_local_triangles`] with each triangle's [`Corners`]: its colours go into
     /// [`Scene::vertex_colors`], its tangents (transformed as directions, their handedness
-    /// turned by a mirroring transform) into [`Scene::vertex_tangents`].
+    /// turned by a mirroring transform) into [`Scene::vertex_tangents`], its alphas into
+    /// [`Scene::vertex_alphas`].
     pub fn add_local_triangles_with(
         &mut self,
         local: impl IntoIterator<Item = (Triangle, Corners)>,
@@ -821,6 +829,8 @@ impl Scene {
                 tangents,
                 [Vec4::ZERO; 3],
             );
+            let n_tris = self.triangles.len();
+            push_parallel(&mut self.vertex_alphas, n_tris, corners.alphas, [1.0; 3]);
             self.triangles.push(Triangle { p, n, ..t });
         }
         Ok(())
@@ -903,7 +913,11 @@ impl Scene {
                 c.alpha * bilinear((img.width, img.height), texel, uv.to_array(), map.wrap)[0]
             }
         };
-        Some((alpha, c.mode))
+        let vertex = match self.vertex_alphas.get(tri as usize) {
+            Some(a) => a[0] * (1.0 - b1 - b2) + a[1] * b1 + a[2] * b2,
+            None => 1.0,
+        };
+        Some((alpha * vertex, c.mode))
     }
 
     /// Whether triangle `tri` is cut away ([`Cutout`]) at barycentric coordinates `(b1, b2)`
@@ -1135,8 +1149,8 @@ mod tests {
             object: 1,
         };
         let corners = Corners {
-            colors: None,
             tangents: Some([Vec4::new(1.0, 0.5, 0.0, 1.0); 3]),
+            ..Default::default()
         };
         let placed = |m: Mat4| {
             let mut scene = Scene::empty("<a triangle>");

@@ -232,7 +232,7 @@ pub(super) fn load(
             };
             let corners = super::Corners {
                 colors,
-                tangents: None,
+                ..Default::default()
             };
             (t, corners)
         });
