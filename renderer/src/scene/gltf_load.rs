@@ -1476,7 +1476,9 @@ mod tests {
     #[test]
     fn tangents_are_read_for_normal_maps() {
         let dir = crate::scratch::ScratchDir::new("gltf-tangents");
-        let tangents = [0.0f32, 1.0, 0.0, -1.0].repeat(4);
+        // Vertex 1's tangent along asset +y, left-handed; the others' along +x.
+        let mut tangents = [1.0f32, 0.0, 0.0, 1.0].repeat(4);
+        tangents[4..8].copy_from_slice(&[0.0, 1.0, 0.0, -1.0]);
         let mut extra = vec![0.5; 8];
         extra.extend(&tangents);
         let json = |normal: bool, scale: [f32; 3], kind: &str| {
@@ -1497,22 +1499,28 @@ mod tests {
             }
             json
         };
-        // The world tangent the coefficients stand for, and the handedness.
-        let tangent = |scene: &Scene| {
+        // The world tangent of a corner of the first triangle (its components along the
+        // first edge's direction, the normal x it and the normal), and its handedness.
+        let tangent = |scene: &Scene, corner: usize| {
             let t = &scene.triangles[0];
-            let k = scene.vertex_tangents[0][1];
+            let k = scene.vertex_tangents[0][corner];
             let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
-            let world = e1 * k.x + e2 * k.y + e1.cross(e2).normalize() * k.z;
-            (world, k.w)
+            let (u, ng) = (e1.normalize(), e1.cross(e2).normalize());
+            (u * k.x + ng.cross(u) * k.y + ng * k.z, k.w)
         };
-        for (scale, w) in [([1.0, 1.0, 1.0], -1.0), ([-1.0, 1.0, 1.0], 1.0)] {
+        // Asset +y is world -y, +x stays +x (and turns with the mirror).
+        for (scale, x, w) in [([1.0, 1.0, 1.0], 1.0, 1.0), ([-1.0, 1.0, 1.0], -1.0, -1.0)] {
             let scene =
                 load_gltf_in(&dir, "t", &square(&extra), json(true, scale, "VEC4")).unwrap();
             assert_eq!(scene.vertex_tangents.len(), scene.triangles.len());
-            let (world, handedness) = tangent(&scene);
-            // Asset +y is world -y.
-            assert!((world - Vec3::NEG_Y).length() < 1e-6, "{scale:?}: {world}");
-            assert_eq!(handedness, w, "{scale:?}");
+            for (corner, want, w) in [(0, Vec3::new(x, 0.0, 0.0), w), (1, Vec3::NEG_Y, -w)] {
+                let (world, handedness) = tangent(&scene, corner);
+                assert!(
+                    (world - want).length() < 1e-6,
+                    "{scale:?} {corner}: {world}"
+                );
+                assert_eq!(handedness, w, "{scale:?} {corner}");
+            }
         }
         let scene =
             load_gltf_in(&dir, "t", &square(&extra), json(false, [1.0; 3], "VEC4")).unwrap();

@@ -569,11 +569,12 @@ pub struct Scene {
     /// `triangles`, white for the triangles without ([`Scene::add_local_triangles_with`]).
     pub vertex_colors: Vec<[Rgb; 3]>,
     /// Tangents at the corners of each triangle (glTF's `TANGENT`), for its normal map, in
-    /// the triangle's own terms so that they move with it ([`Scene::set_time`]): xyz the
-    /// coefficients `(a, b, c)` of the tangent `a e1 + b e2 + c ng` over its edges `e1 = p1 -
-    /// p0`, `e2 = p2 - p0` and its unit geometric normal `ng`, and w the bitangent's sign
-    /// (`bitangent = n x tangent * w`). Empty while no triangle has any, else one entry per
-    /// triangle, zero for the triangles without ([`Scene::add_local_triangles_with`]).
+    /// the triangle's own frame so that they move with it ([`Scene::set_time`]): xyz the
+    /// tangent's components along the triangle's first edge `u = (p1 - p0) / |p1 - p0|`,
+    /// `ng x u` and its unit geometric normal `ng`, and w the bitangent's sign (`bitangent =
+    /// n x tangent * w`). Empty while no triangle has any, else one entry per triangle, zero
+    /// for the triangles without ([`Scene::add_local_triangles_with`]) and for a zero or
+    /// non-finite tangent (those take the per-triangle frame, [`tangent_frame`]).
     pub vertex_tangents: Vec<[Vec4; 3]>,
     /// Alpha at the corners of each triangle (glTF's `COLOR_0` alpha), multiplying its
     /// [`Cutout`]'s (without a cutout it does nothing): empty while no triangle has any, else
@@ -625,20 +626,14 @@ fn push_parallel<T: Copy>(list: &mut Vec<T>, len: usize, value: Option<T>, defau
     }
 }
 
-/// `v` as the coefficients `(a, b, c)` of `a e1 + b e2 + c ng` (edges `e1`, `e2` of a
-/// triangle of unit normal `ng`); `None` if `v` is not finite or is zero.
-fn in_triangle_terms(v: Vec3, e1: Vec3, e2: Vec3, ng: Vec3) -> Option<Vec3> {
-    if !v.is_finite() || v == Vec3::ZERO {
-        return None;
-    }
-    let c = v.dot(ng);
-    let flat = v - ng * c;
-    // The 2x2 normal equations of flat = a e1 + b e2 (e1 and e2 are not parallel).
-    let (g11, g12, g22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
-    let (r1, r2) = (flat.dot(e1), flat.dot(e2));
-    let det = g11 * g22 - g12 * g12;
-    let coefficients = Vec3::new((r1 * g22 - r2 * g12) / det, (g11 * r2 - g12 * r1) / det, c);
-    coefficients.is_finite().then_some(coefficients)
+/// An orthonormal frame fixed to the triangle with corners `p` (of non-zero area), as the
+/// columns of a rotation: its first edge's direction `u`, `ng x u` and its unit geometric
+/// normal `ng`. A rigid motion of the triangle moves the frame with it.
+fn triangle_frame(p: &[Vec3; 3]) -> Mat3 {
+    let (e1, e2) = (p[1] - p[0], p[2] - p[0]);
+    let ng = e1.cross(e2).normalize();
+    let u = e1.normalize();
+    Mat3::from_cols(u, ng.cross(u), ng)
 }
 
 impl Scene {
@@ -814,7 +809,11 @@ impl Scene {
                 tangents.map(|t| {
                     let world = linear * t.truncate();
                     let w = if t.w < 0.0 { -handedness } else { handedness };
-                    in_triangle_terms(world, e1, e2, ng).map_or(Vec4::ZERO, |c| c.extend(w))
+                    if world.is_finite() && world != Vec3::ZERO {
+                        (triangle_frame(&p).transpose() * world).extend(w)
+                    } else {
+                        Vec4::ZERO
+                    }
                 })
             });
             push_parallel(
@@ -1013,10 +1012,7 @@ impl Scene {
     ) -> Option<(Vec3, Vec3)> {
         let c = self.vertex_tangents.get(tri as usize)?;
         let k = c[0] * (1.0 - b1 - b2) + c[1] * b1 + c[2] * b2;
-        let t = &self.triangles[tri as usize];
-        let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
-        let ng = e1.cross(e2).normalize();
-        let along = e1 * k.x + e2 * k.y + ng * k.z;
+        let along = triangle_frame(&self.triangles[tri as usize].p) * k.truncate();
         let tangent = (along - n * n.dot(along)).normalize_or_zero();
         if tangent == Vec3::ZERO {
             return None;
@@ -1134,9 +1130,9 @@ mod tests {
 
     /// Vertex tangents are kept in the triangle's own terms: under a rotation, with a mirror
     /// or without, the frame is the unmoved one carried by the rotation (a mirror turning the
-    /// handedness with it), and a triangle moved afterwards, as [`Scene::set_time`] moves
-    /// it, takes its frame along. The unmoved frame is the tangent (1, 0.5, 0) normalized
-    /// and z x t, for the normal +z.
+    /// handedness with it); stretched, the tangent stretches as a direction; and a triangle
+    /// moved afterwards, as [`Scene::set_time`] moves it, takes its frame along. The unmoved
+    /// frame is the tangent (1, 0.5, 0) normalized and z x t, for the normal +z.
     #[test]
     fn vertex_tangents_follow_mirrors_and_motion() {
         use super::{Corners, Material, Scene, Triangle};
@@ -1186,6 +1182,11 @@ mod tests {
             close(t, l * t0, name);
             close(b, l * Vec3::Z.cross(t0), name);
         }
+        // Stretched: the tangent is a direction (stretched with the triangle), not a normal.
+        let (t, b) = frame(&placed(Mat4::from_scale(Vec3::new(2.0, 1.0, 1.0))));
+        let stretched = Vec3::new(2.0, 0.5, 0.0).normalize();
+        close(t, stretched, "stretched");
+        close(b, Vec3::Z.cross(stretched), "stretched");
         let mut scene = placed(Mat4::IDENTITY);
         let l = Mat3::from_mat4(turn);
         let moved = &mut scene.triangles[0];
