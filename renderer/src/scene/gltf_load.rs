@@ -363,6 +363,42 @@ impl Ctx<'_> {
         Ok(())
     }
 
+    /// An error naming the first of a primitive's vertex `values` (at `at`) that `ok`
+    /// refuses: "vertex k has {what} (its value); expected {expected}".
+    fn check_vertices<T: std::fmt::Debug>(
+        &self,
+        at: &str,
+        what: &str,
+        values: &[T],
+        (ok, expected): (impl Fn(&T) -> bool, &str),
+    ) -> Result<()> {
+        match values.iter().position(|v| !ok(v)) {
+            None => Ok(()),
+            Some(k) => Err(Error::parse(
+                self.path,
+                format!(
+                    "{at}: vertex {k} has {what} {:?}; expected {expected}",
+                    values[k]
+                ),
+            )),
+        }
+    }
+
+    /// An error where accessor `a` (attribute `what` at `at`) holds integers that are not
+    /// normalized: glTF allows only floats or normalized integers there.
+    fn check_normalized(&self, a: &gltf::Accessor, at: &str, what: &str) -> Result<()> {
+        if a.data_type() == DataType::F32 || a.normalized() {
+            return Ok(());
+        }
+        Err(Error::parse(
+            self.path,
+            format!(
+                "{at}: {what} (accessor {}) holds integers that are not normalized; expected floats or normalized integers",
+                a.index()
+            ),
+        ))
+    }
+
     fn primitive(&mut self, prim: &gltf::Primitive, world: Mat4, at: &str) -> Result<()> {
         use gltf::Semantic;
         let Some(position) = prim.get(&Semantic::Positions) else {
@@ -415,15 +451,7 @@ impl Ctx<'_> {
             let types = [DataType::F32, DataType::U8, DataType::U16];
             let what = format!("TEXCOORD_{set}");
             self.check_accessor(&uv, at, &what, (Dimensions::Vec2, &types), Some(vertices))?;
-            if uv.data_type() != DataType::F32 && !uv.normalized() {
-                return Err(Error::parse(
-                    self.path,
-                    format!(
-                        "{at}: {what} (accessor {}) holds integers that are not normalized; expected floats or normalized integers",
-                        uv.index()
-                    ),
-                ));
-            }
+            self.check_normalized(&uv, at, &what)?;
         }
         // Tangents orient the primitive's own material's normal map only.
         let tangent = prim.get(&Semantic::Tangents).filter(|_| {
@@ -444,15 +472,7 @@ impl Ctx<'_> {
             };
             let types = [DataType::F32, DataType::U8, DataType::U16];
             self.check_accessor(color, at, "COLOR_0", (dims, &types), Some(vertices))?;
-            if color.data_type() != DataType::F32 && !color.normalized() {
-                return Err(Error::parse(
-                    self.path,
-                    format!(
-                        "{at}: COLOR_0 (accessor {}) holds integers that are not normalized; expected floats or normalized integers",
-                        color.index()
-                    ),
-                ));
-            }
+            self.check_normalized(color, at, "COLOR_0")?;
         }
         if let Some(indices) = prim.indices() {
             let types = [DataType::U8, DataType::U16, DataType::U32];
@@ -472,15 +492,8 @@ impl Ctx<'_> {
             return Ok(());
         };
         let positions: Vec<Vec3> = positions.map(Vec3::from_array).collect();
-        if let Some(k) = positions.iter().position(|p| !p.is_finite()) {
-            return Err(Error::parse(
-                self.path,
-                format!(
-                    "{at}: vertex {k} has a non-finite position {}; expected finite numbers",
-                    positions[k]
-                ),
-            ));
-        }
+        let finite = (|p: &Vec3| p.is_finite(), "finite numbers");
+        self.check_vertices(at, "a non-finite position", &positions, finite)?;
         let normals: Option<Vec<Vec3>> = reader
             .read_normals()
             .map(|n| n.map(Vec3::from_array).collect());
@@ -495,31 +508,17 @@ impl Ctx<'_> {
                 ),
             ));
         }
-        if let Some(k) = uvs.iter().flatten().position(|uv| !uv.is_finite()) {
-            return Err(Error::parse(
-                self.path,
-                format!(
-                    "{at}: vertex {k} has a non-finite TEXCOORD_{set} {}; expected finite numbers",
-                    uvs.as_ref().expect("read")[k]
-                ),
-            ));
+        if let Some(uvs) = &uvs {
+            let what = format!("a non-finite TEXCOORD_{set}");
+            self.check_vertices(at, &what, uvs, (|uv| uv.is_finite(), "finite numbers"))?;
         }
         let rgba: Option<Vec<[f32; 4]>> = match color {
             Some(_) => reader.read_colors(0).map(|c| c.into_rgba_f32().collect()),
             None => None,
         };
-        if let Some(k) = rgba
-            .iter()
-            .flatten()
-            .position(|c| !c.iter().all(|x| x.is_finite() && *x >= 0.0))
-        {
-            return Err(Error::parse(
-                self.path,
-                format!(
-                    "{at}: vertex {k} has COLOR_0 {:?}; expected finite numbers >= 0",
-                    rgba.as_ref().expect("read")[k]
-                ),
-            ));
+        if let Some(rgba) = &rgba {
+            let ok = |c: &[f32; 4]| c.iter().all(|x| x.is_finite() && *x >= 0.0);
+            self.check_vertices(at, "COLOR_0", rgba, (ok, "finite numbers >= 0"))?;
         }
         let colors: Option<Vec<[f32; 3]>> = rgba
             .as_ref()
@@ -536,14 +535,9 @@ impl Ctx<'_> {
                 .map(|t| t.map(Vec4::from_array).collect()),
             None => None,
         };
-        if let Some(k) = tangents.iter().flatten().position(|t| !t.is_finite()) {
-            return Err(Error::parse(
-                self.path,
-                format!(
-                    "{at}: vertex {k} has a non-finite TANGENT {}; expected finite numbers",
-                    tangents.as_ref().expect("read")[k]
-                ),
-            ));
+        if let Some(tangents) = &tangents {
+            let finite = (|t: &Vec4| t.is_finite(), "finite numbers");
+            self.check_vertices(at, "a non-finite TANGENT", tangents, finite)?;
         }
         let listed: Vec<u32> = match reader.read_indices() {
             Some(i) => i.into_u32().collect(),

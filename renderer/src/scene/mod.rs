@@ -795,8 +795,7 @@ impl Scene {
             if let Some(far) = p.into_iter().find(|v| !(v.abs().max_element() <= FAR)) {
                 return Err(far);
             }
-            let (e1, e2) = (p[1] - p[0], p[2] - p[0]);
-            let ng = e1.cross(e2);
+            let ng = (p[1] - p[0]).cross(p[2] - p[0]);
             if ng.length_squared() == 0.0 {
                 continue;
             }
@@ -806,30 +805,21 @@ impl Scene {
                 if m == Vec3::ZERO { ng } else { m }
             });
             let tangents = corners.tangents.map(|tangents| {
+                let into_frame = triangle_frame(&p).transpose();
                 tangents.map(|t| {
                     let world = linear * t.truncate();
                     let w = if t.w < 0.0 { -handedness } else { handedness };
                     if world.is_finite() && world != Vec3::ZERO {
-                        (triangle_frame(&p).transpose() * world).extend(w)
+                        (into_frame * world).extend(w)
                     } else {
                         Vec4::ZERO
                     }
                 })
             });
-            push_parallel(
-                &mut self.vertex_colors,
-                self.triangles.len(),
-                corners.colors,
-                [[1.0; 3]; 3],
-            );
-            push_parallel(
-                &mut self.vertex_tangents,
-                self.triangles.len(),
-                tangents,
-                [Vec4::ZERO; 3],
-            );
-            let n_tris = self.triangles.len();
-            push_parallel(&mut self.vertex_alphas, n_tris, corners.alphas, [1.0; 3]);
+            let len = self.triangles.len();
+            push_parallel(&mut self.vertex_colors, len, corners.colors, [[1.0; 3]; 3]);
+            push_parallel(&mut self.vertex_tangents, len, tangents, [Vec4::ZERO; 3]);
+            push_parallel(&mut self.vertex_alphas, len, corners.alphas, [1.0; 3]);
             self.triangles.push(Triangle { p, n, ..t });
         }
         Ok(())
