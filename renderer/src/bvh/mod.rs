@@ -50,7 +50,7 @@ pub struct Bvh {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Blend {
     /// A ray meets such a surface with probability its alpha: its draw for a triangle is a
-    /// hash of its f32 origin and direction and of the triangle ([`blend_draw`]), so the
+    /// hash of its f32 origin and direction and of the triangle (`blend_draw`), so the
     /// same ray decides the same way in every query, batch and thread. For the rays of
     /// samples, bounces and shadows.
     Sampled,

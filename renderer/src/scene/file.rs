@@ -8,9 +8,10 @@ use std::path::{Path, PathBuf};
 use glam::{EulerRot, Mat4, Quat, Vec3};
 use serde::Deserialize;
 
+use super::animation::AnimationChoice;
 use super::{
-    AlphaMode, Animated, ColorSource, Cutout, Environment, Glossy, Key, Light, Material, NormalMap,
-    Rgb, Scene, Spot, TextureMap, Track, Wrap, shapes, world_from_y_up,
+    AlphaMode, ColorSource, Cutout, Environment, Glossy, Key, Light, Material, NormalMap, Rgb,
+    Scene, Spot, TextureMap, Track, Wrap, shapes, world_from_y_up,
 };
 use crate::error::{Error, Result};
 
@@ -203,6 +204,16 @@ struct ObjectSpec {
     rotation_deg: [f32; 3],
     scale: Option<Scale>,
     keyframes: Option<Vec<KeySpec>>,
+    animation: Option<AnimationSpec>,
+}
+
+/// A glTF mesh's `animation`: `true` (all, the default), `false` (none), a name or an index.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum AnimationSpec {
+    Play(bool),
+    Index(i64),
+    Name(String),
 }
 
 /// `[[light]]`: `type` says which of the fields it takes, as for [`EnvSpec`].
@@ -588,7 +599,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             Quat::from_euler(EulerRot::ZYX, r[2], r[1], r[0]),
             Vec3::from_array(o.position),
         );
-        let first_triangle = scene.triangles.len();
+        let (first_triangle, first_light) = (scene.triangles.len(), scene.lights.len());
         // A shape that its size, scale and position put beyond `FAR`.
         let far = |field: String, p: Vec3| {
             Error::field(
@@ -662,6 +673,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     ("segments", o.segments.is_some()),
                     ("file", o.file.is_some()),
                     ("y_up", o.y_up.is_some()),
+                    ("animation", o.animation.is_some()),
                 ])?;
                 let id = scene.add_object(&o.name);
                 let m = material_or_default(&mut scene);
@@ -681,6 +693,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     ("size", o.size.is_some()),
                     ("file", o.file.is_some()),
                     ("y_up", o.y_up.is_some()),
+                    ("animation", o.animation.is_some()),
                 ])?;
                 let radius = o.radius.ok_or_else(|| {
                     Error::field(
@@ -740,20 +753,42 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 } else {
                     Mat4::IDENTITY
                 };
-                let lights = scene.lights.len();
-                scene.add_mesh_file(&p, &o.name, world_from_local * asset, material)?;
-                if moving.is_some() && scene.lights.len() > lights {
-                    return Err(Error::field(
-                        path,
-                        loc("keyframes"),
-                        format!(
-                            "{} brings {} lights (KHR_lights_punctual), which cannot move; \
-                             expected a moving mesh without lights",
-                            p.display(),
-                            scene.lights.len() - lights
-                        ),
-                    ));
-                }
+                let animation = match &o.animation {
+                    None => AnimationChoice::All,
+                    Some(_) if ext.eq_ignore_ascii_case("obj") => {
+                        return Err(Error::field(
+                            path,
+                            loc("animation"),
+                            format!(
+                                "{rel:?} is an OBJ file, which has no animations; expected a glTF file"
+                            ),
+                        ));
+                    }
+                    Some(AnimationSpec::Play(true)) => AnimationChoice::All,
+                    Some(AnimationSpec::Play(false)) => AnimationChoice::None,
+                    Some(AnimationSpec::Name(n)) => AnimationChoice::Named(n.clone()),
+                    Some(AnimationSpec::Index(i)) => match usize::try_from(*i) {
+                        Ok(i) => AnimationChoice::Index(i),
+                        Err(_) => {
+                            return Err(Error::field(
+                                path,
+                                loc("animation"),
+                                format!(
+                                    "expected an animation's name, its index (from 0), true or false, found {i}"
+                                ),
+                            ));
+                        }
+                    },
+                };
+                scene
+                    .add_mesh_file(&p, &o.name, world_from_local * asset, material, &animation)
+                    .map_err(|e| match e {
+                        // The chosen animation is not in the file.
+                        Error::Invalid(why) if o.animation.is_some() => {
+                            Error::field(path, loc("animation"), why)
+                        }
+                        e => e,
+                    })?;
             }
             other => {
                 return Err(Error::field(
@@ -764,13 +799,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             }
         }
         if let Some(track) = moving {
-            let range = first_triangle..scene.triangles.len();
-            let local = scene.triangles[range.clone()].to_vec();
-            scene.animated.push(Animated {
-                range,
-                local,
-                track,
-            });
+            scene.add_track(track, first_triangle, first_light);
         }
     }
     if let Some(rig) = &spec.rig {

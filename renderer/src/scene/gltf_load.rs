@@ -9,16 +9,22 @@
 //! as the chance that a ray meets the surface), a normal texture (with the mesh's `TANGENT`s
 //! where it has them) and vertex colours (`COLOR_0`). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
 //! OBJ does. `KHR_lights_punctual` lights are placed by their nodes ([`Ctx::light`]).
+//! Animations (translation, rotation and scale channels, [`Ctx::animations`]) move the
+//! meshes and lights under the nodes they target ([`super::animation`]).
 
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::Arc;
 
-use glam::{Mat4, Vec2, Vec3, Vec4};
+use glam::{DAffine3, Mat4, Vec2, Vec3, Vec4};
 use gltf::accessor::{DataType, Dimensions};
 
+use super::animation::{
+    AnimationChoice, Channel, Interpolation, Link, Motion, NodeMotion, NodeTrack,
+};
 use super::{
-    AlphaImage, AlphaMode, ColorSource, Corners, Cutout, Glossy, Material, NormalMap, Scene,
-    TextureMap, Triangle, UvTransform, Wrap,
+    AlphaImage, AlphaMode, Animated, AnimatedLight, ColorSource, Corners, Cutout, Glossy, Material,
+    NormalMap, Scene, TextureMap, Triangle, UvTransform, Wrap,
 };
 use crate::error::{Error, Result};
 use crate::io::{RgbImage, srgb_to_linear};
@@ -29,6 +35,7 @@ pub(super) fn load(
     object: u32,
     world_from_asset: Mat4,
     material_override: Option<u32>,
+    animation: &AnimationChoice,
 ) -> Result<()> {
     let (doc, buffers, images) = gltf::import(path).map_err(|e| {
         // A missing file it refers to is named; a short GLB said only 'failed to fill whole
@@ -50,11 +57,21 @@ pub(super) fn load(
         textures: HashMap::new(),
         alpha_maps: HashMap::new(),
         material_override,
+        tracks: HashMap::new(),
+        outer: world_from_asset,
     };
+    ctx.tracks = ctx.animations(&doc, animation)?;
     for node in gscene.nodes() {
-        ctx.node(&node, world_from_asset, &mut Vec::new())?;
+        ctx.node(&node, world_from_asset, &mut Vec::new(), &mut Vec::new())?;
     }
     Ok(())
+}
+
+/// f64 from f32, for the animation's arithmetic.
+fn to_f64(m: Mat4) -> DAffine3 {
+    DAffine3::from_mat4(glam::DMat4::from_cols_array(
+        &m.to_cols_array().map(f64::from),
+    ))
 }
 
 struct Ctx<'a> {
@@ -69,12 +86,24 @@ struct Ctx<'a> {
     /// Scene alpha map of each image (`None`: its alpha is 1 everywhere).
     alpha_maps: HashMap<usize, Option<u32>>,
     material_override: Option<u32>,
+    /// The animated nodes (by index) of the animations that play.
+    tracks: HashMap<usize, Arc<NodeTrack>>,
+    /// World from asset.
+    outer: Mat4,
 }
 
 impl Ctx<'_> {
-    /// Adds `node`'s meshes and its children's, `ancestors` the nodes above it (a cycle is an
-    /// error, not a stack overflow).
-    fn node(&mut self, node: &gltf::Node, parent: Mat4, ancestors: &mut Vec<usize>) -> Result<()> {
+    /// Adds `node`'s meshes and lights and its children's, `ancestors` the nodes above it (a
+    /// cycle is an error, not a stack overflow) and `links` their transforms from the root.
+    /// Meshes and lights under an animated node are loaded at the asset's outer transform
+    /// alone and move by [`NodeMotion`] ([`Scene::animated`], [`Scene::animated_lights`]).
+    fn node(
+        &mut self,
+        node: &gltf::Node,
+        parent: Mat4,
+        ancestors: &mut Vec<usize>,
+        links: &mut Vec<Link>,
+    ) -> Result<()> {
         if ancestors.contains(&node.index()) {
             return Err(Error::parse(
                 self.path,
@@ -85,9 +114,23 @@ impl Ctx<'_> {
                 ),
             ));
         }
-        let world = parent * self.local_transform(node)?;
+        let local = self.local_transform(node)?;
+        let world = parent * local;
+        links.push(match self.tracks.get(&node.index()) {
+            Some(track) => Link::Node(track.clone()),
+            None => Link::Fixed(to_f64(local)),
+        });
+        let motion = links
+            .iter()
+            .any(|l| matches!(l, Link::Node(_)))
+            .then(|| Motion {
+                track: None,
+                nodes: Some(NodeMotion::new(to_f64(self.outer), links.clone())),
+            });
+        let placed = if motion.is_some() { self.outer } else { world };
+        let (first_triangle, first_light) = (self.scene.triangles.len(), self.scene.lights.len());
         if let Some(light) = node.light() {
-            self.light(&light, node, world)?;
+            self.light(&light, node, placed)?;
         }
         if let Some(mesh) = node.mesh() {
             for prim in mesh.primitives() {
@@ -102,16 +145,230 @@ impl Ctx<'_> {
                         mesh.name().unwrap_or(""),
                         prim.index()
                     );
-                    self.primitive(&prim, world, &at)?;
+                    self.primitive(&prim, placed, &at)?;
                 }
+            }
+        }
+        if let Some(motion) = motion {
+            let scene = &mut *self.scene;
+            for index in first_light..scene.lights.len() {
+                scene.animated_lights.push(AnimatedLight {
+                    index,
+                    local: scene.lights[index],
+                    motion: motion.clone(),
+                });
+            }
+            let range = first_triangle..scene.triangles.len();
+            if !range.is_empty() {
+                scene.animated.push(Animated {
+                    local: scene.triangles[range.clone()].to_vec(),
+                    local_tangents: scene
+                        .vertex_tangents
+                        .get(range.clone())
+                        .map_or_else(Vec::new, <[_]>::to_vec),
+                    range,
+                    motion,
+                });
             }
         }
         ancestors.push(node.index());
         for child in node.children() {
-            self.node(&child, world, ancestors)?;
+            self.node(&child, world, ancestors, links)?;
         }
         ancestors.pop();
+        links.pop();
         Ok(())
+    }
+
+    /// The animated nodes of the animations that `choice` plays (a choice of none there is
+    /// [`Error::Invalid`], for the scene file to name its field), checked: each channel's
+    /// times and values (translation and scale VEC3 floats; rotations VEC4 floats or
+    /// normalized integers, unit quaternions within 1 %), at most one channel per node
+    /// property among them, and no animated node with a `matrix`. Channels of morph target
+    /// `weights` are skipped (morph targets are not read).
+    fn animations(
+        &self,
+        doc: &gltf::Document,
+        choice: &AnimationChoice,
+    ) -> Result<HashMap<usize, Arc<NodeTrack>>> {
+        use gltf::animation::Property;
+        use gltf::animation::util::ReadOutputs;
+        let all: Vec<gltf::Animation> = doc.animations().collect();
+        let describe =
+            |a: &gltf::Animation| format!("animation {} ({:?})", a.index(), a.name().unwrap_or(""));
+        let names = || all.iter().map(describe).collect::<Vec<_>>().join(", ");
+        let playing: Vec<&gltf::Animation> = match choice {
+            AnimationChoice::All => all.iter().collect(),
+            AnimationChoice::None => Vec::new(),
+            AnimationChoice::Named(name) => {
+                let found: Vec<_> = all
+                    .iter()
+                    .filter(|a| a.name() == Some(name.as_str()))
+                    .collect();
+                if found.len() != 1 {
+                    return Err(Error::Invalid(format!(
+                        "{} has {} animations named {name:?}; expected one among: {}",
+                        self.path.display(),
+                        found.len(),
+                        if all.is_empty() {
+                            "(the file has none)".to_owned()
+                        } else {
+                            names()
+                        }
+                    )));
+                }
+                found
+            }
+            AnimationChoice::Index(i) => match all.get(*i) {
+                Some(a) => vec![a],
+                None => {
+                    return Err(Error::Invalid(format!(
+                        "{} has {} animations, so no animation {i}; expected an index below {}",
+                        self.path.display(),
+                        all.len(),
+                        all.len()
+                    )));
+                }
+            },
+        };
+        let mut owner: HashMap<(usize, u8), String> = HashMap::new();
+        let mut tracks: HashMap<usize, NodeTrack> = HashMap::new();
+        for anim in playing {
+            for ch in anim.channels() {
+                let at = format!("{} channel {}", describe(anim), ch.index());
+                let fail = |why: String| Err(Error::parse(self.path, format!("{at}: {why}")));
+                let (target, property) = (ch.target().node(), ch.target().property());
+                let slot = match property {
+                    Property::Translation => 0,
+                    Property::Rotation => 1,
+                    Property::Scale => 2,
+                    Property::MorphTargetWeights => continue,
+                };
+                if let Some(other) = owner.insert((target.index(), slot), at.clone()) {
+                    return fail(format!(
+                        "animates the {property:?} of node {} as {other} does; expected one \
+                         animation per node property: choose one with `animation = \"name\"` \
+                         (or its index) on the scene file's object",
+                        target.index()
+                    ));
+                }
+                let (translation, rotation, scale) = match target.transform() {
+                    gltf::scene::Transform::Decomposed {
+                        translation,
+                        rotation,
+                        scale,
+                    } => (translation, rotation, scale),
+                    gltf::scene::Transform::Matrix { .. } => {
+                        return fail(format!(
+                            "animates node {}, which has a `matrix`; expected an animated node \
+                             to have translation, rotation and scale",
+                            target.index()
+                        ));
+                    }
+                };
+                let sampler = ch.sampler();
+                let interpolation = match sampler.interpolation() {
+                    gltf::animation::Interpolation::Step => Interpolation::Step,
+                    gltf::animation::Interpolation::Linear => Interpolation::Linear,
+                    gltf::animation::Interpolation::CubicSpline => Interpolation::CubicSpline,
+                };
+                let (input, output) = (sampler.input(), sampler.output());
+                self.check_accessor(
+                    &input,
+                    &at,
+                    "input",
+                    (Dimensions::Scalar, &[DataType::F32]),
+                    None,
+                )?;
+                let (per, count) = match interpolation {
+                    Interpolation::CubicSpline => ("three per keyframe", 3 * input.count()),
+                    _ => ("one per keyframe", input.count()),
+                };
+                let types: &[DataType] = match property {
+                    Property::Rotation => &[
+                        DataType::F32,
+                        DataType::I8,
+                        DataType::U8,
+                        DataType::I16,
+                        DataType::U16,
+                    ],
+                    _ => &[DataType::F32],
+                };
+                let dims = if property == Property::Rotation {
+                    Dimensions::Vec4
+                } else {
+                    Dimensions::Vec3
+                };
+                self.check_accessor(&output, &at, "output", (dims, types), Some((count, per)))?;
+                if property == Property::Rotation {
+                    self.check_normalized(&output, &at, "output")?;
+                }
+                let reader = ch.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
+                let times: Vec<f64> = reader
+                    .read_inputs()
+                    .into_iter()
+                    .flatten()
+                    .map(f64::from)
+                    .collect();
+                let values: Vec<[f32; 4]> = match reader.read_outputs() {
+                    Some(ReadOutputs::Translations(v)) | Some(ReadOutputs::Scales(v)) => {
+                        v.map(|[x, y, z]| [x, y, z, 0.0]).collect()
+                    }
+                    Some(ReadOutputs::Rotations(r)) => r.into_f32().collect(),
+                    _ => Vec::new(),
+                };
+                let keyed = |k: usize| interpolation != Interpolation::CubicSpline || k % 3 == 1;
+                if let Some(k) = values.iter().position(|v| !v.iter().all(|x| x.is_finite())) {
+                    return fail(format!(
+                        "output {k} is {:?}; expected finite numbers",
+                        values[k]
+                    ));
+                }
+                let track = tracks.entry(target.index()).or_insert_with(|| NodeTrack {
+                    rest: (
+                        Vec3::from_array(translation).as_dvec3(),
+                        glam::Quat::from_array(rotation).as_dquat().normalize(),
+                        Vec3::from_array(scale).as_dvec3(),
+                    ),
+                    translation: None,
+                    rotation: None,
+                    scale: None,
+                });
+                let why = |e: String| Error::parse(self.path, format!("{at}: its sampler {e}"));
+                let vec3 = |v: &[f32; 4]| glam::DVec3::new(v[0].into(), v[1].into(), v[2].into());
+                match property {
+                    Property::Rotation => {
+                        let mut quats = Vec::with_capacity(values.len());
+                        for (k, v) in values.iter().enumerate() {
+                            let q = glam::Quat::from_array(*v).as_dquat();
+                            if keyed(k) {
+                                let length = q.length();
+                                if !((length - 1.0).abs() <= 0.01) {
+                                    return fail(format!(
+                                        "output {k} is {v:?}, of length {length}; expected a unit quaternion"
+                                    ));
+                                }
+                                quats.push(q.normalize());
+                            } else {
+                                quats.push(q);
+                            }
+                        }
+                        track.rotation =
+                            Some(Channel::new(times, quats, interpolation).map_err(why)?);
+                    }
+                    Property::Translation => {
+                        let v = values.iter().map(vec3).collect();
+                        track.translation =
+                            Some(Channel::new(times, v, interpolation).map_err(why)?);
+                    }
+                    _ => {
+                        let v = values.iter().map(vec3).collect();
+                        track.scale = Some(Channel::new(times, v, interpolation).map_err(why)?);
+                    }
+                }
+            }
+        }
+        Ok(tracks.into_iter().map(|(k, v)| (k, Arc::new(v))).collect())
     }
 
     /// Adds a `KHR_lights_punctual` light placed by its node's `world` transform: at the node's
@@ -255,7 +512,8 @@ impl Ctx<'_> {
     }
 
     /// Checks accessor `acc`, the `what` of primitive `at`, before it is read: of `dims` and
-    /// one of `types`, with `count` elements where given (at least one), its elements (and a
+    /// one of `types`, with `count` elements where given (with what they are per, "one per
+    /// vertex"; else at least one), its elements (and a
     /// sparse accessor's indices and values) inside their buffer views at a stride no shorter
     /// than an element, and the views inside their buffers. (The reader would read another type's
     /// bytes as this one's, panic, or skip data out of range without a word.)
@@ -265,7 +523,7 @@ impl Ctx<'_> {
         at: &str,
         what: &str,
         (dims, types): (Dimensions, &[DataType]),
-        count: Option<usize>,
+        count: Option<(usize, &str)>,
     ) -> Result<()> {
         let fail = |why: String| {
             Err(Error::parse(
@@ -285,13 +543,11 @@ impl Ctx<'_> {
                     .join(" or ")
             ));
         }
-        if acc.count() == 0 || count.is_some_and(|n| acc.count() != n) {
+        if acc.count() == 0 || count.is_some_and(|(n, _)| acc.count() != n) {
             return fail(format!(
                 "has {} elements; expected {}",
                 acc.count(),
-                count.map_or("at least one".to_owned(), |n| format!(
-                    "{n}, one per vertex"
-                ))
+                count.map_or("at least one".to_owned(), |(n, per)| format!("{n}, {per}"))
             ));
         }
         let size = acc.size();
@@ -414,7 +670,13 @@ impl Ctx<'_> {
         let vertices = position.count();
         if let Some(normal) = prim.get(&Semantic::Normals) {
             let f32s = (Dimensions::Vec3, &[DataType::F32][..]);
-            self.check_accessor(&normal, at, "NORMAL", f32s, Some(vertices))?;
+            self.check_accessor(
+                &normal,
+                at,
+                "NORMAL",
+                f32s,
+                Some((vertices, "one per vertex")),
+            )?;
         }
         // The set the base colour, emissive, metallic-roughness and normal textures read, if
         // the primitive's own material has them (triangles carry one set).
@@ -450,7 +712,13 @@ impl Ctx<'_> {
         if let Some(uv) = prim.get(&Semantic::TexCoords(set)) {
             let types = [DataType::F32, DataType::U8, DataType::U16];
             let what = format!("TEXCOORD_{set}");
-            self.check_accessor(&uv, at, &what, (Dimensions::Vec2, &types), Some(vertices))?;
+            self.check_accessor(
+                &uv,
+                at,
+                &what,
+                (Dimensions::Vec2, &types),
+                Some((vertices, "one per vertex")),
+            )?;
             self.check_normalized(&uv, at, &what)?;
         }
         // Tangents orient the primitive's own material's normal map only.
@@ -459,7 +727,13 @@ impl Ctx<'_> {
         });
         if let Some(tangent) = &tangent {
             let f32s = (Dimensions::Vec4, &[DataType::F32][..]);
-            self.check_accessor(tangent, at, "TANGENT", f32s, Some(vertices))?;
+            self.check_accessor(
+                tangent,
+                at,
+                "TANGENT",
+                f32s,
+                Some((vertices, "one per vertex")),
+            )?;
         }
         // Vertex colours multiply the primitive's own material's base colour only.
         let color = prim
@@ -471,7 +745,13 @@ impl Ctx<'_> {
                 _ => Dimensions::Vec3,
             };
             let types = [DataType::F32, DataType::U8, DataType::U16];
-            self.check_accessor(color, at, "COLOR_0", (dims, &types), Some(vertices))?;
+            self.check_accessor(
+                color,
+                at,
+                "COLOR_0",
+                (dims, &types),
+                Some((vertices, "one per vertex")),
+            )?;
             self.check_normalized(color, at, "COLOR_0")?;
         }
         if let Some(indices) = prim.indices() {
@@ -971,6 +1251,9 @@ fn truncated_glb(path: &Path) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::camera::Ray64;
+    use crate::scene::Light;
+    use glam::DVec3;
 
     /// [`load_gltf_in`] a fresh directory, removed afterwards.
     fn load_gltf(name: &str, buffer: &[u8], json: serde_json::Value) -> Result<Scene> {
@@ -1970,32 +2253,473 @@ mod tests {
         }
     }
 
-    /// Lights cannot follow a moving object's keyframes, so a moving mesh that brings lights
-    /// is refused, naming the scene file, the object and the mesh.
+    /// A glTF of a unit square at z = 2 (glTF's y up) with the normal (1, 0, 1) / sqrt 2 at
+    /// every vertex, on node 1 (moved 1 along z), a child of node 0; node 1 also carries a
+    /// point light and its child node 3 a directional light, and node 2, node 0's other
+    /// child, a spot light (lights shine along their node's -z). Its buffer holds, after the mesh, keyframe times 0
+    /// and 1 s (accessor 3), translations (0, 0, 0) and (2, 0, 0) (accessor 4), rotations
+    /// identity and 90 degrees about y (accessor 5) and scales `scales` (accessor 6), for the
+    /// given `animations`.
+    fn animated_square(
+        scales: [[f32; 3]; 2],
+        animations: serde_json::Value,
+    ) -> (Vec<u8>, serde_json::Value) {
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let mut floats = square(&[h, 0.0, h, h, 0.0, h, h, 0.0, h, h, 0.0, h]);
+        let indices = [0u32, 1, 2, 2, 1, 3];
+        floats.extend(indices.iter().flat_map(|i| i.to_le_bytes()));
+        let keys: [f32; 22] = [
+            0.0,
+            1.0, // times
+            0.0,
+            0.0,
+            0.0,
+            2.0,
+            0.0,
+            0.0, // translations
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+            0.0,
+            h,
+            0.0,
+            h, // rotations
+            scales[0][0],
+            scales[0][1],
+            scales[0][2],
+            scales[1][0],
+            scales[1][1],
+            scales[1][2],
+        ];
+        floats.extend(keys.iter().flat_map(|v| v.to_le_bytes()));
+        let view = |offset: usize, length: usize| serde_json::json!({"buffer": 0, "byteOffset": offset, "byteLength": length});
+        let acc = |view: usize, ty: &str, count: usize, component: u32| serde_json::json!({"bufferView": view, "componentType": component, "count": count, "type": ty});
+        let mut times = acc(3, "SCALAR", 2, 5126);
+        times["min"] = serde_json::json!([0.0]);
+        times["max"] = serde_json::json!([1.0]);
+        let light = |l: usize| serde_json::json!({"KHR_lights_punctual": {"light": l}});
+        let json = serde_json::json!({
+            "scenes": [{"nodes": [0]}],
+            "nodes": [
+                {"children": [1, 2]},
+                {"mesh": 0, "translation": [0.0, 0.0, 1.0], "extensions": light(0), "children": [3]},
+                {"extensions": light(1), "translation": [0.0, 0.0, 0.0]},
+                {"extensions": light(2)},
+            ],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1}, "indices": 2}]}],
+            "bufferViews": [view(0, 48), view(48, 48), view(96, 24), view(120, 8), view(128, 24), view(152, 32), view(184, 24)],
+            "accessors": [positions(), acc(1, "VEC3", 4, 5126), acc(2, "SCALAR", 6, 5125), times, acc(4, "VEC3", 2, 5126), acc(5, "VEC4", 2, 5126), acc(6, "VEC3", 2, 5126)],
+            "animations": animations,
+            "extensionsUsed": ["KHR_lights_punctual"],
+            "extensions": {"KHR_lights_punctual": {"lights": [
+                {"type": "point"},
+                {"type": "spot", "spot": {"outerConeAngle": 0.5}},
+                {"type": "directional"},
+            ]}},
+        });
+        (floats, json)
+    }
+
+    /// One animation named `name` with a channel per (node, path, accessor, interpolation).
+    fn animation(name: &str, channels: &[(usize, &str, usize, &str)]) -> serde_json::Value {
+        let (channels, samplers): (Vec<_>, Vec<_>) = channels
+            .iter()
+            .enumerate()
+            .map(|(k, (node, path, output, interpolation))| {
+                (
+                    serde_json::json!({"sampler": k, "target": {"node": node, "path": path}}),
+                    serde_json::json!({"input": 3, "output": output, "interpolation": interpolation}),
+                )
+            })
+            .unzip();
+        serde_json::json!({"name": name, "channels": channels, "samplers": samplers})
+    }
+
+    /// glTF coordinates of a world point or direction (undoing the y-up turn).
+    fn asset(v: Vec3) -> Vec3 {
+        Vec3::new(v.x, -v.y, -v.z)
+    }
+
+    fn near(a: Vec3, b: Vec3) -> bool {
+        (a - b).length() < 1e-5
+    }
+
+    /// Node 0 slides along x (linear) while node 1 turns 90 degrees about y (step): the
+    /// square's corners, normals and lights follow, worked by hand in glTF's coordinates.
     #[test]
-    fn a_moving_mesh_with_lights_is_refused() {
-        let json = with_lights(
-            serde_json::json!([{"type": "point"}, {"type": "point"}, {"type": "point"}]),
+    fn node_animations_move_meshes_and_lights() {
+        let anim = animation(
+            "move",
+            &[(0, "translation", 4, "LINEAR"), (1, "rotation", 5, "STEP")],
         );
-        let dir = crate::scratch::ScratchDir::new("gltf-moving-lights");
-        load_gltf_in(&dir, "moving-lights", &square(&[0.0; 8]), json).unwrap();
-        let toml = dir.join("scene.toml");
-        std::fs::write(
-            &toml,
-            "[[object]]\nname = \"lamp\"\nshape = \"mesh\"\nfile = \"moving-lights.gltf\"\n\
-             keyframes = [{ time = 0.0, position = [0.0, 0.0, 0.0] }, { time = 1.0, position = [1.0, 0.0, 0.0] }]\n",
-        )
-        .unwrap();
-        let e = Scene::load(&toml).unwrap_err().to_string();
+        let (buffer, json) = animated_square([[1.0; 3]; 2], serde_json::json!([anim]));
+        let mut scene = load_gltf("animated", &buffer, json).unwrap();
+        assert!(scene.is_animated());
+        let rest = asset_triangles(&scene);
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        // The rotation about y: (x, y, z) -> (z, y, -x).
+        let turn = |v: Vec3| Vec3::new(v.z, v.y, -v.x);
+        for (t, slide, turned) in [
+            (0.0, 0.0, false),
+            (0.5, 1.0, false),
+            (1.0, 2.0, true),
+            (3.0, 2.0, true),
+        ] {
+            scene.set_time(t);
+            // Node 1's own translation, which no channel replaces, after its turn (T R S).
+            let pose =
+                |v: Vec3| (if turned { turn(v) } else { v }) + Vec3::Z + Vec3::new(slide, 0.0, 0.0);
+            for (tri, at_rest) in scene.triangles.iter().zip(&rest) {
+                for (p, r) in tri.p.iter().zip(at_rest) {
+                    let want = pose(Vec3::from_array(*r) - Vec3::Z);
+                    assert!(
+                        near(asset(*p), want),
+                        "t = {t}: {} against {want}",
+                        asset(*p)
+                    );
+                }
+                let n = Vec3::new(h, 0.0, h);
+                let want = if turned { turn(n) } else { n };
+                for n in tri.n {
+                    assert!(near(asset(n), want), "t = {t}: normal {}", asset(n));
+                }
+            }
+            let Light::Point { position, .. } = scene.lights[0] else {
+                panic!()
+            };
+            assert!(
+                near(asset(position), pose(Vec3::ZERO)),
+                "t = {t}: {position}"
+            );
+            // Node 3 turns with its parent.
+            let Light::Directional { direction, .. } = scene.lights[1] else {
+                panic!()
+            };
+            let want = if turned {
+                turn(Vec3::NEG_Z)
+            } else {
+                Vec3::NEG_Z
+            };
+            assert!(near(asset(direction), want), "t = {t}: {direction}");
+            // Node 2 is not animated but its parent is: the spot moves, and does not turn.
+            let Light::Point {
+                position,
+                spot: Some(spot),
+                ..
+            } = scene.lights[2]
+            else {
+                panic!()
+            };
+            assert!(
+                near(asset(position), Vec3::new(slide, 0.0, 0.0)),
+                "t = {t}: {position}"
+            );
+            assert!(
+                near(asset(spot.axis), Vec3::NEG_Z),
+                "t = {t}: {}",
+                spot.axis
+            );
+        }
+    }
+
+    /// A non-uniform animated scale turns normals by the inverse transpose; a scale of zero
+    /// squashes the square flat, with finite normals and nothing for a ray to hit, and a
+    /// negative one mirrors it, its normals kept as the inverse transpose turns them.
+    #[test]
+    fn animated_scales_stretch_squash_and_mirror() {
+        let ray = Ray64 {
+            origin: DVec3::new(0.25, -0.25, 0.0),
+            direction: DVec3::NEG_Z,
+        };
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        for (end, normal) in [
+            ([2.0, 1.0, 1.0], Some(Vec3::new(0.5, 0.0, 1.0).normalize())),
+            ([0.0, 0.0, 0.0], None),
+            ([-1.0, 1.0, 1.0], Some(Vec3::new(-h, 0.0, h))),
+        ] {
+            let anim = animation("scale", &[(1, "scale", 6, "LINEAR")]);
+            let (buffer, json) = animated_square([[1.0; 3], end], serde_json::json!([anim]));
+            let mut scene = load_gltf("scaled", &buffer, json).unwrap();
+            let rest = asset_triangles(&scene);
+            scene.set_time(1.0);
+            for (tri, at_rest) in scene.triangles.iter().zip(&rest) {
+                for (p, r) in tri.p.iter().zip(at_rest) {
+                    // Scaled in node 1's frame, then moved 1 along z.
+                    let want = (Vec3::from_array(*r) - Vec3::Z) * Vec3::from_array(end) + Vec3::Z;
+                    assert!(
+                        near(asset(*p), want),
+                        "{end:?}: {} against {want}",
+                        asset(*p)
+                    );
+                }
+                for n in tri.n {
+                    assert!(n.is_finite(), "{end:?}: {n}");
+                    if let Some(want) = normal {
+                        assert!(near(asset(n), want), "{end:?}: normal {}", asset(n));
+                    }
+                }
+            }
+            let bvh = crate::bvh::Bvh::build(&scene);
+            let hit = bvh.closest(&scene, &ray, 0.0, crate::bvh::Blend::Median);
+            // The square spans x 0..1 (0..2 stretched; -1..0 mirrored) at glTF z = 3.
+            assert_eq!(hit.is_some(), end[0] > 0.0, "{end:?}: {hit:?}");
+        }
+    }
+
+    /// Under an animated non-uniform scale and a mirror, a normal map's vertex tangents turn
+    /// as directions (and the mirror turns their handedness), read back through the moved
+    /// triangle's frame.
+    #[test]
+    fn vertex_tangents_follow_animated_scales() {
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        for (end, want, w) in [
+            ([2.0, 1.0, 1.0], Vec3::new(2.0, 0.0, -1.0).normalize(), 1.0),
+            ([-1.0, 1.0, 1.0], Vec3::new(-h, 0.0, -h), -1.0),
+        ] {
+            let anim = animation("scale", &[(1, "scale", 6, "LINEAR")]);
+            let (mut buffer, mut json) =
+                animated_square([[1.0; 3], end], serde_json::json!([anim]));
+            // The tangent (1, 0, -1) / sqrt 2, across the normal, at every vertex.
+            let tangents = [h, 0.0, -h, 1.0].repeat(4);
+            buffer.extend(tangents.iter().flat_map(|v| v.to_le_bytes()));
+            json["bufferViews"]
+                .as_array_mut()
+                .unwrap()
+                .push(serde_json::json!({"buffer": 0, "byteOffset": 208, "byteLength": 64}));
+            json["accessors"].as_array_mut().unwrap().push(serde_json::json!({"bufferView": 7, "componentType": 5126, "count": 4, "type": "VEC4"}));
+            // Texture coordinates for the normal map: the first 8 floats, the positions' x
+            // and y where the square's corners lie in its plane.
+            json["bufferViews"]
+                .as_array_mut()
+                .unwrap()
+                .push(serde_json::json!({"buffer": 0, "byteOffset": 0, "byteLength": 48, "byteStride": 12}));
+            json["accessors"].as_array_mut().unwrap().push(serde_json::json!({"bufferView": 8, "componentType": 5126, "count": 4, "type": "VEC2"}));
+            let prim = &mut json["meshes"][0]["primitives"][0];
+            prim["attributes"]["TANGENT"] = serde_json::json!(7);
+            prim["attributes"]["TEXCOORD_0"] = serde_json::json!(8);
+            prim["material"] = serde_json::json!(0);
+            json["materials"] = serde_json::json!([{"normalTexture": {"index": 0}}]);
+            let mut scene = load_gltf("tangents", &buffer, json).unwrap();
+            scene.set_time(1.0);
+            assert_eq!(scene.vertex_tangents.len(), scene.triangles.len());
+            for (tri, tangents) in scene.triangles.iter().zip(&scene.vertex_tangents) {
+                let (e1, e2) = (tri.p[1] - tri.p[0], tri.p[2] - tri.p[0]);
+                let (u, ng) = (e1.normalize(), e1.cross(e2).normalize());
+                for t in tangents {
+                    let world = u * t.x + ng.cross(u) * t.y + ng * t.z;
+                    assert!(
+                        near(asset(world.normalize()), want),
+                        "{end:?}: {}",
+                        asset(world.normalize())
+                    );
+                    assert_eq!(t.w, w, "{end:?}");
+                }
+            }
+        }
+    }
+
+    /// Which animations play: all by default (two on one node property refused, naming
+    /// both), one by a scene file's name or index, or none.
+    #[test]
+    fn scene_files_choose_the_animation_and_bad_choices_are_refused() {
+        let slide = animation("slide", &[(0, "translation", 4, "LINEAR")]);
+        let turn = animation(
+            "turn",
+            &[(1, "rotation", 5, "LINEAR"), (0, "translation", 4, "STEP")],
+        );
+        let (buffer, json) = animated_square([[1.0; 3]; 2], serde_json::json!([slide, turn]));
+        let dir = crate::scratch::ScratchDir::new("gltf-animation-choice");
+        let e = load_gltf_in(&dir, "two", &buffer, json)
+            .unwrap_err()
+            .to_string();
         for want in [
-            "scene.toml",
-            "object 0",
-            "keyframes",
-            "moving-lights.gltf",
-            "3 lights",
-            "cannot move",
+            "two.gltf",
+            "animation 1 (\"turn\") channel 1",
+            "Translation of node 0",
+            "animation 0 (\"slide\") channel 0",
+            "animation = ",
         ] {
             assert!(e.contains(want), "{e} (wanted {want})");
         }
+        let load = |choice: &str| {
+            let toml = dir.join("scene.toml");
+            std::fs::write(
+                &toml,
+                format!(
+                    "[[object]]\nname = \"sq\"\nshape = \"mesh\"\nfile = \"two.gltf\"\n{choice}\n"
+                ),
+            )
+            .unwrap();
+            Scene::load(&toml)
+        };
+        let x_at = |scene: &mut Scene, t: f64| {
+            scene.set_time(t);
+            scene.triangles[0].p[0].x
+        };
+        let mut slide = load("animation = \"slide\"").unwrap();
+        assert!((x_at(&mut slide, 0.5) - 1.0).abs() < 1e-6);
+        let mut turn = load("animation = 1").unwrap();
+        // STEP: the first key's translation until 1 s; the turn moves the corner (0, 0, 2).
+        let want = 2.0 * (0.999 * std::f32::consts::FRAC_PI_2).sin();
+        assert!((x_at(&mut turn, 0.999) - want).abs() < 1e-4);
+        let mut none = load("animation = false").unwrap();
+        assert!(!none.is_animated() && x_at(&mut none, 0.5) == 0.0);
+        for (choice, wants) in [
+            (
+                "animation = \"walk\"",
+                &[
+                    "scene.toml",
+                    "field `animation`",
+                    "two.gltf has 0 animations named \"walk\"",
+                    "animation 0 (\"slide\"), animation 1 (\"turn\")",
+                ][..],
+            ),
+            (
+                "animation = 2",
+                &["scene.toml", "two.gltf has 2 animations, so no animation 2"],
+            ),
+            (
+                "animation = -1",
+                &["scene.toml", "object 0", "`animation`", "found -1"],
+            ),
+        ] {
+            let e = load(choice).unwrap_err().to_string();
+            for want in wants {
+                assert!(e.contains(want), "{choice}: {e} (wanted {want})");
+            }
+        }
+    }
+
+    #[test]
+    fn bad_animations_are_refused_by_name() {
+        let anim =
+            |channels: &[(usize, &str, usize, &str)]| serde_json::json!([animation("a", channels)]);
+        let cases: Vec<(
+            serde_json::Value,
+            Box<dyn Fn(&mut serde_json::Value)>,
+            &[&str],
+        )> = vec![
+            (
+                anim(&[(0, "rotation", 4, "LINEAR")]),
+                Box::new(|_| {}),
+                &[
+                    "animation 0 (\"a\") channel 0",
+                    "output (accessor 4) holds Vec3",
+                    "expected Vec4",
+                ],
+            ),
+            (
+                anim(&[(0, "translation", 4, "CUBICSPLINE")]),
+                Box::new(|_| {}),
+                &["output (accessor 4) has 2 elements; expected 6, three per keyframe"],
+            ),
+            (
+                anim(&[(0, "translation", 4, "LINEAR")]),
+                Box::new(|j| {
+                    j["nodes"][0]["matrix"] =
+                        serde_json::json!([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1])
+                }),
+                &["animates node 0, which has a `matrix`"],
+            ),
+            (
+                anim(&[(0, "translation", 4, "LINEAR")]),
+                Box::new(|j| j["accessors"][3]["byteOffset"] = serde_json::json!(4)),
+                &["input (accessor 3) reaches byte 12 of buffer view 3, which has 8 bytes"],
+            ),
+            (
+                anim(&[(1, "rotation", 6, "LINEAR")]),
+                Box::new(|j| {
+                    j["accessors"][6]["type"] = serde_json::json!("VEC4");
+                    j["bufferViews"][6]["byteLength"] = serde_json::json!(32);
+                    j["bufferViews"][6]["byteOffset"] = serde_json::json!(176);
+                }),
+                &[
+                    // Bytes 176 to 208: the second rotation's last half, then a scale of 1.
+                    "output 0 is [0.0, 0.70710677, 1.0, 1.0]",
+                    "of length 1.58",
+                    "expected a unit quaternion",
+                ],
+            ),
+        ];
+        for (k, (animations, edit, wants)) in cases.into_iter().enumerate() {
+            let (buffer, mut json) = animated_square([[1.0; 3]; 2], animations);
+            edit(&mut json);
+            let e = load_gltf(&format!("bad-animation-{k}"), &buffer, json)
+                .unwrap_err()
+                .to_string();
+            for want in wants {
+                assert!(e.contains(want), "case {k}: {e} (wanted {want})");
+            }
+        }
+        // Keyframe times out of order.
+        let (mut buffer, json) =
+            animated_square([[1.0; 3]; 2], anim(&[(0, "translation", 4, "LINEAR")]));
+        buffer[124..128].copy_from_slice(&(-1.0f32).to_le_bytes());
+        let e = load_gltf("bad-times", &buffer, json)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("channel 0: its sampler has time -1 at key 1 after 0 at key 0; expected strictly increasing"), "{e}");
+    }
+
+    /// A scene file's keyframes apply after the asset's own animation, and move the lights
+    /// a mesh brings.
+    #[test]
+    fn keyframes_move_an_animated_mesh_and_its_lights() {
+        let anim = animation("move", &[(0, "translation", 4, "LINEAR")]);
+        let (buffer, mut json) = animated_square([[1.0; 3]; 2], serde_json::json!([anim]));
+        // A third light on a node outside the animated tree: only the keyframes move it.
+        json["nodes"] = serde_json::json!([
+            {"children": [1, 2]},
+            {"mesh": 0, "extensions": {"KHR_lights_punctual": {"light": 0}}},
+            {"extensions": {"KHR_lights_punctual": {"light": 1}}},
+            {"extensions": {"KHR_lights_punctual": {"light": 0}}, "translation": [0.0, 0.0, 5.0]},
+        ]);
+        json["scenes"] = serde_json::json!([{"nodes": [0, 3]}]);
+        let dir = crate::scratch::ScratchDir::new("gltf-keyframed-animation");
+        load_gltf_in(&dir, "keyed", &buffer, json).unwrap();
+        let toml = dir.join("scene.toml");
+        std::fs::write(
+            &toml,
+            "[[object]]\nname = \"lamp\"\nshape = \"mesh\"\nfile = \"keyed.gltf\"\n\
+             keyframes = [{ time = 0.0, position = [0.0, 0.0, 0.0] }, { time = 1.0, position = [0.0, 0.0, 10.0], rotation_deg = [0, 90, 0] }]\n",
+        )
+        .unwrap();
+        let mut scene = Scene::load(&toml).unwrap();
+        let rest: Vec<[Vec3; 3]> = scene.triangles.iter().map(|t| t.p).collect();
+        scene.set_time(1.0);
+        // World: the slide by 2 along glTF x is +x in the world; then the keyframes' turn of
+        // 90 degrees about the world's y, (x, y, z) -> (z, y, -x), and the move to z = 10.
+        let key = |v: Vec3| Vec3::new(v.z, v.y, -v.x) + Vec3::new(0.0, 0.0, 10.0);
+        for (tri, at_rest) in scene.triangles.iter().zip(&rest) {
+            for (p, r) in tri.p.iter().zip(at_rest) {
+                let want = key(*r + Vec3::new(2.0, 0.0, 0.0));
+                assert!(near(*p, want), "{p} against {want}");
+            }
+        }
+        let positions: Vec<Vec3> = scene
+            .lights
+            .iter()
+            .map(|l| match l {
+                Light::Point { position, .. } => *position,
+                Light::Directional { .. } => panic!(),
+            })
+            .collect();
+        // glTF (0, 0, 5) is the world's (0, 0, -5).
+        for (got, want) in positions.iter().zip([
+            key(Vec3::new(2.0, 0.0, 0.0)),
+            key(Vec3::new(2.0, 0.0, 0.0)),
+            key(Vec3::new(0.0, 0.0, -5.0)),
+        ]) {
+            assert!(near(*got, want), "{got} against {want}");
+        }
+        let Light::Point {
+            spot: Some(spot), ..
+        } = scene.lights[1]
+        else {
+            panic!()
+        };
+        // The spot's -z (the world's +z) turned by the keyframes: +x.
+        assert!(near(spot.axis, Vec3::X), "{}", spot.axis);
     }
 }

@@ -4,6 +4,7 @@
 //!
 //! Objects are numbered from 1 in the order they are added; object id 0 means "nothing".
 
+pub mod animation;
 pub mod file;
 mod gltf_load;
 mod obj_load;
@@ -17,6 +18,7 @@ use glam::{DAffine3, DQuat, DVec3, Mat3, Mat4, Vec2, Vec3, Vec4};
 
 use crate::error::{Error, Result};
 use crate::io::RgbImage;
+use animation::{AnimationChoice, Motion};
 
 /// Linear RGB.
 pub type Rgb = [f32; 3];
@@ -542,15 +544,32 @@ impl Track {
     }
 }
 
-/// An object that moves: its triangles in its own frame and its track.
+/// Triangles that move: where they were loaded and how they move from there.
 #[derive(Clone, Debug)]
 pub struct Animated {
-    /// The object's triangles in `Scene::triangles`.
+    /// The triangles in `Scene::triangles`.
     pub range: Range<usize>,
-    /// The same triangles before the track's motion (scale and asset rotation applied).
+    /// The same triangles as loaded, before the motion: a scene file's moving object with its
+    /// scale and asset rotation applied; a glTF mesh under animated nodes placed by the
+    /// asset's outer transform alone, in its node's own frame.
     pub local: Vec<Triangle>,
     /// The motion.
-    pub track: Track,
+    pub motion: Motion,
+    /// The triangles' [`Scene::vertex_tangents`] as loaded, for a motion that is not rigid
+    /// (which changes their components in the triangle's frame); empty otherwise or when the
+    /// scene has none.
+    pub local_tangents: Vec<[Vec4; 3]>,
+}
+
+/// A light that moves: as loaded and how it moves from there (with the mesh that brought it).
+#[derive(Clone, Debug)]
+pub struct AnimatedLight {
+    /// The light in `Scene::lights`.
+    pub index: usize,
+    /// The light as loaded.
+    pub local: Light,
+    /// The motion.
+    pub motion: Motion,
 }
 
 /// A loaded scene.
@@ -588,6 +607,8 @@ pub struct Scene {
     pub environment: Environment,
     /// Moving objects (posed by [`Scene::set_time`]).
     pub animated: Vec<Animated>,
+    /// Moving lights (posed by [`Scene::set_time`]).
+    pub animated_lights: Vec<AnimatedLight>,
     /// The rig's motion (world from rig); `None`: the rig stays at the origin.
     pub rig_track: Option<Track>,
     /// The file the scene came from (`<built-in default>` for the embedded default).
@@ -651,6 +672,7 @@ impl Scene {
             lights: Vec::new(),
             environment: Environment::Constant([0.0; 3]),
             animated: Vec::new(),
+            animated_lights: Vec::new(),
             rig_track: None,
             source: source.into(),
         }
@@ -696,10 +718,11 @@ impl Scene {
                     .file_stem()
                     .map(|s| s.to_string_lossy().into_owned())
                     .unwrap_or_else(|| "mesh".into());
-                scene.add_mesh_file(path, &name, world_from_y_up(), None)?;
+                scene.add_mesh_file(path, &name, world_from_y_up(), None, &AnimationChoice::All)?;
                 if default_lighting {
                     scene.add_default_lighting();
                 }
+                scene.set_time(0.0);
                 Ok(scene)
             }
             _ => Err(Error::Invalid(format!(
@@ -727,15 +750,146 @@ impl Scene {
         });
     }
 
-    /// Poses every moving object at time `t` seconds.
+    /// Poses every moving object and light at time `t` seconds.
     pub fn set_time(&mut self, t: f64) {
+        let to_f32 = |m: DAffine3| {
+            Mat4::from_cols_array(&glam::DMat4::from(m).to_cols_array().map(|v| v as f32))
+        };
         for a in &self.animated {
-            let m = a.track.at(t);
-            let m = Mat4::from_cols_array(&glam::DMat4::from(m).to_cols_array().map(|v| v as f32));
-            let normal_m = Mat3::from_mat4(m);
-            for (dst, src) in self.triangles[a.range.clone()].iter_mut().zip(&a.local) {
+            let m = to_f32(a.motion.at(t));
+            let triangles = self.triangles[a.range.clone()].iter_mut().zip(&a.local);
+            if a.motion.is_rigid() {
+                let normal_m = Mat3::from_mat4(m);
+                for (dst, src) in triangles {
+                    dst.p = src.p.map(|v| m.transform_point3(v));
+                    dst.n = src.n.map(|n| (normal_m * n).normalize_or_zero());
+                }
+                continue;
+            }
+            // Normals by the cofactor matrix, det(M) times the inverse transpose: defined
+            // (if zero) where an animated scale of zero leaves no inverse, and turned by the
+            // determinant's sign so that a mirror keeps them as the inverse transpose would.
+            let linear = Mat3::from_mat4(m);
+            let sign = if linear.determinant() < 0.0 {
+                -1.0
+            } else {
+                1.0
+            };
+            let [c0, c1, c2] = [linear.x_axis, linear.y_axis, linear.z_axis];
+            let normal_m = Mat3::from_cols(c1.cross(c2), c2.cross(c0), c0.cross(c1)) * sign;
+            let tangents =
+                (!a.local_tangents.is_empty()).then(|| &mut self.vertex_tangents[a.range.clone()]);
+            let mut tangents = tangents.map(|t| t.iter_mut().zip(&a.local_tangents));
+            for (dst, src) in triangles {
                 dst.p = src.p.map(|v| m.transform_point3(v));
-                dst.n = src.n.map(|n| (normal_m * n).normalize_or_zero());
+                dst.n = src.n.map(|n| {
+                    let moved = (normal_m * n).normalize_or_zero();
+                    if moved == Vec3::ZERO { n } else { moved }
+                });
+                let Some((dst_t, src_t)) = tangents.as_mut().and_then(|it| it.next()) else {
+                    continue;
+                };
+                // The tangents as directions: out of the loaded triangle's frame, through the
+                // motion, into the moved triangle's frame (zero where it has none, as for a
+                // triangle that the motion squashed flat).
+                let (from, into) = (triangle_frame(&src.p), triangle_frame(&dst.p).transpose());
+                *dst_t = src_t.map(|k| {
+                    if k == Vec4::ZERO {
+                        return k;
+                    }
+                    let moved = into * (linear * (from * k.truncate()));
+                    if moved.is_finite() {
+                        moved.extend(k.w * sign)
+                    } else {
+                        Vec4::ZERO
+                    }
+                });
+            }
+        }
+        for l in &self.animated_lights {
+            let m = to_f32(l.motion.at(t));
+            // A direction through the motion; the loaded one where it squashes it to nothing.
+            let turn = |d: Vec3| {
+                let moved = m.transform_vector3(d).normalize_or_zero();
+                if moved.is_finite() && moved != Vec3::ZERO {
+                    moved
+                } else {
+                    d
+                }
+            };
+            self.lights[l.index] = match l.local {
+                Light::Point {
+                    position,
+                    intensity,
+                    spot,
+                    range,
+                } => Light::Point {
+                    position: m.transform_point3(position),
+                    intensity,
+                    spot: spot.map(|s| Spot {
+                        axis: turn(s.axis),
+                        ..s
+                    }),
+                    range,
+                },
+                Light::Directional {
+                    direction,
+                    irradiance,
+                } => Light::Directional {
+                    direction: turn(direction),
+                    irradiance,
+                },
+            };
+        }
+    }
+
+    /// Moves everything added since triangle `first_triangle` and light `first_light` (one
+    /// object of a scene file) along `track`, after any motion of its own (a glTF asset's
+    /// animation).
+    pub(crate) fn add_track(&mut self, track: Track, first_triangle: usize, first_light: usize) {
+        let mut gaps = Vec::new();
+        let mut covered = first_triangle;
+        for a in self
+            .animated
+            .iter_mut()
+            .filter(|a| a.range.start >= first_triangle)
+        {
+            if a.range.start > covered {
+                gaps.push(covered..a.range.start);
+            }
+            covered = a.range.end;
+            a.motion.track = Some(track.clone());
+        }
+        if self.triangles.len() > covered {
+            gaps.push(covered..self.triangles.len());
+        }
+        let rigid = Motion {
+            track: Some(track),
+            nodes: None,
+        };
+        for range in gaps {
+            self.animated.push(Animated {
+                local: self.triangles[range.clone()].to_vec(),
+                range,
+                motion: rigid.clone(),
+                local_tangents: Vec::new(),
+            });
+        }
+        self.animated.sort_by_key(|a| a.range.start);
+        for l in self
+            .animated_lights
+            .iter_mut()
+            .filter(|l| l.index >= first_light)
+        {
+            l.motion.track = rigid.track.clone();
+        }
+        for index in first_light..self.lights.len() {
+            if !self.animated_lights.iter().any(|l| l.index == index) {
+                self.animated_lights.push(AnimatedLight {
+                    index,
+                    local: self.lights[index],
+                    motion: rigid.clone(),
+                });
             }
         }
     }
@@ -749,7 +903,7 @@ impl Scene {
 
     /// Whether anything moves (objects or the rig).
     pub fn is_animated(&self) -> bool {
-        !self.animated.is_empty() || self.rig_track.is_some()
+        !self.animated.is_empty() || !self.animated_lights.is_empty() || self.rig_track.is_some()
     }
 
     /// Registers an object name and returns its id (1-based).
@@ -835,13 +989,16 @@ impl Scene {
 
     /// Loads an OBJ, glTF or GLB file as one object named `name`. `world_from_asset` places
     /// the asset's coordinates in the world (include [`world_from_y_up`] for y-up assets).
-    /// `material` overrides the asset's own materials.
+    /// `material` overrides the asset's own materials. `animation` chooses which of a glTF
+    /// file's animations move its meshes and lights ([`Scene::animated`], posed by
+    /// [`Scene::set_time`]).
     pub fn add_mesh_file(
         &mut self,
         path: &Path,
         name: &str,
         world_from_asset: Mat4,
         material: Option<u32>,
+        animation: &AnimationChoice,
     ) -> Result<()> {
         let ext = path
             .extension()
@@ -852,7 +1009,9 @@ impl Scene {
         let before = self.triangles.len();
         match ext.as_str() {
             "obj" => obj_load::load(self, path, object, world_from_asset, material)?,
-            "gltf" | "glb" => gltf_load::load(self, path, object, world_from_asset, material)?,
+            "gltf" | "glb" => {
+                gltf_load::load(self, path, object, world_from_asset, material, animation)?
+            }
             _ => {
                 return Err(Error::Invalid(format!(
                     "{}: expected an .obj, .gltf or .glb mesh",

@@ -1,0 +1,418 @@
+//! Motion of objects and lights over time: a scene file's rigid keyframes ([`Track`]) and an
+//! asset's own node animation (glTF's channels of translation, rotation and scale, with step,
+//! linear and cubic-spline interpolation, composed down the node hierarchy).
+//!
+//! Time is seconds (`frame / frames_per_second`). Before its first keyframe and after its last
+//! a channel holds its first and last value, as a scene file's keyframes do (glTF viewers
+//! often loop instead; a capture's frames are then the asset's one pass through its keys).
+
+use std::sync::Arc;
+
+use glam::{DAffine3, DQuat, DVec3};
+
+use super::Track;
+
+/// How a channel's value runs between two keyframes (glTF's `interpolation`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Interpolation {
+    /// The earlier key's value until the next key.
+    Step,
+    /// Linear interpolation; rotations by slerp, the short way round.
+    Linear,
+    /// A cubic Hermite spline through the values with each key's in- and out-tangents (per
+    /// second); rotations are normalised afterwards.
+    CubicSpline,
+}
+
+/// A value a channel animates: a vector (translation, scale) or a rotation.
+pub trait Animatable: Copy + std::fmt::Debug {
+    /// The value a fraction `f` of the way from `a` to `b` ([`Interpolation::Linear`]).
+    fn linear(a: Self, b: Self, f: f64) -> Self;
+    /// `a * wa + b * wb + c * wc + d * wd`, component by component (the spline's terms).
+    fn combine(terms: [(Self, f64); 4]) -> Self;
+    /// The value made valid after the spline (a rotation normalised).
+    fn finish(self) -> Self;
+}
+
+impl Animatable for DVec3 {
+    fn linear(a: Self, b: Self, f: f64) -> Self {
+        a.lerp(b, f)
+    }
+    fn combine(terms: [(Self, f64); 4]) -> Self {
+        terms.iter().map(|(v, w)| *v * *w).sum()
+    }
+    fn finish(self) -> Self {
+        self
+    }
+}
+
+impl Animatable for DQuat {
+    fn linear(a: Self, b: Self, f: f64) -> Self {
+        a.slerp(b, f)
+    }
+    fn combine(terms: [(Self, f64); 4]) -> Self {
+        let v: glam::DVec4 = terms.iter().map(|(q, w)| glam::DVec4::from(*q) * *w).sum();
+        DQuat::from_vec4(v)
+    }
+    fn finish(self) -> Self {
+        self.normalize()
+    }
+}
+
+/// Keyframed values of one property of one node.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Channel<T> {
+    times: Vec<f64>,
+    /// One per time, or for [`Interpolation::CubicSpline`] three per time: in-tangent, value,
+    /// out-tangent.
+    values: Vec<T>,
+    interpolation: Interpolation,
+}
+
+impl<T: Animatable> Channel<T> {
+    /// A channel from `times` (seconds, at least one, finite and strictly increasing) and
+    /// their `values` (as many, or three times as many for a cubic spline); why not if not.
+    pub fn new(
+        times: Vec<f64>,
+        values: Vec<T>,
+        interpolation: Interpolation,
+    ) -> Result<Self, String> {
+        if times.is_empty() {
+            return Err("has no keyframes; expected at least one".into());
+        }
+        if let Some(k) = times.iter().position(|t| !t.is_finite()) {
+            return Err(format!(
+                "has time {} at key {k}; expected finite seconds",
+                times[k]
+            ));
+        }
+        if let Some(k) = times.windows(2).position(|w| !(w[1] > w[0])) {
+            return Err(format!(
+                "has time {} at key {} after {} at key {k}; expected strictly increasing times",
+                times[k + 1],
+                k + 1,
+                times[k]
+            ));
+        }
+        let per_key = if interpolation == Interpolation::CubicSpline {
+            3
+        } else {
+            1
+        };
+        if values.len() != per_key * times.len() {
+            return Err(format!(
+                "has {} values for {} keyframes; expected {}",
+                values.len(),
+                times.len(),
+                per_key * times.len()
+            ));
+        }
+        Ok(Channel {
+            times,
+            values,
+            interpolation,
+        })
+    }
+
+    /// Key `k`'s value.
+    fn value(&self, k: usize) -> T {
+        match self.interpolation {
+            Interpolation::CubicSpline => self.values[3 * k + 1],
+            _ => self.values[k],
+        }
+    }
+
+    /// The value at time `t` seconds (held before the first key and after the last).
+    pub fn at(&self, t: f64) -> T {
+        let times = &self.times;
+        let last = times.len() - 1;
+        if !(t > times[0]) {
+            return self.value(0);
+        }
+        if t >= times[last] {
+            return self.value(last);
+        }
+        let k = times.partition_point(|&x| x <= t) - 1;
+        let dt = times[k + 1] - times[k];
+        let s = (t - times[k]) / dt;
+        match self.interpolation {
+            Interpolation::Step => self.value(k),
+            Interpolation::Linear => T::linear(self.value(k), self.value(k + 1), s),
+            Interpolation::CubicSpline => {
+                // glTF 2.0, Appendix C: p(s) = (2s^3 - 3s^2 + 1) v_k + (s^3 - 2s^2 + s) dt b_k
+                // + (-2s^3 + 3s^2) v_k+1 + (s^3 - s^2) dt a_k+1, with b_k key k's out-tangent
+                // and a_k+1 key k+1's in-tangent.
+                let (s2, s3) = (s * s, s * s * s);
+                let out_k = self.values[3 * k + 2];
+                let in_next = self.values[3 * (k + 1)];
+                T::combine([
+                    (self.value(k), 2.0 * s3 - 3.0 * s2 + 1.0),
+                    (out_k, (s3 - 2.0 * s2 + s) * dt),
+                    (self.value(k + 1), -2.0 * s3 + 3.0 * s2),
+                    (in_next, (s3 - s2) * dt),
+                ])
+                .finish()
+            }
+        }
+    }
+}
+
+/// One animated node: its own transform at rest and the channels that replace its parts.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NodeTrack {
+    /// The node's translation, rotation (unit) and scale where no channel animates them.
+    pub rest: (DVec3, DQuat, DVec3),
+    /// Translation channel, metres in the parent's frame.
+    pub translation: Option<Channel<DVec3>>,
+    /// Rotation channel (unit quaternions).
+    pub rotation: Option<Channel<DQuat>>,
+    /// Scale channel.
+    pub scale: Option<Channel<DVec3>>,
+}
+
+impl NodeTrack {
+    /// Parent from node at time `t` seconds: `T * R * S`, as glTF composes them.
+    pub fn at(&self, t: f64) -> DAffine3 {
+        let (t0, r0, s0) = self.rest;
+        let tr = self.translation.as_ref().map_or(t0, |c| c.at(t));
+        let r = self.rotation.as_ref().map_or(r0, |c| c.at(t));
+        let s = self.scale.as_ref().map_or(s0, |c| c.at(t));
+        DAffine3::from_scale_rotation_translation(s, r, tr)
+    }
+}
+
+/// One step down a node hierarchy: a fixed transform or an animated node.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Link {
+    /// Parent from child, fixed.
+    Fixed(DAffine3),
+    /// Parent from child, animated.
+    Node(Arc<NodeTrack>),
+}
+
+/// An asset's node animation of one mesh (or light): `world(t) = outer * links(t)`, the links
+/// from the asset's root down to the node, posing geometry given in the node's own frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NodeMotion {
+    /// World from asset (the scene file's placement and the y-up turn), fixed.
+    outer: DAffine3,
+    outer_inverse: DAffine3,
+    links: Vec<Link>,
+}
+
+impl NodeMotion {
+    /// The motion of geometry under `links` (root first, at least one animated) placed in the
+    /// world by the invertible `outer`.
+    pub fn new(outer: DAffine3, links: Vec<Link>) -> Self {
+        // Consecutive fixed links are multiplied once here, not at every frame.
+        let mut merged: Vec<Link> = Vec::new();
+        for link in links {
+            match (merged.last_mut(), link) {
+                (Some(Link::Fixed(a)), Link::Fixed(b)) => *a *= b,
+                (_, link) => merged.push(link),
+            }
+        }
+        NodeMotion {
+            outer,
+            outer_inverse: outer.inverse(),
+            links: merged,
+        }
+    }
+
+    /// How geometry loaded at `outer` (the node's own coordinates placed by `outer` alone)
+    /// moves at time `t`: `outer * links(t) * outer^-1`.
+    pub fn at(&self, t: f64) -> DAffine3 {
+        let chain = self.links.iter().fold(DAffine3::IDENTITY, |m, l| match l {
+            Link::Fixed(f) => m * *f,
+            Link::Node(n) => m * n.at(t),
+        });
+        self.outer * chain * self.outer_inverse
+    }
+}
+
+/// How a moving object's triangles (or a light) move from where they were loaded: a scene
+/// file's rigid keyframes applied after the asset's own node animation.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Motion {
+    /// The scene file's keyframes (world from object), rigid.
+    pub track: Option<Track>,
+    /// The asset's node animation.
+    pub nodes: Option<NodeMotion>,
+}
+
+impl Motion {
+    /// World from as-loaded at time `t` seconds.
+    pub fn at(&self, t: f64) -> DAffine3 {
+        let track = self
+            .track
+            .as_ref()
+            .map_or(DAffine3::IDENTITY, |tr| tr.at(t));
+        match &self.nodes {
+            Some(n) => track * n.at(t),
+            None => track,
+        }
+    }
+
+    /// Whether the motion is rigid at every time (keyframes only): normals then turn with
+    /// the rotation, and tangents kept in a triangle's frame stay valid.
+    pub fn is_rigid(&self) -> bool {
+        self.nodes.is_none()
+    }
+}
+
+/// Which of a glTF asset's animations play (a scene file's `animation`).
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub enum AnimationChoice {
+    /// All of them at once (the default); two animating the same node property is an error.
+    #[default]
+    All,
+    /// None: the nodes keep their own transforms.
+    None,
+    /// The one with this name.
+    Named(String),
+    /// The one at this index.
+    Index(usize),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: DVec3, b: DVec3) -> bool {
+        (a - b).length() < 1e-12
+    }
+
+    /// Step, linear and cubic-spline values against the formulas worked by hand.
+    #[test]
+    fn channels_interpolate_as_gltf_defines() {
+        let v = |x: f64| DVec3::new(x, 2.0 * x, 0.0);
+        let step = Channel::new(vec![1.0, 3.0], vec![v(1.0), v(5.0)], Interpolation::Step).unwrap();
+        let linear =
+            Channel::new(vec![1.0, 3.0], vec![v(1.0), v(5.0)], Interpolation::Linear).unwrap();
+        for (t, s, l) in [
+            (0.0, 1.0, 1.0),
+            (1.0, 1.0, 1.0),
+            (1.5, 1.0, 2.0),
+            (2.9, 1.0, 4.8),
+            (3.0, 5.0, 5.0),
+            (9.0, 5.0, 5.0),
+        ] {
+            assert!(close(step.at(t), v(s)), "step at {t}: {}", step.at(t));
+            assert!(close(linear.at(t), v(l)), "linear at {t}: {}", linear.at(t));
+        }
+        // Keys at 0 s (value 0, out-tangent 2 per second) and 2 s (value 1, in-tangent -1):
+        // at s = 1/4 of the 2 s span the Hermite weights are 27/32, 9/64, 5/32 and -3/64, so
+        // the value is 9/64 * 2 * 2 + 5/32 * 1 - 3/64 * 2 * (-1) = 0.8125.
+        let x = |x: f64| DVec3::new(x, 0.0, 0.0);
+        let spline = Channel::new(
+            vec![0.0, 2.0],
+            vec![x(7.0), x(0.0), x(2.0), x(-1.0), x(1.0), x(9.0)],
+            Interpolation::CubicSpline,
+        )
+        .unwrap();
+        assert!(close(spline.at(0.5), x(0.8125)), "{}", spline.at(0.5));
+        assert!(close(spline.at(0.0), x(0.0)) && close(spline.at(2.0), x(1.0)));
+        assert!(close(spline.at(-1.0), x(0.0)) && close(spline.at(5.0), x(1.0)));
+    }
+
+    /// Rotations: slerp the short way round, and a spline's result normalised.
+    #[test]
+    fn rotations_slerp_the_short_way_and_splines_are_normalised() {
+        let about_y = |deg: f64| DQuat::from_rotation_y(deg.to_radians());
+        let c = Channel::new(
+            vec![0.0, 1.0],
+            // 350 degrees is -10: the short way from 10 passes through 0.
+            vec![about_y(10.0), about_y(350.0)],
+            Interpolation::Linear,
+        )
+        .unwrap();
+        let half = c.at(0.5) * DVec3::X;
+        assert!(close(half, DVec3::X), "{half}");
+        let quarter = c.at(0.25) * DVec3::X;
+        assert!(close(quarter, about_y(5.0) * DVec3::X), "{quarter}");
+        let zero = DQuat::from_xyzw(0.0, 0.0, 0.0, 0.0);
+        let s = Channel::new(
+            vec![0.0, 1.0],
+            vec![zero, about_y(0.0), zero, zero, about_y(90.0), zero],
+            Interpolation::CubicSpline,
+        )
+        .unwrap();
+        let mid = s.at(0.5);
+        assert!((mid.length() - 1.0).abs() < 1e-12, "{mid}");
+        // Equal weights 1/2 on the two values: their normalised sum, 45 degrees.
+        assert!(close(mid * DVec3::X, about_y(45.0) * DVec3::X), "{mid}");
+    }
+
+    #[test]
+    fn bad_channels_are_refused() {
+        let v = DVec3::ZERO;
+        let e = |t: Vec<f64>, n: usize, i| Channel::new(t, vec![v; n], i).unwrap_err();
+        assert!(e(vec![], 0, Interpolation::Linear).contains("no keyframes"));
+        assert!(e(vec![0.0, 0.0], 2, Interpolation::Linear).contains("strictly increasing"));
+        assert!(e(vec![1.0, 0.5], 2, Interpolation::Step).contains("key 1 after 1"));
+        assert!(e(vec![0.0, f64::NAN], 2, Interpolation::Linear).contains("finite"));
+        assert!(e(vec![0.0, 1.0], 2, Interpolation::CubicSpline).contains("expected 6"));
+    }
+
+    /// A child spun about its parent's y axis while the parent slides along x, placed by an
+    /// outer turn: the motion of geometry loaded at `outer` alone.
+    #[test]
+    fn node_motion_composes_down_the_hierarchy() {
+        let slide = NodeTrack {
+            rest: (DVec3::ZERO, DQuat::IDENTITY, DVec3::ONE),
+            translation: Some(
+                Channel::new(
+                    vec![0.0, 1.0],
+                    vec![DVec3::ZERO, DVec3::new(4.0, 0.0, 0.0)],
+                    Interpolation::Linear,
+                )
+                .unwrap(),
+            ),
+            rotation: None,
+            scale: None,
+        };
+        let spin = NodeTrack {
+            rest: (
+                DVec3::new(0.0, 0.0, 1.0),
+                DQuat::IDENTITY,
+                DVec3::splat(2.0),
+            ),
+            translation: None,
+            rotation: Some(
+                Channel::new(
+                    vec![0.0, 1.0],
+                    vec![
+                        DQuat::IDENTITY,
+                        DQuat::from_rotation_y(std::f64::consts::PI),
+                    ],
+                    Interpolation::Linear,
+                )
+                .unwrap(),
+            ),
+            scale: None,
+        };
+        let outer = DAffine3::from_rotation_x(std::f64::consts::PI);
+        let m = NodeMotion::new(
+            outer,
+            vec![
+                Link::Node(Arc::new(slide)),
+                Link::Fixed(DAffine3::IDENTITY),
+                Link::Fixed(DAffine3::from_translation(DVec3::Y)),
+                Link::Node(Arc::new(spin)),
+            ],
+        );
+        assert_eq!(m.links.len(), 3, "the fixed links merged");
+        // Node-frame point (1, 0, 0) at t = 0.5: spun 90 degrees about y to (0, 0, -1),
+        // scaled by 2 to (0, 0, -2), moved to (0, 0, -1) by the child's translation, up 1 to
+        // (0, 1, -1), slid by 2 to (2, 1, -1), turned by outer to (2, -1, 1).
+        let loaded = outer.transform_point3(DVec3::X);
+        let at = m.at(0.5).transform_point3(loaded);
+        assert!(close(at, DVec3::new(2.0, -1.0, 1.0)), "{at}");
+        let motion = Motion {
+            track: None,
+            nodes: Some(m),
+        };
+        assert!(!motion.is_rigid());
+        assert!(close(motion.at(0.5).transform_point3(loaded), at));
+    }
+}
