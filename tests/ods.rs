@@ -303,6 +303,25 @@ fn k_pass_ramps_over_exactly_the_metadata_bands() {
     }
 }
 
+/// Frames 0 to 2 of `scene`, a 128 x 64 mono panorama at 1 spp without bounces.
+fn three_mono_frames(name: &str, scene: &std::path::Path) -> TempDir {
+    let args = [
+        "--width",
+        "128",
+        "--spp",
+        "1",
+        "--bounces",
+        "0",
+        "--frames",
+        "0..2",
+    ];
+    ods(
+        name,
+        scene.to_str().unwrap(),
+        &[&args[..], &["--projection", "mono"]].concat(),
+    )
+}
+
 #[test]
 fn a_moving_rig_and_object_follow_their_keyframes() {
     let dir = temp_dir("ods-motion");
@@ -314,22 +333,7 @@ fn a_moving_rig_and_object_follow_their_keyframes() {
     );
     let scene = dir.join("moving.toml");
     std::fs::write(&scene, text).unwrap();
-    let out = ods(
-        "ods-motion-out",
-        scene.to_str().unwrap(),
-        &[
-            "--width",
-            "128",
-            "--spp",
-            "1",
-            "--bounces",
-            "0",
-            "--frames",
-            "0..2",
-            "--projection",
-            "mono",
-        ],
-    );
+    let out = three_mono_frames("ods-motion-out", &scene);
     let traj: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("trajectory.json")).unwrap())
             .unwrap();
@@ -405,22 +409,7 @@ fn a_gltf_animation_moves_its_mesh_across_frames() {
     let scene = dir.join("animated.toml");
     let object = "[[object]]\nname = \"square\"\nshape = \"mesh\"\nfile = \"slide.gltf\"\n";
     std::fs::write(&scene, format!("{base}\n{object}")).unwrap();
-    let out = ods(
-        "ods-gltf-animation-out",
-        scene.to_str().unwrap(),
-        &[
-            "--width",
-            "128",
-            "--spp",
-            "1",
-            "--bounces",
-            "0",
-            "--frames",
-            "0..2",
-            "--projection",
-            "mono",
-        ],
-    );
+    let out = three_mono_frames("ods-gltf-animation-out", &scene);
     for (f, z) in [(0, 0.5), (1, 0.8), (2, 1.1)] {
         let exr = Exr::read(&out.join(format!("{f:06}.exr")));
         // The pixel nearest theta = 0 (the +z axis) on the horizon row below the centre.
