@@ -30,8 +30,9 @@ pub trait Animatable: Copy + std::fmt::Debug {
     fn linear(a: Self, b: Self, f: f64) -> Self;
     /// `a * wa + b * wb + c * wc + d * wd`, component by component (the spline's terms).
     fn combine(terms: [(Self, f64); 4]) -> Self;
-    /// The value made valid after the spline (a rotation normalised).
-    fn finish(self) -> Self;
+    /// The value made valid after the spline (a rotation normalised; `nearer`, the nearer
+    /// key's value, where the spline passes through zero, as between opposite keys).
+    fn finish(self, nearer: Self) -> Self;
 }
 
 impl Animatable for DVec3 {
@@ -41,7 +42,7 @@ impl Animatable for DVec3 {
     fn combine(terms: [(Self, f64); 4]) -> Self {
         terms.iter().map(|(v, w)| *v * *w).sum()
     }
-    fn finish(self) -> Self {
+    fn finish(self, _: Self) -> Self {
         self
     }
 }
@@ -54,8 +55,13 @@ impl Animatable for DQuat {
         let v: glam::DVec4 = terms.iter().map(|(q, w)| glam::DVec4::from(*q) * *w).sum();
         DQuat::from_vec4(v)
     }
-    fn finish(self) -> Self {
-        self.normalize()
+    fn finish(self, nearer: Self) -> Self {
+        let length = self.length();
+        if length > 1e-9 && length.is_finite() {
+            self / length
+        } else {
+            nearer
+        }
     }
 }
 
@@ -151,7 +157,7 @@ impl<T: Animatable> Channel<T> {
                     (self.value(k + 1), -2.0 * s3 + 3.0 * s2),
                     (in_next, (s3 - s2) * dt),
                 ])
-                .finish()
+                .finish(self.value(if s < 0.5 { k } else { k + 1 }))
             }
         }
     }
@@ -341,6 +347,17 @@ mod tests {
         assert!((mid.length() - 1.0).abs() < 1e-12, "{mid}");
         // Equal weights 1/2 on the two values: their normalised sum, 45 degrees.
         assert!(close(mid * DVec3::X, about_y(45.0) * DVec3::X), "{mid}");
+        // Between opposite keys (the same rotation) the spline passes through zero halfway:
+        // the nearer key there, not NaN.
+        let q = about_y(30.0);
+        let s = Channel::new(
+            vec![0.0, 1.0],
+            vec![zero, q, zero, zero, -q, zero],
+            Interpolation::CubicSpline,
+        )
+        .unwrap();
+        let mid = s.at(0.5);
+        assert!(close(mid * DVec3::X, q * DVec3::X), "{mid}");
     }
 
     #[test]
@@ -375,7 +392,8 @@ mod tests {
             rest: (
                 DVec3::new(0.0, 0.0, 1.0),
                 DQuat::IDENTITY,
-                DVec3::splat(2.0),
+                // Not uniform: T * S * R would put the point at z = -3 instead of -2 below.
+                DVec3::new(2.0, 1.0, 3.0),
             ),
             translation: None,
             rotation: Some(

@@ -784,8 +784,12 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     .add_mesh_file(&p, &o.name, world_from_local * asset, material, &animation)
                     .map_err(|e| match e {
                         // The chosen animation is not in the file.
-                        Error::Invalid(why) if o.animation.is_some() => {
-                            Error::field(path, loc("animation"), why)
+                        Error::Field {
+                            path: mesh,
+                            location,
+                            message,
+                        } if location == "animation" && mesh == p => {
+                            Error::field(path, loc("animation"), message)
                         }
                         e => e,
                     })?;

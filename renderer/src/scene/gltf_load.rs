@@ -181,7 +181,7 @@ impl Ctx<'_> {
     }
 
     /// The animated nodes of the animations that `choice` plays (a choice of none there is
-    /// [`Error::Invalid`], for the scene file to name its field), checked: each channel's
+    /// an [`Error::Field`] at `animation`, for the scene file to name its own field), checked: each channel's
     /// times and values (translation and scale VEC3 floats; rotations VEC4 floats or
     /// normalized integers, unit quaternions within 1 %), at most one channel per node
     /// property among them, and no animated node with a `matrix`. Channels of morph target
@@ -206,28 +206,30 @@ impl Ctx<'_> {
                     .filter(|a| a.name() == Some(name.as_str()))
                     .collect();
                 if found.len() != 1 {
-                    return Err(Error::Invalid(format!(
-                        "{} has {} animations named {name:?}; expected one among: {}",
+                    let among = if all.is_empty() {
+                        "(the file has none)".to_owned()
+                    } else {
+                        names()
+                    };
+                    let why = format!(
+                        "{} has {} animations named {name:?}; expected one among: {among}",
                         self.path.display(),
                         found.len(),
-                        if all.is_empty() {
-                            "(the file has none)".to_owned()
-                        } else {
-                            names()
-                        }
-                    )));
+                    );
+                    return Err(Error::field(self.path, "animation", why));
                 }
                 found
             }
             AnimationChoice::Index(i) => match all.get(*i) {
                 Some(a) => vec![a],
                 None => {
-                    return Err(Error::Invalid(format!(
+                    let why = format!(
                         "{} has {} animations, so no animation {i}; expected an index below {}",
                         self.path.display(),
                         all.len(),
                         all.len()
-                    )));
+                    );
+                    return Err(Error::field(self.path, "animation", why));
                 }
             },
         };
@@ -2258,8 +2260,9 @@ mod tests {
     /// point light and its child node 3 a directional light, and node 2, node 0's other
     /// child, a spot light (lights shine along their node's -z). Its buffer holds, after the mesh, keyframe times 0
     /// and 1 s (accessor 3), translations (0, 0, 0) and (2, 0, 0) (accessor 4), rotations
-    /// identity and 90 degrees about y (accessor 5) and scales `scales` (accessor 6), for the
-    /// given `animations`.
+    /// identity and 90 degrees about y (accessor 5), scales `scales` (accessor 6), a cubic
+    /// spline translation (accessor 7) and the rotations as normalized 16-bit integers
+    /// (accessor 8), for the given `animations`.
     fn animated_square(
         scales: [[f32; 3]; 2],
         animations: serde_json::Value,
@@ -2293,8 +2296,21 @@ mod tests {
             scales[1][2],
         ];
         floats.extend(keys.iter().flat_map(|v| v.to_le_bytes()));
+        // Bytes 208 to 280: a cubic-spline translation (in-tangent, value, out-tangent per
+        // key): value 0 with out-tangent (2, 0, 0) per second, then value (1, 0, 0).
+        let spline: [f32; 18] = [
+            9.0, 9.0, 9.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 9.0, 9.0,
+            9.0,
+        ];
+        floats.extend(spline.iter().flat_map(|v| v.to_le_bytes()));
+        // Bytes 280 to 296: the rotations as normalized 16-bit integers.
+        let r = 23170i16; // 0.70711 of 32767
+        let quantized: [i16; 8] = [0, 0, 0, 32767, 0, r, 0, r];
+        floats.extend(quantized.iter().flat_map(|v| v.to_le_bytes()));
         let view = |offset: usize, length: usize| serde_json::json!({"buffer": 0, "byteOffset": offset, "byteLength": length});
         let acc = |view: usize, ty: &str, count: usize, component: u32| serde_json::json!({"bufferView": view, "componentType": component, "count": count, "type": ty});
+        let mut quantized = acc(8, "VEC4", 2, 5122);
+        quantized["normalized"] = serde_json::json!(true);
         let mut times = acc(3, "SCALAR", 2, 5126);
         times["min"] = serde_json::json!([0.0]);
         times["max"] = serde_json::json!([1.0]);
@@ -2308,8 +2324,8 @@ mod tests {
                 {"extensions": light(2)},
             ],
             "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1}, "indices": 2}]}],
-            "bufferViews": [view(0, 48), view(48, 48), view(96, 24), view(120, 8), view(128, 24), view(152, 32), view(184, 24)],
-            "accessors": [positions(), acc(1, "VEC3", 4, 5126), acc(2, "SCALAR", 6, 5125), times, acc(4, "VEC3", 2, 5126), acc(5, "VEC4", 2, 5126), acc(6, "VEC3", 2, 5126)],
+            "bufferViews": [view(0, 48), view(48, 48), view(96, 24), view(120, 8), view(128, 24), view(152, 32), view(184, 24), view(208, 72), view(280, 16)],
+            "accessors": [positions(), acc(1, "VEC3", 4, 5126), acc(2, "SCALAR", 6, 5125), times, acc(4, "VEC3", 2, 5126), acc(5, "VEC4", 2, 5126), acc(6, "VEC3", 2, 5126), acc(7, "VEC3", 6, 5126), quantized],
             "animations": animations,
             "extensionsUsed": ["KHR_lights_punctual"],
             "extensions": {"KHR_lights_punctual": {"lights": [
@@ -2423,6 +2439,41 @@ mod tests {
         }
     }
 
+    /// A cubic-spline translation read in glTF's order (in-tangent, value, out-tangent) and
+    /// rotations stored as normalized 16-bit integers, against the values worked by hand.
+    #[test]
+    fn cubic_splines_and_quantized_rotations_are_read() {
+        let anim = animation(
+            "spline",
+            &[
+                (0, "translation", 7, "CUBICSPLINE"),
+                (1, "rotation", 8, "LINEAR"),
+            ],
+        );
+        let (buffer, json) = animated_square([[1.0; 3]; 2], serde_json::json!([anim]));
+        let mut scene = load_gltf("spline", &buffer, json).unwrap();
+        let rest = asset_triangles(&scene);
+        // At s = 1/2 of the 1 s span: the Hermite weights 1/2, 1/8, 1/2 and -1/8, so x =
+        // 1/8 * 2 + 1/2 * 1 = 0.75; the rotation halfway, 45 degrees about y.
+        for (t, x, deg) in [(0.5f64, 0.75f32, 45.0f32), (1.0, 1.0, 90.0)] {
+            scene.set_time(t);
+            let (sin, cos) = deg.to_radians().sin_cos();
+            for (tri, at_rest) in scene.triangles.iter().zip(&rest) {
+                for (p, r) in tri.p.iter().zip(at_rest) {
+                    let v = Vec3::from_array(*r) - Vec3::Z;
+                    let turned = Vec3::new(v.x * cos + v.z * sin, v.y, -v.x * sin + v.z * cos);
+                    let want = turned + Vec3::Z + Vec3::new(x, 0.0, 0.0);
+                    // The integers' rounding: 23170 / 32767 is 0.70711 against 0.707107.
+                    assert!(
+                        (asset(*p) - want).length() < 1e-4,
+                        "t = {t}: {} against {want}",
+                        asset(*p)
+                    );
+                }
+            }
+        }
+    }
+
     /// A non-uniform animated scale turns normals by the inverse transpose; a scale of zero
     /// squashes the square flat, with finite normals and nothing for a ray to hit, and a
     /// negative one mirrors it, its normals kept as the inverse transpose turns them.
@@ -2486,18 +2537,18 @@ mod tests {
             json["bufferViews"]
                 .as_array_mut()
                 .unwrap()
-                .push(serde_json::json!({"buffer": 0, "byteOffset": 208, "byteLength": 64}));
-            json["accessors"].as_array_mut().unwrap().push(serde_json::json!({"bufferView": 7, "componentType": 5126, "count": 4, "type": "VEC4"}));
+                .push(serde_json::json!({"buffer": 0, "byteOffset": 296, "byteLength": 64}));
+            json["accessors"].as_array_mut().unwrap().push(serde_json::json!({"bufferView": 9, "componentType": 5126, "count": 4, "type": "VEC4"}));
             // Texture coordinates for the normal map: the first 8 floats, the positions' x
             // and y where the square's corners lie in its plane.
             json["bufferViews"]
                 .as_array_mut()
                 .unwrap()
                 .push(serde_json::json!({"buffer": 0, "byteOffset": 0, "byteLength": 48, "byteStride": 12}));
-            json["accessors"].as_array_mut().unwrap().push(serde_json::json!({"bufferView": 8, "componentType": 5126, "count": 4, "type": "VEC2"}));
+            json["accessors"].as_array_mut().unwrap().push(serde_json::json!({"bufferView": 10, "componentType": 5126, "count": 4, "type": "VEC2"}));
             let prim = &mut json["meshes"][0]["primitives"][0];
-            prim["attributes"]["TANGENT"] = serde_json::json!(7);
-            prim["attributes"]["TEXCOORD_0"] = serde_json::json!(8);
+            prim["attributes"]["TANGENT"] = serde_json::json!(9);
+            prim["attributes"]["TEXCOORD_0"] = serde_json::json!(10);
             prim["material"] = serde_json::json!(0);
             json["materials"] = serde_json::json!([{"normalTexture": {"index": 0}}]);
             let mut scene = load_gltf("tangents", &buffer, json).unwrap();

@@ -990,8 +990,8 @@ impl Scene {
     /// Loads an OBJ, glTF or GLB file as one object named `name`. `world_from_asset` places
     /// the asset's coordinates in the world (include [`world_from_y_up`] for y-up assets).
     /// `material` overrides the asset's own materials. `animation` chooses which of a glTF
-    /// file's animations move its meshes and lights ([`Scene::animated`], posed by
-    /// [`Scene::set_time`]).
+    /// file's animations move its meshes and lights ([`Scene::animated`]): those are left as
+    /// loaded, in their nodes' own frames, until [`Scene::set_time`] poses them.
     pub fn add_mesh_file(
         &mut self,
         path: &Path,
