@@ -238,7 +238,7 @@ impl NodeMotion {
 
 /// How a moving object's triangles (or a light) move from where they were loaded: a scene
 /// file's rigid keyframes applied after the asset's own node animation.
-#[derive(Clone, Debug, PartialEq, Default)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Motion {
     /// The scene file's keyframes (world from object), rigid.
     pub track: Option<Track>,

@@ -2679,16 +2679,17 @@ mod tests {
                 &["input (accessor 3) reaches byte 12 of buffer view 3, which has 8 bytes"],
             ),
             (
-                anim(&[(1, "rotation", 6, "LINEAR")]),
+                anim(&[(1, "rotation", 7, "LINEAR")]),
                 Box::new(|j| {
-                    j["accessors"][6]["type"] = serde_json::json!("VEC4");
-                    j["bufferViews"][6]["byteLength"] = serde_json::json!(32);
-                    j["bufferViews"][6]["byteOffset"] = serde_json::json!(176);
+                    // The spline's 18 floats read as rotations: two of them, the first the
+                    // in-tangent (9, 9, 9) and the value's x, 0.
+                    j["accessors"][7]["type"] = serde_json::json!("VEC4");
+                    j["accessors"][7]["count"] = serde_json::json!(2);
                 }),
                 &[
-                    // Bytes 176 to 208: the second rotation's last half, then a scale of 1.
-                    "output 0 is [0.0, 0.70710677, 1.0, 1.0]",
-                    "of length 1.58",
+                    "output 0 is [9.0, 9.0, 9.0, 0.0]",
+                    // sqrt(3 * 81)
+                    "of length 15.588",
                     "expected a unit quaternion",
                 ],
             ),
