@@ -1,6 +1,7 @@
 //! Motion of objects and lights over time: a scene file's rigid keyframes ([`Track`]) and an
 //! asset's own node animation (glTF's channels of translation, rotation and scale, with step,
-//! linear and cubic-spline interpolation, composed down the node hierarchy).
+//! linear and cubic-spline interpolation, composed down the node hierarchy), and skins that
+//! bend a mesh with its joints ([`Skin`]).
 //!
 //! Time is seconds (`frame / frames_per_second`). Before its first keyframe and after its last
 //! a channel holds its first and last value, as a scene file's keyframes do (glTF viewers
@@ -207,8 +208,8 @@ pub struct NodeMotion {
 }
 
 impl NodeMotion {
-    /// The motion of geometry under `links` (root first, at least one animated) placed in the
-    /// world by the invertible `outer`.
+    /// The motion of geometry under `links` (root first) placed in the world by the
+    /// invertible `outer`.
     pub fn new(outer: DAffine3, links: Vec<Link>) -> Self {
         // Consecutive fixed links are multiplied once here, not at every frame.
         let mut merged: Vec<Link> = Vec::new();
@@ -223,6 +224,11 @@ impl NodeMotion {
             outer_inverse: outer.inverse(),
             links: merged,
         }
+    }
+
+    /// Whether no link is animated.
+    pub fn is_fixed(&self) -> bool {
+        self.links.iter().all(|l| matches!(l, Link::Fixed(_)))
     }
 
     /// How geometry loaded at `outer` (the node's own coordinates placed by `outer` alone)
@@ -263,6 +269,91 @@ impl Motion {
     /// the rotation, and tangents kept in a triangle's frame stay valid.
     pub fn is_rigid(&self) -> bool {
         self.nodes.is_none()
+    }
+}
+
+/// One joint of a [`Skin`]: how geometry loaded at the asset's outer transform moves with it,
+/// `outer * joint(t) * inverse_bind * outer^-1`, with `joint(t)` the joint node's transform
+/// from the asset's root.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Joint {
+    /// `outer * joint(t) * outer^-1`.
+    pub nodes: NodeMotion,
+    /// `outer * inverse_bind * outer^-1`, fixed.
+    pub bind: DAffine3,
+}
+
+impl Joint {
+    /// How geometry loaded at `outer` moves with this joint at time `t` seconds.
+    pub fn at(&self, t: f64) -> DAffine3 {
+        self.nodes.at(t) * self.bind
+    }
+}
+
+/// Linear blend skinning of one mesh (glTF's skins): each vertex moves by the sum of its
+/// joints' motions ([`Joint::at`]) weighted by its weights.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Skin {
+    joints: Vec<Joint>,
+    /// Vertex `v`'s (joint, weight) pairs are `influences[starts[v]..starts[v + 1]]`.
+    starts: Vec<u32>,
+    influences: Vec<(u32, f64)>,
+    /// Each triangle's corners as vertices, in the order of the skinned triangles.
+    pub corners: Vec<[u32; 3]>,
+}
+
+impl Skin {
+    /// A skin of `joints` with no vertices yet.
+    pub fn new(joints: Vec<Joint>) -> Self {
+        Skin {
+            joints,
+            starts: vec![0],
+            influences: Vec::new(),
+            corners: Vec::new(),
+        }
+    }
+
+    /// The number of joints.
+    pub fn joint_count(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// The number of vertices added.
+    pub fn vertex_count(&self) -> usize {
+        self.starts.len() - 1
+    }
+
+    /// Adds a vertex moved by `influences`, (joint, weight) pairs: joints below
+    /// [`Skin::joint_count`], weights positive and summing to 1 (the caller checks both).
+    pub fn add_vertex(&mut self, influences: impl IntoIterator<Item = (u32, f64)>) {
+        self.influences.extend(influences);
+        self.starts.push(self.influences.len() as u32);
+    }
+
+    /// Whether no joint moves over time, so that the skin poses its mesh once.
+    pub fn is_static(&self) -> bool {
+        self.joints.iter().all(|j| j.nodes.is_fixed())
+    }
+
+    /// Each vertex's motion at time `t` seconds, followed by `after`: `after * sum_j w_j *
+    /// joint_j(t)`.
+    pub fn vertex_motions(&self, t: f64, after: DAffine3) -> Vec<DAffine3> {
+        let joints: Vec<DAffine3> = self.joints.iter().map(|j| after * j.at(t)).collect();
+        self.starts
+            .windows(2)
+            .map(|w| {
+                let mut m = DAffine3 {
+                    matrix3: glam::DMat3::ZERO,
+                    translation: DVec3::ZERO,
+                };
+                for &(joint, weight) in &self.influences[w[0] as usize..w[1] as usize] {
+                    let j = &joints[joint as usize];
+                    m.matrix3 += j.matrix3 * weight;
+                    m.translation += j.translation * weight;
+                }
+                m
+            })
+            .collect()
     }
 }
 

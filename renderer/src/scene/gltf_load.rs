@@ -10,7 +10,8 @@
 //! where it has them) and vertex colours (`COLOR_0`). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
 //! OBJ does. `KHR_lights_punctual` lights are placed by their nodes ([`Ctx::light`]).
 //! Animations (translation, rotation and scale channels, [`Ctx::animations`]) move the
-//! meshes and lights under the nodes they target ([`super::animation`]).
+//! meshes and lights under the nodes they target ([`super::animation`]), and skins bend their
+//! meshes with their joints ([`Ctx::skinned_mesh`]).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -20,7 +21,7 @@ use glam::{DAffine3, Mat4, Vec2, Vec3, Vec4};
 use gltf::accessor::{DataType, Dimensions};
 
 use super::animation::{
-    AnimationChoice, Channel, Interpolation, Link, Motion, NodeMotion, NodeTrack,
+    AnimationChoice, Channel, Interpolation, Joint, Link, Motion, NodeMotion, NodeTrack, Skin,
 };
 use super::{
     AlphaImage, AlphaMode, Animated, AnimatedLight, ColorSource, Corners, Cutout, Glossy, Material,
@@ -59,10 +60,18 @@ pub(super) fn load(
         material_override,
         tracks: HashMap::new(),
         outer: world_from_asset,
+        chains: doc.skins().next().map(|_| HashMap::new()),
+        skinned: Vec::new(),
     };
     ctx.tracks = ctx.animations(&doc, animation)?;
     for node in gscene.nodes() {
         ctx.node(&node, world_from_asset, &mut Vec::new(), &mut Vec::new())?;
+    }
+    // Skinned meshes once every joint's place in the hierarchy is known.
+    for index in std::mem::take(&mut ctx.skinned) {
+        if let Some(node) = doc.nodes().nth(index) {
+            ctx.skinned_mesh(&node)?;
+        }
     }
     Ok(())
 }
@@ -90,6 +99,10 @@ struct Ctx<'a> {
     tracks: HashMap<usize, Arc<NodeTrack>>,
     /// World from asset.
     outer: Mat4,
+    /// Each node's links from the root (its own last), if the file has skins.
+    chains: Option<HashMap<usize, Vec<Link>>>,
+    /// The nodes with a skinned mesh, loaded after the hierarchy ([`Ctx::skinned_mesh`]).
+    skinned: Vec<usize>,
 }
 
 impl Ctx<'_> {
@@ -120,6 +133,9 @@ impl Ctx<'_> {
             Some(track) => Link::Node(track.clone()),
             None => Link::Fixed(to_f64(local)),
         });
+        if let Some(chains) = &mut self.chains {
+            chains.insert(node.index(), links.clone());
+        }
         let motion = links
             .iter()
             .any(|l| matches!(l, Link::Node(_)))
@@ -132,22 +148,10 @@ impl Ctx<'_> {
         if let Some(light) = node.light() {
             self.light(&light, node, placed)?;
         }
-        if let Some(mesh) = node.mesh() {
-            for prim in mesh.primitives() {
-                use gltf::mesh::Mode;
-                if matches!(
-                    prim.mode(),
-                    Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
-                ) {
-                    let at = format!(
-                        "mesh {} ({:?}) primitive {}",
-                        mesh.index(),
-                        mesh.name().unwrap_or(""),
-                        prim.index()
-                    );
-                    self.primitive(&prim, placed, &at)?;
-                }
-            }
+        match node.mesh() {
+            Some(_) if node.skin().is_some() => self.skinned.push(node.index()),
+            Some(mesh) => self.mesh(&mesh, placed, None)?,
+            None => {}
         }
         if let Some(motion) = motion {
             let scene = &mut *self.scene;
@@ -168,6 +172,7 @@ impl Ctx<'_> {
                         .map_or_else(Vec::new, <[_]>::to_vec),
                     range,
                     motion,
+                    skin: None,
                 });
             }
         }
@@ -178,6 +183,208 @@ impl Ctx<'_> {
         ancestors.pop();
         links.pop();
         Ok(())
+    }
+
+    /// Adds `mesh`'s triangle primitives (lists, strips and fans) placed by `world`, bent by
+    /// `skin` if given.
+    fn mesh(&mut self, mesh: &gltf::Mesh, world: Mat4, mut skin: Option<&mut Skin>) -> Result<()> {
+        use gltf::mesh::Mode;
+        for prim in mesh.primitives() {
+            if matches!(
+                prim.mode(),
+                Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
+            ) {
+                let at = format!(
+                    "mesh {} ({:?}) primitive {}",
+                    mesh.index(),
+                    mesh.name().unwrap_or(""),
+                    prim.index()
+                );
+                self.primitive(&prim, world, &at, skin.as_deref_mut())?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Adds the mesh of `node`, bent by its skin: each vertex moves with the sum of its
+    /// joints' transforms from the asset's root, each times its inverse bind matrix
+    /// (identity where the skin has none), weighted by its weights. As glTF asks, the node's
+    /// own transform is ignored. A skin whose joints no animation moves poses the mesh once;
+    /// otherwise it is posed per frame ([`Scene::animated`]). Checked: the inverse bind
+    /// matrices (one finite MAT4 per joint) and that every joint is a node of the scene.
+    fn skinned_mesh(&mut self, node: &gltf::Node) -> Result<()> {
+        let (Some(skin), Some(mesh)) = (node.skin(), node.mesh()) else {
+            return Ok(());
+        };
+        let at = format!(
+            "skin {} ({:?}), of node {}",
+            skin.index(),
+            skin.name().unwrap_or(""),
+            node.index()
+        );
+        let path = self.path;
+        let fail = |why: String| Err(Error::parse(path, format!("{at}: {why}")));
+        let joints: Vec<gltf::Node> = skin.joints().collect();
+        if joints.is_empty() {
+            return fail("has no joints; expected at least one".into());
+        }
+        let binds: Vec<Mat4> = match skin.inverse_bind_matrices() {
+            Some(acc) => {
+                let mat4 = (Dimensions::Mat4, &[DataType::F32][..]);
+                let count = Some((joints.len(), "one per joint"));
+                self.check_accessor(&acc, &at, "inverseBindMatrices", mat4, count)?;
+                let reader = skin.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
+                let binds: Vec<Mat4> = reader
+                    .read_inverse_bind_matrices()
+                    .into_iter()
+                    .flatten()
+                    .map(|m| Mat4::from_cols_array_2d(&m))
+                    .collect();
+                if let Some(k) = binds.iter().position(|m| !m.is_finite()) {
+                    return fail(format!(
+                        "inverse bind matrix {k} is {:?}; expected finite numbers",
+                        binds[k].to_cols_array()
+                    ));
+                }
+                binds
+            }
+            None => vec![Mat4::IDENTITY; joints.len()],
+        };
+        let outer = to_f64(self.outer);
+        let outer_inverse = outer.inverse();
+        let mut list = Vec::with_capacity(joints.len());
+        for (k, (joint, bind)) in joints.iter().zip(binds).enumerate() {
+            let Some(chain) = self.chains.as_ref().and_then(|c| c.get(&joint.index())) else {
+                return fail(format!(
+                    "joint {k} is node {}, which is not in the scene loaded; expected joints \
+                     among its nodes",
+                    joint.index()
+                ));
+            };
+            list.push(Joint {
+                nodes: NodeMotion::new(outer, chain.clone()),
+                bind: outer * to_f64(bind) * outer_inverse,
+            });
+        }
+        let mut bent = Skin::new(list);
+        let first = self.scene.triangles.len();
+        self.mesh(&mesh, self.outer, Some(&mut bent))?;
+        let range = first..self.scene.triangles.len();
+        debug_assert_eq!(bent.corners.len(), range.len());
+        if range.is_empty() {
+            return Ok(());
+        }
+        let scene = &mut *self.scene;
+        let animated = Animated {
+            local: scene.triangles[range.clone()].to_vec(),
+            local_tangents: scene
+                .vertex_tangents
+                .get(range.clone())
+                .map_or_else(Vec::new, <[_]>::to_vec),
+            range: range.clone(),
+            motion: Motion {
+                track: None,
+                nodes: None,
+            },
+            skin: Some(bent),
+        };
+        if !animated.skin.as_ref().is_some_and(Skin::is_static) {
+            scene.animated.push(animated);
+            return Ok(());
+        }
+        scene.pose_once(&animated, 0.0);
+        let posed = scene.triangles[range].iter().flat_map(|t| t.p);
+        if let Some(p) = posed
+            .into_iter()
+            .find(|v| !(v.abs().max_element() <= super::FAR))
+        {
+            return fail(format!("poses {}", super::far_vertex(p)));
+        }
+        Ok(())
+    }
+
+    /// Each of primitive `prim`'s `vertices` vertices' (joint, weight) pairs, from its
+    /// `JOINTS_n` and `WEIGHTS_n` sets, for a skin of `joints` joints. Checked: each set has
+    /// both or neither, set 0 is there, joints are unsigned bytes or shorts and weights floats
+    /// or normalized unsigned bytes or shorts, one per vertex; weights are finite and not
+    /// negative, the joints of weights other than 0 are below `joints`, and each vertex's
+    /// weights sum to 1 within 1 % (they are then scaled to sum to 1). Pairs of weight 0 are
+    /// dropped.
+    fn influences(
+        &self,
+        prim: &gltf::Primitive,
+        at: &str,
+        vertices: usize,
+        joints: usize,
+    ) -> Result<Vec<Vec<(u32, f64)>>> {
+        use gltf::Semantic;
+        let fail = |why: String| Err(Error::parse(self.path, format!("{at}: {why}")));
+        let mut out = vec![Vec::new(); vertices];
+        let mut set = 0;
+        loop {
+            let (j, w) = match (
+                prim.get(&Semantic::Joints(set)),
+                prim.get(&Semantic::Weights(set)),
+            ) {
+                (None, None) => break,
+                (Some(j), Some(w)) => (j, w),
+                (j, _) => {
+                    let (has, lacks) = if j.is_some() {
+                        ("JOINTS", "WEIGHTS")
+                    } else {
+                        ("WEIGHTS", "JOINTS")
+                    };
+                    return fail(format!(
+                        "has {has}_{set} but no {lacks}_{set}; expected both"
+                    ));
+                }
+            };
+            let count = Some((vertices, "one per vertex"));
+            let ints = [DataType::U8, DataType::U16];
+            let (jname, wname) = (format!("JOINTS_{set}"), format!("WEIGHTS_{set}"));
+            self.check_accessor(&j, at, &jname, (Dimensions::Vec4, &ints), count)?;
+            let floats = [DataType::F32, DataType::U8, DataType::U16];
+            self.check_accessor(&w, at, &wname, (Dimensions::Vec4, &floats), count)?;
+            self.check_normalized(&w, at, &wname)?;
+            let reader = prim.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
+            let js: Vec<[u16; 4]> = reader
+                .read_joints(set)
+                .map(|r| r.into_u16().collect())
+                .unwrap_or_default();
+            let ws: Vec<[f32; 4]> = reader
+                .read_weights(set)
+                .map(|r| r.into_f32().collect())
+                .unwrap_or_default();
+            let ok = |w: &[f32; 4]| w.iter().all(|x| x.is_finite() && *x >= 0.0);
+            self.check_vertices(at, &wname, &ws, (ok, "finite numbers >= 0"))?;
+            for (v, (j, w)) in js.iter().zip(&ws).enumerate() {
+                for (&joint, &weight) in j.iter().zip(w).filter(|(_, w)| **w != 0.0) {
+                    if usize::from(joint) >= joints {
+                        return fail(format!(
+                            "vertex {v} has {jname} {j:?} with {wname} {w:?}; expected joints \
+                             below the skin's {joints} where the weight is not 0"
+                        ));
+                    }
+                    out[v].push((u32::from(joint), f64::from(weight)));
+                }
+            }
+            set += 1;
+        }
+        if set == 0 {
+            return fail("is skinned but has no JOINTS_0 and WEIGHTS_0; expected both".into());
+        }
+        for (v, pairs) in out.iter_mut().enumerate() {
+            let sum: f64 = pairs.iter().map(|p| p.1).sum();
+            if !((sum - 1.0).abs() <= 0.01) {
+                return fail(format!(
+                    "vertex {v}'s weights sum to {sum}; expected 1 (within 1 %)"
+                ));
+            }
+            for pair in pairs.iter_mut() {
+                pair.1 /= sum;
+            }
+        }
+        Ok(out)
     }
 
     /// The animated nodes of the animations that `choice` plays (a choice of none there is
@@ -657,7 +864,16 @@ impl Ctx<'_> {
         ))
     }
 
-    fn primitive(&mut self, prim: &gltf::Primitive, world: Mat4, at: &str) -> Result<()> {
+    /// Adds primitive `prim` (at `at`, for errors) placed by `world`; bent by `skin` if
+    /// given: its vertices and the corners of its triangles are added to it, with their
+    /// `JOINTS_n` and `WEIGHTS_n` ([`Ctx::influences`]).
+    fn primitive(
+        &mut self,
+        prim: &gltf::Primitive,
+        world: Mat4,
+        at: &str,
+        skin: Option<&mut Skin>,
+    ) -> Result<()> {
         use gltf::Semantic;
         let Some(position) = prim.get(&Semantic::Positions) else {
             return Ok(());
@@ -864,8 +1080,29 @@ impl Ctx<'_> {
             }
         }
         let object = self.object;
-        let tris: Vec<(Triangle, Corners)> = indices
-            .chunks_exact(3)
+        let faces = indices.chunks_exact(3);
+        // A skinned primitive's triangles are the ones `add_local_triangles_with` keeps,
+        // those of non-zero area where `world` places them, with the corners' vertices.
+        let faces: Vec<&[u32]> = match skin {
+            None => faces.collect(),
+            Some(skin) => {
+                let base = skin.vertex_count() as u32;
+                for influences in self.influences(prim, at, positions.len(), skin.joint_count())? {
+                    skin.add_vertex(influences);
+                }
+                let kept: Vec<&[u32]> = faces
+                    .filter(|f| {
+                        let p = [0, 1, 2].map(|k| world.transform_point3(positions[f[k] as usize]));
+                        super::has_area(&p)
+                    })
+                    .collect();
+                skin.corners
+                    .extend(kept.iter().map(|f| [f[0] + base, f[1] + base, f[2] + base]));
+                kept
+            }
+        };
+        let tris: Vec<(Triangle, Corners)> = faces
+            .into_iter()
             .map(|f| {
                 let p = [0, 1, 2].map(|k| positions[f[k] as usize]);
                 let ng = (p[1] - p[0]).cross(p[2] - p[0]).normalize_or_zero();
@@ -2773,5 +3010,286 @@ mod tests {
         };
         // The spot's -z (the world's +z) turned by the keyframes: +x.
         assert!(near(spot.axis, Vec3::X), "{}", spot.axis);
+    }
+
+    /// A strip of six vertices at z = 3 (glTF's y up), x = 0, 1, 2 and y = 0, 0.5, with shading
+    /// normals (0, 1, 1) / sqrt 2 (off the strip's own, to tell an inverse transpose from the
+    /// plain matrix), as two
+    /// joints bend it: x = 0 follows joint 0 (node 1), x = 1 both by half, x = 2 joint 1
+    /// (node 2, one metre along x from joint 0). Node 0, their root, stands at z = 3, and the
+    /// inverse bind matrices undo where the joints stand, so that at rest the strip is where
+    /// its vertices put it. The mesh's node 3 stands at x = 10, which a skinned mesh ignores.
+    /// Node 2's `rotation` is `turn` (a quaternion); animation `animations` may read keyframe
+    /// times 0 and 1 s (accessor 6) and rotations identity and 90 degrees about y (accessor
+    /// 7). `weights` are the six vertices' WEIGHTS_0 (accessor 4) and `joints` their JOINTS_0
+    /// (accessor 3).
+    fn skinned_strip(
+        turn: [f32; 4],
+        joints: [[u8; 4]; 6],
+        weights: [[f32; 4]; 6],
+        animations: serde_json::Value,
+    ) -> (Vec<u8>, serde_json::Value) {
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let mut floats: Vec<f32> = Vec::new();
+        for x in [0.0, 1.0, 2.0] {
+            for y in [0.0, 0.5] {
+                floats.extend([x, y, 3.0]);
+            }
+        }
+        floats.extend([0.0, h, h].repeat(6));
+        let mut bytes: Vec<u8> = floats.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let indices = [0u32, 2, 1, 1, 2, 3, 2, 4, 3, 3, 4, 5];
+        bytes.extend(indices.iter().flat_map(|i| i.to_le_bytes()));
+        bytes.extend(joints.as_flattened());
+        let translate = |x: f32, z: f32| {
+            [
+                1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, x, 0.0, z, 1.0,
+            ]
+        };
+        let rest: Vec<f32> = weights
+            .as_flattened()
+            .iter()
+            .copied()
+            .chain(translate(0.0, -3.0))
+            .chain(translate(-1.0, -3.0))
+            .chain([0.0, 1.0])
+            .chain([0.0, 0.0, 0.0, 1.0, 0.0, h, 0.0, h])
+            .collect();
+        bytes.extend(rest.iter().flat_map(|v| v.to_le_bytes()));
+        assert_eq!(bytes.len(), 480);
+        let view = |offset: usize, length: usize| serde_json::json!({"buffer": 0, "byteOffset": offset, "byteLength": length});
+        let acc = |view: usize, ty: &str, count: usize, component: u32| serde_json::json!({"bufferView": view, "componentType": component, "count": count, "type": ty});
+        let mut positions = acc(0, "VEC3", 6, 5126);
+        positions["min"] = serde_json::json!([0.0, 0.0, 3.0]);
+        positions["max"] = serde_json::json!([2.0, 0.5, 3.0]);
+        let mut times = acc(6, "SCALAR", 2, 5126);
+        times["min"] = serde_json::json!([0.0]);
+        times["max"] = serde_json::json!([1.0]);
+        let json = serde_json::json!({
+            "scenes": [{"nodes": [0, 3]}],
+            "nodes": [
+                {"translation": [0.0, 0.0, 3.0], "children": [1]},
+                {"children": [2]},
+                {"translation": [1.0, 0.0, 0.0], "rotation": turn},
+                {"mesh": 0, "skin": 0, "translation": [10.0, 0.0, 0.0]},
+            ],
+            "skins": [{"joints": [1, 2], "inverseBindMatrices": 5}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1, "JOINTS_0": 3, "WEIGHTS_0": 4}, "indices": 2}]}],
+            "bufferViews": [view(0, 72), view(72, 72), view(144, 48), view(192, 24), view(216, 96), view(312, 128), view(440, 8), view(448, 32)],
+            "accessors": [positions, acc(1, "VEC3", 6, 5126), acc(2, "SCALAR", 12, 5125), acc(3, "VEC4", 6, 5121), acc(4, "VEC4", 6, 5126), acc(5, "MAT4", 2, 5126), times, acc(7, "VEC4", 2, 5126)],
+            "animations": animations,
+        });
+        (bytes, json)
+    }
+
+    /// [`skinned_strip`]'s joints and weights: x = 0 on joint 0, x = 1 half on each, x = 2
+    /// on joint 1.
+    const STRIP_JOINTS: [[u8; 4]; 6] = [
+        [0, 0, 0, 0],
+        [0, 0, 0, 0],
+        [0, 1, 0, 0],
+        [0, 1, 0, 0],
+        [1, 0, 0, 0],
+        [1, 0, 0, 0],
+    ];
+    const STRIP_WEIGHTS: [[f32; 4]; 6] = [
+        [1.0, 0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0, 0.0],
+        [0.5, 0.5, 0.0, 0.0],
+        [0.5, 0.5, 0.0, 0.0],
+        [1.0, 0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0, 0.0],
+    ];
+    const STRIP_FACES: [[usize; 3]; 4] = [[0, 2, 1], [1, 2, 3], [2, 4, 3], [3, 4, 5]];
+
+    /// The strip's vertices and normals (glTF coordinates) with joint 1 turned by `angle`
+    /// about y around its place (1, 0, 3), worked by hand: the x = 2 vertices turn with it,
+    /// (x, y, z) -> (x cos + z sin, y, z cos - x sin) about the pivot; the x = 1 vertices
+    /// take the mean of staying and turning, which for a turn about y through them is
+    /// staying. The normals turn with joint 1 at x = 2; at x = 1 they go through the inverse
+    /// transpose of the mean of the identity and the turn, which is the turn by half the angle
+    /// after a scale by cos(angle / 2) across y: (0, 1, 1) becomes (tan(angle / 2), 1, 1), up
+    /// to length.
+    fn strip_pose(angle: f32) -> ([Vec3; 6], [Vec3; 6]) {
+        let (sin, cos) = angle.sin_cos();
+        let turned = |y: f32| Vec3::new(1.0 + cos, y, 3.0 - sin);
+        let p = [
+            Vec3::new(0.0, 0.0, 3.0),
+            Vec3::new(0.0, 0.5, 3.0),
+            Vec3::new(1.0, 0.0, 3.0),
+            Vec3::new(1.0, 0.5, 3.0),
+            turned(0.0),
+            turned(0.5),
+        ];
+        let rest = Vec3::new(0.0, 1.0, 1.0).normalize();
+        let half = Vec3::new((angle / 2.0).tan(), 1.0, 1.0).normalize();
+        let end = Vec3::new(sin, 1.0, cos).normalize();
+        (p, [rest, rest, half, half, end, end])
+    }
+
+    fn assert_strip(scene: &Scene, (p, n): ([Vec3; 6], [Vec3; 6]), when: &str) {
+        assert_eq!(scene.triangles.len(), 4);
+        for (tri, face) in scene.triangles.iter().zip(STRIP_FACES) {
+            for (k, &v) in face.iter().enumerate() {
+                let (got_p, got_n) = (asset(tri.p[k]), asset(tri.n[k]));
+                assert!(
+                    near(got_p, p[v]),
+                    "{when}: vertex {v} at {got_p}, not {}",
+                    p[v]
+                );
+                assert!(
+                    near(got_n, n[v]),
+                    "{when}: vertex {v}'s normal {got_n}, not {}",
+                    n[v]
+                );
+            }
+        }
+    }
+
+    /// An animated joint bends the strip frame by frame, as worked by hand; a scene file's
+    /// keyframes move it afterwards.
+    #[test]
+    fn skins_bend_meshes_with_their_joints() {
+        let anim = serde_json::json!([{
+            "channels": [{"sampler": 0, "target": {"node": 2, "path": "rotation"}}],
+            "samplers": [{"input": 6, "output": 7, "interpolation": "LINEAR"}],
+        }]);
+        let (buffer, json) = skinned_strip([0.0, 0.0, 0.0, 1.0], STRIP_JOINTS, STRIP_WEIGHTS, anim);
+        let dir = crate::scratch::ScratchDir::new("gltf-skinned");
+        let mut scene = load_gltf_in(&dir, "skinned", &buffer, json).unwrap();
+        assert!(scene.is_animated());
+        let quarter = std::f32::consts::FRAC_PI_2;
+        for (t, angle) in [
+            (0.0, 0.0),
+            (0.5, quarter / 2.0),
+            (1.0, quarter),
+            (3.0, quarter),
+        ] {
+            scene.set_time(t);
+            assert_strip(&scene, strip_pose(angle), &format!("t = {t}"));
+        }
+        let toml = dir.join("scene.toml");
+        std::fs::write(
+            &toml,
+            "[[object]]\nname = \"strip\"\nshape = \"mesh\"\nfile = \"skinned.gltf\"\n\
+             keyframes = [{ time = 0.0, position = [0.0, 0.0, 0.0] }, { time = 1.0, position = [0.0, 0.0, 10.0] }]\n",
+        )
+        .unwrap();
+        let mut keyed = Scene::load(&toml).unwrap();
+        keyed.set_time(1.0);
+        let (p, _) = strip_pose(quarter);
+        for (tri, face) in keyed.triangles.iter().zip(STRIP_FACES) {
+            for (k, &v) in face.iter().enumerate() {
+                // glTF's z is the world's -z.
+                let want = asset(p[v]) + Vec3::new(0.0, 0.0, 10.0);
+                assert!(
+                    near(tri.p[k], want),
+                    "vertex {v} at {}, not {want}",
+                    tri.p[k]
+                );
+            }
+        }
+    }
+
+    /// A skin whose joints no animation moves poses its mesh once, as loaded.
+    #[test]
+    fn a_still_skin_poses_its_mesh_once() {
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let (buffer, json) = skinned_strip(
+            [0.0, h, 0.0, h],
+            STRIP_JOINTS,
+            STRIP_WEIGHTS,
+            serde_json::json!([]),
+        );
+        let scene = load_gltf("skinned-still", &buffer, json).unwrap();
+        assert!(!scene.is_animated());
+        assert_strip(&scene, strip_pose(std::f32::consts::FRAC_PI_2), "as loaded");
+    }
+
+    #[test]
+    fn bad_skins_are_refused_by_name() {
+        let none = serde_json::json!([]);
+        let identity = [0.0, 0.0, 0.0, 1.0];
+        let load = |name: &str, joints, weights, edit: &dyn Fn(&mut serde_json::Value)| {
+            let (buffer, mut json) = skinned_strip(identity, joints, weights, none.clone());
+            edit(&mut json);
+            load_gltf(name, &buffer, json).unwrap_err().to_string()
+        };
+        let keep = |_: &mut serde_json::Value| {};
+        let mut w = STRIP_WEIGHTS;
+        w[0] = [0.5, 0.0, 0.0, 0.0];
+        let e = load("skin-sum", STRIP_JOINTS, w, &keep);
+        assert!(
+            e.contains(
+                "mesh 0 (\"\") primitive 0: vertex 0's weights sum to 0.5; expected 1 (within 1 %)"
+            ),
+            "{e}"
+        );
+        w[0] = [1.5, -0.5, 0.0, 0.0];
+        let e = load("skin-negative", STRIP_JOINTS, w, &keep);
+        assert!(
+            e.contains(
+                "vertex 0 has WEIGHTS_0 [1.5, -0.5, 0.0, 0.0]; expected finite numbers >= 0"
+            ),
+            "{e}"
+        );
+        let mut j = STRIP_JOINTS;
+        j[4] = [2, 0, 0, 0];
+        let e = load("skin-joint", j, STRIP_WEIGHTS, &keep);
+        assert!(e.contains("vertex 4 has JOINTS_0 [2, 0, 0, 0] with WEIGHTS_0 [1.0, 0.0, 0.0, 0.0]; expected joints below the skin's 2"), "{e}");
+        // A joint out of range where its weight is 0 does nothing, and is let through.
+        j[4] = [1, 7, 0, 0];
+        let (buffer, json) = skinned_strip(identity, j, STRIP_WEIGHTS, none.clone());
+        load_gltf("skin-unused-joint", &buffer, json).unwrap();
+        let e = load("skin-no-weights", STRIP_JOINTS, STRIP_WEIGHTS, &|j| {
+            j["meshes"][0]["primitives"][0]["attributes"]
+                .as_object_mut()
+                .unwrap()
+                .remove("WEIGHTS_0");
+        });
+        assert!(
+            e.contains("primitive 0: has JOINTS_0 but no WEIGHTS_0; expected both"),
+            "{e}"
+        );
+        let e = load("skin-no-joints", STRIP_JOINTS, STRIP_WEIGHTS, &|j| {
+            let attributes = j["meshes"][0]["primitives"][0]["attributes"]
+                .as_object_mut()
+                .unwrap();
+            attributes.remove("WEIGHTS_0");
+            attributes.remove("JOINTS_0");
+        });
+        assert!(
+            e.contains("primitive 0: is skinned but has no JOINTS_0 and WEIGHTS_0; expected both"),
+            "{e}"
+        );
+        let e = load("skin-binds", STRIP_JOINTS, STRIP_WEIGHTS, &|j| {
+            j["accessors"][5]["count"] = serde_json::json!(1);
+        });
+        assert!(e.contains("skin 0 (\"\"), of node 3: inverseBindMatrices (accessor 5) has 1 elements; expected 2, one per joint"), "{e}");
+        let e = load("skin-joint-type", STRIP_JOINTS, STRIP_WEIGHTS, &|j| {
+            j["accessors"][3]["componentType"] = serde_json::json!(5120);
+        });
+        assert!(
+            e.contains("JOINTS_0 (accessor 3) holds Vec4 of I8; expected Vec4 of U8 or U16"),
+            "{e}"
+        );
+        let e = load("skin-outside", STRIP_JOINTS, STRIP_WEIGHTS, &|j| {
+            j["scenes"] = serde_json::json!([{"nodes": [3]}]);
+        });
+        assert!(
+            e.contains(
+                "skin 0 (\"\"), of node 3: joint 0 is node 1, which is not in the scene loaded"
+            ),
+            "{e}"
+        );
+        let (mut buffer, json) = skinned_strip(identity, STRIP_JOINTS, STRIP_WEIGHTS, none.clone());
+        buffer[312..316].copy_from_slice(&f32::NAN.to_le_bytes());
+        let e = load_gltf("skin-nan", &buffer, json)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("of node 3: inverse bind matrix 0 is [NaN, 0.0,"),
+            "{e}"
+        );
     }
 }

@@ -18,7 +18,7 @@ use glam::{DAffine3, DQuat, DVec3, Mat3, Mat4, Vec2, Vec3, Vec4};
 
 use crate::error::{Error, Result};
 use crate::io::RgbImage;
-use animation::{AnimationChoice, Motion};
+use animation::{AnimationChoice, Motion, Skin};
 
 /// Linear RGB.
 pub type Rgb = [f32; 3];
@@ -551,7 +551,7 @@ pub struct Animated {
     pub range: Range<usize>,
     /// The same triangles as loaded, before the motion: a scene file's moving object with its
     /// scale and asset rotation applied; a glTF mesh under animated nodes placed by the
-    /// asset's outer transform alone, in its node's own frame.
+    /// asset's outer transform alone, in its node's own frame (a skinned one in its mesh's).
     pub local: Vec<Triangle>,
     /// The motion.
     pub motion: Motion,
@@ -559,6 +559,9 @@ pub struct Animated {
     /// (which changes their components in the triangle's frame); empty otherwise or when the
     /// scene has none.
     pub local_tangents: Vec<[Vec4; 3]>,
+    /// The joints that bend the triangles (a glTF skin), `skin.corners` parallel to `local`;
+    /// `motion` then follows them (a scene file's keyframes alone).
+    pub skin: Option<Skin>,
 }
 
 /// A light that moves: as loaded and how it moves from there (with the mesh that brought it).
@@ -657,6 +660,118 @@ fn triangle_frame(p: &[Vec3; 3]) -> Mat3 {
     Mat3::from_cols(u, ng.cross(u), ng)
 }
 
+/// Whether the triangle with corners `p` has an area ([`Scene::add_local_triangles`] drops
+/// those without).
+pub(crate) fn has_area(p: &[Vec3; 3]) -> bool {
+    (p[1] - p[0]).cross(p[2] - p[0]).length_squared() != 0.0
+}
+
+/// f32 from f64, for posing.
+fn to_f32(m: DAffine3) -> Mat4 {
+    Mat4::from_cols_array(&glam::DMat4::from(m).to_cols_array().map(|v| v as f32))
+}
+
+/// Poses the moving triangles `a` (in `triangles`, and their tangents in `tangents`, the
+/// scene's lists) at time `t` seconds.
+fn pose(a: &Animated, t: f64, triangles: &mut [Triangle], tangents: &mut [[Vec4; 3]]) {
+    let moved = triangles[a.range.clone()].iter_mut().zip(&a.local);
+    let tangents = (!a.local_tangents.is_empty()).then(|| &mut tangents[a.range.clone()]);
+    let mut tangents = tangents.map(|t| t.iter_mut().zip(&a.local_tangents));
+    let m = a.motion.at(t);
+    match &a.skin {
+        Some(skin) => {
+            let poses: Vec<Pose> = skin
+                .vertex_motions(t, m)
+                .into_iter()
+                .map(|m| Pose::new(to_f32(m)))
+                .collect();
+            for ((dst, src), corners) in moved.zip(&skin.corners) {
+                let t = tangents.as_mut().and_then(|it| it.next());
+                deform(dst, src, t, corners.map(|v| &poses[v as usize]));
+            }
+        }
+        None if a.motion.is_rigid() => {
+            let m = to_f32(m);
+            let normal_m = Mat3::from_mat4(m);
+            for (dst, src) in moved {
+                dst.p = src.p.map(|v| m.transform_point3(v));
+                dst.n = src.n.map(|n| (normal_m * n).normalize_or_zero());
+            }
+        }
+        None => {
+            let pose = Pose::new(to_f32(m));
+            for (dst, src) in moved {
+                let t = tangents.as_mut().and_then(|it| it.next());
+                deform(dst, src, t, [&pose; 3]);
+            }
+        }
+    }
+}
+
+/// A motion as [`deform`] applies it: points by `m`; normals by its cofactor matrix, det(M)
+/// times the inverse transpose, defined (if zero) where a scale of zero leaves no inverse and
+/// turned by the determinant's sign so that a mirror keeps them as the inverse transpose
+/// would; tangents by its linear part, their handedness turned by a mirror.
+struct Pose {
+    m: Mat4,
+    linear: Mat3,
+    normal: Mat3,
+    sign: f32,
+}
+
+impl Pose {
+    fn new(m: Mat4) -> Self {
+        let linear = Mat3::from_mat4(m);
+        let sign = if linear.determinant() < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        let [c0, c1, c2] = [linear.x_axis, linear.y_axis, linear.z_axis];
+        let normal = Mat3::from_cols(c1.cross(c2), c2.cross(c0), c0.cross(c1)) * sign;
+        Pose {
+            m,
+            linear,
+            normal,
+            sign,
+        }
+    }
+}
+
+/// Poses triangle `dst` from `src` as loaded, each corner by its own pose, and its
+/// tangents, kept in the triangle's frame ([`Scene::vertex_tangents`]), from the loaded ones.
+fn deform(
+    dst: &mut Triangle,
+    src: &Triangle,
+    tangents: Option<(&mut [Vec4; 3], &[Vec4; 3])>,
+    poses: [&Pose; 3],
+) {
+    for (k, pose) in poses.iter().enumerate() {
+        dst.p[k] = pose.m.transform_point3(src.p[k]);
+        let moved = (pose.normal * src.n[k]).normalize_or_zero();
+        dst.n[k] = if moved == Vec3::ZERO { src.n[k] } else { moved };
+    }
+    let Some((dst_t, src_t)) = tangents else {
+        return;
+    };
+    // The tangents as directions: out of the loaded triangle's frame, through the motion,
+    // into the moved triangle's frame (zero where it has none, as for a triangle that the
+    // motion squashed flat).
+    let (from, into) = (triangle_frame(&src.p), triangle_frame(&dst.p).transpose());
+    for ((dst_t, &t), pose) in dst_t.iter_mut().zip(src_t).zip(poses) {
+        *dst_t = if t == Vec4::ZERO {
+            t
+        } else {
+            let moved = into * (pose.linear * (from * t.truncate()));
+            if moved.is_finite() {
+                moved.extend(t.w * pose.sign)
+            } else {
+                Vec4::ZERO
+            }
+        };
+    }
+}
+
 impl Scene {
     /// An empty scene with a black environment.
     pub fn empty(source: impl Into<PathBuf>) -> Self {
@@ -752,59 +867,8 @@ impl Scene {
 
     /// Poses every moving object and light at time `t` seconds.
     pub fn set_time(&mut self, t: f64) {
-        let to_f32 = |m: DAffine3| {
-            Mat4::from_cols_array(&glam::DMat4::from(m).to_cols_array().map(|v| v as f32))
-        };
         for a in &self.animated {
-            let m = to_f32(a.motion.at(t));
-            let triangles = self.triangles[a.range.clone()].iter_mut().zip(&a.local);
-            if a.motion.is_rigid() {
-                let normal_m = Mat3::from_mat4(m);
-                for (dst, src) in triangles {
-                    dst.p = src.p.map(|v| m.transform_point3(v));
-                    dst.n = src.n.map(|n| (normal_m * n).normalize_or_zero());
-                }
-                continue;
-            }
-            // Normals by the cofactor matrix, det(M) times the inverse transpose: defined
-            // (if zero) where an animated scale of zero leaves no inverse, and turned by the
-            // determinant's sign so that a mirror keeps them as the inverse transpose would.
-            let linear = Mat3::from_mat4(m);
-            let sign = if linear.determinant() < 0.0 {
-                -1.0
-            } else {
-                1.0
-            };
-            let [c0, c1, c2] = [linear.x_axis, linear.y_axis, linear.z_axis];
-            let normal_m = Mat3::from_cols(c1.cross(c2), c2.cross(c0), c0.cross(c1)) * sign;
-            let tangents =
-                (!a.local_tangents.is_empty()).then(|| &mut self.vertex_tangents[a.range.clone()]);
-            let mut tangents = tangents.map(|t| t.iter_mut().zip(&a.local_tangents));
-            for (dst, src) in triangles {
-                dst.p = src.p.map(|v| m.transform_point3(v));
-                dst.n = src.n.map(|n| {
-                    let moved = (normal_m * n).normalize_or_zero();
-                    if moved == Vec3::ZERO { n } else { moved }
-                });
-                let Some((dst_t, src_t)) = tangents.as_mut().and_then(|it| it.next()) else {
-                    continue;
-                };
-                // The tangents as directions: out of the loaded triangle's frame, through the
-                // motion, into the moved triangle's frame (zero where it has none, as for a
-                // triangle that the motion squashed flat).
-                let (from, into) = (triangle_frame(&src.p), triangle_frame(&dst.p).transpose());
-                *dst_t = src_t.map(|k| {
-                    if k == Vec4::ZERO {
-                        return k;
-                    }
-                    let moved = into * (linear * (from * k.truncate()));
-                    if moved.is_finite() {
-                        moved.extend(k.w * sign)
-                    } else {
-                        Vec4::ZERO
-                    }
-                });
-            }
+            pose(a, t, &mut self.triangles, &mut self.vertex_tangents);
         }
         for l in &self.animated_lights {
             let m = to_f32(l.motion.at(t));
@@ -873,6 +937,7 @@ impl Scene {
                 range,
                 motion: rigid.clone(),
                 local_tangents: Vec::new(),
+                skin: None,
             });
         }
         self.animated.sort_by_key(|a| a.range.start);
@@ -892,6 +957,12 @@ impl Scene {
                 });
             }
         }
+    }
+
+    /// Poses the triangles of `a` at time `t` seconds once, without adding it to the moving
+    /// objects (a skin whose joints do not move).
+    pub(crate) fn pose_once(&mut self, a: &Animated, t: f64) {
+        pose(a, t, &mut self.triangles, &mut self.vertex_tangents);
     }
 
     /// World from rig at time `t` seconds (identity without a rig track).
@@ -949,11 +1020,10 @@ impl Scene {
             if let Some(far) = p.into_iter().find(|v| !(v.abs().max_element() <= FAR)) {
                 return Err(far);
             }
-            let ng = (p[1] - p[0]).cross(p[2] - p[0]);
-            if ng.length_squared() == 0.0 {
+            if !has_area(&p) {
                 continue;
             }
-            let ng = ng.normalize();
+            let ng = (p[1] - p[0]).cross(p[2] - p[0]).normalize();
             let n = t.n.map(|n| {
                 let m = (normal_m * n).normalize_or_zero();
                 if m == Vec3::ZERO { ng } else { m }
