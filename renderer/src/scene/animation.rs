@@ -9,9 +9,9 @@
 
 use std::sync::Arc;
 
-use glam::{DAffine3, DQuat, DVec3};
+use glam::{DAffine3, DQuat, DVec3, Vec3};
 
-use super::Track;
+use super::{Track, Triangle};
 
 /// How a channel's value runs between two keyframes (glTF's `interpolation`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -63,6 +63,18 @@ impl Animatable for DQuat {
         } else {
             nearer
         }
+    }
+}
+
+impl Animatable for f64 {
+    fn linear(a: Self, b: Self, f: f64) -> Self {
+        a + (b - a) * f
+    }
+    fn combine(terms: [(Self, f64); 4]) -> Self {
+        terms.iter().map(|(v, w)| v * w).sum()
+    }
+    fn finish(self, _: Self) -> Self {
+        self
     }
 }
 
@@ -352,6 +364,80 @@ impl Skin {
                     m.translation += j.translation * weight;
                 }
                 m
+            })
+            .collect()
+    }
+}
+
+/// Morph targets whose weights an animation moves (glTF's `weights` channels): each
+/// triangle corner's position and normal are its base's plus the targets' offsets, each times
+/// its weight at the time.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Morph {
+    weights: Vec<Channel<f64>>,
+    /// Each triangle corner's normal before the targets, placed as its triangle is but not
+    /// normalised; zero for the geometric normal of the morphed corners.
+    normals: Vec<[Vec3; 3]>,
+    /// Per target, per triangle: each corner's (position, normal) offset, placed.
+    offsets: Vec<Vec<[(Vec3, Vec3); 3]>>,
+}
+
+impl Morph {
+    /// Morph targets with one weight channel per target and no triangles yet.
+    pub fn new(weights: Vec<Channel<f64>>) -> Self {
+        let offsets = vec![Vec::new(); weights.len()];
+        Morph {
+            weights,
+            normals: Vec::new(),
+            offsets,
+        }
+    }
+
+    /// The number of targets.
+    pub fn target_count(&self) -> usize {
+        self.weights.len()
+    }
+
+    /// Adds a triangle: its corners' base `normals` (zero: geometric) and one (position,
+    /// normal) offset per corner per target, all placed as the triangle is.
+    pub fn add_triangle(
+        &mut self,
+        normals: [Vec3; 3],
+        offsets: impl Fn(usize) -> [(Vec3, Vec3); 3],
+    ) {
+        self.normals.push(normals);
+        for (j, list) in self.offsets.iter_mut().enumerate() {
+            list.push(offsets(j));
+        }
+    }
+
+    /// The triangles `base` (as loaded, one per added triangle) with the targets' offsets at
+    /// time `t` seconds: positions moved, normals the base's plus the offsets, normalised (the
+    /// loaded one where that leaves nothing).
+    pub fn apply(&self, base: &[Triangle], t: f64) -> Vec<Triangle> {
+        let w: Vec<f32> = self.weights.iter().map(|c| c.at(t) as f32).collect();
+        base.iter()
+            .enumerate()
+            .map(|(i, tri)| {
+                let mut out = *tri;
+                let mut normals = self.normals[i];
+                for (offsets, &w) in self.offsets.iter().zip(&w).filter(|(_, w)| **w != 0.0) {
+                    for ((p, n), (dp, dn)) in out.p.iter_mut().zip(&mut normals).zip(offsets[i]) {
+                        *p += dp * w;
+                        *n += dn * w;
+                    }
+                }
+                let ng = (out.p[1] - out.p[0]).cross(out.p[2] - out.p[0]);
+                for (k, n) in out.n.iter_mut().enumerate() {
+                    let m = if self.normals[i][k] == Vec3::ZERO {
+                        ng
+                    } else {
+                        normals[k]
+                    };
+                    let m = m.normalize_or_zero();
+                    *n = if m == Vec3::ZERO { tri.n[k] } else { m };
+                }
+                out
             })
             .collect()
     }

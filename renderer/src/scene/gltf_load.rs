@@ -10,18 +10,20 @@
 //! where it has them) and vertex colours (`COLOR_0`). A primitive without a material gets a grey Lambertian, albedo 0.7, as a bare
 //! OBJ does. `KHR_lights_punctual` lights are placed by their nodes ([`Ctx::light`]).
 //! Animations (translation, rotation and scale channels, [`Ctx::animations`]) move the
-//! meshes and lights under the nodes they target ([`super::animation`]), and skins bend their
-//! meshes with their joints ([`Ctx::skinned_mesh`]).
+//! meshes and lights under the nodes they target ([`super::animation`]), skins bend their
+//! meshes with their joints ([`Ctx::skinned_mesh`]), and morph targets move vertices by their
+//! weights, fixed or animated ([`Ctx::targets`]).
 
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use glam::{DAffine3, Mat4, Vec2, Vec3, Vec4};
+use glam::{DAffine3, Mat3, Mat4, Vec2, Vec3, Vec4};
 use gltf::accessor::{DataType, Dimensions};
 
 use super::animation::{
-    AnimationChoice, Channel, Interpolation, Joint, Link, Motion, NodeMotion, NodeTrack, Skin,
+    AnimationChoice, Channel, Interpolation, Joint, Link, Morph, Motion, NodeMotion, NodeTrack,
+    Skin,
 };
 use super::{
     AlphaImage, AlphaMode, Animated, AnimatedLight, ColorSource, Corners, Cutout, Glossy, Material,
@@ -59,11 +61,12 @@ pub(super) fn load(
         alpha_maps: HashMap::new(),
         material_override,
         tracks: HashMap::new(),
+        weights: HashMap::new(),
         outer: world_from_asset,
         chains: doc.skins().next().map(|_| HashMap::new()),
         skinned: Vec::new(),
     };
-    ctx.tracks = ctx.animations(&doc, animation)?;
+    (ctx.tracks, ctx.weights) = ctx.animations(&doc, animation)?;
     for node in gscene.nodes() {
         ctx.node(&node, world_from_asset, &mut Vec::new(), &mut Vec::new())?;
     }
@@ -76,11 +79,36 @@ pub(super) fn load(
     Ok(())
 }
 
+/// A sampler's interpolation.
+fn interpolation_of(sampler: &gltf::animation::Sampler) -> Interpolation {
+    match sampler.interpolation() {
+        gltf::animation::Interpolation::Step => Interpolation::Step,
+        gltf::animation::Interpolation::Linear => Interpolation::Linear,
+        gltf::animation::Interpolation::CubicSpline => Interpolation::CubicSpline,
+    }
+}
+
 /// f64 from f32, for the animation's arithmetic.
 fn to_f64(m: Mat4) -> DAffine3 {
     DAffine3::from_mat4(glam::DMat4::from_cols_array(
         &m.to_cols_array().map(f64::from),
     ))
+}
+
+type Tracks = HashMap<usize, Arc<NodeTrack>>;
+/// A morph target's position offsets and, if it has them, normal offsets, per vertex.
+type Target = (Vec<Vec3>, Option<Vec<Vec3>>);
+type WeightTracks = HashMap<usize, Arc<Vec<Channel<f64>>>>;
+
+/// How one instance of a mesh bends: by its skin, and by its morph targets' weights.
+#[derive(Default)]
+struct Bend {
+    skin: Option<Skin>,
+    /// The targets' weights where no animation moves them (the node's, else the mesh's;
+    /// empty: all 0), applied as the mesh is loaded.
+    fixed: Vec<f32>,
+    /// The targets, where an animation moves their weights.
+    morph: Option<Morph>,
 }
 
 struct Ctx<'a> {
@@ -96,7 +124,9 @@ struct Ctx<'a> {
     alpha_maps: HashMap<usize, Option<u32>>,
     material_override: Option<u32>,
     /// The animated nodes (by index) of the animations that play.
-    tracks: HashMap<usize, Arc<NodeTrack>>,
+    tracks: Tracks,
+    /// The nodes (by index) whose morph target weights they animate: a channel per target.
+    weights: WeightTracks,
     /// World from asset.
     outer: Mat4,
     /// Each node's links from the root (its own last), if the file has skins.
@@ -148,14 +178,28 @@ impl Ctx<'_> {
         if let Some(light) = node.light() {
             self.light(&light, node, placed)?;
         }
+        let mut morph = None;
         match node.mesh() {
             Some(_) if node.skin().is_some() => self.skinned.push(node.index()),
-            Some(mesh) => self.mesh(&mesh, placed, None)?,
+            Some(mesh) => {
+                let mut bend = self.bend(node, &mesh, None);
+                self.mesh(&mesh, placed, &mut bend)?;
+                morph = bend.morph;
+            }
             None => {}
         }
+        // Triangles whose morph target weights move, if nothing else, move by them alone.
+        let motion = match (motion, &morph) {
+            (None, Some(_)) => Some(Motion {
+                track: None,
+                nodes: None,
+            }),
+            (motion, _) => motion,
+        };
+        let has_nodes = motion.as_ref().is_some_and(|m| m.nodes.is_some());
         if let Some(motion) = motion {
             let scene = &mut *self.scene;
-            for index in first_light..scene.lights.len() {
+            for index in (first_light..scene.lights.len()).filter(|_| has_nodes) {
                 scene.animated_lights.push(AnimatedLight {
                     index,
                     local: scene.lights[index],
@@ -173,6 +217,7 @@ impl Ctx<'_> {
                     range,
                     motion,
                     skin: None,
+                    morph,
                 });
             }
         }
@@ -185,9 +230,26 @@ impl Ctx<'_> {
         Ok(())
     }
 
+    /// How `node`'s instance of `mesh` bends: by `skin`, and by its morph target weights
+    /// (animated, or the node's, else the mesh's).
+    fn bend(&self, node: &gltf::Node, mesh: &gltf::Mesh, skin: Option<Skin>) -> Bend {
+        match self.weights.get(&node.index()) {
+            Some(channels) => Bend {
+                skin,
+                fixed: Vec::new(),
+                morph: Some(Morph::new(channels.to_vec())),
+            },
+            None => Bend {
+                skin,
+                fixed: node.weights().or(mesh.weights()).unwrap_or(&[]).to_vec(),
+                morph: None,
+            },
+        }
+    }
+
     /// Adds `mesh`'s triangle primitives (lists, strips and fans) placed by `world`, bent by
-    /// `skin` if given.
-    fn mesh(&mut self, mesh: &gltf::Mesh, world: Mat4, mut skin: Option<&mut Skin>) -> Result<()> {
+    /// `bend`.
+    fn mesh(&mut self, mesh: &gltf::Mesh, world: Mat4, bend: &mut Bend) -> Result<()> {
         use gltf::mesh::Mode;
         for prim in mesh.primitives() {
             if matches!(
@@ -200,7 +262,7 @@ impl Ctx<'_> {
                     mesh.name().unwrap_or(""),
                     prim.index()
                 );
-                self.primitive(&prim, world, &at, skin.as_deref_mut())?;
+                self.primitive(&prim, world, &at, bend)?;
             }
         }
         Ok(())
@@ -266,11 +328,10 @@ impl Ctx<'_> {
                 bind: outer * to_f64(bind) * outer_inverse,
             });
         }
-        let mut bent = Skin::new(list);
+        let mut bend = self.bend(node, &mesh, Some(Skin::new(list)));
         let first = self.scene.triangles.len();
-        self.mesh(&mesh, self.outer, Some(&mut bent))?;
+        self.mesh(&mesh, self.outer, &mut bend)?;
         let range = first..self.scene.triangles.len();
-        debug_assert_eq!(bent.corners.len(), range.len());
         if range.is_empty() {
             return Ok(());
         }
@@ -286,9 +347,11 @@ impl Ctx<'_> {
                 track: None,
                 nodes: None,
             },
-            skin: Some(bent),
+            skin: bend.skin,
+            morph: bend.morph,
         };
-        if !animated.skin.as_ref().is_some_and(Skin::is_static) {
+        let still = animated.morph.is_none() && animated.skin.as_ref().is_some_and(Skin::is_static);
+        if !still {
             scene.animated.push(animated);
             return Ok(());
         }
@@ -301,6 +364,43 @@ impl Ctx<'_> {
             return fail(format!("poses {}", super::far_vertex(p)));
         }
         Ok(())
+    }
+
+    /// Primitive `prim`'s morph targets (at `at`), each as its position offsets (zero where
+    /// it has none) and its normal offsets if it has them, one per vertex of its `vertices`:
+    /// checked VEC3 floats, finite. Tangent offsets are not read.
+    fn targets(&self, prim: &gltf::Primitive, at: &str, vertices: usize) -> Result<Vec<Target>> {
+        let vec3 = (Dimensions::Vec3, &[DataType::F32][..]);
+        let count = Some((vertices, "one per vertex"));
+        for (j, target) in prim.morph_targets().enumerate() {
+            for (what, acc) in [
+                ("POSITION", target.positions()),
+                ("NORMAL", target.normals()),
+            ] {
+                if let Some(acc) = acc {
+                    let what = format!("morph target {j}'s {what}");
+                    self.check_accessor(&acc, at, &what, vec3, count)?;
+                }
+            }
+        }
+        let reader = prim.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
+        let mut out = Vec::new();
+        for (j, (positions, normals, _)) in reader.read_morph_targets().enumerate() {
+            let positions: Vec<Vec3> = match positions {
+                Some(p) => p.map(Vec3::from_array).collect(),
+                None => vec![Vec3::ZERO; vertices],
+            };
+            let normals: Option<Vec<Vec3>> = normals.map(|n| n.map(Vec3::from_array).collect());
+            let finite = (|p: &Vec3| p.is_finite(), "finite numbers");
+            let what = format!("a non-finite morph target {j} POSITION offset");
+            self.check_vertices(at, &what, &positions, finite)?;
+            if let Some(normals) = &normals {
+                let what = format!("a non-finite morph target {j} NORMAL offset");
+                self.check_vertices(at, &what, normals, finite)?;
+            }
+            out.push((positions, normals));
+        }
+        Ok(out)
     }
 
     /// Each of primitive `prim`'s `vertices` vertices' (joint, weight) pairs, from its
@@ -391,13 +491,13 @@ impl Ctx<'_> {
     /// an [`Error::Field`] at `animation`, for the scene file to name its own field), checked: each channel's
     /// times and values (translation and scale VEC3 floats; rotations VEC4 floats or
     /// normalized integers, unit quaternions within 1 %), at most one channel per node
-    /// property among them, and no animated node with a `matrix`. Channels of morph target
-    /// `weights` are skipped (morph targets are not read).
+    /// property among them, and no animated node with a `matrix`; and the morph target
+    /// weights they animate, by node ([`Ctx::weight_channels`]).
     fn animations(
         &self,
         doc: &gltf::Document,
         choice: &AnimationChoice,
-    ) -> Result<HashMap<usize, Arc<NodeTrack>>> {
+    ) -> Result<(Tracks, WeightTracks)> {
         use gltf::animation::Property;
         use gltf::animation::util::ReadOutputs;
         let all: Vec<gltf::Animation> = doc.animations().collect();
@@ -442,6 +542,7 @@ impl Ctx<'_> {
         };
         let mut owner: HashMap<(usize, u8), String> = HashMap::new();
         let mut tracks: HashMap<usize, NodeTrack> = HashMap::new();
+        let mut weights = HashMap::new();
         for anim in playing {
             for ch in anim.channels() {
                 let at = format!("{} channel {}", describe(anim), ch.index());
@@ -451,7 +552,7 @@ impl Ctx<'_> {
                     Property::Translation => 0,
                     Property::Rotation => 1,
                     Property::Scale => 2,
-                    Property::MorphTargetWeights => continue,
+                    Property::MorphTargetWeights => 3,
                 };
                 if let Some(other) = owner.insert((target.index(), slot), at.clone()) {
                     return fail(format!(
@@ -460,6 +561,11 @@ impl Ctx<'_> {
                          (or its index) on the scene file's object",
                         target.index()
                     ));
+                }
+                if property == Property::MorphTargetWeights {
+                    let channels = self.weight_channels(&ch, &at)?;
+                    weights.insert(target.index(), Arc::new(channels));
+                    continue;
                 }
                 let (translation, rotation, scale) = match target.transform() {
                     gltf::scene::Transform::Decomposed {
@@ -476,11 +582,7 @@ impl Ctx<'_> {
                     }
                 };
                 let sampler = ch.sampler();
-                let interpolation = match sampler.interpolation() {
-                    gltf::animation::Interpolation::Step => Interpolation::Step,
-                    gltf::animation::Interpolation::Linear => Interpolation::Linear,
-                    gltf::animation::Interpolation::CubicSpline => Interpolation::CubicSpline,
-                };
+                let interpolation = interpolation_of(&sampler);
                 let (input, output) = (sampler.input(), sampler.output());
                 self.check_accessor(
                     &input,
@@ -577,7 +679,90 @@ impl Ctx<'_> {
                 }
             }
         }
-        Ok(tracks.into_iter().map(|(k, v)| (k, Arc::new(v))).collect())
+        let tracks = tracks.into_iter().map(|(k, v)| (k, Arc::new(v))).collect();
+        Ok((tracks, weights))
+    }
+
+    /// The morph target weights that channel `ch` (at `at`) animates, one channel per target,
+    /// checked: its node has a mesh with morph targets, its times as any channel's, its
+    /// values floats or normalized integers, finite, as many as the keys times the targets
+    /// (three times that for CUBICSPLINE).
+    fn weight_channels(
+        &self,
+        ch: &gltf::animation::Channel,
+        at: &str,
+    ) -> Result<Vec<Channel<f64>>> {
+        let fail = |why: String| Err(Error::parse(self.path, format!("{at}: {why}")));
+        let node = ch.target().node();
+        let targets = node
+            .mesh()
+            .and_then(|m| m.primitives().next())
+            .map_or(0, |p| p.morph_targets().len());
+        if targets == 0 {
+            return fail(format!(
+                "animates the morph target weights of node {}, which has no mesh with morph \
+                 targets; expected a node with one",
+                node.index()
+            ));
+        }
+        let sampler = ch.sampler();
+        let interpolation = interpolation_of(&sampler);
+        let (input, output) = (sampler.input(), sampler.output());
+        let scalar = (Dimensions::Scalar, &[DataType::F32][..]);
+        self.check_accessor(&input, at, "input", scalar, None)?;
+        let per = if interpolation == Interpolation::CubicSpline {
+            3
+        } else {
+            1
+        };
+        let count = per * input.count() * targets;
+        let why = format!(
+            "{} per keyframe for {targets} targets",
+            if per == 3 { "three" } else { "one" }
+        );
+        let types = [
+            DataType::F32,
+            DataType::I8,
+            DataType::U8,
+            DataType::I16,
+            DataType::U16,
+        ];
+        self.check_accessor(
+            &output,
+            at,
+            "output",
+            (Dimensions::Scalar, &types),
+            Some((count, &why)),
+        )?;
+        self.check_normalized(&output, at, "output")?;
+        let reader = ch.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
+        let times: Vec<f64> = reader
+            .read_inputs()
+            .into_iter()
+            .flatten()
+            .map(f64::from)
+            .collect();
+        let values: Vec<f64> = match reader.read_outputs() {
+            Some(gltf::animation::util::ReadOutputs::MorphTargetWeights(w)) => {
+                w.into_f32().map(f64::from).collect()
+            }
+            _ => Vec::new(),
+        };
+        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+            return fail(format!(
+                "output {k} is {}; expected finite numbers",
+                values[k]
+            ));
+        }
+        // The output holds, per key (and per in-tangent, value and out-tangent of a cubic
+        // spline), one value per target.
+        (0..targets)
+            .map(|j| {
+                let v = values.iter().skip(j).step_by(targets).copied().collect();
+                Channel::new(times.clone(), v, interpolation)
+                    .map_err(|e| Error::parse(self.path, format!("{at}: its sampler {e}")))
+            })
+            .collect()
     }
 
     /// Adds a `KHR_lights_punctual` light placed by its node's `world` transform: at the node's
@@ -864,15 +1049,16 @@ impl Ctx<'_> {
         ))
     }
 
-    /// Adds primitive `prim` (at `at`, for errors) placed by `world`; bent by `skin` if
-    /// given: its vertices and the corners of its triangles are added to it, with their
-    /// `JOINTS_n` and `WEIGHTS_n` ([`Ctx::influences`]).
+    /// Adds primitive `prim` (at `at`, for errors) placed by `world`, bent by `bend`: its
+    /// morph targets ([`Ctx::targets`]) moved by fixed weights as it is loaded, or added to
+    /// `bend.morph` per triangle; its vertices, with their `JOINTS_n` and `WEIGHTS_n`
+    /// ([`Ctx::influences`]), and the corners of its triangles added to `bend.skin`.
     fn primitive(
         &mut self,
         prim: &gltf::Primitive,
         world: Mat4,
         at: &str,
-        skin: Option<&mut Skin>,
+        bend: &mut Bend,
     ) -> Result<()> {
         use gltf::Semantic;
         let Some(position) = prim.get(&Semantic::Positions) else {
@@ -989,12 +1175,39 @@ impl Ctx<'_> {
         let Some(positions) = reader.read_positions() else {
             return Ok(());
         };
-        let positions: Vec<Vec3> = positions.map(Vec3::from_array).collect();
+        let mut positions: Vec<Vec3> = positions.map(Vec3::from_array).collect();
         let finite = (|p: &Vec3| p.is_finite(), "finite numbers");
         self.check_vertices(at, "a non-finite position", &positions, finite)?;
-        let normals: Option<Vec<Vec3>> = reader
+        let mut normals: Option<Vec<Vec3>> = reader
             .read_normals()
             .map(|n| n.map(Vec3::from_array).collect());
+        let targets = self.targets(prim, at, positions.len())?;
+        let weights = bend
+            .morph
+            .as_ref()
+            .map_or(bend.fixed.len(), Morph::target_count);
+        if (weights != 0 || bend.morph.is_some()) && weights != targets.len() {
+            return Err(Error::parse(
+                self.path,
+                format!(
+                    "{at}: has {} morph targets, and its node or mesh {weights} weights; expected \
+                     one weight per target",
+                    targets.len()
+                ),
+            ));
+        }
+        if bend.morph.is_none() {
+            for ((dp, dn), &w) in targets.iter().zip(&bend.fixed).filter(|(_, w)| **w != 0.0) {
+                for (p, d) in positions.iter_mut().zip(dp) {
+                    *p += *d * w;
+                }
+                if let (Some(normals), Some(dn)) = (&mut normals, dn) {
+                    for (n, d) in normals.iter_mut().zip(dn) {
+                        *n += *d * w;
+                    }
+                }
+            }
+        }
         let uvs: Option<Vec<Vec2>> = reader
             .read_tex_coords(set)
             .map(|t| t.into_f32().map(Vec2::from_array).collect());
@@ -1080,27 +1293,49 @@ impl Ctx<'_> {
             }
         }
         let object = self.object;
-        let faces = indices.chunks_exact(3);
-        // A skinned primitive's triangles are the ones `add_local_triangles_with` keeps,
-        // those of non-zero area where `world` places them, with the corners' vertices.
-        let faces: Vec<&[u32]> = match skin {
-            None => faces.collect(),
-            Some(skin) => {
-                let base = skin.vertex_count() as u32;
-                for influences in self.influences(prim, at, positions.len(), skin.joint_count())? {
-                    skin.add_vertex(influences);
-                }
-                let kept: Vec<&[u32]> = faces
-                    .filter(|f| {
-                        let p = [0, 1, 2].map(|k| world.transform_point3(positions[f[k] as usize]));
-                        super::has_area(&p)
-                    })
-                    .collect();
-                skin.corners
-                    .extend(kept.iter().map(|f| [f[0] + base, f[1] + base, f[2] + base]));
-                kept
+        let mut faces: Vec<&[u32]> = indices.chunks_exact(3).collect();
+        // A bent primitive's triangles are the ones `add_local_triangles_with` keeps, those
+        // of non-zero area where `world` places them, with what bends their corners.
+        if bend.skin.is_some() || bend.morph.is_some() {
+            faces.retain(|f| {
+                let p = [0, 1, 2].map(|k| world.transform_point3(positions[f[k] as usize]));
+                super::has_area(&p)
+            });
+        }
+        if let Some(skin) = &mut bend.skin {
+            let base = skin.vertex_count() as u32;
+            for influences in self.influences(prim, at, positions.len(), skin.joint_count())? {
+                skin.add_vertex(influences);
             }
-        };
+            skin.corners.extend(
+                faces
+                    .iter()
+                    .map(|f| [f[0] + base, f[1] + base, f[2] + base]),
+            );
+        }
+        if let Some(morph) = &mut bend.morph {
+            // The offsets placed as `add_local_triangles_with` places the triangles: positions
+            // by `world`'s linear part, normals by its inverse transpose.
+            let linear = Mat3::from_mat4(world);
+            let normal_m = linear.inverse().transpose();
+            for f in &faces {
+                let corner = |k: usize| f[k] as usize;
+                let base = match &normals {
+                    Some(n) => [0, 1, 2].map(|k| normal_m * n[corner(k)]),
+                    None => [Vec3::ZERO; 3],
+                };
+                morph.add_triangle(base, |j| {
+                    let (dp, dn) = &targets[j];
+                    [0, 1, 2].map(|k| {
+                        let dn = match (&normals, dn) {
+                            (Some(_), Some(dn)) => normal_m * dn[corner(k)],
+                            _ => Vec3::ZERO,
+                        };
+                        (linear * dp[corner(k)], dn)
+                    })
+                });
+            }
+        }
         let tris: Vec<(Triangle, Corners)> = faces
             .into_iter()
             .map(|f| {
@@ -3191,6 +3426,48 @@ mod tests {
         }
     }
 
+    /// Morph targets apply before the skin: a target that moves the x = 2 vertices 0.5
+    /// further along x, its weight animated from 0 to 1 as joint 1 turns, puts them 1.5 from
+    /// the joint's pivot, turned with it.
+    #[test]
+    fn morph_targets_apply_before_the_skin() {
+        let anim = serde_json::json!([{
+            "channels": [
+                {"sampler": 0, "target": {"node": 2, "path": "rotation"}},
+                {"sampler": 1, "target": {"node": 3, "path": "weights"}},
+            ],
+            "samplers": [
+                {"input": 6, "output": 7, "interpolation": "LINEAR"},
+                {"input": 6, "output": 9, "interpolation": "LINEAR"},
+            ],
+        }]);
+        let (mut buffer, mut json) =
+            skinned_strip([0.0, 0.0, 0.0, 1.0], STRIP_JOINTS, STRIP_WEIGHTS, anim);
+        let mut extra = [0.0f32; 18];
+        (extra[12], extra[15]) = (0.5, 0.5);
+        let floats = extra.iter().chain(&[0.0, 1.0]);
+        buffer.extend(floats.flat_map(|v| v.to_le_bytes()));
+        let views = json["bufferViews"].as_array_mut().unwrap();
+        views.push(serde_json::json!({"buffer": 0, "byteOffset": 480, "byteLength": 72}));
+        views.push(serde_json::json!({"buffer": 0, "byteOffset": 552, "byteLength": 8}));
+        let accessors = json["accessors"].as_array_mut().unwrap();
+        accessors.push(serde_json::json!({"bufferView": 8, "componentType": 5126, "count": 6, "type": "VEC3", "min": [0.0, 0.0, 0.0], "max": [0.5, 0.0, 0.0]}));
+        accessors.push(serde_json::json!({"bufferView": 9, "componentType": 5126, "count": 2, "type": "SCALAR"}));
+        json["meshes"][0]["primitives"][0]["targets"] = serde_json::json!([{"POSITION": 8}]);
+        let mut scene = load_gltf("skinned-morph", &buffer, json).unwrap();
+        for (t, w) in [(0.0, 0.0), (0.5, 0.5), (1.0, 1.0)] {
+            scene.set_time(t);
+            let angle = std::f32::consts::FRAC_PI_2 * w;
+            let (mut p, n) = strip_pose(angle);
+            // 1 + w / 2 from the pivot (1, 0, 3) instead of 1.
+            let (sin, cos) = angle.sin_cos();
+            for v in [4, 5] {
+                p[v] = Vec3::new(1.0, p[v].y, 3.0) + Vec3::new(cos, 0.0, -sin) * (1.0 + w / 2.0);
+            }
+            assert_strip(&scene, (p, n), &format!("t = {t}"));
+        }
+    }
+
     /// A skin whose joints no animation moves poses its mesh once, as loaded.
     #[test]
     fn a_still_skin_poses_its_mesh_once() {
@@ -3291,5 +3568,176 @@ mod tests {
             e.contains("of node 3: inverse bind matrix 0 is [NaN, 0.0,"),
             "{e}"
         );
+    }
+
+    /// The square of [`square`] (normals +z) with two morph targets: target 0 lifts every
+    /// vertex by 2 along z and adds (1, 0, 0) to its normal, target 1 moves vertex 3 by 1
+    /// along x. Node 0, the mesh's, is turned 90 degrees about y. Accessor 6 holds keyframe
+    /// times 0 and 1 s and accessor 7 the weights (0, 0.5) then (1, 0), for `animations`;
+    /// `mesh_weights` and `node_weights` are the mesh's and the node's `weights`.
+    fn morphing_square(
+        mesh_weights: serde_json::Value,
+        node_weights: serde_json::Value,
+        animations: serde_json::Value,
+    ) -> (Vec<u8>, serde_json::Value) {
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let mut bytes = square(&[0.0, 0.0, 1.0].repeat(4));
+        bytes.extend([0u32, 1, 2, 2, 1, 3].iter().flat_map(|i| i.to_le_bytes()));
+        let mut rest: Vec<f32> = [0.0, 0.0, 2.0].repeat(4);
+        rest.extend([1.0, 0.0, 0.0].repeat(4));
+        rest.extend([0.0; 9]);
+        rest.extend([1.0, 0.0, 0.0]);
+        rest.extend([0.0, 1.0, 0.0, 0.5, 1.0, 0.0]);
+        bytes.extend(rest.iter().flat_map(|v| v.to_le_bytes()));
+        assert_eq!(bytes.len(), 288);
+        let view = |offset: usize, length: usize| serde_json::json!({"buffer": 0, "byteOffset": offset, "byteLength": length});
+        // Floats, but for the indices (view 2).
+        let acc = |view: usize, ty: &str, count: usize| {
+            let component = if view == 2 { 5125 } else { 5126 };
+            serde_json::json!({"bufferView": view, "componentType": component, "count": count, "type": ty})
+        };
+        let mut lift = acc(3, "VEC3", 4);
+        lift["min"] = serde_json::json!([0.0, 0.0, 2.0]);
+        lift["max"] = serde_json::json!([0.0, 0.0, 2.0]);
+        let mut shift = acc(5, "VEC3", 4);
+        shift["min"] = serde_json::json!([0.0, 0.0, 0.0]);
+        shift["max"] = serde_json::json!([1.0, 0.0, 0.0]);
+        let mut times = acc(6, "SCALAR", 2);
+        times["min"] = serde_json::json!([0.0]);
+        times["max"] = serde_json::json!([1.0]);
+        let mut mesh = serde_json::json!({"primitives": [{
+            "attributes": {"POSITION": 0, "NORMAL": 1}, "indices": 2,
+            "targets": [{"POSITION": 3, "NORMAL": 4}, {"POSITION": 5}],
+        }]});
+        if !mesh_weights.is_null() {
+            mesh["weights"] = mesh_weights;
+        }
+        let mut node = serde_json::json!({"mesh": 0, "rotation": [0.0, h, 0.0, h]});
+        if !node_weights.is_null() {
+            node["weights"] = node_weights;
+        }
+        let json = serde_json::json!({
+            "scenes": [{"nodes": [0]}],
+            "nodes": [node],
+            "meshes": [mesh],
+            "bufferViews": [view(0, 48), view(48, 48), view(96, 24), view(120, 48), view(168, 48), view(216, 48), view(264, 8), view(272, 16)],
+            "accessors": [positions(), acc(1, "VEC3", 4), acc(2, "SCALAR", 6), lift, acc(4, "VEC3", 4), shift, times, acc(7, "SCALAR", 4)],
+            "animations": animations,
+        });
+        (bytes, json)
+    }
+
+    /// The morphing square's corners and normals (glTF coordinates) at weights `w`, worked
+    /// by hand: base plus `w[0]` times the lift plus `w[1]` times vertex 3's shift, the
+    /// normal (w[0], 0, 1) normalised, all turned by the node: (x, y, z) -> (z, y, -x).
+    fn assert_morphed(scene: &Scene, w: [f32; 2], when: &str) {
+        let turn = |v: Vec3| Vec3::new(v.z, v.y, -v.x);
+        let base = [
+            Vec3::new(0.0, 0.0, 2.0),
+            Vec3::new(1.0, 0.0, 2.0),
+            Vec3::new(0.0, 1.0, 2.0),
+            Vec3::new(1.0, 1.0, 2.0),
+        ];
+        let normal = turn(Vec3::new(w[0], 0.0, 1.0).normalize());
+        assert_eq!(scene.triangles.len(), 2);
+        for (tri, face) in scene.triangles.iter().zip([[0, 1, 2], [2, 1, 3]]) {
+            for (k, v) in face.into_iter().enumerate() {
+                let shift = if v == 3 { w[1] } else { 0.0 };
+                let want = turn(base[v] + Vec3::new(shift, 0.0, 2.0 * w[0]));
+                let got = asset(tri.p[k]);
+                assert!(near(got, want), "{when}: vertex {v} at {got}, not {want}");
+                let got = asset(tri.n[k]);
+                assert!(
+                    near(got, normal),
+                    "{when}: vertex {v}'s normal {got}, not {normal}"
+                );
+            }
+        }
+    }
+
+    /// Fixed weights (the node's over the mesh's) morph the mesh as loaded; animated ones
+    /// frame by frame, before the node's transform.
+    #[test]
+    fn morph_targets_move_vertices_by_their_weights() {
+        let none = serde_json::json!([]);
+        let null = serde_json::Value::Null;
+        let (buffer, json) = morphing_square(null.clone(), null.clone(), none.clone());
+        let scene = load_gltf("morph-none", &buffer, json).unwrap();
+        assert!(!scene.is_animated());
+        assert_morphed(&scene, [0.0, 0.0], "no weights");
+        let (buffer, json) =
+            morphing_square(serde_json::json!([0.5, 1.0]), null.clone(), none.clone());
+        assert_morphed(
+            &load_gltf("morph-mesh", &buffer, json).unwrap(),
+            [0.5, 1.0],
+            "the mesh's",
+        );
+        let (buffer, json) = morphing_square(
+            serde_json::json!([0.5, 1.0]),
+            serde_json::json!([0.25, 0.0]),
+            none,
+        );
+        assert_morphed(
+            &load_gltf("morph-node", &buffer, json).unwrap(),
+            [0.25, 0.0],
+            "the node's",
+        );
+        let anim = serde_json::json!([{
+            "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
+            "samplers": [{"input": 6, "output": 7, "interpolation": "LINEAR"}],
+        }]);
+        let (buffer, json) = morphing_square(serde_json::json!([0.5, 1.0]), null, anim);
+        let mut scene = load_gltf("morph-animated", &buffer, json).unwrap();
+        assert!(scene.is_animated());
+        for (t, w) in [
+            (0.0, [0.0, 0.5]),
+            (0.25, [0.25, 0.375]),
+            (1.0, [1.0, 0.0]),
+            (2.0, [1.0, 0.0]),
+        ] {
+            scene.set_time(t);
+            assert_morphed(&scene, w, &format!("t = {t}"));
+        }
+    }
+
+    #[test]
+    fn bad_morph_targets_are_refused_by_name() {
+        let null = serde_json::Value::Null;
+        let load = |name: &str,
+                    mesh_weights: serde_json::Value,
+                    anim: serde_json::Value,
+                    edit: &dyn Fn(&mut serde_json::Value)| {
+            let (buffer, mut json) = morphing_square(mesh_weights, serde_json::Value::Null, anim);
+            edit(&mut json);
+            load_gltf(name, &buffer, json).unwrap_err().to_string()
+        };
+        let keep = |_: &mut serde_json::Value| {};
+        let none = serde_json::json!([]);
+        let e = load("morph-count", serde_json::json!([1.0]), none.clone(), &keep);
+        assert!(e.contains("mesh 0 (\"\") primitive 0: has 2 morph targets, and its node or mesh 1 weights; expected one weight per target"), "{e}");
+        let e = load("morph-type", null.clone(), none.clone(), &|j| {
+            j["accessors"][4]["type"] = serde_json::json!("VEC4");
+            j["accessors"][4]["count"] = serde_json::json!(3);
+        });
+        assert!(e.contains("primitive 0: morph target 0's NORMAL (accessor 4) holds Vec4 of F32; expected Vec3 of F32"), "{e}");
+        let channel = |output: usize, node: usize| {
+            serde_json::json!([{
+                "channels": [{"sampler": 0, "target": {"node": node, "path": "weights"}}],
+                "samplers": [{"input": 6, "output": output, "interpolation": "LINEAR"}],
+            }])
+        };
+        let e = load("morph-output", null.clone(), channel(6, 0), &keep);
+        assert!(e.contains("animation 0 (\"\") channel 0: output (accessor 6) has 2 elements; expected 4, one per keyframe for 2 targets"), "{e}");
+        let e = load("morph-no-targets", null.clone(), channel(7, 1), &|j| {
+            j["nodes"] = serde_json::json!([{"mesh": 0}, {}]);
+            j["scenes"] = serde_json::json!([{"nodes": [0, 1]}]);
+        });
+        assert!(e.contains("channel 0: animates the morph target weights of node 1, which has no mesh with morph targets"), "{e}");
+        let (mut buffer, json) = morphing_square(null.clone(), null, serde_json::json!([]));
+        buffer[216..220].copy_from_slice(&f32::INFINITY.to_le_bytes());
+        let e = load_gltf("morph-inf", &buffer, json)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("primitive 0: vertex 0 has a non-finite morph target 1 POSITION offset Vec3(inf, 0.0, 0.0)"), "{e}");
     }
 }

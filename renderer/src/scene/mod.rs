@@ -18,7 +18,7 @@ use glam::{DAffine3, DQuat, DVec3, Mat3, Mat4, Vec2, Vec3, Vec4};
 
 use crate::error::{Error, Result};
 use crate::io::RgbImage;
-use animation::{AnimationChoice, Motion, Skin};
+use animation::{AnimationChoice, Morph, Motion, Skin};
 
 /// Linear RGB.
 pub type Rgb = [f32; 3];
@@ -562,6 +562,8 @@ pub struct Animated {
     /// The joints that bend the triangles (a glTF skin), `skin.corners` parallel to `local`;
     /// `motion` then follows them (a scene file's keyframes alone).
     pub skin: Option<Skin>,
+    /// Morph targets whose weights move (a glTF mesh's), applied to `local` first.
+    pub morph: Option<Morph>,
 }
 
 /// A light that moves: as loaded and how it moves from there (with the mesh that brought it).
@@ -674,7 +676,10 @@ fn to_f32(m: DAffine3) -> Mat4 {
 /// Poses the moving triangles `a` (in `triangles`, and their tangents in `tangents`, the
 /// scene's lists) at time `t` seconds.
 fn pose(a: &Animated, t: f64, triangles: &mut [Triangle], tangents: &mut [[Vec4; 3]]) {
-    let moved = triangles[a.range.clone()].iter_mut().zip(&a.local);
+    let morphed = a.morph.as_ref().map(|m| m.apply(&a.local, t));
+    let moved = triangles[a.range.clone()]
+        .iter_mut()
+        .zip(morphed.as_deref().unwrap_or(&a.local));
     let tangents = (!a.local_tangents.is_empty()).then(|| &mut tangents[a.range.clone()]);
     let mut tangents = tangents.map(|t| t.iter_mut().zip(&a.local_tangents));
     let m = a.motion.at(t);
@@ -938,6 +943,7 @@ impl Scene {
                 motion: rigid.clone(),
                 local_tangents: Vec::new(),
                 skin: None,
+                morph: None,
             });
         }
         self.animated.sort_by_key(|a| a.range.start);
