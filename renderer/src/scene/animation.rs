@@ -312,6 +312,9 @@ pub struct Skin {
     influences: Vec<(u32, f64)>,
     /// Each triangle's corners as vertices, in the order of the skinned triangles.
     pub corners: Vec<[u32; 3]>,
+    /// Whether each triangle is flat (its mesh has no normals): its corners then take the
+    /// posed triangle's own normal, not each their own.
+    pub flat: Vec<bool>,
 }
 
 impl Skin {
@@ -322,6 +325,7 @@ impl Skin {
             starts: vec![0],
             influences: Vec::new(),
             corners: Vec::new(),
+            flat: Vec::new(),
         }
     }
 
@@ -413,7 +417,8 @@ impl Morph {
 
     /// The triangles `base` (as loaded, one per added triangle) with the targets' offsets at
     /// time `t` seconds: positions moved, normals the base's plus the offsets, normalised (the
-    /// loaded one where that leaves nothing).
+    /// loaded one where that leaves nothing); a flat corner's the moved triangle's geometric
+    /// normal, on the side of its loaded one.
     pub fn apply(&self, base: &[Triangle], t: f64) -> Vec<Triangle> {
         let w: Vec<f32> = self.weights.iter().map(|c| c.at(t) as f32).collect();
         base.iter()
@@ -429,10 +434,13 @@ impl Morph {
                 }
                 let ng = (out.p[1] - out.p[0]).cross(out.p[2] - out.p[0]);
                 for (k, n) in out.n.iter_mut().enumerate() {
-                    let m = if self.normals[i][k] == Vec3::ZERO {
-                        ng
-                    } else {
+                    // The geometric normal on the loaded one's side (a mirror turns it).
+                    let m = if self.normals[i][k] != Vec3::ZERO {
                         normals[k]
+                    } else if ng.dot(tri.n[k]) < 0.0 {
+                        -ng
+                    } else {
+                        ng
                     };
                     let m = m.normalize_or_zero();
                     *n = if m == Vec3::ZERO { tri.n[k] } else { m };
@@ -463,6 +471,32 @@ mod tests {
 
     fn close(a: DVec3, b: DVec3) -> bool {
         (a - b).length() < 1e-12
+    }
+
+    /// A morphed triangle without normals takes its geometric normal on the side of the
+    /// loaded one, which a mirror puts behind its winding.
+    #[test]
+    fn flat_morphed_normals_keep_their_side() {
+        let tri = Triangle {
+            p: [Vec3::ZERO, Vec3::X, Vec3::Y],
+            n: [Vec3::NEG_Z; 3],
+            uv: [glam::Vec2::ZERO; 3],
+            material: 0,
+            object: 1,
+        };
+        let weight = Channel::new(vec![0.0], vec![1.0], Interpolation::Step).unwrap();
+        let mut morph = Morph::new(vec![weight]);
+        // Corner 1 moves along x: the triangle keeps its plane and winding.
+        morph.add_triangle([Vec3::ZERO; 3], |_| {
+            [
+                (Vec3::ZERO, Vec3::ZERO),
+                (Vec3::X, Vec3::ZERO),
+                (Vec3::ZERO, Vec3::ZERO),
+            ]
+        });
+        let out = morph.apply(&[tri], 0.0);
+        assert_eq!(out[0].p[1], Vec3::new(2.0, 0.0, 0.0));
+        assert_eq!(out[0].n, [Vec3::NEG_Z; 3]);
     }
 
     /// Step, linear and cubic-spline values against the formulas worked by hand.

@@ -308,6 +308,17 @@ impl Ctx<'_> {
                         binds[k].to_cols_array()
                     ));
                 }
+                let last_row = |m: &Mat4| Vec4::new(m.x_axis.w, m.y_axis.w, m.z_axis.w, m.w_axis.w);
+                if let Some(k) = binds
+                    .iter()
+                    .position(|m| !last_row(m).abs_diff_eq(Vec4::W, 1e-5))
+                {
+                    return fail(format!(
+                        "inverse bind matrix {k} has the last row {:?}; expected an affine \
+                         matrix, its last row [0, 0, 0, 1]",
+                        last_row(&binds[k]).to_array()
+                    ));
+                }
                 binds
             }
             None => vec![Mat4::IDENTITY; joints.len()],
@@ -403,20 +414,22 @@ impl Ctx<'_> {
         Ok(out)
     }
 
-    /// Each of primitive `prim`'s `vertices` vertices' (joint, weight) pairs, from its
-    /// `JOINTS_n` and `WEIGHTS_n` sets, for a skin of `joints` joints. Checked: each set has
-    /// both or neither, set 0 is there, joints are unsigned bytes or shorts and weights floats
-    /// or normalized unsigned bytes or shorts, one per vertex; weights are finite and not
-    /// negative, the joints of weights other than 0 are below `joints`, and each vertex's
-    /// weights sum to 1 within 1 % (they are then scaled to sum to 1). Pairs of weight 0 are
-    /// dropped.
+    /// Each of primitive `prim`'s vertices' (joint, weight) pairs, from its `JOINTS_n` and
+    /// `WEIGHTS_n` sets, for a skin of `joints` joints; `used` says which vertices its
+    /// triangles use. Checked: each set has both or neither, set 0 is there and the sets are
+    /// numbered without gaps, joints are unsigned bytes or shorts and weights floats or
+    /// normalized unsigned bytes or shorts, one per vertex; for the vertices used, weights are
+    /// finite and not negative, the joints of weights other than 0 are below `joints`, and the
+    /// weights sum to 1 within 1 % (they are then scaled to sum to 1). Pairs of weight 0, and
+    /// the unused vertices' pairs, are dropped.
     fn influences(
         &self,
         prim: &gltf::Primitive,
         at: &str,
-        vertices: usize,
+        used: &[bool],
         joints: usize,
     ) -> Result<Vec<Vec<(u32, f64)>>> {
+        let vertices = used.len();
         use gltf::Semantic;
         let fail = |why: String| Err(Error::parse(self.path, format!("{at}: {why}")));
         let mut out = vec![Vec::new(); vertices];
@@ -451,10 +464,13 @@ impl Ctx<'_> {
                 .read_joints(set)
                 .map(|r| r.into_u16().collect())
                 .unwrap_or_default();
-            let ws: Vec<[f32; 4]> = reader
+            let mut ws: Vec<[f32; 4]> = reader
                 .read_weights(set)
                 .map(|r| r.into_f32().collect())
                 .unwrap_or_default();
+            for (w, _) in ws.iter_mut().zip(used).filter(|(_, used)| !**used) {
+                *w = [0.0; 4];
+            }
             let ok = |w: &[f32; 4]| w.iter().all(|x| x.is_finite() && *x >= 0.0);
             self.check_vertices(at, &wname, &ws, (ok, "finite numbers >= 0"))?;
             for (v, (j, w)) in js.iter().zip(&ws).enumerate() {
@@ -473,7 +489,17 @@ impl Ctx<'_> {
         if set == 0 {
             return fail("is skinned but has no JOINTS_0 and WEIGHTS_0; expected both".into());
         }
-        for (v, pairs) in out.iter_mut().enumerate() {
+        let beyond = prim.attributes().find_map(|(semantic, _)| match semantic {
+            gltf::Semantic::Joints(k) | gltf::Semantic::Weights(k) if k > set => Some(k),
+            _ => None,
+        });
+        if let Some(k) = beyond {
+            return fail(format!(
+                "has JOINTS_{k} or WEIGHTS_{k} but no JOINTS_{set} and WEIGHTS_{set}; expected \
+                 sets numbered from 0 without gaps"
+            ));
+        }
+        for (v, pairs) in out.iter_mut().enumerate().filter(|(v, _)| used[*v]) {
             let sum: f64 = pairs.iter().map(|p| p.1).sum();
             if !((sum - 1.0).abs() <= 0.01) {
                 return fail(format!(
@@ -584,13 +610,7 @@ impl Ctx<'_> {
                 let sampler = ch.sampler();
                 let interpolation = interpolation_of(&sampler);
                 let (input, output) = (sampler.input(), sampler.output());
-                self.check_accessor(
-                    &input,
-                    &at,
-                    "input",
-                    (Dimensions::Scalar, &[DataType::F32]),
-                    None,
-                )?;
+                let times = self.key_times(&ch, &at)?;
                 let (per, count) = match interpolation {
                     Interpolation::CubicSpline => ("three per keyframe", 3 * input.count()),
                     _ => ("one per keyframe", input.count()),
@@ -615,12 +635,6 @@ impl Ctx<'_> {
                     self.check_normalized(&output, &at, "output")?;
                 }
                 let reader = ch.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
-                let times: Vec<f64> = reader
-                    .read_inputs()
-                    .into_iter()
-                    .flatten()
-                    .map(f64::from)
-                    .collect();
                 let values: Vec<[f32; 4]> = match reader.read_outputs() {
                     Some(ReadOutputs::Translations(v)) | Some(ReadOutputs::Scales(v)) => {
                         v.map(|[x, y, z]| [x, y, z, 0.0]).collect()
@@ -683,6 +697,17 @@ impl Ctx<'_> {
         Ok((tracks, weights))
     }
 
+    /// The key times of channel `ch` (at `at`), seconds, its `input` checked as one float
+    /// per key.
+    fn key_times(&self, ch: &gltf::animation::Channel, at: &str) -> Result<Vec<f64>> {
+        let input = ch.sampler().input();
+        let scalar = (Dimensions::Scalar, &[DataType::F32][..]);
+        self.check_accessor(&input, at, "input", scalar, None)?;
+        let reader = ch.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
+        let times = reader.read_inputs().into_iter().flatten();
+        Ok(times.map(f64::from).collect())
+    }
+
     /// The morph target weights that channel `ch` (at `at`) animates, one channel per target,
     /// checked: its node has a mesh with morph targets, its times as any channel's, its
     /// values floats or normalized integers, finite, as many as the keys times the targets
@@ -708,8 +733,7 @@ impl Ctx<'_> {
         let sampler = ch.sampler();
         let interpolation = interpolation_of(&sampler);
         let (input, output) = (sampler.input(), sampler.output());
-        let scalar = (Dimensions::Scalar, &[DataType::F32][..]);
-        self.check_accessor(&input, at, "input", scalar, None)?;
+        let times = self.key_times(ch, at)?;
         let per = if interpolation == Interpolation::CubicSpline {
             3
         } else {
@@ -736,12 +760,6 @@ impl Ctx<'_> {
         )?;
         self.check_normalized(&output, at, "output")?;
         let reader = ch.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
-        let times: Vec<f64> = reader
-            .read_inputs()
-            .into_iter()
-            .flatten()
-            .map(f64::from)
-            .collect();
         let values: Vec<f64> = match reader.read_outputs() {
             Some(gltf::animation::util::ReadOutputs::MorphTargetWeights(w)) => {
                 w.into_f32().map(f64::from).collect()
@@ -1187,11 +1205,16 @@ impl Ctx<'_> {
             .as_ref()
             .map_or(bend.fixed.len(), Morph::target_count);
         if (weights != 0 || bend.morph.is_some()) && weights != targets.len() {
+            let whose = if bend.morph.is_some() {
+                "the animation of its node's weights animates"
+            } else {
+                "its node or mesh has"
+            };
             return Err(Error::parse(
                 self.path,
                 format!(
-                    "{at}: has {} morph targets, and its node or mesh {weights} weights; expected \
-                     one weight per target",
+                    "{at}: has {} morph targets, and {whose} {weights} weights; expected one \
+                     weight per target",
                     targets.len()
                 ),
             ));
@@ -1304,7 +1327,13 @@ impl Ctx<'_> {
         }
         if let Some(skin) = &mut bend.skin {
             let base = skin.vertex_count() as u32;
-            for influences in self.influences(prim, at, positions.len(), skin.joint_count())? {
+            let mut used = vec![false; positions.len()];
+            for f in &faces {
+                for &v in f.iter() {
+                    used[v as usize] = true;
+                }
+            }
+            for influences in self.influences(prim, at, &used, skin.joint_count())? {
                 skin.add_vertex(influences);
             }
             skin.corners.extend(
@@ -1312,6 +1341,7 @@ impl Ctx<'_> {
                     .iter()
                     .map(|f| [f[0] + base, f[1] + base, f[2] + base]),
             );
+            skin.flat.extend(faces.iter().map(|_| normals.is_none()));
         }
         if let Some(morph) = &mut bend.morph {
             // The offsets placed as `add_local_triangles_with` places the triangles: positions
@@ -3257,7 +3287,9 @@ mod tests {
     /// Node 2's `rotation` is `turn` (a quaternion); animation `animations` may read keyframe
     /// times 0 and 1 s (accessor 6) and rotations identity and 90 degrees about y (accessor
     /// 7). `weights` are the six vertices' WEIGHTS_0 (accessor 4) and `joints` their JOINTS_0
-    /// (accessor 3).
+    /// (accessor 3). The mesh's second primitive, on the same vertices, has a triangle of no
+    /// area (0, 0, 1), which is dropped, and a copy of the last (3, 4, 5), its indices
+    /// accessor 8.
     fn skinned_strip(
         turn: [f32; 4],
         joints: [[u8; 4]; 6],
@@ -3291,7 +3323,8 @@ mod tests {
             .chain([0.0, 0.0, 0.0, 1.0, 0.0, h, 0.0, h])
             .collect();
         bytes.extend(rest.iter().flat_map(|v| v.to_le_bytes()));
-        assert_eq!(bytes.len(), 480);
+        bytes.extend([0u32, 0, 1, 3, 4, 5].iter().flat_map(|i| i.to_le_bytes()));
+        assert_eq!(bytes.len(), 504);
         let view = |offset: usize, length: usize| serde_json::json!({"buffer": 0, "byteOffset": offset, "byteLength": length});
         let acc = |view: usize, ty: &str, count: usize, component: u32| serde_json::json!({"bufferView": view, "componentType": component, "count": count, "type": ty});
         let mut positions = acc(0, "VEC3", 6, 5126);
@@ -3309,9 +3342,12 @@ mod tests {
                 {"mesh": 0, "skin": 0, "translation": [10.0, 0.0, 0.0]},
             ],
             "skins": [{"joints": [1, 2], "inverseBindMatrices": 5}],
-            "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1, "JOINTS_0": 3, "WEIGHTS_0": 4}, "indices": 2}]}],
-            "bufferViews": [view(0, 72), view(72, 72), view(144, 48), view(192, 24), view(216, 96), view(312, 128), view(440, 8), view(448, 32)],
-            "accessors": [positions, acc(1, "VEC3", 6, 5126), acc(2, "SCALAR", 12, 5125), acc(3, "VEC4", 6, 5121), acc(4, "VEC4", 6, 5126), acc(5, "MAT4", 2, 5126), times, acc(7, "VEC4", 2, 5126)],
+            "meshes": [{"primitives": [
+                {"attributes": {"POSITION": 0, "NORMAL": 1, "JOINTS_0": 3, "WEIGHTS_0": 4}, "indices": 2},
+                {"attributes": {"POSITION": 0, "NORMAL": 1, "JOINTS_0": 3, "WEIGHTS_0": 4}, "indices": 8},
+            ]}],
+            "bufferViews": [view(0, 72), view(72, 72), view(144, 48), view(192, 24), view(216, 96), view(312, 128), view(440, 8), view(448, 32), view(480, 24)],
+            "accessors": [positions, acc(1, "VEC3", 6, 5126), acc(2, "SCALAR", 12, 5125), acc(3, "VEC4", 6, 5121), acc(4, "VEC4", 6, 5126), acc(5, "MAT4", 2, 5126), times, acc(7, "VEC4", 2, 5126), acc(8, "SCALAR", 6, 5125)],
             "animations": animations,
         });
         (bytes, json)
@@ -3335,7 +3371,8 @@ mod tests {
         [1.0, 0.0, 0.0, 0.0],
         [1.0, 0.0, 0.0, 0.0],
     ];
-    const STRIP_FACES: [[usize; 3]; 4] = [[0, 2, 1], [1, 2, 3], [2, 4, 3], [3, 4, 5]];
+    /// The triangles of both of [`skinned_strip`]'s primitives, as loaded.
+    const STRIP_FACES: [[usize; 3]; 5] = [[0, 2, 1], [1, 2, 3], [2, 4, 3], [3, 4, 5], [3, 4, 5]];
 
     /// The strip's vertices and normals (glTF coordinates) with joint 1 turned by `angle`
     /// about y around its place (1, 0, 3), worked by hand: the x = 2 vertices turn with it,
@@ -3345,7 +3382,7 @@ mod tests {
     /// transpose of the mean of the identity and the turn, which is the turn by half the angle
     /// after a scale by cos(angle / 2) across y: (0, 1, 1) becomes (tan(angle / 2), 1, 1), up
     /// to length.
-    fn strip_pose(angle: f32) -> ([Vec3; 6], [Vec3; 6]) {
+    fn strip_pose(angle: f32) -> ([Vec3; 6], Option<[Vec3; 6]>) {
         let (sin, cos) = angle.sin_cos();
         let turned = |y: f32| Vec3::new(1.0 + cos, y, 3.0 - sin);
         let p = [
@@ -3359,12 +3396,18 @@ mod tests {
         let rest = Vec3::new(0.0, 1.0, 1.0).normalize();
         let half = Vec3::new((angle / 2.0).tan(), 1.0, 1.0).normalize();
         let end = Vec3::new(sin, 1.0, cos).normalize();
-        (p, [rest, rest, half, half, end, end])
+        (p, Some([rest, rest, half, half, end, end]))
     }
 
-    fn assert_strip(scene: &Scene, (p, n): ([Vec3; 6], [Vec3; 6]), when: &str) {
-        assert_eq!(scene.triangles.len(), 4);
+    /// Asserts the strip's triangles are at `p` with normals `n` (`None`: each triangle's
+    /// own, worked from `p`).
+    fn assert_strip(scene: &Scene, (p, n): ([Vec3; 6], Option<[Vec3; 6]>), when: &str) {
+        assert_eq!(scene.triangles.len(), STRIP_FACES.len());
         for (tri, face) in scene.triangles.iter().zip(STRIP_FACES) {
+            let flat = (p[face[1]] - p[face[0]])
+                .cross(p[face[2]] - p[face[0]])
+                .normalize();
+            let n = n.unwrap_or([flat; 6]);
             for (k, &v) in face.iter().enumerate() {
                 let (got_p, got_n) = (asset(tri.p[k]), asset(tri.n[k]));
                 assert!(
@@ -3407,6 +3450,7 @@ mod tests {
         std::fs::write(
             &toml,
             "[[object]]\nname = \"strip\"\nshape = \"mesh\"\nfile = \"skinned.gltf\"\n\
+             scale = [2.0, 1.0, 1.0]\n\
              keyframes = [{ time = 0.0, position = [0.0, 0.0, 0.0] }, { time = 1.0, position = [0.0, 0.0, 10.0] }]\n",
         )
         .unwrap();
@@ -3415,8 +3459,9 @@ mod tests {
         let (p, _) = strip_pose(quarter);
         for (tri, face) in keyed.triangles.iter().zip(STRIP_FACES) {
             for (k, &v) in face.iter().enumerate() {
-                // glTF's z is the world's -z.
-                let want = asset(p[v]) + Vec3::new(0.0, 0.0, 10.0);
+                // glTF's y and z are the world's -y and -z; then the object's scale along x
+                // and its keyframes.
+                let want = asset(p[v]) * Vec3::new(2.0, 1.0, 1.0) + Vec3::new(0.0, 0.0, 10.0);
                 assert!(
                     near(tri.p[k], want),
                     "vertex {v} at {}, not {want}",
@@ -3438,7 +3483,7 @@ mod tests {
             ],
             "samplers": [
                 {"input": 6, "output": 7, "interpolation": "LINEAR"},
-                {"input": 6, "output": 9, "interpolation": "LINEAR"},
+                {"input": 6, "output": 10, "interpolation": "LINEAR"},
             ],
         }]);
         let (mut buffer, mut json) =
@@ -3448,12 +3493,14 @@ mod tests {
         let floats = extra.iter().chain(&[0.0, 1.0]);
         buffer.extend(floats.flat_map(|v| v.to_le_bytes()));
         let views = json["bufferViews"].as_array_mut().unwrap();
-        views.push(serde_json::json!({"buffer": 0, "byteOffset": 480, "byteLength": 72}));
-        views.push(serde_json::json!({"buffer": 0, "byteOffset": 552, "byteLength": 8}));
+        views.push(serde_json::json!({"buffer": 0, "byteOffset": 504, "byteLength": 72}));
+        views.push(serde_json::json!({"buffer": 0, "byteOffset": 576, "byteLength": 8}));
         let accessors = json["accessors"].as_array_mut().unwrap();
-        accessors.push(serde_json::json!({"bufferView": 8, "componentType": 5126, "count": 6, "type": "VEC3", "min": [0.0, 0.0, 0.0], "max": [0.5, 0.0, 0.0]}));
-        accessors.push(serde_json::json!({"bufferView": 9, "componentType": 5126, "count": 2, "type": "SCALAR"}));
-        json["meshes"][0]["primitives"][0]["targets"] = serde_json::json!([{"POSITION": 8}]);
+        accessors.push(serde_json::json!({"bufferView": 9, "componentType": 5126, "count": 6, "type": "VEC3", "min": [0.0, 0.0, 0.0], "max": [0.5, 0.0, 0.0]}));
+        accessors.push(serde_json::json!({"bufferView": 10, "componentType": 5126, "count": 2, "type": "SCALAR"}));
+        for prim in 0..2 {
+            json["meshes"][0]["primitives"][prim]["targets"] = serde_json::json!([{"POSITION": 9}]);
+        }
         let mut scene = load_gltf("skinned-morph", &buffer, json).unwrap();
         for (t, w) in [(0.0, 0.0), (0.5, 0.5), (1.0, 1.0)] {
             scene.set_time(t);
@@ -3466,6 +3513,26 @@ mod tests {
             }
             assert_strip(&scene, (p, n), &format!("t = {t}"));
         }
+    }
+
+    /// A skinned mesh without normals keeps each triangle flat: its corners, posed by
+    /// different joints, take the posed triangle's normal.
+    #[test]
+    fn a_skinned_mesh_without_normals_stays_flat() {
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let (buffer, mut json) = skinned_strip(
+            [0.0, h, 0.0, h],
+            STRIP_JOINTS,
+            STRIP_WEIGHTS,
+            serde_json::json!([]),
+        );
+        for prim in 0..2 {
+            let attributes = &mut json["meshes"][0]["primitives"][prim]["attributes"];
+            attributes.as_object_mut().unwrap().remove("NORMAL");
+        }
+        let scene = load_gltf("skinned-flat", &buffer, json).unwrap();
+        let (p, _) = strip_pose(std::f32::consts::FRAC_PI_2);
+        assert_strip(&scene, (p, None), "as loaded");
     }
 
     /// A skin whose joints no animation moves poses its mesh once, as loaded.
@@ -3568,11 +3635,31 @@ mod tests {
             e.contains("of node 3: inverse bind matrix 0 is [NaN, 0.0,"),
             "{e}"
         );
+        let (mut buffer, json) = skinned_strip(identity, STRIP_JOINTS, STRIP_WEIGHTS, none.clone());
+        buffer[312 + 4 * 7..312 + 4 * 8].copy_from_slice(&0.5f32.to_le_bytes());
+        let e = load_gltf("skin-projective", &buffer, json)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("of node 3: inverse bind matrix 0 has the last row [0.0, 0.5, 0.0, 1.0]; expected an affine matrix"), "{e}");
+        let e = load("skin-gap", STRIP_JOINTS, STRIP_WEIGHTS, &|j| {
+            j["meshes"][0]["primitives"][1]["attributes"]["JOINTS_2"] = serde_json::json!(3);
+            j["meshes"][0]["primitives"][1]["attributes"]["WEIGHTS_2"] = serde_json::json!(4);
+        });
+        assert!(e.contains("primitive 1: has JOINTS_2 or WEIGHTS_2 but no JOINTS_1 and WEIGHTS_1; expected sets numbered from 0 without gaps"), "{e}");
+        // A vertex no triangle uses may have any weights (vertex 0's are negative here).
+        let (buffer, mut json) = skinned_strip(identity, STRIP_JOINTS, w, none.clone());
+        for prim in 0..2 {
+            json["meshes"][0]["primitives"][prim]["indices"] = serde_json::json!(8);
+        }
+        json["accessors"][8]["byteOffset"] = serde_json::json!(12);
+        json["accessors"][8]["count"] = serde_json::json!(3);
+        let scene = load_gltf("skin-unused-vertex", &buffer, json).unwrap();
+        assert_eq!(scene.triangles.len(), 2);
     }
 
     /// The square of [`square`] (normals +z) with two morph targets: target 0 lifts every
     /// vertex by 2 along z and adds (1, 0, 0) to its normal, target 1 moves vertex 3 by 1
-    /// along x. Node 0, the mesh's, is turned 90 degrees about y. Accessor 6 holds keyframe
+    /// along x. Node 0, the mesh's, is turned 90 degrees about y and scaled by (-2, 1, 1). Accessor 6 holds keyframe
     /// times 0 and 1 s and accessor 7 the weights (0, 0.5) then (1, 0), for `animations`;
     /// `mesh_weights` and `node_weights` are the mesh's and the node's `weights`.
     fn morphing_square(
@@ -3612,7 +3699,8 @@ mod tests {
         if !mesh_weights.is_null() {
             mesh["weights"] = mesh_weights;
         }
-        let mut node = serde_json::json!({"mesh": 0, "rotation": [0.0, h, 0.0, h]});
+        let mut node =
+            serde_json::json!({"mesh": 0, "rotation": [0.0, h, 0.0, h], "scale": [-2.0, 1.0, 1.0]});
         if !node_weights.is_null() {
             node["weights"] = node_weights;
         }
@@ -3629,21 +3717,24 @@ mod tests {
 
     /// The morphing square's corners and normals (glTF coordinates) at weights `w`, worked
     /// by hand: base plus `w[0]` times the lift plus `w[1]` times vertex 3's shift, the
-    /// normal (w[0], 0, 1) normalised, all turned by the node: (x, y, z) -> (z, y, -x).
+    /// normal (w[0], 0, 1), all placed by the node: positions mirrored and stretched by its
+    /// scale (-2, 1, 1), normals by the scale's inverse (-1/2, 1, 1), and both turned by
+    /// its rotation, (x, y, z) -> (z, y, -x).
     fn assert_morphed(scene: &Scene, w: [f32; 2], when: &str) {
         let turn = |v: Vec3| Vec3::new(v.z, v.y, -v.x);
+        let scale = Vec3::new(-2.0, 1.0, 1.0);
         let base = [
             Vec3::new(0.0, 0.0, 2.0),
             Vec3::new(1.0, 0.0, 2.0),
             Vec3::new(0.0, 1.0, 2.0),
             Vec3::new(1.0, 1.0, 2.0),
         ];
-        let normal = turn(Vec3::new(w[0], 0.0, 1.0).normalize());
+        let normal = turn((Vec3::new(w[0], 0.0, 1.0) / scale).normalize());
         assert_eq!(scene.triangles.len(), 2);
         for (tri, face) in scene.triangles.iter().zip([[0, 1, 2], [2, 1, 3]]) {
             for (k, v) in face.into_iter().enumerate() {
                 let shift = if v == 3 { w[1] } else { 0.0 };
-                let want = turn(base[v] + Vec3::new(shift, 0.0, 2.0 * w[0]));
+                let want = turn(scale * (base[v] + Vec3::new(shift, 0.0, 2.0 * w[0])));
                 let got = asset(tri.p[k]);
                 assert!(near(got, want), "{when}: vertex {v} at {got}, not {want}");
                 let got = asset(tri.n[k]);
@@ -3714,7 +3805,7 @@ mod tests {
         let keep = |_: &mut serde_json::Value| {};
         let none = serde_json::json!([]);
         let e = load("morph-count", serde_json::json!([1.0]), none.clone(), &keep);
-        assert!(e.contains("mesh 0 (\"\") primitive 0: has 2 morph targets, and its node or mesh 1 weights; expected one weight per target"), "{e}");
+        assert!(e.contains("mesh 0 (\"\") primitive 0: has 2 morph targets, and its node or mesh has 1 weights; expected one weight per target"), "{e}");
         let e = load("morph-type", null.clone(), none.clone(), &|j| {
             j["accessors"][4]["type"] = serde_json::json!("VEC4");
             j["accessors"][4]["count"] = serde_json::json!(3);

@@ -690,9 +690,18 @@ fn pose(a: &Animated, t: f64, triangles: &mut [Triangle], tangents: &mut [[Vec4;
                 .into_iter()
                 .map(|m| Pose::new(to_f32(m)))
                 .collect();
-            for ((dst, src), corners) in moved.zip(&skin.corners) {
+            for (((dst, src), corners), &flat) in moved.zip(&skin.corners).zip(&skin.flat) {
                 let t = tangents.as_mut().and_then(|it| it.next());
                 deform(dst, src, t, corners.map(|v| &poses[v as usize]));
+                // A flat triangle's corners, each posed by its own joints, would part: they
+                // take the posed triangle's normal, on their side.
+                let ng = (dst.p[1] - dst.p[0])
+                    .cross(dst.p[2] - dst.p[0])
+                    .normalize_or_zero();
+                if flat && ng != Vec3::ZERO {
+                    let side = dst.n.iter().sum::<Vec3>().dot(ng);
+                    dst.n = [if side < 0.0 { -ng } else { ng }; 3];
+                }
             }
         }
         None if a.motion.is_rigid() => {
