@@ -372,56 +372,80 @@ fn a_moving_rig_and_object_follow_their_keyframes() {
 }
 
 /// A glTF asset's own animation moves its mesh from frame to frame: a square facing the rig
-/// slides away along the view axis by a LINEAR translation channel, and the depth at the
-/// panorama's centre follows it.
+/// slides away along the view axis by a LINEAR translation channel, of its own node or (as a
+/// skinned mesh) of the joint that bears all its weight, and the depth at the panorama's
+/// centre follows it.
 #[test]
 fn a_gltf_animation_moves_its_mesh_across_frames() {
-    let dir = temp_dir("ods-gltf-animation");
-    // The square x, y in [-0.3, 0.3] at glTF z = -0.5 (the world's +z, in front of the rig),
-    // moved along glTF -z by 0 at t = 0 and 0.6 m at t = 2/30 s.
-    let floats: [f32; 12] = [
-        -0.3, -0.3, -0.5, 0.3, -0.3, -0.5, -0.3, 0.3, -0.5, 0.3, 0.3, -0.5,
-    ];
-    let mut buffer: Vec<u8> = floats.iter().flat_map(|v| v.to_le_bytes()).collect();
-    buffer.extend([0u16, 1, 2, 2, 1, 3].iter().flat_map(|i| i.to_le_bytes()));
-    let keys: [f32; 8] = [0.0, 2.0 / 30.0, 0.0, 0.0, 0.0, 0.0, 0.0, -0.6];
-    buffer.extend(keys.iter().flat_map(|v| v.to_le_bytes()));
-    std::fs::write(dir.join("slide.bin"), &buffer).unwrap();
-    let view = |offset: usize, length: usize| serde_json::json!({"buffer": 0, "byteOffset": offset, "byteLength": length});
-    let gltf = serde_json::json!({
-        "asset": {"version": "2.0"},
-        "buffers": [{"byteLength": buffer.len(), "uri": "slide.bin"}],
-        "bufferViews": [view(0, 48), view(48, 12), view(60, 8), view(68, 24)],
-        "accessors": [
-            {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-0.3, -0.3, -0.5], "max": [0.3, 0.3, -0.5]},
-            {"bufferView": 1, "componentType": 5123, "count": 6, "type": "SCALAR"},
-            {"bufferView": 2, "componentType": 5126, "count": 2, "type": "SCALAR", "min": [0.0], "max": [2.0 / 30.0]},
-            {"bufferView": 3, "componentType": 5126, "count": 2, "type": "VEC3"},
-        ],
-        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
-        "nodes": [{"mesh": 0}],
-        "scenes": [{"nodes": [0]}],
-        "animations": [{"channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}],
-                        "samplers": [{"input": 2, "output": 3}]}],
-    });
-    std::fs::write(dir.join("slide.gltf"), gltf.to_string()).unwrap();
-    let base = std::fs::read_to_string(data("box_room.toml")).unwrap();
-    let scene = dir.join("animated.toml");
-    let object = "[[object]]\nname = \"square\"\nshape = \"mesh\"\nfile = \"slide.gltf\"\n";
-    std::fs::write(&scene, format!("{base}\n{object}")).unwrap();
-    let out = three_mono_frames("ods-gltf-animation-out", &scene);
-    for (f, z) in [(0, 0.5), (1, 0.8), (2, 1.1)] {
-        let exr = Exr::read(&out.join(format!("{f:06}.exr")));
-        // The pixel nearest theta = 0 (the +z axis) on the horizon row below the centre.
-        let (i, j) = (0, 32);
-        let theta = 2.0 * std::f64::consts::PI * (i as f64 + 0.5) / 128.0;
-        let phi = std::f64::consts::PI * (1.0 - (j as f64 + 0.5) / 64.0);
-        let expected = z / (theta.cos() * phi.sin());
-        let d = exr.at("depth", i, j);
-        assert!(
-            (d - expected).abs() < 1e-5,
-            "frame {f}: depth {d}, expected {expected}"
-        );
+    for skinned in [false, true] {
+        let name = if skinned {
+            "ods-gltf-skin"
+        } else {
+            "ods-gltf-animation"
+        };
+        let dir = temp_dir(name);
+        // The square x, y in [-0.3, 0.3] at glTF z = -0.5 (the world's +z, in front of the
+        // rig), moved along glTF -z by 0 at t = 0 and 0.6 m at t = 2/30 s.
+        let floats: [f32; 12] = [
+            -0.3, -0.3, -0.5, 0.3, -0.3, -0.5, -0.3, 0.3, -0.5, 0.3, 0.3, -0.5,
+        ];
+        let mut buffer: Vec<u8> = floats.iter().flat_map(|v| v.to_le_bytes()).collect();
+        buffer.extend([0u16, 1, 2, 2, 1, 3].iter().flat_map(|i| i.to_le_bytes()));
+        let keys: [f32; 8] = [0.0, 2.0 / 30.0, 0.0, 0.0, 0.0, 0.0, 0.0, -0.6];
+        buffer.extend(keys.iter().flat_map(|v| v.to_le_bytes()));
+        // Bytes 92 to 108: every vertex's JOINTS_0 (joint 0), 108 to 172 its WEIGHTS_0.
+        buffer.extend([0u8; 16]);
+        let weights = [1.0f32, 0.0, 0.0, 0.0].repeat(4);
+        buffer.extend(weights.iter().flat_map(|v| v.to_le_bytes()));
+        std::fs::write(dir.join("slide.bin"), &buffer).unwrap();
+        let view = |offset: usize, length: usize| serde_json::json!({"buffer": 0, "byteOffset": offset, "byteLength": length});
+        let mut gltf = serde_json::json!({
+            "asset": {"version": "2.0"},
+            "buffers": [{"byteLength": buffer.len(), "uri": "slide.bin"}],
+            "bufferViews": [view(0, 48), view(48, 12), view(60, 8), view(68, 24), view(92, 16), view(108, 64)],
+            "accessors": [
+                {"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3", "min": [-0.3, -0.3, -0.5], "max": [0.3, 0.3, -0.5]},
+                {"bufferView": 1, "componentType": 5123, "count": 6, "type": "SCALAR"},
+                {"bufferView": 2, "componentType": 5126, "count": 2, "type": "SCALAR", "min": [0.0], "max": [2.0 / 30.0]},
+                {"bufferView": 3, "componentType": 5126, "count": 2, "type": "VEC3"},
+                {"bufferView": 4, "componentType": 5121, "count": 4, "type": "VEC4"},
+                {"bufferView": 5, "componentType": 5126, "count": 4, "type": "VEC4"},
+            ],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
+            "nodes": [{"mesh": 0}],
+            "scenes": [{"nodes": [0]}],
+            "animations": [{"channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}],
+                            "samplers": [{"input": 2, "output": 3}]}],
+        });
+        if skinned {
+            // Node 0 is now the joint; the mesh's node 1 stands 5 m aside, which a skinned
+            // mesh ignores.
+            gltf["meshes"][0]["primitives"][0]["attributes"] =
+                serde_json::json!({"POSITION": 0, "JOINTS_0": 4, "WEIGHTS_0": 5});
+            gltf["nodes"] =
+                serde_json::json!([{}, {"mesh": 0, "skin": 0, "translation": [5.0, 0.0, 0.0]}]);
+            gltf["skins"] = serde_json::json!([{"joints": [0]}]);
+            gltf["scenes"] = serde_json::json!([{"nodes": [0, 1]}]);
+        }
+        std::fs::write(dir.join("slide.gltf"), gltf.to_string()).unwrap();
+        let base = std::fs::read_to_string(data("box_room.toml")).unwrap();
+        let scene = dir.join("animated.toml");
+        let object = "[[object]]\nname = \"square\"\nshape = \"mesh\"\nfile = \"slide.gltf\"\n";
+        std::fs::write(&scene, format!("{base}\n{object}")).unwrap();
+        let out = three_mono_frames(&format!("{name}-out"), &scene);
+        for (f, z) in [(0, 0.5), (1, 0.8), (2, 1.1)] {
+            let exr = Exr::read(&out.join(format!("{f:06}.exr")));
+            // The pixel nearest theta = 0 (the +z axis) on the horizon row below the centre.
+            let (i, j) = (0, 32);
+            let theta = 2.0 * std::f64::consts::PI * (i as f64 + 0.5) / 128.0;
+            let phi = std::f64::consts::PI * (1.0 - (j as f64 + 0.5) / 64.0);
+            let expected = z / (theta.cos() * phi.sin());
+            let d = exr.at("depth", i, j);
+            assert!(
+                (d - expected).abs() < 1e-5,
+                "{name}: frame {f}: depth {d}, expected {expected}"
+            );
+        }
     }
 }
 
