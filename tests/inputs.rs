@@ -146,6 +146,10 @@ fn bad_scene_files_name_the_problem() {
             "[[object]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1.0\nsegments = 100000000\n",
             vec!["object 0", "segments", "8 to 4096", "100000000"],
         ),
+        (
+            "[[object]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1.0\nanimation_loop = true\n",
+            vec!["object 0", "`animation_loop`", "a sphere takes no"],
+        ),
         // [environment] and [[light]]: the line and the key of a bad value, the light's index
         // for a missing field (they were lost to serde's buffering of tagged enums).
         (

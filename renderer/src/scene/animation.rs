@@ -4,8 +4,8 @@
 //! bend a mesh with its joints ([`Skin`]).
 //!
 //! Time is seconds (`frame / frames_per_second`). Before its first keyframe and after its last
-//! a channel holds its first and last value, as a scene file's keyframes do (glTF viewers
-//! often loop instead; a capture's frames are then the asset's one pass through its keys).
+//! a channel holds its first and last value, as a scene file's keyframes do, unless it loops
+//! ([`Channel::looped`], a scene file's `animation_loop`), as glTF viewers play animations.
 
 use std::sync::Arc;
 
@@ -86,6 +86,8 @@ pub struct Channel<T> {
     /// out-tangent.
     values: Vec<T>,
     interpolation: Interpolation,
+    /// Seconds after which the channel starts again from time 0 ([`Channel::looped`]).
+    period: Option<f64>,
 }
 
 impl<T: Animatable> Channel<T> {
@@ -130,7 +132,18 @@ impl<T: Animatable> Channel<T> {
             times,
             values,
             interpolation,
+            period: None,
         })
+    }
+
+    /// The channel repeating every `period` seconds (its animation's length), from time 0:
+    /// at time `t` it takes its value at `t` modulo `period`. A period that is not positive
+    /// leaves it as it is.
+    pub fn looped(mut self, period: f64) -> Self {
+        if period > 0.0 && period.is_finite() {
+            self.period = Some(period);
+        }
+        self
     }
 
     /// Key `k`'s value.
@@ -141,8 +154,10 @@ impl<T: Animatable> Channel<T> {
         }
     }
 
-    /// The value at time `t` seconds (held before the first key and after the last).
+    /// The value at time `t` seconds (held before the first key and after the last; for a
+    /// looped channel, at `t` modulo its period).
     pub fn at(&self, t: f64) -> T {
+        let t = self.period.map_or(t, |p| t.rem_euclid(p));
         let times = &self.times;
         let last = times.len() - 1;
         if !(t > times[0]) {
@@ -451,6 +466,17 @@ impl Morph {
     }
 }
 
+/// Which of a glTF asset's animations play and whether they loop (a scene file's
+/// `animation` and `animation_loop`).
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct Playback {
+    /// Which animations play.
+    pub choice: AnimationChoice,
+    /// Whether each starts again from time 0 at its end (the last key time among its
+    /// channels), as glTF viewers play them; else each holds its last pose.
+    pub looped: bool,
+}
+
 /// Which of a glTF asset's animations play (a scene file's `animation`).
 #[derive(Clone, Debug, PartialEq, Eq, Default)]
 pub enum AnimationChoice {
@@ -497,6 +523,27 @@ mod tests {
         let out = morph.apply(&[tri], 0.0);
         assert_eq!(out[0].p[1], Vec3::new(2.0, 0.0, 0.0));
         assert_eq!(out[0].n, [Vec3::NEG_Z; 3]);
+    }
+
+    /// A looped channel takes its value at the time modulo its period, from time 0: held
+    /// before its first key and after its last within each period.
+    #[test]
+    fn looped_channels_repeat_from_time_zero() {
+        let c = Channel::new(vec![0.5, 1.5], vec![1.0, 3.0], Interpolation::Linear).unwrap();
+        assert_eq!(c.at(2.5), 3.0);
+        let looped = c.clone().looped(2.0);
+        for (t, want) in [
+            (0.25, 1.0),
+            (1.0, 2.0),
+            (1.9, 3.0),
+            (2.5, 1.0),
+            (3.0, 2.0),
+            (4.0, 1.0),
+            (5.75, 3.0),
+        ] {
+            assert_eq!(looped.at(t), want, "t = {t}");
+        }
+        assert_eq!(c.clone().looped(0.0), c);
     }
 
     /// Step, linear and cubic-spline values against the formulas worked by hand.

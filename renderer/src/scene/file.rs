@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use glam::{EulerRot, Mat4, Quat, Vec3};
 use serde::Deserialize;
 
-use super::animation::AnimationChoice;
+use super::animation::{AnimationChoice, Playback};
 use super::{
     AlphaMode, ColorSource, Cutout, Environment, Glossy, Key, Light, Material, NormalMap, Rgb,
     Scene, Spot, TextureMap, Track, Wrap, shapes, world_from_y_up,
@@ -205,6 +205,7 @@ struct ObjectSpec {
     scale: Option<Scale>,
     keyframes: Option<Vec<KeySpec>>,
     animation: Option<AnimationSpec>,
+    animation_loop: Option<bool>,
 }
 
 /// A glTF mesh's `animation`: `true` (all, the default), `false` (none), a name or an index.
@@ -674,6 +675,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     ("file", o.file.is_some()),
                     ("y_up", o.y_up.is_some()),
                     ("animation", o.animation.is_some()),
+                    ("animation_loop", o.animation_loop.is_some()),
                 ])?;
                 let id = scene.add_object(&o.name);
                 let m = material_or_default(&mut scene);
@@ -694,6 +696,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                     ("file", o.file.is_some()),
                     ("y_up", o.y_up.is_some()),
                     ("animation", o.animation.is_some()),
+                    ("animation_loop", o.animation_loop.is_some()),
                 ])?;
                 let radius = o.radius.ok_or_else(|| {
                     Error::field(
@@ -753,17 +756,24 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 } else {
                     Mat4::IDENTITY
                 };
+                if ext.eq_ignore_ascii_case("obj") {
+                    for (field, given) in [
+                        ("animation", o.animation.is_some()),
+                        ("animation_loop", o.animation_loop.is_some()),
+                    ] {
+                        if given {
+                            return Err(Error::field(
+                                path,
+                                loc(field),
+                                format!(
+                                    "{rel:?} is an OBJ file, which has no animations; expected a glTF file"
+                                ),
+                            ));
+                        }
+                    }
+                }
                 let animation = match &o.animation {
                     None => AnimationChoice::All,
-                    Some(_) if ext.eq_ignore_ascii_case("obj") => {
-                        return Err(Error::field(
-                            path,
-                            loc("animation"),
-                            format!(
-                                "{rel:?} is an OBJ file, which has no animations; expected a glTF file"
-                            ),
-                        ));
-                    }
                     Some(AnimationSpec::Play(true)) => AnimationChoice::All,
                     Some(AnimationSpec::Play(false)) => AnimationChoice::None,
                     Some(AnimationSpec::Name(n)) => AnimationChoice::Named(n.clone()),
@@ -780,8 +790,12 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                         }
                     },
                 };
+                let playback = Playback {
+                    choice: animation,
+                    looped: o.animation_loop.unwrap_or(false),
+                };
                 scene
-                    .add_mesh_file(&p, &o.name, world_from_local * asset, material, &animation)
+                    .add_mesh_file(&p, &o.name, world_from_local * asset, material, &playback)
                     .map_err(|e| match e {
                         // The chosen animation is not in the file.
                         Error::Field {

@@ -23,7 +23,7 @@ use gltf::accessor::{DataType, Dimensions};
 
 use super::animation::{
     AnimationChoice, Channel, Interpolation, Joint, Link, Morph, Motion, NodeMotion, NodeTrack,
-    Skin,
+    Playback, Skin,
 };
 use super::{
     AlphaImage, AlphaMode, Animated, AnimatedLight, ColorSource, Corners, Cutout, Glossy, Material,
@@ -38,7 +38,7 @@ pub(super) fn load(
     object: u32,
     world_from_asset: Mat4,
     material_override: Option<u32>,
-    animation: &AnimationChoice,
+    playback: &Playback,
 ) -> Result<()> {
     let (doc, buffers, images) = gltf::import(path).map_err(|e| {
         // A missing file it refers to is named; a short GLB said only 'failed to fill whole
@@ -66,7 +66,7 @@ pub(super) fn load(
         chains: doc.skins().next().map(|_| HashMap::new()),
         skinned: Vec::new(),
     };
-    (ctx.tracks, ctx.weights) = ctx.animations(&doc, animation)?;
+    (ctx.tracks, ctx.weights) = ctx.animations(&doc, playback)?;
     for node in gscene.nodes() {
         ctx.node(&node, world_from_asset, &mut Vec::new(), &mut Vec::new())?;
     }
@@ -518,12 +518,14 @@ impl Ctx<'_> {
     /// times and values (translation and scale VEC3 floats; rotations VEC4 floats or
     /// normalized integers, unit quaternions within 1 %), at most one channel per node
     /// property among them, and no animated node with a `matrix`; and the morph target
-    /// weights they animate, by node ([`Ctx::weight_channels`]).
+    /// weights they animate, by node ([`Ctx::weight_channels`]). With `playback.looped`, each
+    /// animation's channels repeat over its length, its channels' last key time.
     fn animations(
         &self,
         doc: &gltf::Document,
-        choice: &AnimationChoice,
+        playback: &Playback,
     ) -> Result<(Tracks, WeightTracks)> {
+        let choice = &playback.choice;
         use gltf::animation::Property;
         use gltf::animation::util::ReadOutputs;
         let all: Vec<gltf::Animation> = doc.animations().collect();
@@ -570,6 +572,13 @@ impl Ctx<'_> {
         let mut tracks: HashMap<usize, NodeTrack> = HashMap::new();
         let mut weights = HashMap::new();
         for anim in playing {
+            // The animation's length, for a loop (0: it does not loop).
+            let mut period: f64 = 0.0;
+            for ch in anim.channels().filter(|_| playback.looped) {
+                let at = format!("{} channel {}", describe(anim), ch.index());
+                let times = self.key_times(&ch, &at)?;
+                period = period.max(times.last().copied().unwrap_or(0.0));
+            }
             for ch in anim.channels() {
                 let at = format!("{} channel {}", describe(anim), ch.index());
                 let fail = |why: String| Err(Error::parse(self.path, format!("{at}: {why}")));
@@ -589,7 +598,7 @@ impl Ctx<'_> {
                     ));
                 }
                 if property == Property::MorphTargetWeights {
-                    let channels = self.weight_channels(&ch, &at)?;
+                    let channels = self.weight_channels(&ch, &at, period)?;
                     weights.insert(target.index(), Arc::new(channels));
                     continue;
                 }
@@ -678,17 +687,27 @@ impl Ctx<'_> {
                                 quats.push(q);
                             }
                         }
-                        track.rotation =
-                            Some(Channel::new(times, quats, interpolation).map_err(why)?);
+                        track.rotation = Some(
+                            Channel::new(times, quats, interpolation)
+                                .map_err(why)?
+                                .looped(period),
+                        );
                     }
                     Property::Translation => {
                         let v = values.iter().map(vec3).collect();
-                        track.translation =
-                            Some(Channel::new(times, v, interpolation).map_err(why)?);
+                        track.translation = Some(
+                            Channel::new(times, v, interpolation)
+                                .map_err(why)?
+                                .looped(period),
+                        );
                     }
                     _ => {
                         let v = values.iter().map(vec3).collect();
-                        track.scale = Some(Channel::new(times, v, interpolation).map_err(why)?);
+                        track.scale = Some(
+                            Channel::new(times, v, interpolation)
+                                .map_err(why)?
+                                .looped(period),
+                        );
                     }
                 }
             }
@@ -711,11 +730,12 @@ impl Ctx<'_> {
     /// The morph target weights that channel `ch` (at `at`) animates, one channel per target,
     /// checked: its node has a mesh with morph targets, its times as any channel's, its
     /// values floats or normalized integers, finite, as many as the keys times the targets
-    /// (three times that for CUBICSPLINE).
+    /// (three times that for CUBICSPLINE); looped over `period` seconds if positive.
     fn weight_channels(
         &self,
         ch: &gltf::animation::Channel,
         at: &str,
+        period: f64,
     ) -> Result<Vec<Channel<f64>>> {
         let fail = |why: String| Err(Error::parse(self.path, format!("{at}: {why}")));
         let node = ch.target().node();
@@ -778,6 +798,7 @@ impl Ctx<'_> {
             .map(|j| {
                 let v = values.iter().skip(j).step_by(targets).copied().collect();
                 Channel::new(times.clone(), v, interpolation)
+                    .map(|c| c.looped(period))
                     .map_err(|e| Error::parse(self.path, format!("{at}: its sampler {e}")))
             })
             .collect()
@@ -3112,6 +3133,13 @@ mod tests {
         };
         let mut slide = load("animation = \"slide\"").unwrap();
         assert!((x_at(&mut slide, 0.5) - 1.0).abs() < 1e-6);
+        // Held after its 1 s, or from its start again.
+        assert!((x_at(&mut slide, 1.5) - 2.0).abs() < 1e-6);
+        let mut looped = load("animation = \"slide\"\nanimation_loop = true").unwrap();
+        for (t, x) in [(0.5, 1.0), (1.5, 1.0), (2.25, 0.5), (3.0, 0.0)] {
+            let got = x_at(&mut looped, t);
+            assert!((got - x).abs() < 1e-5, "t = {t}: x {got}, expected {x}");
+        }
         let mut turn = load("animation = 1").unwrap();
         // STEP: the first key's translation until 1 s; the turn moves the corner (0, 0, 2).
         let want = 2.0 * (0.999 * std::f32::consts::FRAC_PI_2).sin();

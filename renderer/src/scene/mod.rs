@@ -18,7 +18,7 @@ use glam::{DAffine3, DQuat, DVec3, Mat3, Mat4, Vec2, Vec3, Vec4};
 
 use crate::error::{Error, Result};
 use crate::io::RgbImage;
-use animation::{AnimationChoice, Morph, Motion, Skin};
+use animation::{Morph, Motion, Playback, Skin};
 
 /// Linear RGB.
 pub type Rgb = [f32; 3];
@@ -847,7 +847,7 @@ impl Scene {
                     .file_stem()
                     .map(|s| s.to_string_lossy().into_owned())
                     .unwrap_or_else(|| "mesh".into());
-                scene.add_mesh_file(path, &name, world_from_y_up(), None, &AnimationChoice::All)?;
+                scene.add_mesh_file(path, &name, world_from_y_up(), None, &Playback::default())?;
                 if default_lighting {
                     scene.add_default_lighting();
                 }
@@ -1074,16 +1074,17 @@ impl Scene {
 
     /// Loads an OBJ, glTF or GLB file as one object named `name`. `world_from_asset` places
     /// the asset's coordinates in the world (include [`world_from_y_up`] for y-up assets).
-    /// `material` overrides the asset's own materials. `animation` chooses which of a glTF
-    /// file's animations move its meshes and lights ([`Scene::animated`]): those are left as
-    /// loaded, in their nodes' own frames, until [`Scene::set_time`] poses them.
+    /// `material` overrides the asset's own materials. `playback` chooses which of a glTF
+    /// file's animations move its meshes and lights ([`Scene::animated`]), and whether they
+    /// loop: those are left as loaded, in their nodes' own frames, until [`Scene::set_time`]
+    /// poses them.
     pub fn add_mesh_file(
         &mut self,
         path: &Path,
         name: &str,
         world_from_asset: Mat4,
         material: Option<u32>,
-        animation: &AnimationChoice,
+        playback: &Playback,
     ) -> Result<()> {
         let ext = path
             .extension()
@@ -1095,7 +1096,7 @@ impl Scene {
         match ext.as_str() {
             "obj" => obj_load::load(self, path, object, world_from_asset, material)?,
             "gltf" | "glb" => {
-                gltf_load::load(self, path, object, world_from_asset, material, animation)?
+                gltf_load::load(self, path, object, world_from_asset, material, playback)?
             }
             _ => {
                 return Err(Error::Invalid(format!(
