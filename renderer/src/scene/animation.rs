@@ -1,7 +1,7 @@
 //! Motion of objects and lights over time: a scene file's rigid keyframes ([`Track`]) and an
 //! asset's own node animation (glTF's channels of translation, rotation and scale, with step,
-//! linear and cubic-spline interpolation, composed down the node hierarchy), and skins that
-//! bend a mesh with its joints ([`Skin`]).
+//! linear and cubic-spline interpolation, composed down the node hierarchy), skins that bend
+//! a mesh with its joints ([`Skin`]), and morph targets whose weights move ([`Morph`]).
 //!
 //! Time is seconds (`frame / frames_per_second`). Before its first keyframe and after its last
 //! a channel holds its first and last value, as a scene file's keyframes do, unless it loops

@@ -676,10 +676,14 @@ fn to_f32(m: DAffine3) -> Mat4 {
 /// Poses the moving triangles `a` (in `triangles`, and their tangents in `tangents`, the
 /// scene's lists) at time `t` seconds.
 fn pose(a: &Animated, t: f64, triangles: &mut [Triangle], tangents: &mut [[Vec4; 3]]) {
+    // The loaded triangles with their morph targets applied (their tangents stay the loaded
+    // ones, kept in the loaded triangles' frames).
     let morphed = a.morph.as_ref().map(|m| m.apply(&a.local, t));
     let moved = triangles[a.range.clone()]
         .iter_mut()
-        .zip(morphed.as_deref().unwrap_or(&a.local));
+        .zip(morphed.as_deref().unwrap_or(&a.local))
+        .zip(&a.local)
+        .map(|((dst, src), loaded)| (dst, src, loaded));
     let tangents = (!a.local_tangents.is_empty()).then(|| &mut tangents[a.range.clone()]);
     let mut tangents = tangents.map(|t| t.iter_mut().zip(&a.local_tangents));
     let m = a.motion.at(t);
@@ -690,33 +694,35 @@ fn pose(a: &Animated, t: f64, triangles: &mut [Triangle], tangents: &mut [[Vec4;
                 .into_iter()
                 .map(|m| Pose::new(to_f32(m)))
                 .collect();
-            for (((dst, src), corners), &flat) in moved.zip(&skin.corners).zip(&skin.flat) {
+            for (((dst, src, loaded), corners), &flat) in moved.zip(&skin.corners).zip(&skin.flat) {
                 let t = tangents.as_mut().and_then(|it| it.next());
-                deform(dst, src, t, corners.map(|v| &poses[v as usize]));
+                deform(dst, src, &loaded.p, t, corners.map(|v| &poses[v as usize]));
                 // A flat triangle's corners, each posed by its own joints, would part: they
                 // take the posed triangle's normal, on their side.
-                let ng = (dst.p[1] - dst.p[0])
-                    .cross(dst.p[2] - dst.p[0])
-                    .normalize_or_zero();
-                if flat && ng != Vec3::ZERO {
+                if flat {
+                    let ng = (dst.p[1] - dst.p[0])
+                        .cross(dst.p[2] - dst.p[0])
+                        .normalize_or_zero();
                     let side = dst.n.iter().sum::<Vec3>().dot(ng);
-                    dst.n = [if side < 0.0 { -ng } else { ng }; 3];
+                    if ng != Vec3::ZERO {
+                        dst.n = [if side < 0.0 { -ng } else { ng }; 3];
+                    }
                 }
             }
         }
         None if a.motion.is_rigid() => {
             let m = to_f32(m);
             let normal_m = Mat3::from_mat4(m);
-            for (dst, src) in moved {
+            for (dst, src, _) in moved {
                 dst.p = src.p.map(|v| m.transform_point3(v));
                 dst.n = src.n.map(|n| (normal_m * n).normalize_or_zero());
             }
         }
         None => {
             let pose = Pose::new(to_f32(m));
-            for (dst, src) in moved {
+            for (dst, src, loaded) in moved {
                 let t = tangents.as_mut().and_then(|it| it.next());
-                deform(dst, src, t, [&pose; 3]);
+                deform(dst, src, &loaded.p, t, [&pose; 3]);
             }
         }
     }
@@ -752,11 +758,13 @@ impl Pose {
     }
 }
 
-/// Poses triangle `dst` from `src` as loaded, each corner by its own pose, and its
-/// tangents, kept in the triangle's frame ([`Scene::vertex_tangents`]), from the loaded ones.
+/// Poses triangle `dst` from `src` (as loaded, morphed), each corner by its own pose, and
+/// its tangents, kept in the triangle's frame ([`Scene::vertex_tangents`]), from the loaded
+/// ones, kept in the frame of the loaded corners `loaded`.
 fn deform(
     dst: &mut Triangle,
     src: &Triangle,
+    loaded: &[Vec3; 3],
     tangents: Option<(&mut [Vec4; 3], &[Vec4; 3])>,
     poses: [&Pose; 3],
 ) {
@@ -771,7 +779,7 @@ fn deform(
     // The tangents as directions: out of the loaded triangle's frame, through the motion,
     // into the moved triangle's frame (zero where it has none, as for a triangle that the
     // motion squashed flat).
-    let (from, into) = (triangle_frame(&src.p), triangle_frame(&dst.p).transpose());
+    let (from, into) = (triangle_frame(loaded), triangle_frame(&dst.p).transpose());
     for ((dst_t, &t), pose) in dst_t.iter_mut().zip(src_t).zip(poses) {
         *dst_t = if t == Vec4::ZERO {
             t
@@ -1324,6 +1332,44 @@ pub(crate) fn assert_one_triangles_colors(scene: &Scene, want: [Rgb; 3]) {
 
 #[cfg(test)]
 mod tests {
+    /// A tangent kept in the loaded triangle's frame stays the same direction when morph
+    /// targets reshape the triangle: here +x, the loaded first edge, seen from the morphed
+    /// triangle's frame, whose first edge runs along (1, 1, 0).
+    #[test]
+    fn tangents_keep_their_direction_through_a_morph() {
+        use super::*;
+        let loaded = Triangle {
+            p: [Vec3::ZERO, Vec3::X, Vec3::Y],
+            n: [Vec3::Z; 3],
+            uv: [Vec2::ZERO; 3],
+            material: 0,
+            object: 1,
+        };
+        let morphed = Triangle {
+            p: [
+                Vec3::ZERO,
+                Vec3::new(1.0, 1.0, 0.0),
+                Vec3::new(-1.0, 1.0, 0.0),
+            ],
+            ..loaded
+        };
+        let mut dst = morphed;
+        let mut tangents = [Vec4::ZERO; 3];
+        let kept = [Vec4::new(1.0, 0.0, 0.0, 1.0); 3];
+        let pose = Pose::new(Mat4::IDENTITY);
+        deform(
+            &mut dst,
+            &morphed,
+            &loaded.p,
+            Some((&mut tangents, &kept)),
+            [&pose; 3],
+        );
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        for t in tangents {
+            assert!((t - Vec4::new(h, -h, 0.0, 1.0)).length() < 1e-6, "{t}");
+        }
+    }
+
     /// The range window at known distances: 1 at the light, 1 - 1/16 at half the range,
     /// 1 - 0.8^4 at 0.8 of it, 0 at and beyond it.
     #[test]
