@@ -3805,7 +3805,7 @@ mod tests {
             "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
             "samplers": [{"input": 6, "output": 7, "interpolation": "LINEAR"}],
         }]);
-        let (buffer, json) = morphing_square(serde_json::json!([0.5, 1.0]), null, anim);
+        let (buffer, json) = morphing_square(serde_json::json!([0.5, 1.0]), null.clone(), anim);
         let mut scene = load_gltf("morph-animated", &buffer, json).unwrap();
         assert!(scene.is_animated());
         for (t, w) in [
@@ -3816,6 +3816,30 @@ mod tests {
         ] {
             scene.set_time(t);
             assert_morphed(&scene, w, &format!("t = {t}"));
+        }
+        // A cubic spline: per key the targets' in-tangents, values, then out-tangents. The
+        // tangents that count are 0 (the 9s lie outside the span), so the weights run as
+        // (2s^3 - 3s^2 + 1) (0, 0.5) + (3s^2 - 2s^3) (1, 0).
+        let anim = serde_json::json!([{
+            "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
+            "samplers": [{"input": 6, "output": 8, "interpolation": "CUBICSPLINE"}],
+        }]);
+        let (mut buffer, mut json) = morphing_square(null.clone(), null, anim);
+        let spline: [f32; 12] = [9.0, 9.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 9.0, 9.0];
+        buffer.extend(spline.iter().flat_map(|v| v.to_le_bytes()));
+        let views = json["bufferViews"].as_array_mut().unwrap();
+        views.push(serde_json::json!({"buffer": 0, "byteOffset": 288, "byteLength": 48}));
+        let accessors = json["accessors"].as_array_mut().unwrap();
+        accessors.push(serde_json::json!({"bufferView": 8, "componentType": 5126, "count": 12, "type": "SCALAR"}));
+        let mut scene = load_gltf("morph-spline", &buffer, json).unwrap();
+        for (t, w) in [
+            (0.0, [0.0, 0.5]),
+            (0.25, [0.15625, 0.421875]),
+            (0.5, [0.5, 0.25]),
+            (1.0, [1.0, 0.0]),
+        ] {
+            scene.set_time(t);
+            assert_morphed(&scene, w, &format!("spline, t = {t}"));
         }
     }
 
