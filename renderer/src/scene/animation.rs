@@ -504,11 +504,8 @@ mod tests {
     #[test]
     fn flat_morphed_normals_keep_their_side() {
         let tri = Triangle {
-            p: [Vec3::ZERO, Vec3::X, Vec3::Y],
             n: [Vec3::NEG_Z; 3],
-            uv: [glam::Vec2::ZERO; 3],
-            material: 0,
-            object: 1,
+            ..super::super::unit_triangle()
         };
         let weight = Channel::new(vec![0.0], vec![1.0], Interpolation::Step).unwrap();
         let mut morph = Morph::new(vec![weight]);

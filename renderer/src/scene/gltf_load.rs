@@ -3808,15 +3808,19 @@ mod tests {
         let (buffer, json) = morphing_square(serde_json::json!([0.5, 1.0]), null.clone(), anim);
         let mut scene = load_gltf("morph-animated", &buffer, json).unwrap();
         assert!(scene.is_animated());
-        for (t, w) in [
+        let play = |scene: &mut Scene, times: &[(f64, [f32; 2])], what: &str| {
+            for &(t, w) in times {
+                scene.set_time(t);
+                assert_morphed(scene, w, &format!("{what}, t = {t}"));
+            }
+        };
+        let linear = [
             (0.0, [0.0, 0.5]),
             (0.25, [0.25, 0.375]),
             (1.0, [1.0, 0.0]),
             (2.0, [1.0, 0.0]),
-        ] {
-            scene.set_time(t);
-            assert_morphed(&scene, w, &format!("t = {t}"));
-        }
+        ];
+        play(&mut scene, &linear, "linear");
         // A cubic spline: per key the targets' in-tangents, values, then out-tangents. The
         // tangents that count are 0 (the 9s lie outside the span), so the weights run as
         // (2s^3 - 3s^2 + 1) (0, 0.5) + (3s^2 - 2s^3) (1, 0).
@@ -3832,15 +3836,13 @@ mod tests {
         let accessors = json["accessors"].as_array_mut().unwrap();
         accessors.push(serde_json::json!({"bufferView": 8, "componentType": 5126, "count": 12, "type": "SCALAR"}));
         let mut scene = load_gltf("morph-spline", &buffer, json).unwrap();
-        for (t, w) in [
+        let spline = [
             (0.0, [0.0, 0.5]),
             (0.25, [0.15625, 0.421875]),
             (0.5, [0.5, 0.25]),
             (1.0, [1.0, 0.0]),
-        ] {
-            scene.set_time(t);
-            assert_morphed(&scene, w, &format!("spline, t = {t}"));
-        }
+        ];
+        play(&mut scene, &spline, "spline");
     }
 
     #[test]

@@ -1320,6 +1320,18 @@ fn value_noise(p: Vec3) -> f32 {
     l(l(x00, x10, s.y), l(x01, x11, s.y), s.z)
 }
 
+/// The triangle (0, 0, 0), (1, 0, 0), (0, 1, 0) with normals +z, material 0, object 1.
+#[cfg(test)]
+pub(crate) fn unit_triangle() -> Triangle {
+    Triangle {
+        p: [Vec3::ZERO, Vec3::X, Vec3::Y],
+        n: [Vec3::Z; 3],
+        uv: [Vec2::ZERO; 3],
+        material: 0,
+        object: 1,
+    }
+}
+
 /// Asserts that `scene` has one triangle's vertex colours, `want` within 1e-6.
 #[cfg(test)]
 pub(crate) fn assert_one_triangles_colors(scene: &Scene, want: [Rgb; 3]) {
@@ -1338,13 +1350,7 @@ mod tests {
     #[test]
     fn tangents_keep_their_direction_through_a_morph() {
         use super::*;
-        let loaded = Triangle {
-            p: [Vec3::ZERO, Vec3::X, Vec3::Y],
-            n: [Vec3::Z; 3],
-            uv: [Vec2::ZERO; 3],
-            material: 0,
-            object: 1,
-        };
+        let loaded = unit_triangle();
         let morphed = Triangle {
             p: [
                 Vec3::ZERO,
@@ -1416,15 +1422,9 @@ mod tests {
     /// frame is the tangent (1, 0.5, 0) normalized and z x t, for the normal +z.
     #[test]
     fn vertex_tangents_follow_mirrors_and_motion() {
-        use super::{Corners, Material, Scene, Triangle};
+        use super::{Corners, Material, Scene, unit_triangle};
         use glam::{Mat3, Mat4, Vec2, Vec3, Vec4};
-        let tri = Triangle {
-            p: [Vec3::ZERO, Vec3::X, Vec3::Y],
-            n: [Vec3::Z; 3],
-            uv: [Vec2::ZERO; 3],
-            material: 0,
-            object: 1,
-        };
+        let tri = unit_triangle();
         let corners = Corners {
             tangents: Some([Vec4::new(1.0, 0.5, 0.0, 1.0); 3]),
             ..Default::default()
