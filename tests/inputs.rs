@@ -536,6 +536,109 @@ fn bare_gltf_renders_with_node_transforms_and_base_colour() {
     check_quad_render(&out, true);
 }
 
+/// A GLB of the quad (its vertices shifted by -1 in z, put back by its node's translation):
+/// positions as floats, or as shorts (KHR_mesh_quantization, required) in millimetres
+/// that a child node's scale of 0.001 dequantizes, as gltfpack writes them.
+fn quad_glb(quantized: bool) -> Vec<u8> {
+    let mut bin = Vec::new();
+    for p in QUAD {
+        for (k, c) in p.iter().enumerate() {
+            let c = if k == 2 { c - 1.0 } else { *c };
+            if quantized {
+                bin.extend_from_slice(&((c * 1000.0).round() as i16).to_le_bytes());
+            } else {
+                bin.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+        if quantized {
+            bin.extend_from_slice(&[0, 0]); // to the 8-byte stride
+        }
+    }
+    let positions = bin.len();
+    for i in [0u16, 1, 2, 0, 2, 3] {
+        bin.extend_from_slice(&i.to_le_bytes());
+    }
+    let (ty, stride, min, max, scale) = if quantized {
+        (5122, 8, [-1000, 0, -3000], [1000, 1000, -3000], 0.001)
+    } else {
+        (5126, 12, [-1, 0, -3], [1, 1, -3], 1.0)
+    };
+    let mut json = serde_json::json!({
+        "asset": {"version": "2.0"},
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"children": [1], "translation": [0.0, 0.0, 1.0]}, {"mesh": 0, "scale": [scale, scale, scale]}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "material": 0}]}],
+        "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [0.9, 0.1, 0.05, 1.0], "metallicFactor": 0.0, "roughnessFactor": 1.0}}],
+        "buffers": [{"byteLength": bin.len()}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": positions, "byteStride": stride},
+            {"buffer": 0, "byteOffset": positions, "byteLength": 12}
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": ty, "count": 4, "type": "VEC3", "min": min, "max": max},
+            {"bufferView": 1, "componentType": 5123, "count": 6, "type": "SCALAR"}
+        ]
+    });
+    if quantized {
+        json["extensionsUsed"] = serde_json::json!(["KHR_mesh_quantization"]);
+        json["extensionsRequired"] = serde_json::json!(["KHR_mesh_quantization"]);
+    }
+    let mut text = json.to_string().into_bytes();
+    while text.len() % 4 != 0 {
+        text.push(b' ');
+    }
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let mut glb = b"glTF".to_vec();
+    glb.extend_from_slice(&2u32.to_le_bytes());
+    glb.extend_from_slice(&((12 + 8 + text.len() + 8 + bin.len()) as u32).to_le_bytes());
+    glb.extend_from_slice(&(text.len() as u32).to_le_bytes());
+    glb.extend_from_slice(b"JSON");
+    glb.extend_from_slice(&text);
+    glb.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    glb.extend_from_slice(b"BIN\0");
+    glb.extend_from_slice(&bin);
+    glb
+}
+
+/// A GLB whose positions are quantized shorts renders as its float twin does: every pixel's
+/// distance within 1e-5 (but at the quad's edges, where a pixel may fall either side).
+#[test]
+fn a_quantized_glb_renders_as_its_float_twin() {
+    let dir = temp_dir("quantized");
+    let rig = centre_camera_rig(&dir);
+    let render = |quantized: bool| {
+        let name = if quantized { "quantized" } else { "float" };
+        let glb = dir.join(format!("{name}.glb"));
+        std::fs::write(&glb, quad_glb(quantized)).unwrap();
+        let out = dir.join(name);
+        rigtrace_ok(&[
+            "capture",
+            "--scene",
+            glb.to_str().unwrap(),
+            "--rig",
+            &rig,
+            "--out",
+            out.to_str().unwrap(),
+            "--spp",
+            "1",
+        ]);
+        check_quad_render(&out, true);
+        Exr::read(&out.join("persp").join("000000.exr"))
+    };
+    let (float, quantized) = (render(false), render(true));
+    let (a, b) = (float.channel("distance"), quantized.channel("distance"));
+    let differ = a
+        .iter()
+        .zip(b)
+        .filter(|(a, b)| !(a == b || (*a - *b).abs() < 1e-5))
+        .count();
+    let hits = a.iter().filter(|d| d.is_finite()).count();
+    assert!(hits > a.len() / 4, "the quad fills the upper half: {hits}");
+    assert!(differ <= float.width * 2, "{differ} pixels differ");
+}
+
 #[test]
 fn default_scene_and_rig_render() {
     let out = temp_dir("default");

@@ -12,14 +12,15 @@
 //! Animations (translation, rotation and scale channels, [`Ctx::animations`]) move the
 //! meshes and lights under the nodes they target ([`super::animation`]), skins bend their
 //! meshes with their joints ([`Ctx::skinned_mesh`]), and morph targets move vertices by their
-//! weights, fixed or animated ([`Ctx::targets`]).
+//! weights, fixed or animated ([`Ctx::targets`]). Vertex attributes may be quantized
+//! (`KHR_mesh_quantization`, [`Ctx::attribute_types`], [`Ctx::read_floats`]).
 
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
 use glam::{DAffine3, Mat3, Mat4, Vec2, Vec3, Vec4};
-use gltf::accessor::{DataType, Dimensions};
+use gltf::accessor::{DataType, Dimensions, Item, Iter};
 
 use super::animation::{
     AnimationChoice, Channel, Interpolation, Joint, Link, Morph, Motion, NodeMotion, NodeTrack,
@@ -40,12 +41,12 @@ pub(super) fn load(
     material_override: Option<u32>,
     playback: &Playback,
 ) -> Result<()> {
-    let (doc, buffers, images) = gltf::import(path).map_err(|e| {
-        // A missing file it refers to is named; a short GLB said only 'failed to fill whole
-        // buffer'.
-        let why = missing_reference(path).or_else(|| truncated_glb(path));
-        Error::parse(path, why.unwrap_or_else(|| e.to_string()))
-    })?;
+    let Import {
+        doc,
+        buffers,
+        images,
+        quantized,
+    } = import(path)?;
     let gscene = doc
         .default_scene()
         .or_else(|| doc.scenes().next())
@@ -65,6 +66,7 @@ pub(super) fn load(
         outer: world_from_asset,
         chains: doc.skins().next().map(|_| HashMap::new()),
         skinned: Vec::new(),
+        quantized,
     };
     (ctx.tracks, ctx.weights) = ctx.animations(&doc, playback)?;
     for node in gscene.nodes() {
@@ -77,6 +79,111 @@ pub(super) fn load(
         }
     }
     Ok(())
+}
+
+/// The extension that widens the types of vertex attributes ([`Ctx::attribute_types`]).
+const QUANTIZATION: &str = "KHR_mesh_quantization";
+
+/// The glTF extensions a file may list in `extensionsRequired`: those the loader reads.
+const REQUIRABLE: [&str; 4] = [
+    "KHR_lights_punctual",
+    "KHR_materials_emissive_strength",
+    QUANTIZATION,
+    "KHR_texture_transform",
+];
+
+/// A glTF file as read by [`import`].
+struct Import {
+    doc: gltf::Document,
+    buffers: Vec<gltf::buffer::Data>,
+    images: Vec<gltf::image::Data>,
+    /// Whether the file lists `KHR_mesh_quantization` (in `extensionsUsed` or
+    /// `extensionsRequired`).
+    quantized: bool,
+}
+
+/// Reads the glTF or GLB file at `path` as `gltf::import` does (the document validated, its
+/// buffers and images loaded from beside it), except that the file may require
+/// `KHR_mesh_quantization`, which the gltf crate refuses since it does not read the types it
+/// allows (the loader does). A required extension outside [`REQUIRABLE`] is an error naming
+/// it; so is a buffer or image file that is missing, and a truncated GLB.
+fn import(path: &Path) -> Result<Import> {
+    // A missing file it refers to is named; a short GLB said only 'failed to fill whole
+    // buffer'.
+    let fail = |e: gltf::Error| {
+        let why = missing_reference(path).or_else(|| truncated_glb(path));
+        Error::parse(path, why.unwrap_or_else(|| e.to_string()))
+    };
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let gltf::Gltf { document, blob } =
+        gltf::Gltf::from_reader_without_validation(std::io::BufReader::new(file)).map_err(fail)?;
+    let mut json = document.into_json();
+    if let Some(ext) = json
+        .extensions_required
+        .iter()
+        .find(|e| !REQUIRABLE.contains(&e.as_str()))
+    {
+        return Err(Error::parse(
+            path,
+            format!(
+                "extensionsRequired lists {ext:?}, which rigtrace does not read; expected only {}",
+                REQUIRABLE.join(", ")
+            ),
+        ));
+    }
+    let quantized = json
+        .extensions_used
+        .iter()
+        .chain(&json.extensions_required)
+        .any(|e| e == QUANTIZATION);
+    json.extensions_required.retain(|e| e != QUANTIZATION);
+    let doc = gltf::Document::from_json(json).map_err(fail)?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    let buffers = gltf::import_buffers(&doc, Some(base), blob).map_err(fail)?;
+    let images = gltf::import_images(&doc, Some(base), &buffers).map_err(fail)?;
+    Ok(Import {
+        doc,
+        buffers,
+        images,
+        quantized,
+    })
+}
+
+/// A vertex attribute that may be quantized ([`Ctx::attribute_types`]).
+#[derive(Clone, Copy)]
+enum Attribute {
+    Position,
+    Normal,
+    Tangent,
+    TexCoord,
+    /// A morph target's position offsets.
+    TargetPosition,
+    /// A morph target's normal offsets.
+    TargetNormal,
+}
+
+impl Attribute {
+    /// The component types `KHR_mesh_quantization` allows for the attribute, and whether
+    /// integers there must be normalized.
+    fn quantized(self) -> (&'static [DataType], bool) {
+        use DataType::{F32, I8, I16, U8, U16};
+        match self {
+            Attribute::Position | Attribute::TexCoord => (&[F32, I8, U8, I16, U16], false),
+            Attribute::TargetPosition => (&[F32, I8, I16], false),
+            Attribute::Normal | Attribute::Tangent | Attribute::TargetNormal => {
+                (&[F32, I8, I16], true)
+            }
+        }
+    }
+}
+
+/// `types` as "F32 or U8 or U16", for errors.
+fn type_list(types: &[DataType]) -> String {
+    types
+        .iter()
+        .map(|t| format!("{t:?}"))
+        .collect::<Vec<_>>()
+        .join(" or ")
 }
 
 /// A sampler's interpolation.
@@ -133,6 +240,8 @@ struct Ctx<'a> {
     chains: Option<HashMap<usize, Vec<Link>>>,
     /// The nodes with a skinned mesh, loaded after the hierarchy ([`Ctx::skinned_mesh`]).
     skinned: Vec<usize>,
+    /// Whether the file uses `KHR_mesh_quantization` ([`Ctx::attribute_types`]).
+    quantized: bool,
 }
 
 impl Ctx<'_> {
@@ -379,37 +488,32 @@ impl Ctx<'_> {
 
     /// Primitive `prim`'s morph targets (at `at`), each as its position offsets (zero where
     /// it has none) and its normal offsets if it has them, one per vertex of its `vertices`:
-    /// checked VEC3 floats, finite. Tangent offsets are not read.
+    /// checked VEC3 floats (or `KHR_mesh_quantization`'s integers, [`Ctx::attribute_types`]),
+    /// finite. Tangent offsets are not read.
     fn targets(&self, prim: &gltf::Primitive, at: &str, vertices: usize) -> Result<Vec<Target>> {
-        let vec3 = (Dimensions::Vec3, &[DataType::F32][..]);
         let count = Some((vertices, "one per vertex"));
-        for (j, target) in prim.morph_targets().enumerate() {
-            for (what, acc) in [
-                ("POSITION", target.positions()),
-                ("NORMAL", target.normals()),
-            ] {
-                if let Some(acc) = acc {
-                    let what = format!("morph target {j}'s {what}");
-                    self.check_accessor(&acc, at, &what, vec3, count)?;
-                }
-            }
-        }
-        let reader = prim.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
         let mut out = Vec::new();
-        for (j, (positions, normals, _)) in reader.read_morph_targets().enumerate() {
-            let positions: Vec<Vec3> = match positions {
-                Some(p) => p.map(Vec3::from_array).collect(),
-                None => vec![Vec3::ZERO; vertices],
+        for (j, target) in prim.morph_targets().enumerate() {
+            let read = |what: &str, acc: Option<gltf::Accessor>, attr| -> Result<_> {
+                let Some(acc) = acc else { return Ok(None) };
+                let name = format!("morph target {j}'s {what}");
+                self.check_attribute(&acc, at, &name, attr, count)?;
+                let offsets: Option<Vec<Vec3>> = self
+                    .read_floats(&acc)
+                    .map(|d| d.into_iter().map(Vec3::from_array).collect());
+                if let Some(offsets) = &offsets {
+                    let finite = (|p: &Vec3| p.is_finite(), "finite numbers");
+                    let what = format!("a non-finite morph target {j} {what} offset");
+                    self.check_vertices(at, &what, offsets, finite)?;
+                }
+                Ok(offsets)
             };
-            let normals: Option<Vec<Vec3>> = normals.map(|n| n.map(Vec3::from_array).collect());
-            let finite = (|p: &Vec3| p.is_finite(), "finite numbers");
-            let what = format!("a non-finite morph target {j} POSITION offset");
-            self.check_vertices(at, &what, &positions, finite)?;
-            if let Some(normals) = &normals {
-                let what = format!("a non-finite morph target {j} NORMAL offset");
-                self.check_vertices(at, &what, normals, finite)?;
-            }
-            out.push((positions, normals));
+            let positions = read("POSITION", target.positions(), Attribute::TargetPosition)?;
+            let normals = read("NORMAL", target.normals(), Attribute::TargetNormal)?;
+            out.push((
+                positions.unwrap_or_else(|| vec![Vec3::ZERO; vertices]),
+                normals,
+            ));
         }
         Ok(out)
     }
@@ -969,11 +1073,7 @@ impl Ctx<'_> {
                 "holds {:?} of {:?}; expected {dims:?} of {}",
                 acc.dimensions(),
                 acc.data_type(),
-                types
-                    .iter()
-                    .map(|t| format!("{t:?}"))
-                    .collect::<Vec<_>>()
-                    .join(" or ")
+                type_list(types)
             ));
         }
         if acc.count() == 0 || count.is_some_and(|(n, _)| acc.count() != n) {
@@ -1088,6 +1188,111 @@ impl Ctx<'_> {
         ))
     }
 
+    /// Checks accessor `acc` of vertex attribute `attr` (named `what` at `at`, for errors) as
+    /// [`Ctx::check_accessor`] does, one element per vertex where `count` says so, for the
+    /// types [`Ctx::attribute_types`] allows; a type only `KHR_mesh_quantization` allows, in a
+    /// file that does not list it, is an error that says so.
+    fn check_attribute(
+        &self,
+        acc: &gltf::Accessor,
+        at: &str,
+        what: &str,
+        attr: Attribute,
+        count: Option<(usize, &str)>,
+    ) -> Result<()> {
+        let (dims, types, normalized) = self.attribute_types(attr);
+        if !self.quantized
+            && acc.dimensions() == dims
+            && !types.contains(&acc.data_type())
+            && attr.quantized().0.contains(&acc.data_type())
+        {
+            return Err(Error::parse(
+                self.path,
+                format!(
+                    "{at}: {what} (accessor {}) holds {:?} of {:?}, which only {QUANTIZATION} \
+                     allows, and the file does not list that extension in extensionsRequired; \
+                     expected {dims:?} of {}",
+                    acc.index(),
+                    acc.dimensions(),
+                    acc.data_type(),
+                    type_list(types)
+                ),
+            ));
+        }
+        self.check_accessor(acc, at, what, (dims, types), count)?;
+        if normalized {
+            self.check_normalized(acc, at, what)?;
+        }
+        Ok(())
+    }
+
+    /// The element type glTF allows for vertex attribute `attr`, its component types, and
+    /// whether integers there must be normalized: the core types, or `KHR_mesh_quantization`'s
+    /// where the file uses it.
+    fn attribute_types(&self, attr: Attribute) -> (Dimensions, &'static [DataType], bool) {
+        use DataType::{F32, U8, U16};
+        let dims = match attr {
+            Attribute::Tangent => Dimensions::Vec4,
+            Attribute::TexCoord => Dimensions::Vec2,
+            _ => Dimensions::Vec3,
+        };
+        let (types, normalized) = match (self.quantized, attr) {
+            (true, _) => attr.quantized(),
+            (false, Attribute::TexCoord) => (&[F32, U8, U16][..], true),
+            (false, _) => (&[F32][..], false),
+        };
+        (dims, types, normalized)
+    }
+
+    /// Accessor `acc`'s elements (checked by [`Ctx::check_accessor`]) as floats: floats as
+    /// they are, normalized integers by glTF's formulas (`c / 255`, `c / 65535`,
+    /// `max(c / 127, -1)`, `max(c / 32767, -1)`), other integers as their values. `None`
+    /// where the accessor has no data (no buffer view and not sparse).
+    fn read_floats<const N: usize>(&self, acc: &gltf::Accessor) -> Option<Vec<[f32; N]>>
+    where
+        [f32; N]: Item,
+        [i8; N]: Item,
+        [u8; N]: Item,
+        [i16; N]: Item,
+        [u16; N]: Item,
+    {
+        let data = |b: gltf::Buffer| self.buffers.get(b.index()).map(|d| &d.0[..]);
+        let n = acc.normalized();
+        fn each<T: Copy, const N: usize>(
+            it: Iter<'_, [T; N]>,
+            f: impl Fn(T) -> f32,
+        ) -> Vec<[f32; N]>
+        where
+            [T; N]: Item,
+        {
+            it.map(|e| e.map(&f)).collect()
+        }
+        Some(match acc.data_type() {
+            DataType::F32 => Iter::<[f32; N]>::new(acc.clone(), data)?.collect(),
+            DataType::I8 => each(Iter::new(acc.clone(), data)?, |c: i8| {
+                if n {
+                    (c as f32 / 127.0).max(-1.0)
+                } else {
+                    c as f32
+                }
+            }),
+            DataType::U8 => each(Iter::new(acc.clone(), data)?, |c: u8| {
+                if n { c as f32 / 255.0 } else { c as f32 }
+            }),
+            DataType::I16 => each(Iter::new(acc.clone(), data)?, |c: i16| {
+                if n {
+                    (c as f32 / 32767.0).max(-1.0)
+                } else {
+                    c as f32
+                }
+            }),
+            DataType::U16 => each(Iter::new(acc.clone(), data)?, |c: u16| {
+                if n { c as f32 / 65535.0 } else { c as f32 }
+            }),
+            DataType::U32 => return None,
+        })
+    }
+
     /// Adds primitive `prim` (at `at`, for errors) placed by `world`, bent by `bend`: its
     /// morph targets ([`Ctx::targets`]) moved by fixed weights as it is loaded, or added to
     /// `bend.morph` per triangle; its vertices, with their `JOINTS_n` and `WEIGHTS_n`
@@ -1103,23 +1308,12 @@ impl Ctx<'_> {
         let Some(position) = prim.get(&Semantic::Positions) else {
             return Ok(());
         };
-        self.check_accessor(
-            &position,
-            at,
-            "POSITION",
-            (Dimensions::Vec3, &[DataType::F32]),
-            None,
-        )?;
+        self.check_attribute(&position, at, "POSITION", Attribute::Position, None)?;
         let vertices = position.count();
-        if let Some(normal) = prim.get(&Semantic::Normals) {
-            let f32s = (Dimensions::Vec3, &[DataType::F32][..]);
-            self.check_accessor(
-                &normal,
-                at,
-                "NORMAL",
-                f32s,
-                Some((vertices, "one per vertex")),
-            )?;
+        let per_vertex = Some((vertices, "one per vertex"));
+        let normal = prim.get(&Semantic::Normals);
+        if let Some(normal) = &normal {
+            self.check_attribute(normal, at, "NORMAL", Attribute::Normal, per_vertex)?;
         }
         // The set the base colour, emissive, metallic-roughness and normal textures read, if
         // the primitive's own material has them (triangles carry one set).
@@ -1152,31 +1346,17 @@ impl Ctx<'_> {
             }
         };
         let set = textured.unwrap_or(0);
-        if let Some(uv) = prim.get(&Semantic::TexCoords(set)) {
-            let types = [DataType::F32, DataType::U8, DataType::U16];
+        let uv = prim.get(&Semantic::TexCoords(set));
+        if let Some(uv) = &uv {
             let what = format!("TEXCOORD_{set}");
-            self.check_accessor(
-                &uv,
-                at,
-                &what,
-                (Dimensions::Vec2, &types),
-                Some((vertices, "one per vertex")),
-            )?;
-            self.check_normalized(&uv, at, &what)?;
+            self.check_attribute(uv, at, &what, Attribute::TexCoord, per_vertex)?;
         }
         // Tangents orient the primitive's own material's normal map only.
         let tangent = prim.get(&Semantic::Tangents).filter(|_| {
             self.material_override.is_none() && prim.material().normal_texture().is_some()
         });
         if let Some(tangent) = &tangent {
-            let f32s = (Dimensions::Vec4, &[DataType::F32][..]);
-            self.check_accessor(
-                tangent,
-                at,
-                "TANGENT",
-                f32s,
-                Some((vertices, "one per vertex")),
-            )?;
+            self.check_attribute(tangent, at, "TANGENT", Attribute::Tangent, per_vertex)?;
         }
         // Vertex colours multiply the primitive's own material's base colour only.
         let color = prim
@@ -1211,15 +1391,15 @@ impl Ctx<'_> {
             }
         }
         let reader = prim.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
-        let Some(positions) = reader.read_positions() else {
+        let Some(positions) = self.read_floats(&position) else {
             return Ok(());
         };
-        let mut positions: Vec<Vec3> = positions.map(Vec3::from_array).collect();
+        let mut positions: Vec<Vec3> = positions.into_iter().map(Vec3::from_array).collect();
         let finite = (|p: &Vec3| p.is_finite(), "finite numbers");
         self.check_vertices(at, "a non-finite position", &positions, finite)?;
-        let mut normals: Option<Vec<Vec3>> = reader
-            .read_normals()
-            .map(|n| n.map(Vec3::from_array).collect());
+        let mut normals: Option<Vec<Vec3>> = normal
+            .and_then(|n| self.read_floats(&n))
+            .map(|n| n.into_iter().map(Vec3::from_array).collect());
         let targets = self.targets(prim, at, positions.len())?;
         let weights = bend
             .morph
@@ -1252,9 +1432,9 @@ impl Ctx<'_> {
                 }
             }
         }
-        let uvs: Option<Vec<Vec2>> = reader
-            .read_tex_coords(set)
-            .map(|t| t.into_f32().map(Vec2::from_array).collect());
+        let uvs: Option<Vec<Vec2>> = uv
+            .and_then(|t| self.read_floats(&t))
+            .map(|t| t.into_iter().map(Vec2::from_array).collect());
         if uvs.is_none() && textured.is_some() {
             return Err(Error::parse(
                 self.path,
@@ -1284,12 +1464,9 @@ impl Ctx<'_> {
             .filter(|c| alpha_mode.is_some() && c.iter().any(|c| c[3] < 1.0))
             .map(|c| c.iter().map(|c| c[3]).collect());
         // Tangents only matter to a normal map; their handedness is w's sign.
-        let tangents: Option<Vec<Vec4>> = match tangent {
-            Some(_) => reader
-                .read_tangents()
-                .map(|t| t.map(Vec4::from_array).collect()),
-            None => None,
-        };
+        let tangents: Option<Vec<Vec4>> = tangent
+            .and_then(|t| self.read_floats(&t))
+            .map(|t| t.into_iter().map(Vec4::from_array).collect());
         if let Some(tangents) = &tangents {
             let finite = (|t: &Vec4| t.is_finite(), "finite numbers");
             self.check_vertices(at, "a non-finite TANGENT", tangents, finite)?;
@@ -1736,16 +1913,19 @@ fn convert_image(d: &gltf::image::Data, srgb: bool) -> RgbImage {
 /// Which external buffer or image a glTF file refers to that does not exist beside it, as a
 /// message; `None` if every plain (not percent-encoded, not data:) reference exists.
 fn missing_reference(path: &Path) -> Option<String> {
-    let doc = gltf::Gltf::open(path).ok()?;
+    // Read from the JSON as written: unvalidated, it may hold references out of range.
+    let file = std::fs::File::open(path).ok()?;
+    let doc = gltf::Gltf::from_reader_without_validation(std::io::BufReader::new(file)).ok()?;
+    let json = doc.as_json();
     let dir = path.parent().unwrap_or(Path::new("."));
-    let buffers = doc.buffers().filter_map(|b| match b.source() {
-        gltf::buffer::Source::Uri(uri) => Some(("buffer", uri)),
-        gltf::buffer::Source::Bin => None,
-    });
-    let images = doc.images().filter_map(|i| match i.source() {
-        gltf::image::Source::Uri { uri, .. } => Some(("image", uri)),
-        gltf::image::Source::View { .. } => None,
-    });
+    let buffers = json
+        .buffers
+        .iter()
+        .filter_map(|b| Some(("buffer", b.uri.as_deref()?)));
+    let images = json
+        .images
+        .iter()
+        .filter_map(|i| Some(("image", i.uri.as_deref()?)));
     buffers
         .chain(images)
         .filter(|(_, uri)| !uri.starts_with("data:") && !uri.contains('%'))
@@ -2336,6 +2516,380 @@ mod tests {
             .unwrap_err()
             .to_string();
         for want in ["t.gltf", "vertex 1", "TANGENT", "finite"] {
+            assert!(e.contains(want), "{e} (wanted {want})");
+        }
+    }
+
+    /// glTF's int-to-float formula for component type `ty` (5120 byte, 5121 unsigned byte,
+    /// 5122 short, 5123 unsigned short), as the `KHR_mesh_quantization` text gives it.
+    fn dequantized(ty: u32, normalized: bool, c: i32) -> f32 {
+        let c = c as f32;
+        match (normalized, ty) {
+            (false, _) => c,
+            (true, 5120) => (c / 127.0).max(-1.0),
+            (true, 5121) => c / 255.0,
+            (true, 5122) => (c / 32767.0).max(-1.0),
+            (true, 5123) => c / 65535.0,
+            _ => unreachable!("component type {ty}"),
+        }
+    }
+
+    /// The component types (each with whether it is normalized; 5126 for floats) of
+    /// [`quantized_triangle`]'s attributes.
+    #[derive(Clone, Copy)]
+    struct Types {
+        position: (u32, bool),
+        normal: (u32, bool),
+        uv: (u32, bool),
+        tangent: (u32, bool),
+        /// The morph target's POSITION offsets, normalized.
+        target: u32,
+    }
+
+    /// The integers [`quantized_triangle`] writes, per vertex.
+    struct QuantizedValues {
+        positions: Vec<Vec<i32>>,
+        normals: Vec<Vec<i32>>,
+        uvs: Vec<Vec<i32>>,
+        tangents: Vec<Vec<i32>>,
+        /// Vertex 0's alone.
+        target_positions: Vec<Vec<i32>>,
+        target_normals: Vec<Vec<i32>>,
+    }
+
+    /// A glTF file of one triangle whose attributes are of component types `types`, listing
+    /// `KHR_mesh_quantization` in `extensionsUsed` and `extensionsRequired`: POSITION (the
+    /// type's lowest and highest values), NORMAL, TEXCOORD_0, TANGENT (values for normalized
+    /// shorts) and a morph target of weight 0.5 whose POSITION offsets are sparse (vertex 0
+    /// alone) and whose NORMAL offsets are normalized shorts; the material has a base colour
+    /// and a normal texture. Returns the buffer, the JSON and the attributes' integers.
+    fn quantized_triangle(types: Types) -> (Vec<u8>, serde_json::Value, QuantizedValues) {
+        let range = |ty: u32| match ty {
+            5120 => (-128, 127),
+            5121 => (0, 255),
+            5122 => (-32768, 32767),
+            5123 => (0, 65535),
+            _ => (-1, 1),
+        };
+        let (lo, hi) = range(types.position.0);
+        let (ulo, uhi) = range(types.uv.0);
+        let values = QuantizedValues {
+            positions: vec![vec![lo, 0, hi], vec![hi, 0, hi], vec![0, hi, 3]],
+            normals: match types.normal.0 {
+                5120 => vec![vec![-128, 0, 127], vec![0, 0, 127], vec![90, 0, 90]],
+                5122 => vec![
+                    vec![-32768, 0, 32767],
+                    vec![0, 0, 32767],
+                    vec![23170, 0, 23170],
+                ],
+                _ => vec![vec![0, 0, 127], vec![0, 0, 127], vec![90, 0, 90]],
+            },
+            uvs: vec![vec![ulo, uhi], vec![3, 0], vec![uhi, ulo]],
+            tangents: vec![
+                vec![32767, 0, 0, -32768],
+                vec![32767, 0, 0, 32767],
+                vec![0, -32767, 16384, -32767],
+            ],
+            target_positions: vec![vec![127, -128, 0]],
+            target_normals: vec![vec![0, 0, 0], vec![0, 0, 0], vec![0, 0, 32767]],
+        };
+        let mut buffer: Vec<u8> = Vec::new();
+        let mut views = Vec::new();
+        // Each element padded to 4 bytes (the stride glTF asks of vertex attributes), or
+        // packed (sparse values).
+        let mut view = |ty: u32, elements: &[Vec<i32>], padded: bool| {
+            while buffer.len() % 4 != 0 {
+                buffer.push(0);
+            }
+            let start = buffer.len();
+            for e in elements {
+                for &c in e {
+                    match ty {
+                        5120 => buffer.push(c as i8 as u8),
+                        5121 => buffer.push(c as u8),
+                        5122 => buffer.extend((c as i16).to_le_bytes()),
+                        5123 => buffer.extend((c as u16).to_le_bytes()),
+                        _ => buffer.extend((c as f32).to_le_bytes()),
+                    }
+                }
+                while padded && (buffer.len() - start) % 4 != 0 {
+                    buffer.push(0);
+                }
+            }
+            let length = buffer.len() - start;
+            let mut v = serde_json::json!({"buffer": 0, "byteOffset": start, "byteLength": length});
+            if padded {
+                v["byteStride"] = serde_json::json!(length / elements.len());
+            }
+            views.push(v);
+            views.len() - 1
+        };
+        let accessor = |view: usize, (ty, normalized): (u32, bool), kind: &str| {
+            serde_json::json!({"bufferView": view, "componentType": ty,
+                "normalized": normalized, "count": 3, "type": kind})
+        };
+        let mut accessors = vec![
+            accessor(
+                view(types.position.0, &values.positions, true),
+                types.position,
+                "VEC3",
+            ),
+            accessor(
+                view(types.normal.0, &values.normals, true),
+                types.normal,
+                "VEC3",
+            ),
+            accessor(view(types.uv.0, &values.uvs, true), types.uv, "VEC2"),
+            accessor(
+                view(types.tangent.0, &values.tangents, true),
+                types.tangent,
+                "VEC4",
+            ),
+            accessor(
+                view(5122, &values.target_normals, true),
+                (5122, true),
+                "VEC3",
+            ),
+        ];
+        accessors[0]["min"] = serde_json::json!([lo, 0, 3]);
+        accessors[0]["max"] = serde_json::json!([hi, hi, hi]);
+        let indices = view(5121, &[vec![0]], false);
+        let sparse_values = view(types.target, &values.target_positions, false);
+        accessors.push(
+            serde_json::json!({"componentType": types.target, "normalized": true,
+            "count": 3, "type": "VEC3", "sparse": {"count": 1,
+                "indices": {"bufferView": indices, "componentType": 5121},
+                "values": {"bufferView": sparse_values}}}),
+        );
+        let primitive = serde_json::json!({"material": 0,
+            "attributes": {"POSITION": 0, "NORMAL": 1, "TEXCOORD_0": 2, "TANGENT": 3},
+            "targets": [{"POSITION": 5, "NORMAL": 4}]});
+        let json = serde_json::json!({
+            "extensionsUsed": [QUANTIZATION],
+            "extensionsRequired": [QUANTIZATION],
+            "scenes": [{"nodes": [0]}],
+            "nodes": [{"mesh": 0}],
+            "meshes": [{"primitives": [primitive], "weights": [0.5]}],
+            "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}},
+                "normalTexture": {"index": 0}}],
+            "bufferViews": views,
+            "accessors": accessors,
+        });
+        (buffer, json, values)
+    }
+
+    /// Under `KHR_mesh_quantization`, positions and texture coordinates of every integer type
+    /// (normalized or not), normals and tangents of normalized bytes or shorts, and morph
+    /// offsets (sparse among them) read as the extension's int-to-float formulas give them,
+    /// -128 and -32768 clamped to -1 where normalized.
+    #[test]
+    fn quantized_attributes_read_by_the_extensions_formulas() {
+        let dir = crate::scratch::ScratchDir::new("gltf-quantized");
+        let f = dequantized;
+        let vec3 = |(ty, n): (u32, bool), c: &[i32]| {
+            Vec3::new(f(ty, n, c[0]), f(ty, n, c[1]), f(ty, n, c[2]))
+        };
+        // glTF's y up as the scene's y down.
+        let world = |v: Vec3| Vec3::new(v.x, -v.y, -v.z);
+        let close =
+            |a: Vec3, b: Vec3| (a - b).abs().max_element() <= 1e-6 * b.abs().max_element().max(1.0);
+        let i16n = (5122, true);
+        for ty in [5120, 5121, 5122, 5123] {
+            for (normalized, normal) in [(false, 5120), (true, 5120), (false, 5122), (true, 5122)] {
+                let types = Types {
+                    position: (ty, normalized),
+                    normal: (normal, true),
+                    uv: (ty, normalized),
+                    tangent: i16n,
+                    target: normal,
+                };
+                let (buffer, json, v) = quantized_triangle(types);
+                let case = format!("type {ty}, normalized {normalized}, normals {normal}");
+                let scene = load_gltf_in(&dir, "q", &buffer, json)
+                    .unwrap_or_else(|e| panic!("{case}: {e}"));
+                assert_eq!(scene.triangles.len(), 1, "{case}");
+                let t = &scene.triangles[0];
+                for k in 0..3 {
+                    let offset = match k {
+                        0 => vec3((normal, true), &v.target_positions[0]) * 0.5,
+                        _ => Vec3::ZERO,
+                    };
+                    let p = world(vec3(types.position, &v.positions[k]) + offset);
+                    assert!(
+                        close(t.p[k], p),
+                        "{case}: corner {k} at {} against {p}",
+                        t.p[k]
+                    );
+                    let moved =
+                        vec3(types.normal, &v.normals[k]) + vec3(i16n, &v.target_normals[k]) * 0.5;
+                    let n = world(moved.normalize());
+                    assert!(
+                        (t.n[k] - n).length() < 1e-6,
+                        "{case}: normal {k} {}, {n}",
+                        t.n[k]
+                    );
+                    let uv = Vec2::new(
+                        f(ty, normalized, v.uvs[k][0]),
+                        f(ty, normalized, v.uvs[k][1]),
+                    );
+                    assert_eq!(t.uv[k], uv, "{case}: corner {k}'s uv");
+                    // The tangent, out of the triangle's frame.
+                    let c = scene.vertex_tangents[0][k];
+                    let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
+                    let (u, ng) = (e1.normalize(), e1.cross(e2).normalize());
+                    let got = u * c.x + ng.cross(u) * c.y + ng * c.z;
+                    let want = world(vec3(i16n, &v.tangents[k][..3]));
+                    assert!(
+                        (got - want).length() < 1e-5,
+                        "{case}: tangent {k} {got}, {want}"
+                    );
+                    let w = f(5122, true, v.tangents[k][3]);
+                    assert_eq!(c.w, w.signum(), "{case}: handedness {k}");
+                }
+            }
+        }
+    }
+
+    /// Integer attributes in a file that does not list `KHR_mesh_quantization` are refused,
+    /// naming the extension; so are types the extension does not allow, and a file that
+    /// requires an extension the loader does not read.
+    #[test]
+    fn quantized_types_are_refused_where_nothing_allows_them() {
+        let dir = crate::scratch::ScratchDir::new("gltf-quantized-bad");
+        let float = (5126, false);
+        let floats = Types {
+            position: float,
+            normal: float,
+            uv: float,
+            tangent: float,
+            target: 5126,
+        };
+        let (i16, i16n) = ((5122, false), (5122, true));
+        let unsigned = "expected Vec3 of F32 or I8 or I16";
+        let cases: [(&str, Types, bool, &[&str]); 9] = [
+            (
+                "position",
+                Types {
+                    position: i16,
+                    ..floats
+                },
+                false,
+                &[
+                    "POSITION (accessor 0)",
+                    "I16",
+                    QUANTIZATION,
+                    "extensionsRequired",
+                ],
+            ),
+            (
+                "normal",
+                Types {
+                    normal: i16n,
+                    ..floats
+                },
+                false,
+                &["NORMAL (accessor 1)", QUANTIZATION],
+            ),
+            (
+                "uv",
+                Types { uv: i16n, ..floats },
+                false,
+                &["TEXCOORD_0 (accessor 2)", QUANTIZATION],
+            ),
+            (
+                "core uv",
+                Types {
+                    uv: (5123, false),
+                    ..floats
+                },
+                false,
+                &["TEXCOORD_0 (accessor 2)", "not normalized"],
+            ),
+            (
+                "tangent",
+                Types {
+                    tangent: i16n,
+                    ..floats
+                },
+                false,
+                &["TANGENT (accessor 3)", QUANTIZATION],
+            ),
+            (
+                "target",
+                Types {
+                    target: 5122,
+                    ..floats
+                },
+                false,
+                &["morph target 0's POSITION (accessor 5)", QUANTIZATION],
+            ),
+            (
+                "unsigned normal",
+                Types {
+                    normal: (5121, true),
+                    ..floats
+                },
+                true,
+                &["NORMAL (accessor 1)", "U8", unsigned],
+            ),
+            (
+                "raw normal",
+                Types {
+                    normal: (5120, false),
+                    ..floats
+                },
+                true,
+                &["NORMAL (accessor 1)", "not normalized"],
+            ),
+            (
+                "unsigned target",
+                Types {
+                    target: 5123,
+                    ..floats
+                },
+                true,
+                &["morph target 0's POSITION (accessor 5)", "U16", unsigned],
+            ),
+        ];
+        for (name, types, declared, wants) in cases {
+            let (buffer, mut json, _) = quantized_triangle(types);
+            if !declared {
+                let root = json.as_object_mut().unwrap();
+                root.remove("extensionsUsed");
+                root.remove("extensionsRequired");
+            }
+            let e = load_gltf_in(&dir, "q", &buffer, json)
+                .map(|_| ())
+                .unwrap_err()
+                .to_string();
+            for want in wants.iter().chain(&["q.gltf"]) {
+                assert!(e.contains(want), "{name}: {e} (wanted {want})");
+            }
+        }
+        // The morph target's NORMAL offsets (normalized shorts) with float positions: read
+        // only under the extension.
+        let (buffer, mut json, _) = quantized_triangle(floats);
+        json.as_object_mut().unwrap().remove("extensionsRequired");
+        load_gltf_in(&dir, "q", &buffer, json.clone()).unwrap();
+        json.as_object_mut().unwrap().remove("extensionsUsed");
+        let e = load_gltf_in(&dir, "q", &buffer, json)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("morph target 0's NORMAL (accessor 4)"), "{e}");
+        let (buffer, mut json, _) = quantized_triangle(floats);
+        json["extensionsRequired"] =
+            serde_json::json!([QUANTIZATION, "KHR_draco_mesh_compression"]);
+        let e = load_gltf_in(&dir, "q", &buffer, json)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
+        for want in [
+            "q.gltf",
+            "extensionsRequired",
+            "\"KHR_draco_mesh_compression\"",
+            "does not read",
+        ] {
             assert!(e.contains(want), "{e} (wanted {want})");
         }
     }

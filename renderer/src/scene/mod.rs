@@ -1423,7 +1423,7 @@ mod tests {
     #[test]
     fn vertex_tangents_follow_mirrors_and_motion() {
         use super::{Corners, Material, Scene, unit_triangle};
-        use glam::{Mat3, Mat4, Vec2, Vec3, Vec4};
+        use glam::{Mat3, Mat4, Vec3, Vec4};
         let tri = unit_triangle();
         let corners = Corners {
             tangents: Some([Vec4::new(1.0, 0.5, 0.0, 1.0); 3]),
