@@ -369,6 +369,9 @@ pub(crate) fn describe_scene(scene: &Scene) {
             ""
         }
     );
+    for note in &scene.notes {
+        eprintln!("note: {note}");
+    }
 }
 
 fn run_capture(a: CaptureArgs) -> Result<()> {

@@ -582,6 +582,8 @@ fn quad_glb(quantized: bool) -> Vec<u8> {
     if quantized {
         json["extensionsUsed"] = serde_json::json!(["KHR_mesh_quantization"]);
         json["extensionsRequired"] = serde_json::json!(["KHR_mesh_quantization"]);
+    } else {
+        json["extensionsUsed"] = serde_json::json!(["KHR_materials_clearcoat"]);
     }
     let mut text = json.to_string().into_bytes();
     while text.len() % 4 != 0 {
@@ -603,7 +605,8 @@ fn quad_glb(quantized: bool) -> Vec<u8> {
 }
 
 /// A GLB whose positions are quantized shorts renders as its float twin does: every pixel's
-/// distance within 1e-5 (but at the quad's edges, where a pixel may fall either side).
+/// distance within 1e-5 (but at the quad's edges, where a pixel may fall either side). The
+/// twin uses an extension that rigtrace does not read, which is noted.
 #[test]
 fn a_quantized_glb_renders_as_its_float_twin() {
     let dir = temp_dir("quantized");
@@ -613,7 +616,7 @@ fn a_quantized_glb_renders_as_its_float_twin() {
         let glb = dir.join(format!("{name}.glb"));
         std::fs::write(&glb, quad_glb(quantized)).unwrap();
         let out = dir.join(name);
-        rigtrace_ok(&[
+        let o = rigtrace_ok(&[
             "capture",
             "--scene",
             glb.to_str().unwrap(),
@@ -624,6 +627,13 @@ fn a_quantized_glb_renders_as_its_float_twin() {
             "--spp",
             "1",
         ]);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        let noted = stderr.lines().any(|l| {
+            l.starts_with("note: ")
+                && l.contains("float.glb")
+                && l.contains("KHR_materials_clearcoat")
+        });
+        assert_eq!(noted, !quantized, "{stderr}");
         check_quad_render(&out, true);
         Exr::read(&out.join("persp").join("000000.exr"))
     };

@@ -47,6 +47,13 @@ pub(super) fn load(
         images,
         quantized,
     } = import(path)?;
+    for ext in doc.extensions_used().filter(|e| !REQUIRABLE.contains(e)) {
+        scene.note(format!(
+            "{}: uses the glTF extension {ext}, which rigtrace does not read; it renders as if \
+             the file did not use it",
+            path.display()
+        ));
+    }
     let gscene = doc
         .default_scene()
         .or_else(|| doc.scenes().next())
@@ -84,7 +91,8 @@ pub(super) fn load(
 /// The extension that widens the types of vertex attributes ([`Ctx::attribute_types`]).
 const QUANTIZATION: &str = "KHR_mesh_quantization";
 
-/// The glTF extensions a file may list in `extensionsRequired`: those the loader reads.
+/// The glTF extensions a file may list in `extensionsRequired`: those the loader reads (any
+/// other in `extensionsUsed` is a [`Scene::notes`] entry).
 const REQUIRABLE: [&str; 4] = [
     "KHR_lights_punctual",
     "KHR_materials_emissive_strength",
@@ -1401,6 +1409,14 @@ impl Ctx<'_> {
             .and_then(|n| self.read_floats(&n))
             .map(|n| n.into_iter().map(Vec3::from_array).collect());
         let targets = self.targets(prim, at, positions.len())?;
+        if tangent.is_some() && prim.morph_targets().any(|t| t.tangents().is_some()) {
+            let note = format!(
+                "{}: morph targets' TANGENT offsets are not read; normal maps keep their \
+                 tangents as loaded",
+                self.path.display()
+            );
+            self.scene.note(note);
+        }
         let weights = bend
             .morph
             .as_ref()
@@ -2748,6 +2764,56 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Extensions the file uses and the loader does not read, and morph targets' tangent
+    /// offsets under a normal map, are noted once each, naming the file; extensions it reads
+    /// are not.
+    #[test]
+    fn what_is_not_read_is_noted() {
+        let dir = crate::scratch::ScratchDir::new("gltf-notes");
+        let i16n = (5122, true);
+        let types = Types {
+            position: (5122, false),
+            normal: i16n,
+            uv: i16n,
+            tangent: i16n,
+            target: 5122,
+        };
+        let (buffer, mut json, _) = quantized_triangle(types);
+        json["extensionsUsed"] = serde_json::json!([
+            QUANTIZATION,
+            "KHR_materials_transmission",
+            "KHR_texture_transform",
+            "KHR_materials_clearcoat"
+        ]);
+        let scene = load_gltf_in(&dir, "q", &buffer, json.clone()).unwrap();
+        assert_eq!(scene.notes.len(), 2, "{:?}", scene.notes);
+        for (note, ext) in scene.notes.iter().zip(["transmission", "clearcoat"]) {
+            for want in ["q.gltf", &format!("KHR_materials_{ext}"), "does not read"] {
+                assert!(note.contains(want), "{note} (wanted {want})");
+            }
+        }
+        // Two primitives whose targets have tangent offsets: one note.
+        json["meshes"][0]["primitives"][0]["targets"][0]["TANGENT"] = serde_json::json!(4);
+        let primitive = json["meshes"][0]["primitives"][0].clone();
+        json["meshes"][0]["primitives"] = serde_json::json!([primitive.clone(), primitive]);
+        json["extensionsUsed"] = serde_json::json!([QUANTIZATION]);
+        let scene = load_gltf_in(&dir, "q", &buffer, json.clone()).unwrap();
+        assert_eq!(scene.triangles.len(), 2);
+        assert_eq!(scene.notes.len(), 1, "{:?}", scene.notes);
+        assert!(
+            scene.notes[0].contains("TANGENT offsets"),
+            "{:?}",
+            scene.notes
+        );
+        // Without a normal map the tangents are not read, and nothing is lost.
+        json["materials"][0]
+            .as_object_mut()
+            .unwrap()
+            .remove("normalTexture");
+        let scene = load_gltf_in(&dir, "q", &buffer, json).unwrap();
+        assert!(scene.notes.is_empty(), "{:?}", scene.notes);
     }
 
     /// Integer attributes in a file that does not list `KHR_mesh_quantization` are refused,

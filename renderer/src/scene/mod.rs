@@ -618,6 +618,9 @@ pub struct Scene {
     pub rig_track: Option<Track>,
     /// The file the scene came from (`<built-in default>` for the embedded default).
     pub source: PathBuf,
+    /// What the loaders met in the files and did not read (each a sentence naming its file,
+    /// without repeats), for the user: the render goes on without it.
+    pub notes: Vec<String>,
 }
 
 /// The rotation that brings y-up assets into the y-down world (spec section 1):
@@ -812,6 +815,14 @@ impl Scene {
             animated_lights: Vec::new(),
             rig_track: None,
             source: source.into(),
+            notes: Vec::new(),
+        }
+    }
+
+    /// Adds `note` to [`Scene::notes`] unless it is there already.
+    pub(crate) fn note(&mut self, note: String) {
+        if !self.notes.contains(&note) {
+            self.notes.push(note);
         }
     }
 
