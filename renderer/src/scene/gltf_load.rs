@@ -2,8 +2,9 @@
 //! node hierarchy with its transforms, triangle primitives (lists, strips and fans; points and
 //! lines are skipped), base colour factor and texture (through the texture coordinate set it
 //! names, with its sampler's wrap modes and `KHR_texture_transform`; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`) and texture (through the same coordinate set), and a glossy coat for
-//! smooth or metallic materials (roughness^2 as GGX alpha; reflectance 0.04 at normal incidence
-//! blended to the base colour, and the diffuse base to black, by metalness), scaled per texel
+//! smooth or metallic materials (roughness^2 as GGX alpha; reflectance 0.04 at normal incidence,
+//! or `KHR_materials_ior`'s, blended to the base colour, and the diffuse base to black, by
+//! metalness), scaled per texel
 //! by a `metallicRoughnessTexture` (green: roughness, blue: metalness; linear), alpha
 //! modes MASK and BLEND as a [`Cutout`] (the base colour's alpha against `alphaCutoff`, or
 //! as the chance that a ray meets the surface), a normal texture (with the mesh's `TANGENT`s
@@ -91,11 +92,15 @@ pub(super) fn load(
 /// The extension that widens the types of vertex attributes ([`Ctx::attribute_types`]).
 const QUANTIZATION: &str = "KHR_mesh_quantization";
 
+/// The extension that sets a material's index of refraction ([`Ctx::material`]).
+const IOR: &str = "KHR_materials_ior";
+
 /// The glTF extensions a file may list in `extensionsRequired`: those the loader reads (any
 /// other in `extensionsUsed` is a [`Scene::notes`] entry).
-const REQUIRABLE: [&str; 4] = [
+const REQUIRABLE: [&str; 5] = [
     "KHR_lights_punctual",
     "KHR_materials_emissive_strength",
+    IOR,
     QUANTIZATION,
     "KHR_texture_transform",
 ];
@@ -1672,9 +1677,33 @@ impl Ctx<'_> {
             Some(info) => Some(self.texture_map(&info, false)?),
             None => None,
         };
-        let glossy = (map.is_some() || rough < 0.6 || metal > 0.5).then(|| Glossy {
+        let ior = match m.extension_value(IOR) {
+            None => 1.5,
+            Some(v) => match v.get("ior") {
+                None => 1.5,
+                Some(ior) => ior
+                    .as_f64()
+                    .filter(|&ior| ior == 0.0 || (ior >= 1.0 && ior.is_finite()))
+                    .ok_or_else(|| {
+                        Error::parse(
+                            self.path,
+                            format!(
+                                "{name:?}: {IOR}'s ior {ior}; expected a number >= 1, or 0 \
+                                 (a Fresnel term of 1)"
+                            ),
+                        )
+                    })?,
+            },
+        };
+        // The dielectric reflectance at normal incidence, ((ior - 1) / (ior + 1))^2 (1 for an
+        // ior of 0, as the extension asks). A rough dielectric gets no coat (its 4 % is left
+        // to the base), but where the ior raises that above 4 % the coat is kept at any
+        // roughness.
+        let specular = ((ior - 1.0) / (ior + 1.0)).powi(2) as f32;
+        let strong = ior == 0.0 || ior > 1.5;
+        let glossy = (map.is_some() || rough < 0.6 || metal > 0.5 || strong).then(|| Glossy {
             roughness: (rough * rough).clamp(0.02, 1.0),
-            specular: 0.04,
+            specular,
             metallic: metal.clamp(0.0, 1.0),
             map,
         });
@@ -2323,6 +2352,62 @@ mod tests {
                 "{name}"
             );
             assert!(g.is_none_or(|g| g.specular == 0.04), "{name}: {g:?}");
+        }
+    }
+
+    /// `KHR_materials_ior` sets the coat's reflectance at normal incidence to
+    /// ((ior - 1) / (ior + 1))^2 (1 for an ior of 0, the extension's Fresnel term of 1), and
+    /// keeps the coat on a rough material where that is above 4 %; an ior below 1 (but 0), or
+    /// not a number, is refused by name.
+    #[test]
+    fn the_index_of_refraction_sets_the_coats_reflectance() {
+        let load = |rough: f32, ior: serde_json::Value| {
+            let mut json = one_mesh(
+                serde_json::json!({"attributes": {"POSITION": 0}, "material": 0}),
+                serde_json::json!([positions()]),
+            );
+            json["extensionsUsed"] = serde_json::json!([IOR]);
+            json["materials"] = serde_json::json!([{"name": "glaze",
+                "pbrMetallicRoughness": {"metallicFactor": 0.0, "roughnessFactor": rough},
+                "extensions": {IOR: ior}}]);
+            load_gltf("ior", &square(&[0.0; 8]), json)
+        };
+        for (rough, ior, want) in [
+            (0.3, serde_json::json!({"ior": 1.33}), Some(0.02006)),
+            (0.3, serde_json::json!({"ior": 1.5}), Some(0.04)),
+            (0.3, serde_json::json!({}), Some(0.04)),
+            (0.3, serde_json::json!({"ior": 0}), Some(1.0)),
+            (0.9, serde_json::json!({"ior": 2.42}), Some(0.1724)),
+            (0.9, serde_json::json!({"ior": 0.0}), Some(1.0)),
+            (0.9, serde_json::json!({"ior": 1.2}), None),
+            (0.9, serde_json::json!({"ior": 1.5}), None),
+        ] {
+            let scene = load(rough, ior.clone()).unwrap();
+            let got = scene.materials[0].glossy.map(|g| g.specular);
+            let near = match (got, want) {
+                (Some(g), Some(w)) => (g - w).abs() < 5e-5,
+                (g, w) => g.is_none() && w.is_none(),
+            };
+            assert!(near, "roughness {rough}, {ior}: {got:?} against {want:?}");
+            assert!(scene.notes.is_empty(), "{:?}", scene.notes);
+        }
+        for ior in [
+            serde_json::json!(0.5),
+            serde_json::json!("glass"),
+            serde_json::json!(-1),
+        ] {
+            let e = load(0.3, serde_json::json!({"ior": ior}))
+                .unwrap_err()
+                .to_string();
+            for want in [
+                "ior.gltf",
+                "\"glaze\"",
+                IOR,
+                &ior.to_string(),
+                "expected a number >= 1",
+            ] {
+                assert!(e.contains(want), "{e} (wanted {want})");
+            }
         }
     }
 
