@@ -28,6 +28,7 @@ pub fn generated_room(target_triangles: usize) -> Scene {
         glossy: None,
         cutout: None,
         normal_map: None,
+        unlit: false,
     });
     let ball = scene.add_material(Material::diffuse("ball", [0.6, 0.3, 0.2]));
     let room = scene.add_object("room");

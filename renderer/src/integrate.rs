@@ -1,7 +1,8 @@
 //! Shading: direct lighting with shadow rays from every light (point, directional, emissive
 //! triangles, the environment), plus optional diffuse/glossy inter-reflection bounces (path
 //! tracing with multiple importance sampling between light and BSDF samples), and the
-//! point-sampled truth of a single ray.
+//! point-sampled truth of a single ray. Unlit surfaces (glTF's `KHR_materials_unlit`) show
+//! their base colour to every ray and reflect nothing.
 
 use glam::{DVec3, Vec2, Vec3};
 
@@ -553,6 +554,11 @@ impl<'a> Integrator<'a> {
             return false;
         };
         let s = self.surface(&h, p.origin, p.dir);
+        if s.material.unlit {
+            // Its base colour as radiance; it reflects nothing, and no light sample picks it.
+            p.result += p.throughput * s.bsdf.albedo;
+            return false;
+        }
         let wo = -p.dir;
         // Emission seen along the ray.
         if s.material.is_emissive() {
@@ -1239,6 +1245,115 @@ mod tests {
         }
     }
 
+    /// Unlit surfaces show their base colour (times their vertex colours) whatever lights
+    /// them, and bounces see that colour as radiance, unweighted, since no light sample picks
+    /// them. Inside a box of side 20 whose back wall (z = 10) is white Lambertian of albedo
+    /// 0.5 and whose five other walls are unlit of colour c (the +x wall with vertex colours
+    /// of one half), with a point light at the centre: an unlit wall reads c (or c / 2); the
+    /// back wall's centre the light's direct term, 0.5 / pi * I / 10^2, plus, with a bounce,
+    /// 0.5 * (the colour its bounce meets): every bounce from it meets an unlit wall.
+    #[test]
+    fn unlit_surfaces_show_their_base_colour_to_every_ray() {
+        use crate::scene::{Corners, Triangle};
+        let c = [0.2f32, 0.4, 0.8];
+        let mut scene = Scene::empty("<an unlit box>");
+        let mut unlit = Material::diffuse("unlit", c);
+        unlit.unlit = true;
+        let unlit = scene.add_material(unlit);
+        let back = scene.add_material(Material::diffuse("back", [0.5; 3]));
+        let object = scene.add_object("box");
+        // The wall at `axis` = `side` * 10, as two triangles.
+        let mut wall = |axis: usize, side: f32, material: u32, shade: f32| {
+            let corner = |a: f32, b: f32| {
+                let mut p = [a * 10.0, b * 10.0, a * 10.0];
+                p[axis] = side * 10.0;
+                p[(axis + 2) % 3] = b * 10.0;
+                p[(axis + 1) % 3] = a * 10.0;
+                Vec3::from_array(p)
+            };
+            let [p00, p10, p11, p01] =
+                [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)].map(|(a, b)| corner(a, b));
+            let n = -Vec3::from_array({
+                let mut n = [0.0; 3];
+                n[axis] = side;
+                n
+            });
+            let tris = [[p00, p10, p11], [p00, p11, p01]].map(|p| {
+                let t = Triangle {
+                    p,
+                    n: [n; 3],
+                    uv: [Vec2::ZERO; 3],
+                    material,
+                    object,
+                };
+                let corners = Corners {
+                    colors: Some([[shade; 3]; 3]),
+                    ..Default::default()
+                };
+                (t, corners)
+            });
+            scene
+                .add_local_triangles_with(tris, glam::Mat4::IDENTITY)
+                .unwrap();
+        };
+        wall(2, 1.0, back, 1.0);
+        wall(2, -1.0, unlit, 1.0);
+        wall(0, 1.0, unlit, 0.5);
+        wall(0, -1.0, unlit, 1.0);
+        wall(1, 1.0, unlit, 1.0);
+        wall(1, -1.0, unlit, 1.0);
+        let intensity = 30.0f32;
+        scene.lights.push(Light::Point {
+            position: Vec3::ZERO,
+            intensity: [intensity; 3],
+            spot: None,
+            range: None,
+        });
+        let bvh = Bvh::build(&scene);
+        let look = |direction: DVec3| Ray64 {
+            origin: DVec3::ZERO,
+            direction,
+        };
+        let direct = 0.5 * FRAC_1_PI * intensity / 100.0;
+        for bounces in [0, 1, 3] {
+            let integ = Integrator::new(&scene, &bvh, bounces);
+            assert!(integ.emitters.triangles.is_empty());
+            for k in 0..32 {
+                let radiance = |ray: Ray64| {
+                    let mut rng = Rng::new(0, 0, k, 0);
+                    integ.radiance(&ray, &mut rng, &mut RayCount::default())
+                };
+                let seen = [
+                    (DVec3::NEG_Z, 1.0),
+                    (DVec3::X, 0.5),
+                    (DVec3::new(-1.0, 0.3, 0.2).normalize(), 1.0),
+                ];
+                for (dir, shade) in seen {
+                    assert_eq!(
+                        radiance(look(dir)),
+                        c.map(|c| c * shade),
+                        "{dir}, {bounces}"
+                    );
+                }
+                let got = radiance(look(DVec3::Z));
+                // The bounce meets an unlit wall, of colour c or c / 2.
+                for ch in 0..3 {
+                    let bounce = got[ch] - direct;
+                    let ok = match bounces {
+                        0 => bounce.abs() < 1e-6,
+                        _ => [1.0, 0.5]
+                            .iter()
+                            .any(|shade| (bounce - 0.5 * c[ch] * shade).abs() < 1e-5),
+                    };
+                    assert!(
+                        ok,
+                        "bounces {bounces}, sample {k}: {got:?}, direct {direct}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn emitters_are_picked_in_proportion_to_their_weight() {
         let n = 3_000_000;
@@ -1290,6 +1405,10 @@ mod tests {
                 break;
             };
             let s = integ.surface(&h, origin, dir);
+            if s.material.unlit {
+                result += throughput * s.bsdf.albedo;
+                break;
+            }
             let wo = -dir;
             if s.material.is_emissive() {
                 let e = to_v(integ.scene.emission(s.material, s.uv));

@@ -441,6 +441,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             glossy: None,
             cutout: None,
             normal_map: None,
+            unlit: false,
         };
         match m.kind.as_str() {
             "diffuse" => {}

@@ -13,7 +13,8 @@
 //! Animations (translation, rotation and scale channels, [`Ctx::animations`]) move the
 //! meshes and lights under the nodes they target ([`super::animation`]), skins bend their
 //! meshes with their joints ([`Ctx::skinned_mesh`]), and morph targets move vertices by their
-//! weights, fixed or animated ([`Ctx::targets`]). Vertex attributes may be quantized
+//! weights, fixed or animated ([`Ctx::targets`]). `KHR_materials_unlit` materials keep their
+//! base colour alone ([`Material::unlit`]). Vertex attributes may be quantized
 //! (`KHR_mesh_quantization`, [`Ctx::attribute_types`], [`Ctx::read_floats`]).
 
 use std::collections::HashMap;
@@ -95,12 +96,16 @@ const QUANTIZATION: &str = "KHR_mesh_quantization";
 /// The extension that sets a material's index of refraction ([`Ctx::material`]).
 const IOR: &str = "KHR_materials_ior";
 
+/// The extension that makes a material shadeless ([`Material::unlit`]).
+const UNLIT: &str = "KHR_materials_unlit";
+
 /// The glTF extensions a file may list in `extensionsRequired`: those the loader reads (any
 /// other in `extensionsUsed` is a [`Scene::notes`] entry).
-const REQUIRABLE: [&str; 5] = [
+const REQUIRABLE: [&str; 6] = [
     "KHR_lights_punctual",
     "KHR_materials_emissive_strength",
     IOR,
+    UNLIT,
     QUANTIZATION,
     "KHR_texture_transform",
 ];
@@ -1727,14 +1732,18 @@ impl Ctx<'_> {
             Some(nt) => Some(self.normal_map(&nt, &name)?),
             None => None,
         };
+        // Unlit, the base colour and alpha are all there is (the rest is the fallback for
+        // viewers that do not read the extension).
+        let unlit = m.extension_value(UNLIT).is_some();
         let id = self.scene.add_material(Material {
             name,
             base,
-            emission,
-            emission_map,
-            glossy,
+            emission: if unlit { [0.0; 3] } else { emission },
+            emission_map: emission_map.filter(|_| !unlit),
+            glossy: glossy.filter(|_| !unlit),
             cutout,
-            normal_map,
+            normal_map: normal_map.filter(|_| !unlit),
+            unlit,
         });
         self.materials.insert(m.index(), id);
         Ok(id)
@@ -2408,6 +2417,39 @@ mod tests {
             ] {
                 assert!(e.contains(want), "{e} (wanted {want})");
             }
+        }
+    }
+
+    /// `KHR_materials_unlit` keeps the base colour and alpha and drops the rest (emission,
+    /// coat and normal map, the fallback for viewers without the extension); without it the
+    /// same material has them all.
+    #[test]
+    fn unlit_materials_keep_their_base_colour_alone() {
+        for unlit in [true, false] {
+            let mut json = one_mesh(
+                serde_json::json!({"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "material": 0}),
+                serde_json::json!([positions(),
+                    {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]),
+            );
+            json["materials"] = serde_json::json!([{
+                "pbrMetallicRoughness": {"baseColorFactor": [0.9, 0.5, 0.1, 0.4],
+                    "roughnessFactor": 0.1},
+                "emissiveFactor": [1.0, 1.0, 1.0],
+                "normalTexture": {"index": 0},
+                "alphaMode": "MASK"}]);
+            if unlit {
+                json["extensionsUsed"] = serde_json::json!([UNLIT]);
+                json["materials"][0]["extensions"] = serde_json::json!({UNLIT: {}});
+            }
+            let scene = load_gltf("unlit", &square(&[0.5; 8]), json).unwrap();
+            let m = &scene.materials[0];
+            assert_eq!(m.unlit, unlit);
+            assert!(matches!(m.base, ColorSource::Constant(c) if c == [0.9, 0.5, 0.1]));
+            assert_eq!(m.cutout.map(|c| c.alpha), Some(0.4), "{unlit}");
+            assert_eq!(m.is_emissive(), !unlit);
+            assert_eq!(m.glossy.is_some(), !unlit);
+            assert_eq!(m.normal_map.is_some(), !unlit);
+            assert!(scene.notes.is_empty(), "{:?}", scene.notes);
         }
     }
 

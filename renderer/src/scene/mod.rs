@@ -104,6 +104,11 @@ pub struct Material {
     pub cutout: Option<Cutout>,
     /// A tangent-space normal map that tilts the shading normal (glTF's `normalTexture`).
     pub normal_map: Option<NormalMap>,
+    /// glTF's `KHR_materials_unlit`: the surface reflects no light and shows its base colour
+    /// (times its vertex colours) as radiance to every ray that meets it, camera or bounce.
+    /// It is not a light: no light sample picks it, so it lights other surfaces only through
+    /// the bounces that meet it. It still casts shadows.
+    pub unlit: bool,
 }
 
 /// glTF's `normalTexture`: per texel, a unit normal in the surface's tangent frame, x toward
@@ -265,6 +270,7 @@ impl Material {
             glossy: None,
             cutout: None,
             normal_map: None,
+            unlit: false,
         }
     }
 

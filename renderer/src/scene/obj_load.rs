@@ -127,6 +127,7 @@ pub(super) fn load(
             glossy,
             cutout: None,
             normal_map: None,
+            unlit: false,
         }));
     }
     let mut default = None;
