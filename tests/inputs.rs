@@ -143,6 +143,19 @@ fn bad_scene_files_name_the_problem() {
             vec!["emission", "missing"],
         ),
         (
+            "[[material]]\nname = \"m\"\ntype = \"metal\"\n",
+            vec![
+                "material 0",
+                "type",
+                "\"emissive\" or \"unlit\"",
+                "\"metal\"",
+            ],
+        ),
+        (
+            "[[material]]\nname = \"m\"\ntype = \"unlit\"\nnormal_map = \"n.png\"\n",
+            vec!["material 0", "normal_map", "reflects no light"],
+        ),
+        (
             "[[object]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1.0\nsegments = 100000000\n",
             vec!["object 0", "segments", "8 to 4096", "100000000"],
         ),
@@ -647,6 +660,55 @@ fn a_quantized_glb_renders_as_its_float_twin() {
     let hits = a.iter().filter(|d| d.is_finite()).count();
     assert!(hits > a.len() / 4, "the quad fills the upper half: {hits}");
     assert!(differ <= float.width * 2, "{differ} pixels differ");
+}
+
+/// An unlit box in front of the camera reads its colour exactly, whatever the scene's sun
+/// and sky would make of a lit one (checked against the same box diffuse).
+#[test]
+fn an_unlit_scene_material_shows_its_colour() {
+    let dir = temp_dir("unlit");
+    let rig = centre_camera_rig(&dir);
+    let render = |kind: &str| {
+        let toml = format!(
+            "[environment]\ntype = \"constant\"\ncolor = [0.5, 0.5, 0.5]\n\n\
+             [[light]]\ntype = \"directional\"\ndirection = [0, 0, 1]\nirradiance = [3, 3, 3]\n\n\
+             [[material]]\nname = \"plate\"\ntype = \"{kind}\"\ncolor = [0.25, 0.5, 0.75]\n\n\
+             [[object]]\nname = \"box\"\nshape = \"box\"\nsize = [4.0, 4.0, 0.1]\n\
+             position = [0.0, 0.0, 2.0]\nmaterial = \"plate\"\n"
+        );
+        let scene = dir.join(format!("{kind}.toml"));
+        std::fs::write(&scene, toml).unwrap();
+        let out = dir.join(kind);
+        rigtrace_ok(&[
+            "capture",
+            "--scene",
+            scene.to_str().unwrap(),
+            "--rig",
+            &rig,
+            "--out",
+            out.to_str().unwrap(),
+            "--spp",
+            "2",
+            "--bounces",
+            "2",
+        ]);
+        let exr = Exr::read(&out.join("persp").join("000000.exr"));
+        let (i, j) = (exr.width / 2, exr.height / 2);
+        assert!(
+            (exr.at("Z", i, j) - 1.95).abs() < 1e-4,
+            "Z {}",
+            exr.at("Z", i, j)
+        );
+        ["R", "G", "B"].map(|c| exr.at(c, i, j))
+    };
+    assert_eq!(render("unlit"), [0.25, 0.5, 0.75]);
+    let lit = render("diffuse");
+    assert!(
+        lit.iter()
+            .zip([0.25, 0.5, 0.75])
+            .all(|(l, u)| (l - u).abs() > 0.05),
+        "{lit:?}"
+    );
 }
 
 #[test]

@@ -496,11 +496,23 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                 }
                 material.emission = e.map(|x| x * strength);
             }
+            "unlit" => {
+                if m.normal_map.is_some() {
+                    return Err(Error::field(
+                        path,
+                        loc("normal_map"),
+                        "an \"unlit\" material reflects no light, so a normal map would do nothing",
+                    ));
+                }
+                material.unlit = true;
+            }
             other => {
                 return Err(Error::field(
                     path,
                     loc("type"),
-                    format!("expected \"diffuse\", \"glossy\" or \"emissive\", found {other:?}"),
+                    format!(
+                        "expected \"diffuse\", \"glossy\", \"emissive\" or \"unlit\", found {other:?}"
+                    ),
                 ));
             }
         }
