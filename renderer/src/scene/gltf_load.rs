@@ -839,14 +839,29 @@ impl Ctx<'_> {
     }
 
     /// The key times of channel `ch` (at `at`), seconds, its `input` checked as one float
-    /// per key.
+    /// per key, the first not below 0 (glTF asks `time[0] >= 0`).
     fn key_times(&self, ch: &gltf::animation::Channel, at: &str) -> Result<Vec<f64>> {
         let input = ch.sampler().input();
         let scalar = (Dimensions::Scalar, &[DataType::F32][..]);
         self.check_accessor(&input, at, "input", scalar, None)?;
         let reader = ch.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
-        let times = reader.read_inputs().into_iter().flatten();
-        Ok(times.map(f64::from).collect())
+        let times: Vec<f64> = reader
+            .read_inputs()
+            .into_iter()
+            .flatten()
+            .map(f64::from)
+            .collect();
+        // (Finite and increasing are checked with the values, by `Channel::new`.)
+        if let Some(&first) = times.first().filter(|&&t| t < 0.0) {
+            return Err(Error::parse(
+                self.path,
+                format!(
+                    "{at}: its sampler has time {first} at key 0; expected times from 0 on \
+                     (glTF's time[0] >= 0)"
+                ),
+            ));
+        }
+        Ok(times)
     }
 
     /// The morph target weights that channel `ch` (at `at`) animates, one channel per target,
@@ -3989,6 +4004,20 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("channel 0: its sampler has time -1 at key 1 after 0 at key 0; expected strictly increasing"), "{e}");
+        // A first key before 0.
+        let (mut buffer, json) =
+            animated_square([[1.0; 3]; 2], anim(&[(0, "translation", 4, "LINEAR")]));
+        buffer[120..124].copy_from_slice(&(-0.5f32).to_le_bytes());
+        let e = load_gltf("bad-times", &buffer, json)
+            .unwrap_err()
+            .to_string();
+        for want in [
+            "channel 0",
+            "time -0.5 at key 0",
+            "expected times from 0 on",
+        ] {
+            assert!(e.contains(want), "{e} (wanted {want})");
+        }
     }
 
     /// A scene file's keyframes apply after the asset's own animation, and move the lights
