@@ -121,9 +121,10 @@ struct Import {
 }
 
 /// Reads the glTF or GLB file at `path` as `gltf::import` does (the document validated, its
-/// buffers and images loaded from beside it), except that the file may require
-/// `KHR_mesh_quantization`, which the gltf crate refuses since it does not read the types it
-/// allows (the loader does). A required extension outside [`REQUIRABLE`] is an error naming
+/// buffers and images loaded from beside it), except that the file may require any extension
+/// in [`REQUIRABLE`], some of which the gltf crate refuses (`KHR_mesh_quantization`, since
+/// it does not read the types it allows; the material extensions it was not built to parse,
+/// which the loader reads from their JSON). A required extension outside [`REQUIRABLE`] is an error naming
 /// it; so is a buffer or image file that is missing, and a truncated GLB.
 fn import(path: &Path) -> Result<Import> {
     // A missing file it refers to is named; a short GLB said only 'failed to fill whole
@@ -154,7 +155,9 @@ fn import(path: &Path) -> Result<Import> {
         .iter()
         .chain(&json.extensions_required)
         .any(|e| e == QUANTIZATION);
-    json.extensions_required.retain(|e| e != QUANTIZATION);
+    // The gltf crate refuses required extensions it does not know; these the loader reads.
+    json.extensions_required
+        .retain(|e| !REQUIRABLE.contains(&e.as_str()));
     let doc = gltf::Document::from_json(json).map_err(fail)?;
     let base = path.parent().unwrap_or(Path::new("."));
     let buffers = gltf::import_buffers(&doc, Some(base), blob).map_err(fail)?;
@@ -202,6 +205,11 @@ fn type_list(types: &[DataType]) -> String {
         .map(|t| format!("{t:?}"))
         .collect::<Vec<_>>()
         .join(" or ")
+}
+
+/// Whether material `m` is unlit (`KHR_materials_unlit`, [`Material::unlit`]).
+fn is_unlit(m: &gltf::Material) -> bool {
+    m.extension_value(UNLIT).is_some()
 }
 
 /// A sampler's interpolation.
@@ -1243,7 +1251,8 @@ impl Ctx<'_> {
                 self.path,
                 format!(
                     "{at}: {what} (accessor {}) holds {:?} of {:?}, which only {QUANTIZATION} \
-                     allows, and the file does not list that extension in extensionsRequired; \
+                     allows, and the file does not list that extension in extensionsUsed or \
+                     extensionsRequired; \
                      expected {dims:?} of {}",
                     acc.index(),
                     acc.dimensions(),
@@ -1350,19 +1359,22 @@ impl Ctx<'_> {
         }
         // The set the base colour, emissive, metallic-roughness and normal textures read, if
         // the primitive's own material has them (triangles carry one set).
+        // (An unlit material reads its base colour texture alone.)
+        let unlit = is_unlit(&prim.material());
         let textured = match self.material_override {
             Some(_) => None,
             None => {
                 let m = prim.material();
                 let pbr = m.pbr_metallic_roughness();
+                let lit = |set: Option<u32>| set.filter(|_| !unlit);
                 let sets = [
                     ("base colour", pbr.base_color_texture().map(|t| set_of(&t))),
-                    ("emissive", m.emissive_texture().map(|t| set_of(&t))),
+                    ("emissive", lit(m.emissive_texture().map(|t| set_of(&t)))),
                     (
                         "metallic-roughness",
-                        pbr.metallic_roughness_texture().map(|t| set_of(&t)),
+                        lit(pbr.metallic_roughness_texture().map(|t| set_of(&t))),
                     ),
-                    ("normal", m.normal_texture().map(|t| normal_set(&t))),
+                    ("normal", lit(m.normal_texture().map(|t| normal_set(&t)))),
                 ];
                 let used: Vec<(&str, u32)> =
                     sets.iter().filter_map(|&(n, s)| Some((n, s?))).collect();
@@ -1386,7 +1398,7 @@ impl Ctx<'_> {
         }
         // Tangents orient the primitive's own material's normal map only.
         let tangent = prim.get(&Semantic::Tangents).filter(|_| {
-            self.material_override.is_none() && prim.material().normal_texture().is_some()
+            self.material_override.is_none() && !unlit && prim.material().normal_texture().is_some()
         });
         if let Some(tangent) = &tangent {
             self.check_attribute(tangent, at, "TANGENT", Attribute::Tangent, per_vertex)?;
@@ -1668,6 +1680,10 @@ impl Ctx<'_> {
                 ))
             }
         };
+        // Unlit, the base colour and alpha are all there is: the emissive, metallic-roughness
+        // and normal textures and the ior, the fallback for viewers that do not read the
+        // extension, are not loaded (the factors are still checked).
+        let unlit = is_unlit(m);
         let pbr = m.pbr_metallic_roughness();
         let f = pbr.base_color_factor();
         check("baseColorFactor", &f)?;
@@ -1686,32 +1702,32 @@ impl Ctx<'_> {
             },
             None => ColorSource::Constant(tint),
         };
-        let emission_map = match m.emissive_texture() {
+        let emission_map = match m.emissive_texture().filter(|_| !unlit) {
             Some(info) => Some(self.texture_map(&info, true)?),
             None => None,
         };
         let strength = m.emissive_strength().unwrap_or(1.0);
         let emission = m.emissive_factor().map(|e| e * strength);
         let (metal, rough) = (pbr.metallic_factor(), pbr.roughness_factor());
-        let map = match pbr.metallic_roughness_texture() {
+        let map = match pbr.metallic_roughness_texture().filter(|_| !unlit) {
             Some(info) => Some(self.texture_map(&info, false)?),
             None => None,
         };
-        let ior = match m.extension_value(IOR) {
+        let bad_ior = |why: String| Error::parse(self.path, format!("{name:?}: {IOR}{why}"));
+        let ior = match m.extension_value(IOR).filter(|_| !unlit) {
             None => 1.5,
+            Some(v) if !v.is_object() => {
+                return Err(bad_ior(format!(" is {v}; expected an object")));
+            }
             Some(v) => match v.get("ior") {
                 None => 1.5,
                 Some(ior) => ior
                     .as_f64()
                     .filter(|&ior| ior == 0.0 || (ior >= 1.0 && ior.is_finite()))
                     .ok_or_else(|| {
-                        Error::parse(
-                            self.path,
-                            format!(
-                                "{name:?}: {IOR}'s ior {ior}; expected a number >= 1, or 0 \
-                                 (a Fresnel term of 1)"
-                            ),
-                        )
+                        bad_ior(format!(
+                            "'s ior {ior}; expected a number >= 1, or 0 (a Fresnel term of 1)"
+                        ))
                     })?,
             },
         };
@@ -1743,21 +1759,18 @@ impl Ctx<'_> {
                 mode,
             })
         });
-        let normal_map = match m.normal_texture() {
+        let normal_map = match m.normal_texture().filter(|_| !unlit) {
             Some(nt) => Some(self.normal_map(&nt, &name)?),
             None => None,
         };
-        // Unlit, the base colour and alpha are all there is (the rest is the fallback for
-        // viewers that do not read the extension).
-        let unlit = m.extension_value(UNLIT).is_some();
         let id = self.scene.add_material(Material {
             name,
             base,
             emission: if unlit { [0.0; 3] } else { emission },
-            emission_map: emission_map.filter(|_| !unlit),
+            emission_map,
             glossy: glossy.filter(|_| !unlit),
             cutout,
-            normal_map: normal_map.filter(|_| !unlit),
+            normal_map,
             unlit,
         });
         self.materials.insert(m.index(), id);
@@ -2391,6 +2404,7 @@ mod tests {
                 serde_json::json!([positions()]),
             );
             json["extensionsUsed"] = serde_json::json!([IOR]);
+            json["extensionsRequired"] = serde_json::json!([IOR]);
             json["materials"] = serde_json::json!([{"name": "glaze",
                 "pbrMetallicRoughness": {"metallicFactor": 0.0, "roughnessFactor": rough},
                 "extensions": {IOR: ior}}]);
@@ -2415,6 +2429,11 @@ mod tests {
             assert!(near, "roughness {rough}, {ior}: {got:?} against {want:?}");
             assert!(scene.notes.is_empty(), "{:?}", scene.notes);
         }
+        let e = load(0.3, serde_json::json!(5)).unwrap_err().to_string();
+        assert!(
+            e.contains("KHR_materials_ior is 5; expected an object"),
+            "{e}"
+        );
         for ior in [
             serde_json::json!(0.5),
             serde_json::json!("glass"),
@@ -2435,17 +2454,27 @@ mod tests {
         }
     }
 
-    /// `KHR_materials_unlit` keeps the base colour and alpha and drops the rest (emission,
-    /// coat and normal map, the fallback for viewers without the extension); without it the
-    /// same material has them all.
+    /// `KHR_materials_unlit` keeps the base colour, alpha and vertex colours and drops the
+    /// rest (emission, coat and normal map, the fallback for viewers without the extension),
+    /// required or not; without it the same material has them all. The fallback's parts are
+    /// not even read: a normal texture through another coordinate set, tangents of the wrong
+    /// type and a bad ior load unlit, and each is an error lit.
     #[test]
     fn unlit_materials_keep_their_base_colour_alone() {
-        for unlit in [true, false] {
+        let colours = [0.5f32, 0.25, 1.0].repeat(4);
+        let buffer = square(&[[0.5; 8].as_slice(), &colours].concat());
+        let file = |unlit: bool, edit: &dyn Fn(&mut serde_json::Value)| {
             let mut json = one_mesh(
-                serde_json::json!({"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "material": 0}),
+                serde_json::json!({"material": 0,
+                    "attributes": {"POSITION": 0, "TEXCOORD_0": 1, "COLOR_0": 2}}),
                 serde_json::json!([positions(),
-                    {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]),
+                    {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"},
+                    {"bufferView": 2, "componentType": 5126, "count": 4, "type": "VEC3"}]),
             );
+            json["bufferViews"]
+                .as_array_mut()
+                .unwrap()
+                .push(serde_json::json!({"buffer": 0, "byteOffset": 80, "byteLength": 48}));
             json["materials"] = serde_json::json!([{
                 "pbrMetallicRoughness": {"baseColorFactor": [0.9, 0.5, 0.1, 0.4],
                     "roughnessFactor": 0.1},
@@ -2454,9 +2483,14 @@ mod tests {
                 "alphaMode": "MASK"}]);
             if unlit {
                 json["extensionsUsed"] = serde_json::json!([UNLIT]);
+                json["extensionsRequired"] = serde_json::json!([UNLIT]);
                 json["materials"][0]["extensions"] = serde_json::json!({UNLIT: {}});
             }
-            let scene = load_gltf("unlit", &square(&[0.5; 8]), json).unwrap();
+            edit(&mut json);
+            load_gltf("unlit", &buffer, json)
+        };
+        for unlit in [true, false] {
+            let scene = file(unlit, &|_| {}).unwrap();
             let m = &scene.materials[0];
             assert_eq!(m.unlit, unlit);
             assert!(matches!(m.base, ColorSource::Constant(c) if c == [0.9, 0.5, 0.1]));
@@ -2464,7 +2498,24 @@ mod tests {
             assert_eq!(m.is_emissive(), !unlit);
             assert_eq!(m.glossy.is_some(), !unlit);
             assert_eq!(m.normal_map.is_some(), !unlit);
+            assert_eq!(scene.vertex_colors, vec![[[0.5, 0.25, 1.0]; 3]], "{unlit}");
             assert!(scene.notes.is_empty(), "{:?}", scene.notes);
+        }
+        let fallbacks: [(&str, &dyn Fn(&mut serde_json::Value)); 3] = [
+            ("TEXCOORD_1", &|j| {
+                j["materials"][0]["normalTexture"]["texCoord"] = 1.into()
+            }),
+            ("TANGENT", &|j| {
+                j["meshes"][0]["primitives"][0]["attributes"]["TANGENT"] = 2.into()
+            }),
+            ("ior 0.5", &|j| {
+                j["materials"][0]["extensions"][IOR] = serde_json::json!({"ior": 0.5})
+            }),
+        ];
+        for (want, edit) in fallbacks {
+            file(true, edit).unwrap_or_else(|e| panic!("{want}: {e}"));
+            let e = file(false, edit).map(|_| ()).unwrap_err().to_string();
+            assert!(e.contains(want), "{e} (wanted {want})");
         }
     }
 
@@ -2700,8 +2751,8 @@ mod tests {
         normal: (u32, bool),
         uv: (u32, bool),
         tangent: (u32, bool),
-        /// The morph target's POSITION offsets, normalized.
-        target: u32,
+        /// The morph target's POSITION offsets.
+        target: (u32, bool),
     }
 
     /// The integers [`quantized_triangle`] writes, per vertex.
@@ -2812,9 +2863,9 @@ mod tests {
         accessors[0]["min"] = serde_json::json!([lo, 0, 3]);
         accessors[0]["max"] = serde_json::json!([hi, hi, hi]);
         let indices = view(5121, &[vec![0]], false);
-        let sparse_values = view(types.target, &values.target_positions, false);
+        let sparse_values = view(types.target.0, &values.target_positions, false);
         accessors.push(
-            serde_json::json!({"componentType": types.target, "normalized": true,
+            serde_json::json!({"componentType": types.target.0, "normalized": types.target.1,
             "count": 3, "type": "VEC3", "sparse": {"count": 1,
                 "indices": {"bufferView": indices, "componentType": 5121},
                 "values": {"bufferView": sparse_values}}}),
@@ -2859,7 +2910,7 @@ mod tests {
                     normal: (normal, true),
                     uv: (ty, normalized),
                     tangent: i16n,
-                    target: normal,
+                    target: (normal, normalized),
                 };
                 let (buffer, json, v) = quantized_triangle(types);
                 let case = format!("type {ty}, normalized {normalized}, normals {normal}");
@@ -2869,7 +2920,7 @@ mod tests {
                 let t = &scene.triangles[0];
                 for k in 0..3 {
                     let offset = match k {
-                        0 => vec3((normal, true), &v.target_positions[0]) * 0.5,
+                        0 => vec3(types.target, &v.target_positions[0]) * 0.5,
                         _ => Vec3::ZERO,
                     };
                     let p = world(vec3(types.position, &v.positions[k]) + offset);
@@ -2920,7 +2971,7 @@ mod tests {
             normal: i16n,
             uv: i16n,
             tangent: i16n,
-            target: 5122,
+            target: (5122, true),
         };
         let (buffer, mut json, _) = quantized_triangle(types);
         json["extensionsUsed"] = serde_json::json!([
@@ -2970,7 +3021,7 @@ mod tests {
             normal: float,
             uv: float,
             tangent: float,
-            target: 5126,
+            target: (5126, false),
         };
         let (i16, i16n) = ((5122, false), (5122, true));
         let unsigned = "expected Vec3 of F32 or I8 or I16";
@@ -3025,7 +3076,7 @@ mod tests {
             (
                 "target",
                 Types {
-                    target: 5122,
+                    target: (5122, true),
                     ..floats
                 },
                 false,
@@ -3052,7 +3103,7 @@ mod tests {
             (
                 "unsigned target",
                 Types {
-                    target: 5123,
+                    target: (5123, true),
                     ..floats
                 },
                 true,
