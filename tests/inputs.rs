@@ -421,6 +421,26 @@ fn centre_camera_rig(dir: &std::path::Path) -> String {
     p.to_str().unwrap().to_owned()
 }
 
+/// `rigtrace capture` of `scene` with `rig` into `out`, with `extra` arguments.
+fn capture_with(
+    scene: &std::path::Path,
+    rig: &str,
+    out: &std::path::Path,
+    extra: &[&str],
+) -> std::process::Output {
+    let mut args = vec![
+        "capture",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--rig",
+        rig,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    rigtrace_ok(&args)
+}
+
 fn check_quad_render(out: &std::path::Path, expect_red: bool) {
     let exr = Exr::read(&out.join("persp").join("000000.exr"));
     let (w, h) = (exr.width, exr.height);
@@ -470,17 +490,7 @@ fn bare_obj_renders_with_its_mtl_and_the_default_lighting() {
     std::fs::write(dir.join("quad.mtl"), "newmtl red\nKd 0.8 0.1 0.05\n").unwrap();
     let rig = centre_camera_rig(&dir);
     let out = dir.join("out");
-    rigtrace_ok(&[
-        "capture",
-        "--scene",
-        dir.join("quad.obj").to_str().unwrap(),
-        "--rig",
-        &rig,
-        "--out",
-        out.to_str().unwrap(),
-        "--spp",
-        "2",
-    ]);
+    capture_with(&dir.join("quad.obj"), &rig, &out, &["--spp", "2"]);
     check_quad_render(&out, true);
 }
 
@@ -535,17 +545,7 @@ fn bare_gltf_renders_with_node_transforms_and_base_colour() {
     std::fs::write(dir.join("quad.gltf"), gltf.to_string()).unwrap();
     let rig = centre_camera_rig(&dir);
     let out = dir.join("out");
-    rigtrace_ok(&[
-        "capture",
-        "--scene",
-        dir.join("quad.gltf").to_str().unwrap(),
-        "--rig",
-        &rig,
-        "--out",
-        out.to_str().unwrap(),
-        "--spp",
-        "2",
-    ]);
+    capture_with(&dir.join("quad.gltf"), &rig, &out, &["--spp", "2"]);
     check_quad_render(&out, true);
 }
 
@@ -629,17 +629,7 @@ fn a_quantized_glb_renders_as_its_float_twin() {
         let glb = dir.join(format!("{name}.glb"));
         std::fs::write(&glb, quad_glb(quantized)).unwrap();
         let out = dir.join(name);
-        let o = rigtrace_ok(&[
-            "capture",
-            "--scene",
-            glb.to_str().unwrap(),
-            "--rig",
-            &rig,
-            "--out",
-            out.to_str().unwrap(),
-            "--spp",
-            "1",
-        ]);
+        let o = capture_with(&glb, &rig, &out, &["--spp", "1"]);
         let stderr = String::from_utf8_lossy(&o.stderr);
         let noted = stderr.lines().any(|l| {
             l.starts_with("note: ")
@@ -679,19 +669,7 @@ fn an_unlit_scene_material_shows_its_colour() {
         let scene = dir.join(format!("{kind}.toml"));
         std::fs::write(&scene, toml).unwrap();
         let out = dir.join(kind);
-        rigtrace_ok(&[
-            "capture",
-            "--scene",
-            scene.to_str().unwrap(),
-            "--rig",
-            &rig,
-            "--out",
-            out.to_str().unwrap(),
-            "--spp",
-            "2",
-            "--bounces",
-            "2",
-        ]);
+        capture_with(&scene, &rig, &out, &["--spp", "2", "--bounces", "2"]);
         let exr = Exr::read(&out.join("persp").join("000000.exr"));
         let (i, j) = (exr.width / 2, exr.height / 2);
         assert!(

@@ -1309,27 +1309,22 @@ impl Ctx<'_> {
         {
             it.map(|e| e.map(&f)).collect()
         }
+        // glTF's int-to-float: normalized, c / the type's largest value (and at least -1);
+        // otherwise the integer's value.
+        let scale = |c: f32, largest: f32| if n { (c / largest).max(-1.0) } else { c };
         Some(match acc.data_type() {
             DataType::F32 => Iter::<[f32; N]>::new(acc.clone(), data)?.collect(),
             DataType::I8 => each(Iter::new(acc.clone(), data)?, |c: i8| {
-                if n {
-                    (c as f32 / 127.0).max(-1.0)
-                } else {
-                    c as f32
-                }
+                scale(c.into(), 127.0)
             }),
             DataType::U8 => each(Iter::new(acc.clone(), data)?, |c: u8| {
-                if n { c as f32 / 255.0 } else { c as f32 }
+                scale(c.into(), 255.0)
             }),
             DataType::I16 => each(Iter::new(acc.clone(), data)?, |c: i16| {
-                if n {
-                    (c as f32 / 32767.0).max(-1.0)
-                } else {
-                    c as f32
-                }
+                scale(c.into(), 32767.0)
             }),
             DataType::U16 => each(Iter::new(acc.clone(), data)?, |c: u16| {
-                if n { c as f32 / 65535.0 } else { c as f32 }
+                scale(c.into(), 65535.0)
             }),
             DataType::U32 => return None,
         })
