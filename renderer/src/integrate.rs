@@ -1265,7 +1265,7 @@ mod tests {
         // The wall at `axis` = `side` * 10, as two triangles.
         let mut wall = |axis: usize, side: f32, material: u32, shade: f32| {
             let corner = |a: f32, b: f32| {
-                let mut p = [a * 10.0, b * 10.0, a * 10.0];
+                let mut p = [0.0; 3];
                 p[axis] = side * 10.0;
                 p[(axis + 2) % 3] = b * 10.0;
                 p[(axis + 1) % 3] = a * 10.0;
