@@ -124,8 +124,8 @@ struct Import {
 /// buffers and images loaded from beside it), except that the file may require any extension
 /// in [`REQUIRABLE`], some of which the gltf crate refuses (`KHR_mesh_quantization`, since
 /// it does not read the types it allows; the material extensions it was not built to parse,
-/// which the loader reads from their JSON). A required extension outside [`REQUIRABLE`] is an error naming
-/// it; so is a buffer or image file that is missing, and a truncated GLB.
+/// which the loader reads from their JSON). A required extension outside [`REQUIRABLE`] is
+/// an error naming it; so is a buffer or image file that is missing, and a truncated GLB.
 fn import(path: &Path) -> Result<Import> {
     // A missing file it refers to is named; a short GLB said only 'failed to fill whole
     // buffer'.
@@ -1252,8 +1252,7 @@ impl Ctx<'_> {
                 format!(
                     "{at}: {what} (accessor {}) holds {:?} of {:?}, which only {QUANTIZATION} \
                      allows, and the file does not list that extension in extensionsUsed or \
-                     extensionsRequired; \
-                     expected {dims:?} of {}",
+                     extensionsRequired; expected {dims:?} of {}",
                     acc.index(),
                     acc.dimensions(),
                     acc.data_type(),
