@@ -266,6 +266,25 @@ fn bad_scene_files_name_the_problem() {
             "[[object]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1e11\n",
             vec!["object 0", "field `radius`", "a vertex lands at", "1e9 m"],
         ),
+        // Keyframes beyond the same bound (a rig at 1e300 m saw only NaN).
+        (
+            "[[object]]\nname = \"a\"\nshape = \"sphere\"\nradius = 1.0\nkeyframes = [{ time = 0.0 }, { time = 1.0, position = [0, 0, 3e38] }]\n",
+            vec![
+                "object 0 (\"a\") keyframe 1",
+                "field `position`",
+                "within 1e9 m",
+                "3e38",
+            ],
+        ),
+        (
+            "[rig]\nkeyframes = [{ time = 0.0 }, { time = 1.0, position = [-1e300, 0, 0] }]\n",
+            vec![
+                "rig keyframe 1",
+                "field `position`",
+                "within 1e9 m",
+                "-1e300",
+            ],
+        ),
     ];
     std::fs::write(dir.join("notimage.png"), "not a PNG").unwrap();
     for (k, (text, needles)) in cases.iter().enumerate() {

@@ -2,7 +2,7 @@
 
 use glam::DVec3;
 
-use crate::common::{Exr, SpecOds, TempDir, data, ods_small_rig, temp_dir};
+use crate::common::{Exr, SpecOds, TempDir, data, ods_small_rig, rigtrace, temp_dir};
 
 fn ods(name: &str, scene: &str, extra: &[&str]) -> TempDir {
     let out = temp_dir(name);
@@ -369,6 +369,51 @@ fn a_moving_rig_and_object_follow_their_keyframes() {
             "frame {f}: the ball is not at ({bi},{bj})"
         );
     }
+}
+
+/// A motion that leaves the world at one frame stops the command before any frame is
+/// written, naming the frame: the keys of a 2 km box lie within 1e9 m, but at frame 30 (1 s at
+/// 30 fps) its far corners reach 1e9 + 1000 m.
+#[test]
+fn a_motion_beyond_far_stops_before_the_first_frame() {
+    let dir = temp_dir("ods-far");
+    let scene = dir.join("far.toml");
+    std::fs::write(
+        &scene,
+        "[[object]]\nname = \"crate\"\nshape = \"box\"\nsize = [2000.0, 2000.0, 2000.0]\n\
+         keyframes = [{ time = 0.0, position = [0.0, 0.0, 5000.0] }, { time = 1.0, position = [0.0, 0.0, 1e9] }]\n",
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let run = |command: &str, frames: &str| {
+        let size: &[&str] = match command {
+            "ods" => &["--width", "16"],
+            _ => &["--cameras", "cam00"],
+        };
+        let scene = scene.to_str().unwrap();
+        let (out, spp) = (out.to_str().unwrap(), "1");
+        let args = [
+            "--scene", scene, "--spp", spp, "--frames", frames, "--out", out,
+        ];
+        rigtrace(&[&[command], size, &args[..]].concat())
+    };
+    for command in ["ods", "capture"] {
+        let failed = run(command, "0..40");
+        let err = String::from_utf8_lossy(&failed.stderr);
+        assert!(!failed.status.success(), "{command}");
+        for want in [
+            "far.toml",
+            "frame 30",
+            "object \"crate\"",
+            "at 1.0000 s",
+            "a vertex lands at",
+        ] {
+            assert!(err.contains(want), "{command}: {err} (wanted {want})");
+        }
+        assert!(!out.exists(), "a failed {command} wrote {out:?}");
+    }
+    // Up to frame 29 the box stays within the bound.
+    assert!(run("ods", "0..29").status.success());
 }
 
 /// A glTF asset's own animation moves its mesh from frame to frame: a square facing the rig

@@ -1277,7 +1277,7 @@ pub fn composite(
         rig.coverage(),
     )
     .map_err(Error::Invalid)?;
-    scene.set_time(settings.frame as f64 / rig.frames_per_second());
+    scene.set_time(settings.frame as f64 / rig.frames_per_second())?;
     let eye_h = panorama.eye_height();
     let left_eye = RgbImage {
         width: w,

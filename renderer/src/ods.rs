@@ -71,6 +71,7 @@ pub fn render_panorama(
     on_progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Stats> {
     let start = Instant::now();
+    scene.check_frames(frames, rig.frames_per_second())?;
     // The metadata and each frame's files replace the old ones together, frame by frame.
     let outputs = crate::io::OutputSet::begin(out);
     rig.write(&out.join("rig.json"))?;

@@ -76,6 +76,10 @@ pub struct Stats {
 /// Calls `each(frame, integrator, world_from_rig)` for every frame, with the scene posed at
 /// time `frame / frames_per_second`: moving objects moved (and the BVH rebuilt), the rig
 /// placed along its track. Without moving objects the BVH is built once.
+///
+/// # Errors
+/// A frame whose motion puts a vertex or light beyond [`crate::scene::FAR`] (which
+/// [`Scene::check_frames`] finds before anything is written), then whatever `each` returns.
 pub fn for_each_frame(
     scene: &mut Scene,
     frames: &[u32],
@@ -87,7 +91,7 @@ pub fn for_each_frame(
     let mut bvh: Option<Bvh> = None;
     for &frame in frames {
         let t = frame as f64 / frames_per_second;
-        scene.set_time(t);
+        scene.set_time(t)?;
         if bvh.is_none() || !scene.animated.is_empty() {
             // The last frame's tree goes first, so that the two are never held at once (with
             // the 1M room rebuilt six times, the peak resident memory went from 341 MB to

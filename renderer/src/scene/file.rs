@@ -68,6 +68,19 @@ fn track(path: &Path, loc: &str, keys: &[KeySpec]) -> Result<Track> {
                 format!("expected finite numbers, found {vals:?}"),
             ));
         }
+        // The keys bound every position between them (linear interpolation, held before
+        // the first and after the last).
+        if k.position.iter().any(|v| v.abs() > f64::from(super::FAR)) {
+            return Err(Error::field(
+                path,
+                format!("{loc} keyframe {i}: field `position`"),
+                format!(
+                    "expected a position within {:e} m of the origin along each axis, found {:?}",
+                    super::FAR,
+                    k.position
+                ),
+            ));
+        }
     }
     Track::new(
         keys.iter()
@@ -929,6 +942,6 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
         };
         scene.lights.push(light);
     }
-    scene.set_time(0.0);
+    scene.set_time(0.0)?;
     Ok(scene)
 }

@@ -503,10 +503,7 @@ impl Ctx<'_> {
         }
         scene.pose_once(&animated, 0.0);
         let posed = scene.triangles[range].iter().flat_map(|t| t.p);
-        if let Some(p) = posed
-            .into_iter()
-            .find(|v| !(v.abs().max_element() <= super::FAR))
-        {
+        if let Some(p) = posed.into_iter().find(|v| !super::within_far(*v)) {
             return fail(format!("poses {}", super::far_vertex(p)));
         }
         Ok(())
@@ -983,7 +980,7 @@ impl Ctx<'_> {
         let rgb = color.map(|c| c * intensity);
         let position = world.transform_point3(Vec3::ZERO);
         let axis = world.transform_vector3(Vec3::NEG_Z).normalize_or_zero();
-        if !position.is_finite() || position.abs().max_element() > super::FAR {
+        if !super::within_far(position) {
             return fail(format!(
                 "its node puts it at {position}; expected a position within {:e} m of the origin",
                 super::FAR
@@ -3712,7 +3709,7 @@ mod tests {
             (1.0, 2.0, true),
             (3.0, 2.0, true),
         ] {
-            scene.set_time(t);
+            scene.set_time(t).unwrap();
             // Node 1's own translation, which no channel replaces, after its turn (T R S).
             let pose =
                 |v: Vec3| (if turned { turn(v) } else { v }) + Vec3::Z + Vec3::new(slide, 0.0, 0.0);
@@ -3786,7 +3783,7 @@ mod tests {
         // At s = 1/2 of the 1 s span: the Hermite weights 1/2, 1/8, 1/2 and -1/8, so x =
         // 1/8 * 2 + 1/2 * 1 = 0.75; the rotation halfway, 45 degrees about y.
         for (t, x, deg) in [(0.5f64, 0.75f32, 45.0f32), (1.0, 1.0, 90.0)] {
-            scene.set_time(t);
+            scene.set_time(t).unwrap();
             let (sin, cos) = deg.to_radians().sin_cos();
             for (tri, at_rest) in scene.triangles.iter().zip(&rest) {
                 for (p, r) in tri.p.iter().zip(at_rest) {
@@ -3823,7 +3820,7 @@ mod tests {
             let (buffer, json) = animated_square([[1.0; 3], end], serde_json::json!([anim]));
             let mut scene = load_gltf("scaled", &buffer, json).unwrap();
             let rest = asset_triangles(&scene);
-            scene.set_time(1.0);
+            scene.set_time(1.0).unwrap();
             for (tri, at_rest) in scene.triangles.iter().zip(&rest) {
                 for (p, r) in tri.p.iter().zip(at_rest) {
                     // Scaled in node 1's frame, then moved 1 along z.
@@ -3882,7 +3879,7 @@ mod tests {
             prim["material"] = serde_json::json!(0);
             json["materials"] = serde_json::json!([{"normalTexture": {"index": 0}}]);
             let mut scene = load_gltf("tangents", &buffer, json).unwrap();
-            scene.set_time(1.0);
+            scene.set_time(1.0).unwrap();
             assert_eq!(scene.vertex_tangents.len(), scene.triangles.len());
             for (tri, tangents) in scene.triangles.iter().zip(&scene.vertex_tangents) {
                 let (e1, e2) = (tri.p[1] - tri.p[0], tri.p[2] - tri.p[0]);
@@ -3935,7 +3932,7 @@ mod tests {
             Scene::load(&toml)
         };
         let x_at = |scene: &mut Scene, t: f64| {
-            scene.set_time(t);
+            scene.set_time(t).unwrap();
             scene.triangles[0].p[0].x
         };
         let mut slide = load("animation = \"slide\"").unwrap();
@@ -4090,7 +4087,7 @@ mod tests {
         .unwrap();
         let mut scene = Scene::load(&toml).unwrap();
         let rest: Vec<[Vec3; 3]> = scene.triangles.iter().map(|t| t.p).collect();
-        scene.set_time(1.0);
+        scene.set_time(1.0).unwrap();
         // World: the slide by 2 along glTF x is +x in the world; then the keyframes' turn of
         // 90 degrees about the world's y, (x, y, z) -> (z, y, -x), and the move to z = 10.
         let key = |v: Vec3| Vec3::new(v.z, v.y, -v.x) + Vec3::new(0.0, 0.0, 10.0);
@@ -4124,6 +4121,44 @@ mod tests {
         };
         // The spot's -z (the world's +z) turned by the keyframes: +x.
         assert!(near(spot.axis, Vec3::X), "{}", spot.axis);
+    }
+
+    /// A motion that carries a vertex or a point light beyond `FAR` is an error at the time
+    /// it gets there, naming what it carries: node 0 grows from scale 1 to 2e9 in a second,
+    /// taking the square (1 m from it along glTF z) and its point light to 2e9 m.
+    #[test]
+    fn a_motion_beyond_far_is_refused_where_it_gets_there() {
+        let anim = animation("grow", &[(0, "scale", 6, "LINEAR")]);
+        let (buffer, json) = animated_square([[1.0; 3], [2e9; 3]], serde_json::json!([anim]));
+        let mut scene = load_gltf("grow", &buffer, json.clone()).unwrap();
+        scene.set_time(0.0).unwrap();
+        let e = scene.set_time(1.0).unwrap_err().to_string();
+        for want in [
+            "grow.gltf",
+            "object \"",
+            "at 1.0000 s",
+            "a vertex lands at",
+            "within 1e9 m",
+        ] {
+            assert!(e.contains(want), "{e} (wanted {want})");
+        }
+        // With the mesh on a root node of its own, the light is what goes too far.
+        let mut json = json;
+        json["nodes"][1].as_object_mut().unwrap().remove("mesh");
+        json["nodes"]
+            .as_array_mut()
+            .unwrap()
+            .push(serde_json::json!({"mesh": 0}));
+        json["scenes"][0]["nodes"] = serde_json::json!([0, 4]);
+        let mut scene = load_gltf("grow-light", &buffer, json).unwrap();
+        scene.set_time(0.0).unwrap();
+        let e = scene.set_time(1.0).unwrap_err().to_string();
+        for want in ["light 0", "at 1.0000 s", "lands at"] {
+            assert!(e.contains(want), "{e} (wanted {want})");
+        }
+        // glam's max_element passes over a NaN in x.
+        assert!(!super::super::within_far(Vec3::new(f32::NAN, 0.0, 0.0)));
+        assert!(super::super::within_far(Vec3::splat(-1e9)));
     }
 
     /// A strip of six vertices at z = 3 (glTF's y up), x = 0, 1, 2 and y = 0, 0.5, with shading
@@ -4292,7 +4327,7 @@ mod tests {
             (1.0, quarter),
             (3.0, quarter),
         ] {
-            scene.set_time(t);
+            scene.set_time(t).unwrap();
             assert_strip(&scene, strip_pose(angle), &format!("t = {t}"));
         }
         let toml = dir.join("scene.toml");
@@ -4304,7 +4339,7 @@ mod tests {
         )
         .unwrap();
         let mut keyed = Scene::load(&toml).unwrap();
-        keyed.set_time(1.0);
+        keyed.set_time(1.0).unwrap();
         let (p, _) = strip_pose(quarter);
         for (tri, face) in keyed.triangles.iter().zip(STRIP_FACES) {
             for (k, &v) in face.iter().enumerate() {
@@ -4352,7 +4387,7 @@ mod tests {
         }
         let mut scene = load_gltf("skinned-morph", &buffer, json).unwrap();
         for (t, w) in [(0.0, 0.0), (0.5, 0.5), (1.0, 1.0)] {
-            scene.set_time(t);
+            scene.set_time(t).unwrap();
             let angle = std::f32::consts::FRAC_PI_2 * w;
             let (mut p, n) = strip_pose(angle);
             // 1 + w / 2 from the pivot (1, 0, 3) instead of 1.
@@ -4631,7 +4666,7 @@ mod tests {
         assert!(scene.is_animated());
         let play = |scene: &mut Scene, times: &[(f64, [f32; 2])], what: &str| {
             for &(t, w) in times {
-                scene.set_time(t);
+                scene.set_time(t).unwrap();
                 assert_morphed(scene, w, &format!("{what}, t = {t}"));
             }
         };

@@ -29,6 +29,12 @@ pub type Rgb = [f32; 3];
 /// 64 m: the bound catches overflow, not the loss of precision long before it.)
 pub const FAR: f32 = 1e9;
 
+/// Whether `p` lies within [`FAR`] along every axis (false at NaN, which glam's
+/// `max_element` would pass over in x and y).
+pub(crate) fn within_far(p: Vec3) -> bool {
+    p.is_finite() && p.abs().max_element() <= FAR
+}
+
 /// The error of a vertex that [`Scene::add_local_triangles`] found beyond [`FAR`].
 pub(crate) fn far_vertex(p: Vec3) -> String {
     format!(
@@ -876,7 +882,7 @@ impl Scene {
                 if default_lighting {
                     scene.add_default_lighting();
                 }
-                scene.set_time(0.0);
+                scene.set_time(0.0)?;
                 Ok(scene)
             }
             _ => Err(Error::Invalid(format!(
@@ -905,10 +911,74 @@ impl Scene {
     }
 
     /// Poses every moving object and light at time `t` seconds.
-    pub fn set_time(&mut self, t: f64) {
+    ///
+    /// # Errors
+    /// A motion that puts a vertex or a point light beyond [`FAR`] (or at NaN) at `t`,
+    /// naming the object (or light) and the time: the scene is then not fit to render.
+    pub fn set_time(&mut self, t: f64) -> Result<()> {
         for a in &self.animated {
             pose(a, t, &mut self.triangles, &mut self.vertex_tangents);
         }
+        self.pose_lights(t);
+        let at = |what: String, p: Vec3| {
+            Error::field(
+                &self.source,
+                what,
+                format!("at {t:.4} s, {}", far_vertex(p)),
+            )
+        };
+        for a in &self.animated {
+            let posed = &self.triangles[a.range.clone()];
+            if let Some((tri, p)) = posed.iter().find_map(|tri| {
+                tri.p
+                    .into_iter()
+                    .find(|v| !within_far(*v))
+                    .map(|p| (tri, p))
+            }) {
+                let name = &self.objects[tri.object as usize - 1];
+                return Err(at(format!("object {name:?}"), p));
+            }
+        }
+        for l in &self.animated_lights {
+            if let Light::Point { position, .. } = self.lights[l.index]
+                && !within_far(position)
+            {
+                return Err(at(format!("light {}", l.index), position));
+            }
+        }
+        Ok(())
+    }
+
+    /// Poses the scene at the time of each of `frames` (`frame / frames_per_second`), so
+    /// that a command can refuse a motion that goes wrong at its last frame before it writes
+    /// its first; the scene is left posed at the last.
+    ///
+    /// # Errors
+    /// The first frame at which [`Scene::set_time`] fails, its error naming the frame.
+    pub fn check_frames(&mut self, frames: &[u32], frames_per_second: f64) -> Result<()> {
+        if self.animated.is_empty() && self.animated_lights.is_empty() {
+            return Ok(());
+        }
+        for &frame in frames {
+            self.set_time(frame as f64 / frames_per_second)
+                .map_err(|e| match e {
+                    Error::Field {
+                        path,
+                        location,
+                        message,
+                    } => Error::Field {
+                        path,
+                        location: format!("frame {frame}: {location}"),
+                        message,
+                    },
+                    e => e,
+                })?;
+        }
+        Ok(())
+    }
+
+    /// Poses every moving light at time `t` seconds.
+    fn pose_lights(&mut self, t: f64) {
         for l in &self.animated_lights {
             let m = to_f32(l.motion.at(t));
             // A direction through the motion; the loaded one where it squashes it to nothing.
@@ -1057,7 +1127,7 @@ impl Scene {
         let handedness = linear.determinant().signum();
         for (t, corners) in local {
             let p = t.p.map(|v| world_from_local.transform_point3(v));
-            if let Some(far) = p.into_iter().find(|v| !(v.abs().max_element() <= FAR)) {
+            if let Some(far) = p.into_iter().find(|v| !within_far(*v)) {
                 return Err(far);
             }
             if !has_area(&p) {
