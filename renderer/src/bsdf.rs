@@ -1,5 +1,7 @@
 //! The surface BSDF: a Lambertian base, optionally under a glossy coat (a GGX microfacet lobe
-//! with Smith's separable shadowing and Schlick's Fresnel term).
+//! with Smith's separable shadowing and Schlick's Fresnel term `F = f0 + (f90 - f0) (1 -
+//! cos_h)^5`, glTF's, with its reflectance `f90` at grazing incidence 1 but where
+//! `KHR_materials_specular` weakens the coat).
 //!
 //! Under a coat the base gets only the energy the coat does not reflect: its diffuse term is
 //! scaled by `(1 - E(cos_o)) (1 - E(cos_i)) / (1 - E_avg)`, where `E(mu)` is the coat's
@@ -46,9 +48,9 @@ const ALBEDO_SAMPLES: usize = 64;
 /// The directional albedo of a GGX coat of one roughness, without its base: at cosine
 /// `mu_k = k / (ALBEDO_COSINES - 1)` of the incoming light to the normal, the integral over
 /// the hemisphere of the lobe's BRDF times the outgoing cosine, for the two parts of Schlick's
-/// Fresnel term `F = f0 + (1 - f0) (1 - cos_h)^5`: F = 1 and F = (1 - cos_h)^5. The coat's
-/// albedo for reflectance `f0` is `f0 * one + (1 - f0) * fifth`, which a GGX lobe keeps below
-/// 1 (it loses the light its microfacets shadow).
+/// Fresnel term `F = f0 + (f90 - f0) (1 - cos_h)^5`: F = 1 and F = (1 - cos_h)^5. The coat's
+/// albedo for reflectances `f0` and `f90` is `f0 * one + (f90 - f0) * fifth`, which a GGX
+/// lobe keeps below 1 (it loses the light its microfacets shadow).
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct CoatAlbedo {
     one: [f32; ALBEDO_COSINES],
@@ -114,19 +116,19 @@ impl CoatAlbedo {
         }
     }
 
-    /// The coat's directional albedo at cosine `mu` (clamped to [0, 1]) for reflectance `f0`
-    /// (per channel), interpolated linearly between the table's cosines.
-    fn at(&self, mu: f32, f0: Vec3) -> Vec3 {
+    /// The coat's directional albedo at cosine `mu` (clamped to [0, 1]) for reflectances `f0`
+    /// (per channel) and `f90`, interpolated linearly between the table's cosines.
+    fn at(&self, mu: f32, f0: Vec3, f90: f32) -> Vec3 {
         let x = mu.clamp(0.0, 1.0) * (ALBEDO_COSINES - 1) as f32;
         let k = (x as usize).min(ALBEDO_COSINES - 2);
         let t = x - k as f32;
         let lerp = |e: &[f32; ALBEDO_COSINES]| e[k] + (e[k + 1] - e[k]) * t;
-        f0 * lerp(&self.one) + (1.0 - f0) * lerp(&self.fifth)
+        f0 * lerp(&self.one) + (f90 - f0) * lerp(&self.fifth)
     }
 
-    /// The coat's hemispherical average albedo for reflectance `f0` (per channel).
-    fn average(&self, f0: Vec3) -> Vec3 {
-        f0 * self.avg_one + (1.0 - f0) * self.avg_fifth
+    /// The coat's hemispherical average albedo for reflectances `f0` (per channel) and `f90`.
+    fn average(&self, f0: Vec3, f90: f32) -> Vec3 {
+        f0 * self.avg_one + (f90 - f0) * self.avg_fifth
     }
 }
 
@@ -206,13 +208,13 @@ impl<'t> Albedo<'t> {
     }
 
     /// [`CoatAlbedo::at`], interpolated.
-    fn at(&self, mu: f32, f0: Vec3) -> Vec3 {
-        self.mix(|e| e.at(mu, f0))
+    fn at(&self, mu: f32, f0: Vec3, f90: f32) -> Vec3 {
+        self.mix(|e| e.at(mu, f0, f90))
     }
 
     /// [`CoatAlbedo::average`], interpolated.
-    fn average(&self, f0: Vec3) -> Vec3 {
-        self.mix(|e| e.average(f0))
+    fn average(&self, f0: Vec3, f90: f32) -> Vec3 {
+        self.mix(|e| e.average(f0, f90))
     }
 }
 
@@ -223,6 +225,9 @@ pub(crate) struct Coat<'t> {
     pub alpha: f32,
     /// Reflectance at normal incidence per channel, in [0, 1].
     pub f0: Vec3,
+    /// Reflectance at grazing incidence, in [0, 1]: 1 but where `KHR_materials_specular`
+    /// weakens a dielectric coat.
+    pub f90: f32,
     /// The directional albedo of a coat of this alpha.
     pub albedo: Albedo<'t>,
 }
@@ -249,19 +254,25 @@ impl Bsdf<'_> {
             return Vec3::ZERO;
         }
         let mut f = self.albedo * std::f32::consts::FRAC_1_PI;
-        if let Some(Coat { alpha, f0, albedo }) = self.coat {
+        if let Some(Coat {
+            alpha,
+            f0,
+            f90,
+            albedo,
+        }) = self.coat
+        {
             // The base gets what the coat leaves (the module's doc); nothing where the coat
             // reflects (nearly) everything.
-            let rest = 1.0 - albedo.average(f0);
-            let left = (1.0 - albedo.at(co, f0)).max(Vec3::ZERO)
-                * (1.0 - albedo.at(ci, f0)).max(Vec3::ZERO);
+            let rest = 1.0 - albedo.average(f0, f90);
+            let left = (1.0 - albedo.at(co, f0, f90)).max(Vec3::ZERO)
+                * (1.0 - albedo.at(ci, f0, f90)).max(Vec3::ZERO);
             f *= Vec3::select(rest.cmpgt(Vec3::splat(1e-6)), left / rest, Vec3::ZERO);
             let h = (wi + wo).normalize();
             let nh = self.n.dot(h).max(0.0);
             let a2 = alpha * alpha;
             let d = a2 / (std::f32::consts::PI * (nh * nh * (a2 - 1.0) + 1.0).powi(2));
             let g1 = |c: f32| 2.0 * c / (c + (a2 + (1.0 - a2) * c * c).sqrt());
-            let fr = f0 + (1.0 - f0) * (1.0 - wi.dot(h).clamp(0.0, 1.0)).powi(5);
+            let fr = f0 + (f90 - f0) * (1.0 - wi.dot(h).clamp(0.0, 1.0)).powi(5);
             f += fr * (d * g1(ci) * g1(co) / (4.0 * ci * co));
         }
         f
@@ -339,6 +350,7 @@ mod tests {
             coat: coat.map(|(alpha, f0, albedo)| Coat {
                 alpha,
                 f0: Vec3::splat(f0),
+                f90: 1.0,
                 albedo: Albedo::of(albedo),
             }),
         }
@@ -378,7 +390,7 @@ mod tests {
         let table = CoatAlbedo::new(alpha);
         for cos_o in [0.95f32, 0.6, 0.25] {
             let coat = reflected(&bsdf(0.0, Some((alpha, f0, &table))), toward(cos_o), 800);
-            let e = table.at(cos_o, Vec3::splat(f0)).x as f64;
+            let e = table.at(cos_o, Vec3::splat(f0), 1.0).x as f64;
             assert!((coat - e).abs() < 0.01, "cos_o {cos_o}: {coat} against {e}");
             assert!(coat > 0.1 && coat < 1.0, "{coat}");
             let grey = reflected(&bsdf(0.5, Some((alpha, f0, &table))), toward(cos_o), 800);
@@ -401,6 +413,7 @@ mod tests {
                 coat: Some(Coat {
                     alpha,
                     f0,
+                    f90: 1.0,
                     albedo: Albedo::of(&table),
                 }),
             };
@@ -425,6 +438,47 @@ mod tests {
         }
     }
 
+    /// A coat weakened by `KHR_materials_specular` (reflectance `f90 = s` at grazing
+    /// incidence, `s * a` at normal incidence) reflects `s` times what the full coat of
+    /// reflectance `a` does, as the grid integrates it; a white base under it still takes all
+    /// the rest of the light; and a coat of strength 0 leaves a bare Lambertian, to the bit.
+    #[test]
+    fn a_weakened_coat_reflects_its_share_and_the_base_the_rest() {
+        let alpha = 0.5f32;
+        let table = CoatAlbedo::new(alpha);
+        let weak = |base: f32, f0: f32, f90: f32| Bsdf {
+            n: Vec3::Z,
+            albedo: Vec3::splat(base),
+            coat: Some(Coat {
+                alpha,
+                f0: Vec3::splat(f0),
+                f90,
+                albedo: Albedo::of(&table),
+            }),
+        };
+        for (s, a) in [(0.5f32, 0.04f32), (0.2, 0.6)] {
+            for cos_o in [0.95f32, 0.5, 0.15] {
+                let coat = reflected(&weak(0.0, s * a, s), toward(cos_o), 800);
+                let full = reflected(&weak(0.0, a, 1.0), toward(cos_o), 800);
+                let e = s as f64 * table.at(cos_o, Vec3::splat(a), 1.0).x as f64;
+                assert!(
+                    (coat - e).abs() < 0.01 * s as f64,
+                    "s {s}: {coat} against {e}"
+                );
+                assert!(
+                    (coat - s as f64 * full).abs() < 1e-5,
+                    "s {s}: {coat}, {full}"
+                );
+                let white = reflected(&weak(1.0, s * a, s), toward(cos_o), 800);
+                assert!((white - 1.0).abs() < 0.015, "s {s}, cos_o {cos_o}: {white}");
+            }
+        }
+        let (bare, none) = (bsdf(0.7, None), weak(0.7, 0.0, 0.0));
+        for (wo, wi) in [(toward(0.9), toward(0.4)), (toward(0.2), Vec3::Z)] {
+            assert_eq!(none.eval(wo, wi), bare.eval(wo, wi));
+        }
+    }
+
     /// Between the grid's roughnesses, the interpolated albedo is the albedo integrated for
     /// that roughness, to 0.5 % of the light; at a grid roughness it is that table's.
     #[test]
@@ -438,9 +492,9 @@ mod tests {
             for f0 in [0.04f32, 1.0] {
                 let f0 = Vec3::splat(f0);
                 for mu in [0.05f32, 0.3, 0.7, 1.0] {
-                    worst = worst.max((between.at(mu, f0) - exact.at(mu, f0)).x.abs());
+                    worst = worst.max((between.at(mu, f0, 1.0) - exact.at(mu, f0, 1.0)).x.abs());
                 }
-                worst = worst.max((between.average(f0) - exact.average(f0)).x.abs());
+                worst = worst.max((between.average(f0, 1.0) - exact.average(f0, 1.0)).x.abs());
             }
         }
         assert!(worst < 0.005, "worst difference {worst}");
@@ -458,6 +512,7 @@ mod tests {
                 coat: Some(Coat {
                     alpha: r * r,
                     f0: Vec3::splat(0.04),
+                    f90: 1.0,
                     albedo: grid.at(r * r),
                 }),
             };
@@ -490,17 +545,17 @@ mod tests {
         let rough = CoatAlbedo::new(1.0);
         let k = 2.0 * (1.0 - std::f32::consts::LN_2);
         for mu in [0.0f32, 0.1, 0.37, 0.5, 0.8, 1.0] {
-            let e = rough.at(mu, Vec3::ONE).x;
+            let e = rough.at(mu, Vec3::ONE, 1.0).x;
             assert!(
                 (e - k / (1.0 + mu)).abs() < 2.5e-3,
                 "mu {mu}: {e}, {}",
                 k / (1.0 + mu)
             );
         }
-        let average = rough.average(Vec3::ONE).x;
+        let average = rough.average(Vec3::ONE, 1.0).x;
         assert!((average - k * k).abs() < 2e-3, "{average}");
         let smooth = CoatAlbedo::new(0.05);
-        let e = smooth.at(1.0, Vec3::new(1.0, 0.0, 0.5));
+        let e = smooth.at(1.0, Vec3::new(1.0, 0.0, 0.5), 1.0);
         assert!(e.x > 0.999 && e.y < 1e-4 && (e.z - 0.5).abs() < 1e-3, "{e}");
     }
 }

@@ -393,15 +393,18 @@ impl<'a> Integrator<'a> {
                     .expect("built for every textured coat")
                     .at(alpha),
             };
-            // Metalness moves the base colour from the diffuse base into the coat.
-            // (Clamped: a scene file's colour may exceed 1.)
-            let f0 = Vec3::splat(g.specular)
+            // Metalness moves the base colour from the diffuse base into the coat, and its
+            // reflectance at grazing incidence to 1. (Clamped: a scene file's colour may
+            // exceed 1.)
+            let (specular, f90) = self.scene.specular_at(&g, uv);
+            let f0 = to_v(specular)
                 .lerp(albedo, metallic)
                 .clamp(Vec3::ZERO, Vec3::ONE);
             albedo *= 1.0 - metallic;
             Coat {
                 alpha,
                 f0,
+                f90: f90 + (1.0 - f90) * metallic,
                 albedo: table,
             }
         });
@@ -1241,6 +1244,70 @@ mod tests {
                     (got[c] - want).abs() < 1e-5,
                     "({x}, {y}) channel {c}: {got:?}, expected {want}"
                 );
+            }
+        }
+    }
+
+    /// `KHR_materials_specular`'s strength reaches the shader: lit by a point light alone
+    /// (no bounces), a dielectric coat of strength 0 leaves exactly the Lambertian base, and
+    /// a metal's coat (f0 its base colour, f90 1) ignores the strength. The light stands off
+    /// to the side, so that the views see its light turned far from the half vector's
+    /// normal incidence, where the grazing reflectance f90 counts.
+    #[test]
+    fn a_coat_of_specular_strength_zero_leaves_the_bare_base() {
+        use crate::scene::{Glossy, Triangle};
+        let render = |glossy: Option<Glossy>| {
+            let mut scene = Scene::empty("<a coated wall>");
+            let mut m = Material::diffuse("wall", [0.6, 0.5, 0.4]);
+            m.glossy = glossy;
+            let material = scene.add_material(m);
+            let object = scene.add_object("wall");
+            let [a, b, c, d] = [(-20.0, -20.0), (20.0, -20.0), (20.0, 20.0), (-20.0, 20.0)]
+                .map(|(x, y)| Vec3::new(x, y, 10.0));
+            let tris = [[a, b, c], [a, c, d]].map(|p| Triangle {
+                p,
+                n: [Vec3::NEG_Z; 3],
+                uv: [Vec2::ZERO; 3],
+                material,
+                object,
+            });
+            scene
+                .add_local_triangles(tris, glam::Mat4::IDENTITY)
+                .unwrap();
+            scene.lights.push(Light::Point {
+                position: Vec3::new(12.0, 0.0, 2.0),
+                intensity: [50.0; 3],
+                spot: None,
+                range: None,
+            });
+            let bvh = Bvh::build(&scene);
+            let integ = Integrator::new(&scene, &bvh, 0);
+            [
+                DVec3::Z,
+                DVec3::new(0.8, -0.3, 1.0),
+                DVec3::new(-1.5, 0.4, 1.0),
+            ]
+            .map(|dir| {
+                let ray = Ray64 {
+                    origin: DVec3::ZERO,
+                    direction: dir.normalize(),
+                };
+                let mut rng = Rng::new(0, 0, 0, 0);
+                integ.radiance(&ray, &mut rng, &mut RayCount::default())
+            })
+        };
+        let coat = |alpha: f32, metallic: f32, strength: f32| Glossy {
+            specular_strength: strength,
+            ..Glossy::new(alpha, 0.04, metallic, None)
+        };
+        for alpha in [0.05, 1.0] {
+            assert_eq!(render(Some(coat(alpha, 0.0, 0.0))), render(None), "{alpha}");
+            // The coat itself shows at full strength.
+            assert_ne!(render(Some(coat(alpha, 0.0, 1.0))), render(None));
+            let weak = render(Some(coat(alpha, 1.0, 0.0)));
+            let full = render(Some(coat(alpha, 1.0, 1.0)));
+            for (w, f) in weak.iter().flatten().zip(full.iter().flatten()) {
+                assert!((w - f).abs() <= 1e-6 * f.abs(), "{weak:?} against {full:?}");
             }
         }
     }

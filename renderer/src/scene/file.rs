@@ -483,12 +483,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
                         format!("expected a number in [0, 1], found {metallic}"),
                     ));
                 }
-                material.glossy = Some(Glossy {
-                    roughness,
-                    specular,
-                    metallic,
-                    map: None,
-                });
+                material.glossy = Some(Glossy::new(roughness, specular, metallic, None));
             }
             "emissive" => {
                 let e = m.emission.ok_or_else(|| {

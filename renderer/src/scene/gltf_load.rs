@@ -3,7 +3,8 @@
 //! lines are skipped), base colour factor and texture (through the texture coordinate set it
 //! names, with its sampler's wrap modes and `KHR_texture_transform`; filters are bilinear), emissive factor (times `KHR_materials_emissive_strength`) and texture (through the same coordinate set), and a glossy coat for
 //! smooth or metallic materials (roughness^2 as GGX alpha; reflectance 0.04 at normal incidence,
-//! or `KHR_materials_ior`'s, blended to the base colour, and the diffuse base to black, by
+//! or `KHR_materials_ior`'s, coloured and weakened by `KHR_materials_specular`
+//! ([`Ctx::specular`]), blended to the base colour, and the diffuse base to black, by
 //! metalness), scaled per texel
 //! by a `metallicRoughnessTexture` (green: roughness, blue: metalness; linear), alpha
 //! modes MASK and BLEND as a [`Cutout`] (the base colour's alpha against `alphaCutoff`, or
@@ -30,7 +31,7 @@ use super::animation::{
 };
 use super::{
     AlphaImage, AlphaMode, Animated, AnimatedLight, ColorSource, Corners, Cutout, Glossy, Material,
-    NormalMap, Scene, TextureMap, Triangle, UvTransform, Wrap,
+    NormalMap, Scene, Specular, TextureMap, Triangle, UvTransform, Wrap,
 };
 use crate::error::{Error, Result};
 use crate::io::{RgbImage, srgb_to_linear};
@@ -99,16 +100,29 @@ const IOR: &str = "KHR_materials_ior";
 /// The extension that makes a material shadeless ([`Material::unlit`]).
 const UNLIT: &str = "KHR_materials_unlit";
 
+/// The extension that colours and weakens a dielectric coat ([`Glossy::specular`]).
+const SPECULAR: &str = "KHR_materials_specular";
+
 /// The glTF extensions a file may list in `extensionsRequired`: those the loader reads (any
 /// other in `extensionsUsed` is a [`Scene::notes`] entry).
-const REQUIRABLE: [&str; 6] = [
+const REQUIRABLE: [&str; 7] = [
     "KHR_lights_punctual",
     "KHR_materials_emissive_strength",
     IOR,
+    SPECULAR,
     UNLIT,
     QUANTIZATION,
     "KHR_texture_transform",
 ];
+
+/// A material's `KHR_materials_specular`, as [`Ctx::specular`] reads it.
+struct SpecularInfo {
+    /// `specularColorFactor`.
+    color: [f32; 3],
+    /// `specularFactor`.
+    strength: f32,
+    maps: Specular,
+}
 
 /// A glTF file as read by [`import`].
 struct Import {
@@ -1348,7 +1362,7 @@ impl Ctx<'_> {
         if let Some(normal) = &normal {
             self.check_attribute(normal, at, "NORMAL", Attribute::Normal, per_vertex)?;
         }
-        // The set the base colour, emissive, metallic-roughness and normal textures read, if
+        // The set the base colour, emissive, metallic-roughness, normal and specular textures read, if
         // the primitive's own material has them (triangles carry one set).
         // (An unlit material reads its base colour texture alone.)
         let unlit = is_unlit(&prim.material());
@@ -1366,6 +1380,20 @@ impl Ctx<'_> {
                         lit(pbr.metallic_roughness_texture().map(|t| set_of(&t))),
                     ),
                     ("normal", lit(m.normal_texture().map(|t| normal_set(&t)))),
+                    (
+                        "specular",
+                        lit(m
+                            .specular()
+                            .and_then(|x| x.specular_texture())
+                            .map(|t| set_of(&t))),
+                    ),
+                    (
+                        "specular colour",
+                        lit(m
+                            .specular()
+                            .and_then(|x| x.specular_color_texture())
+                            .map(|t| set_of(&t))),
+                    ),
                 ];
                 let used: Vec<(&str, u32)> =
                     sets.iter().filter_map(|&(n, s)| Some((n, s?))).collect();
@@ -1723,16 +1751,29 @@ impl Ctx<'_> {
             },
         };
         // The dielectric reflectance at normal incidence, ((ior - 1) / (ior + 1))^2 (1 for an
-        // ior of 0, as the extension asks). A rough dielectric gets no coat (its 4 % is left
-        // to the base), but where the ior raises that above 4 % the coat is kept at any
-        // roughness.
-        let specular = ((ior - 1.0) / (ior + 1.0)).powi(2) as f32;
-        let strong = ior == 0.0 || ior > 1.5;
-        let glossy = (map.is_some() || rough < 0.6 || metal > 0.5 || strong).then(|| Glossy {
-            roughness: (rough * rough).clamp(0.02, 1.0),
+        // ior of 0, as the extension asks), coloured and weakened by KHR_materials_specular.
+        let fresnel = ((ior - 1.0) / (ior + 1.0)).powi(2) as f32;
+        let spec = self.specular(m, &name, unlit)?;
+        let specular = spec.color.map(|c| fresnel * c);
+        // A rough dielectric gets no coat (its 4 % is left to the base), but where the ior or
+        // the specular colour raise that above 4 % the coat is kept at any roughness; and a
+        // dielectric of specular strength 0 has no coat at all (nothing for it to reflect).
+        let strong = ior == 0.0
+            || ior > 1.5
+            || specular
+                .iter()
+                .any(|&c| c.min(1.0) * spec.strength > 0.04 + 1e-6);
+        let coated = map.is_some() || rough < 0.6 || metal > 0.5 || strong;
+        let glossy = (coated && (metal > 0.0 || spec.strength > 0.0)).then(|| Glossy {
             specular,
-            metallic: metal.clamp(0.0, 1.0),
-            map,
+            specular_strength: spec.strength,
+            specular_maps: spec.maps,
+            ..Glossy::new(
+                (rough * rough).clamp(0.02, 1.0),
+                0.0,
+                metal.clamp(0.0, 1.0),
+                map,
+            )
         });
         let cutout = self.cutout_mode(m).and_then(|mode| {
             let map = pbr
@@ -1766,6 +1807,56 @@ impl Ctx<'_> {
         });
         self.materials.insert(m.index(), id);
         Ok(id)
+    }
+
+    /// Material `m`'s (named `name`) `KHR_materials_specular`: its colour factor and strength
+    /// (1 each without the extension, or `unlit`: the fallback is not read), checked finite
+    /// and >= 0, the strength <= 1, and its textures' maps.
+    fn specular(&mut self, m: &gltf::Material, name: &str, unlit: bool) -> Result<SpecularInfo> {
+        let none = SpecularInfo {
+            color: [1.0; 3],
+            strength: 1.0,
+            maps: Specular::default(),
+        };
+        let Some(ext) = m.specular().filter(|_| !unlit) else {
+            return Ok(none);
+        };
+        let (color, strength) = (ext.specular_color_factor(), ext.specular_factor());
+        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite() && *x >= 0.0);
+        if !finite(&color) || !finite(&[strength]) || strength > 1.0 {
+            return Err(Error::parse(
+                self.path,
+                format!(
+                    "{name:?}: {SPECULAR}'s specularFactor {strength} and specularColorFactor {color:?}; expected a factor in [0, 1] and a colour of finite numbers >= 0"
+                ),
+            ));
+        }
+        let color_map = match ext.specular_color_texture() {
+            Some(info) => Some(self.texture_map(&info, true)?),
+            None => None,
+        };
+        let strength_map = match ext.specular_texture() {
+            Some(info) => {
+                // Its alpha alone is read; the image must be there all the same.
+                let img = info.texture().source().index();
+                if self.images.get(img).is_none() {
+                    return Err(Error::parse(
+                        self.path,
+                        format!("texture image {img} is missing"),
+                    ));
+                }
+                self.alpha_map(&info)
+            }
+            None => None,
+        };
+        Ok(SpecularInfo {
+            color,
+            strength,
+            maps: Specular {
+                color: color_map,
+                strength: strength_map,
+            },
+        })
     }
 
     /// How a material's alpha mode cuts or blends ([`Cutout`]); `None` for OPAQUE, and for a
@@ -2379,7 +2470,7 @@ mod tests {
                 want,
                 "{name}"
             );
-            assert!(g.is_none_or(|g| g.specular == 0.04), "{name}: {g:?}");
+            assert!(g.is_none_or(|g| g.specular == [0.04; 3]), "{name}: {g:?}");
         }
     }
 
@@ -2414,7 +2505,7 @@ mod tests {
             let scene = load(rough, ior.clone()).unwrap();
             let got = scene.materials[0].glossy.map(|g| g.specular);
             let near = match (got, want) {
-                (Some(g), Some(w)) => (g - w).abs() < 5e-5,
+                (Some(g), Some(w)) => g.iter().all(|g| (g - w).abs() < 5e-5),
                 (g, w) => g.is_none() && w.is_none(),
             };
             assert!(near, "roughness {rough}, {ior}: {got:?} against {want:?}");
@@ -2441,6 +2532,114 @@ mod tests {
                 "expected a number >= 1",
             ] {
                 assert!(e.contains(want), "{e} (wanted {want})");
+            }
+        }
+    }
+
+    /// `KHR_materials_specular` colours and weakens a dielectric coat, as its definition
+    /// asks: reflectance `min(F0(ior) * colour factor * colour texel, 1) * s` at normal
+    /// incidence and `s` at grazing incidence, `s` the factor times the texture's alpha. It
+    /// keeps a rough coat where it raises the reflectance above 4 %, drops a dielectric coat
+    /// of strength 0, and refuses bad factors by name.
+    #[test]
+    fn the_specular_extension_colours_and_weakens_the_coat() {
+        let load = |name: &str, material: serde_json::Value| {
+            let dir = crate::scratch::ScratchDir::new(&format!("gltf-{name}"));
+            // Colour (200, 100, 50) in sRGB, alpha 128.
+            image::RgbaImage::from_pixel(1, 1, image::Rgba([200, 100, 50, 128]))
+                .save(dir.join("spec.png"))
+                .unwrap();
+            let accessors = serde_json::json!([positions(), {"bufferView": 1, "componentType": 5126, "count": 4, "type": "VEC2"}]);
+            let mut json = one_mesh(
+                serde_json::json!({"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "material": 0}),
+                accessors,
+            );
+            json["images"] = serde_json::json!([{"uri": "spec.png"}]);
+            json["extensionsUsed"] = serde_json::json!([SPECULAR]);
+            json["extensionsRequired"] = serde_json::json!([SPECULAR]);
+            json["materials"] = serde_json::json!([material]);
+            load_gltf_in(&dir, name, &square(&[0.5; 8]), json)
+        };
+        let paint = |metal: f32, rough: f32, ext: serde_json::Value| {
+            serde_json::json!({"name": "paint",
+                "pbrMetallicRoughness": {"metallicFactor": metal, "roughnessFactor": rough},
+                "extensions": {SPECULAR: ext}})
+        };
+        let uv = Vec2::new(0.5, 0.5);
+        let near = |a: f32, b: f32| (a - b).abs() < 1e-6;
+        // Factors alone: F0(1.5) = 0.04.
+        let ext =
+            serde_json::json!({"specularFactor": 0.5, "specularColorFactor": [2.0, 1.0, 0.5]});
+        let scene = load("spec-factors", paint(0.0, 0.3, ext)).unwrap();
+        assert!(scene.notes.is_empty(), "{:?}", scene.notes);
+        let g = scene.materials[0].glossy.expect("a smooth coat");
+        let (f0, f90) = scene.specular_at(&g, uv);
+        for (got, want) in f0.iter().zip([0.04, 0.02, 0.01]) {
+            assert!(near(*got, want), "{f0:?}");
+        }
+        assert_eq!(f90, 0.5);
+        // Both textures: the colour decoded from sRGB, the strength the alpha; the clamp
+        // after the colour texel (channel 0: 0.04 * 50 * 0.578 > 1).
+        let ext = serde_json::json!({"specularFactor": 0.8, "specularColorFactor": [50.0, 2.0, 1.0],
+            "specularTexture": {"index": 0}, "specularColorTexture": {"index": 0}});
+        let scene = load("spec-textures", paint(0.0, 0.3, ext.clone())).unwrap();
+        let g = scene.materials[0].glossy.expect("a smooth coat");
+        let (f0, f90) = scene.specular_at(&g, uv);
+        let linear = |c: f32| ((c / 255.0 + 0.055) / 1.055).powf(2.4);
+        let s = 0.8 * 128.0 / 255.0;
+        let want = [
+            1.0 * s,
+            0.04 * 2.0 * linear(100.0) * s,
+            0.04 * linear(50.0) * s,
+        ];
+        for (got, want) in f0.iter().zip(want) {
+            assert!((got - want).abs() < 2e-4 * want, "{f0:?} against {want}");
+        }
+        assert!(near(f90, s), "{f90}");
+        // Its textures read the base colour's set.
+        let mut set = ext.clone();
+        set["specularTexture"]["texCoord"] = serde_json::json!(1);
+        let mut m = paint(0.0, 0.3, set);
+        m["pbrMetallicRoughness"]["baseColorTexture"] = serde_json::json!({"index": 0});
+        let e = load("spec-set", m).unwrap_err().to_string();
+        assert!(e.contains("specular texture through TEXCOORD_1"), "{e}");
+        // Which materials keep a coat.
+        for (metal, rough, ext, coat) in [
+            (0.0, 0.9, serde_json::json!({}), false),
+            (
+                0.0,
+                0.9,
+                serde_json::json!({"specularColorFactor": [3.0, 1.0, 1.0]}),
+                true,
+            ),
+            (
+                0.0,
+                0.9,
+                serde_json::json!({"specularColorFactor": [3.0, 1.0, 1.0], "specularFactor": 0.2}),
+                false,
+            ),
+            (0.0, 0.3, serde_json::json!({"specularFactor": 0.0}), false),
+            (1.0, 0.3, serde_json::json!({"specularFactor": 0.0}), true),
+        ] {
+            let scene = load("spec-coat", paint(metal, rough, ext.clone())).unwrap();
+            let got = scene.materials[0].glossy.is_some();
+            assert_eq!(got, coat, "metal {metal}, rough {rough}, {ext}");
+        }
+        for ext in [
+            serde_json::json!({"specularFactor": 1.5}),
+            serde_json::json!({"specularFactor": -0.5}),
+            serde_json::json!({"specularColorFactor": [-1.0, 0.0, 0.0]}),
+        ] {
+            let e = load("spec-bad", paint(0.0, 0.3, ext.clone()))
+                .unwrap_err()
+                .to_string();
+            for want in [
+                "spec-bad.gltf",
+                "\"paint\"",
+                SPECULAR,
+                "expected a factor in [0, 1]",
+            ] {
+                assert!(e.contains(want), "{ext}: {e} (wanted {want})");
             }
         }
     }

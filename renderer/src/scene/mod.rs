@@ -253,16 +253,50 @@ impl UvTransform {
 pub struct Glossy {
     /// GGX roughness (alpha), in (0, 1].
     pub roughness: f32,
-    /// Specular reflectance at normal incidence, in [0, 1], of a dielectric coat.
-    pub specular: f32,
-    /// Metalness, in [0, 1]: how far the coat's reflectance at normal incidence goes from
-    /// `specular` to the base colour (per channel), and the diffuse base from the base colour
-    /// to black. 1 is a metal (glTF's metallic-roughness model).
+    /// A dielectric coat's reflectance at normal incidence per channel, at least 0 (glTF's
+    /// `((ior - 1) / (ior + 1))^2` times `KHR_materials_specular`'s colour factor): times
+    /// [`Specular::color`]'s texel, then clamped to 1 ([`Scene::specular_at`]).
+    pub specular: Rgb,
+    /// `KHR_materials_specular`'s strength of a dielectric coat's whole Fresnel term, in
+    /// [0, 1]: it scales the reflectance at normal incidence and sets it at grazing incidence
+    /// (1 without the extension), times [`Specular::strength`]'s texel.
+    pub specular_strength: f32,
+    /// `KHR_materials_specular`'s textures, if any.
+    pub specular_maps: Specular,
+    /// Metalness, in [0, 1]: how far the coat's reflectance goes from the dielectric's (at
+    /// normal and grazing incidence) to the base colour's and 1 (per channel), and the
+    /// diffuse base from the base colour to black. 1 is a metal (glTF's metallic-roughness
+    /// model).
     pub metallic: f32,
     /// glTF's `metallicRoughnessTexture`, linear: per texel, its green channel multiplies the
     /// perceptual roughness (so `roughness`, the alpha, by its square) and its blue channel
     /// `metallic` ([`Scene::glossy_at`]).
     pub map: Option<TextureMap>,
+}
+
+/// `KHR_materials_specular`'s textures of a [`Glossy`] coat.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Specular {
+    /// `specularColorTexture` (sRGB decoded to linear): multiplies [`Glossy::specular`].
+    pub color: Option<TextureMap>,
+    /// `specularTexture`'s alpha, an image of [`Scene::alpha_maps`]: multiplies
+    /// [`Glossy::specular_strength`].
+    pub strength: Option<TextureMap>,
+}
+
+impl Glossy {
+    /// A coat without `KHR_materials_specular`: dielectric reflectance `specular` at normal
+    /// incidence (grey), full strength, no maps.
+    pub fn new(roughness: f32, specular: f32, metallic: f32, map: Option<TextureMap>) -> Self {
+        Glossy {
+            roughness,
+            specular: [specular; 3],
+            specular_strength: 1.0,
+            specular_maps: Specular::default(),
+            metallic,
+            map,
+        }
+    }
 }
 
 impl Material {
@@ -1237,9 +1271,7 @@ impl Scene {
             None => c.alpha,
             Some(map) => {
                 let uv = map.coords(t.uv[0] * (1.0 - b1 - b2) + t.uv[1] * b1 + t.uv[2] * b2);
-                let img = &self.alpha_maps[map.texture as usize];
-                let texel = |i: usize| [img.pixels[i] as f32 / 255.0];
-                c.alpha * bilinear((img.width, img.height), texel, uv.to_array(), map.wrap)[0]
+                c.alpha * self.alpha_texel(&map, uv)
             }
         };
         let vertex = match self.vertex_alphas.get(tri as usize) {
@@ -1247,6 +1279,14 @@ impl Scene {
             None => 1.0,
         };
         Some((alpha * vertex, c.mode))
+    }
+
+    /// Alpha map `map`'s value (in [0, 1], bilinear) at `uv`, coordinates its transform has
+    /// already moved ([`TextureMap::coords`]).
+    fn alpha_texel(&self, map: &TextureMap, uv: Vec2) -> f32 {
+        let img = &self.alpha_maps[map.texture as usize];
+        let texel = |i: usize| [img.pixels[i] as f32 / 255.0];
+        bilinear((img.width, img.height), texel, uv.to_array(), map.wrap)[0]
     }
 
     /// Whether triangle `tri` is cut away ([`Cutout`]) at barycentric coordinates `(b1, b2)`
@@ -1289,6 +1329,23 @@ impl Scene {
                 (g.roughness * rough * rough, g.metallic * metal)
             }
         }
+    }
+
+    /// A coat's dielectric reflectance at normal incidence (per channel, in [0, 1]) and at
+    /// grazing incidence at texture coordinates `uv`, as `KHR_materials_specular` defines
+    /// them: `min(specular * color texel, 1) * s` and `s`, where `s` is the strength times
+    /// its texel ([`Glossy::specular`], [`Specular`]).
+    pub fn specular_at(&self, g: &Glossy, uv: Vec2) -> (Rgb, f32) {
+        let mut f0 = g.specular;
+        if let Some(map) = g.specular_maps.color {
+            let c = self.texel(&map, uv);
+            f0 = [0, 1, 2].map(|i| f0[i] * c[i]);
+        }
+        let strength = match g.specular_maps.strength {
+            Some(map) => g.specular_strength * self.alpha_texel(&map, map.coords(uv)),
+            None => g.specular_strength,
+        };
+        (f0.map(|c| c.min(1.0) * strength), strength)
     }
 
     /// The shading normal of triangle `tri` at barycentric coordinates `(b1, b2)` (texture

@@ -110,14 +110,16 @@ pub(super) fn load(
             None => ColorSource::Constant(diffuse),
         };
         let ks = m.specular.unwrap_or([0.0; 3]);
-        let spec = (ks[0] + ks[1] + ks[2]) / 3.0;
-        let glossy = (spec > 0.0).then(|| Glossy {
-            roughness: (2.0 / (m.shininess.unwrap_or(10.0).max(0.0) + 2.0))
-                .sqrt()
-                .clamp(0.02, 1.0),
-            specular: spec.clamp(0.0, 1.0),
-            metallic: 0.0,
-            map: None,
+        let glossy = ks.iter().any(|&k| k > 0.0).then(|| Glossy {
+            specular: ks.map(|k| k.clamp(0.0, 1.0)),
+            ..Glossy::new(
+                (2.0 / (m.shininess.unwrap_or(10.0).max(0.0) + 2.0))
+                    .sqrt()
+                    .clamp(0.02, 1.0),
+                0.0,
+                0.0,
+                None,
+            )
         });
         mat_ids.push(scene.add_material(Material {
             name: m.name.clone(),
