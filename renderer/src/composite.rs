@@ -1277,7 +1277,8 @@ pub fn composite(
         rig.coverage(),
     )
     .map_err(Error::Invalid)?;
-    scene.set_time(settings.frame as f64 / rig.frames_per_second())?;
+    // Posed at the frame's time (an error there names the frame).
+    scene.check_frames(&[settings.frame], rig.frames_per_second())?;
     let eye_h = panorama.eye_height();
     let left_eye = RgbImage {
         width: w,

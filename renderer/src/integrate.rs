@@ -382,8 +382,8 @@ impl<'a> Integrator<'a> {
         if let Some(c) = self.scene.vertex_color(hit.triangle, u, v) {
             albedo *= to_v(c);
         }
-        let coat = material.glossy.map(|g| {
-            let (alpha, metallic) = self.scene.glossy_at(&g, uv);
+        let coat = material.glossy.as_ref().map(|g| {
+            let (alpha, metallic) = self.scene.glossy_at(g, uv);
             let alpha = alpha.max(MIN_ALPHA);
             let table = match &self.coats[t.material as usize] {
                 Some(table) => Albedo::of(table),
@@ -396,7 +396,7 @@ impl<'a> Integrator<'a> {
             // Metalness moves the base colour from the diffuse base into the coat, and its
             // reflectance at grazing incidence to 1. (Clamped: a scene file's colour may
             // exceed 1.)
-            let (specular, f90) = self.scene.specular_at(&g, uv);
+            let (specular, f90) = self.scene.specular_at(g, uv);
             let f0 = to_v(specular)
                 .lerp(albedo, metallic)
                 .clamp(Vec3::ZERO, Vec3::ONE);

@@ -838,7 +838,7 @@ pub fn load_str(text: &str, path: &Path, base_dir: Option<&Path>) -> Result<Scen
             }
         }
         if let Some(track) = moving {
-            scene.add_track(track, first_triangle, first_light);
+            scene.add_track(track, first_triangle, first_light, &o.name);
         }
     }
     if let Some(rig) = &spec.rig {

@@ -31,7 +31,7 @@ use super::animation::{
 };
 use super::{
     AlphaImage, AlphaMode, Animated, AnimatedLight, ColorSource, Corners, Cutout, Glossy, Material,
-    NormalMap, Scene, Specular, TextureMap, Triangle, UvTransform, Wrap,
+    NormalMap, Rgb, Scene, Specular, TextureMap, Triangle, UvTransform, Wrap,
 };
 use crate::error::{Error, Result};
 use crate::io::{RgbImage, srgb_to_linear};
@@ -114,15 +114,6 @@ const REQUIRABLE: [&str; 7] = [
     QUANTIZATION,
     "KHR_texture_transform",
 ];
-
-/// A material's `KHR_materials_specular`, as [`Ctx::specular`] reads it.
-struct SpecularInfo {
-    /// `specularColorFactor`.
-    color: [f32; 3],
-    /// `specularFactor`.
-    strength: f32,
-    maps: Specular,
-}
 
 /// A glTF file as read by [`import`].
 struct Import {
@@ -224,6 +215,61 @@ fn type_list(types: &[DataType]) -> String {
 /// Whether material `m` is unlit (`KHR_materials_unlit`, [`Material::unlit`]).
 fn is_unlit(m: &gltf::Material) -> bool {
     m.extension_value(UNLIT).is_some()
+}
+
+/// Material `m`'s index of refraction (`KHR_materials_ior`; 1.5 without it): at least 1, or 0
+/// (a Fresnel term of 1). The error says what is wrong, from the extension's name on.
+fn ior_of(m: &gltf::Material) -> std::result::Result<f64, String> {
+    let Some(v) = m.extension_value(IOR) else {
+        return Ok(1.5);
+    };
+    if !v.is_object() {
+        return Err(format!("{IOR} is {v}; expected an object"));
+    }
+    let Some(ior) = v.get("ior") else {
+        return Ok(1.5);
+    };
+    ior.as_f64()
+        .filter(|&ior| ior == 0.0 || (ior >= 1.0 && ior.is_finite()))
+        .ok_or_else(|| {
+            format!("{IOR}'s ior {ior}; expected a number >= 1, or 0 (a Fresnel term of 1)")
+        })
+}
+
+/// Whether lit material `m` gets a coat, and then its dielectric reflectance at normal
+/// incidence before the strength and its strength ([`Glossy::specular`],
+/// [`Glossy::specular_strength`]): `((ior - 1) / (ior + 1))^2` (1 for an ior of 0, as
+/// `KHR_materials_ior` asks) times `KHR_materials_specular`'s colour factor, and its
+/// `specularFactor` (1 each without it). A smooth, metallic or textured material gets a coat;
+/// a rough dielectric none (its 4 % is left to the base), unless its reflectance is above
+/// 4 %; and a dielectric of strength 0 none at all (it has nothing to reflect). The error
+/// says what is wrong, from the extension's name on.
+fn coat_of(m: &gltf::Material) -> std::result::Result<Option<(Rgb, f32)>, String> {
+    let pbr = m.pbr_metallic_roughness();
+    let (metal, rough) = (pbr.metallic_factor(), pbr.roughness_factor());
+    let ior = ior_of(m)?;
+    let fresnel = ((ior - 1.0) / (ior + 1.0)).powi(2) as f32;
+    let (color, strength, strong) = match m.specular() {
+        None => ([1.0; 3], 1.0, ior == 0.0 || ior > 1.5),
+        Some(ext) => {
+            let (color, strength) = (ext.specular_color_factor(), ext.specular_factor());
+            if !(0.0..=1.0).contains(&strength) {
+                return Err(format!(
+                    "{SPECULAR}'s specularFactor {strength}; expected a number in [0, 1]"
+                ));
+            }
+            if !color.iter().all(|c| c.is_finite() && *c >= 0.0) {
+                return Err(format!(
+                    "{SPECULAR}'s specularColorFactor {color:?}; expected finite numbers >= 0"
+                ));
+            }
+            let f0 = color.map(|c| (fresnel * c).min(1.0) * strength);
+            (color, strength, f0.iter().any(|&c| c > 0.04 + 1e-6))
+        }
+    };
+    let textured = pbr.metallic_roughness_texture().is_some();
+    let coated = textured || rough < 0.6 || metal > 0.5 || strong;
+    Ok((coated && (metal > 0.0 || strength > 0.0)).then(|| (color.map(|c| fresnel * c), strength)))
 }
 
 /// A sampler's interpolation.
@@ -348,9 +394,17 @@ impl Ctx<'_> {
         let has_nodes = motion.as_ref().is_some_and(|m| m.nodes.is_some());
         if let Some(motion) = motion {
             let scene = &mut *self.scene;
+            let file = self.path.file_name().map(|f| f.to_string_lossy());
             for index in (first_light..scene.lights.len()).filter(|_| has_nodes) {
+                let light = node.light().expect("the node's light, added above");
                 scene.animated_lights.push(AnimatedLight {
                     index,
+                    label: format!(
+                        "glTF light {} ({:?}) of {}",
+                        light.index(),
+                        light.name().unwrap_or(""),
+                        file.as_deref().unwrap_or_default()
+                    ),
                     local: scene.lights[index],
                     motion: motion.clone(),
                 });
@@ -1372,6 +1426,13 @@ impl Ctx<'_> {
                 let m = prim.material();
                 let pbr = m.pbr_metallic_roughness();
                 let lit = |set: Option<u32>| set.filter(|_| !unlit);
+                // Specular textures count where a coat reads them (a bad factor counts too:
+                // the material's load refuses it).
+                let has_coat = !unlit && coat_of(&m).map_or(true, |c| c.is_some());
+                let spec = m.specular();
+                let coated = |info: Option<gltf::texture::Info>| {
+                    info.filter(|_| has_coat).map(|t| set_of(&t))
+                };
                 let sets = [
                     ("base colour", pbr.base_color_texture().map(|t| set_of(&t))),
                     ("emissive", lit(m.emissive_texture().map(|t| set_of(&t)))),
@@ -1382,17 +1443,11 @@ impl Ctx<'_> {
                     ("normal", lit(m.normal_texture().map(|t| normal_set(&t)))),
                     (
                         "specular",
-                        lit(m
-                            .specular()
-                            .and_then(|x| x.specular_texture())
-                            .map(|t| set_of(&t))),
+                        coated(spec.as_ref().and_then(|x| x.specular_texture())),
                     ),
                     (
                         "specular colour",
-                        lit(m
-                            .specular()
-                            .and_then(|x| x.specular_color_texture())
-                            .map(|t| set_of(&t))),
+                        coated(spec.as_ref().and_then(|x| x.specular_color_texture())),
                     ),
                 ];
                 let used: Vec<(&str, u32)> =
@@ -1699,9 +1754,10 @@ impl Ctx<'_> {
                 ))
             }
         };
-        // Unlit, the base colour and alpha are all there is: the emissive, metallic-roughness
-        // and normal textures and the ior, the fallback for viewers that do not read the
-        // extension, are not loaded (the factors are still checked).
+        // Unlit, the base colour and alpha are all there is: the emissive, metallic-roughness,
+        // normal and specular textures, the ior and the specular factors, the fallback for
+        // viewers that do not read the extension, are not loaded (the core factors are still
+        // checked).
         let unlit = is_unlit(m);
         let pbr = m.pbr_metallic_roughness();
         let f = pbr.base_color_factor();
@@ -1732,49 +1788,26 @@ impl Ctx<'_> {
             Some(info) => Some(self.texture_map(&info, false)?),
             None => None,
         };
-        let bad_ior = |why: String| Error::parse(self.path, format!("{name:?}: {IOR}{why}"));
-        let ior = match m.extension_value(IOR).filter(|_| !unlit) {
-            None => 1.5,
-            Some(v) if !v.is_object() => {
-                return Err(bad_ior(format!(" is {v}; expected an object")));
+        let coat = match unlit {
+            true => None,
+            false => {
+                coat_of(m).map_err(|why| Error::parse(self.path, format!("{name:?}: {why}")))?
             }
-            Some(v) => match v.get("ior") {
-                None => 1.5,
-                Some(ior) => ior
-                    .as_f64()
-                    .filter(|&ior| ior == 0.0 || (ior >= 1.0 && ior.is_finite()))
-                    .ok_or_else(|| {
-                        bad_ior(format!(
-                            "'s ior {ior}; expected a number >= 1, or 0 (a Fresnel term of 1)"
-                        ))
-                    })?,
-            },
         };
-        // The dielectric reflectance at normal incidence, ((ior - 1) / (ior + 1))^2 (1 for an
-        // ior of 0, as the extension asks), coloured and weakened by KHR_materials_specular.
-        let fresnel = ((ior - 1.0) / (ior + 1.0)).powi(2) as f32;
-        let spec = self.specular(m, &name, unlit)?;
-        let specular = spec.color.map(|c| fresnel * c);
-        // A rough dielectric gets no coat (its 4 % is left to the base), but where the ior or
-        // the specular colour raise that above 4 % the coat is kept at any roughness; and a
-        // dielectric of specular strength 0 has no coat at all (nothing for it to reflect).
-        let strong = ior == 0.0
-            || ior > 1.5
-            || specular
-                .iter()
-                .any(|&c| c.min(1.0) * spec.strength > 0.04 + 1e-6);
-        let coated = map.is_some() || rough < 0.6 || metal > 0.5 || strong;
-        let glossy = (coated && (metal > 0.0 || spec.strength > 0.0)).then(|| Glossy {
-            specular,
-            specular_strength: spec.strength,
-            specular_maps: spec.maps,
-            ..Glossy::new(
-                (rough * rough).clamp(0.02, 1.0),
-                0.0,
-                metal.clamp(0.0, 1.0),
-                map,
-            )
-        });
+        let glossy = match coat {
+            None => None,
+            Some((specular, specular_strength)) => Some(Glossy {
+                specular,
+                specular_strength,
+                specular_maps: self.specular_maps(m)?,
+                ..Glossy::new(
+                    (rough * rough).clamp(0.02, 1.0),
+                    0.0,
+                    metal.clamp(0.0, 1.0),
+                    map,
+                )
+            }),
+        };
         let cutout = self.cutout_mode(m).and_then(|mode| {
             let map = pbr
                 .base_color_texture()
@@ -1809,54 +1842,21 @@ impl Ctx<'_> {
         Ok(id)
     }
 
-    /// Material `m`'s (named `name`) `KHR_materials_specular`: its colour factor and strength
-    /// (1 each without the extension, or `unlit`: the fallback is not read), checked finite
-    /// and >= 0, the strength <= 1, and its textures' maps.
-    fn specular(&mut self, m: &gltf::Material, name: &str, unlit: bool) -> Result<SpecularInfo> {
-        let none = SpecularInfo {
-            color: [1.0; 3],
-            strength: 1.0,
-            maps: Specular::default(),
+    /// Material `m`'s `KHR_materials_specular` textures, as maps (none without the extension):
+    /// the colour texture decoded from sRGB, the strength texture's alpha.
+    fn specular_maps(&mut self, m: &gltf::Material) -> Result<Specular> {
+        let Some(ext) = m.specular() else {
+            return Ok(Specular::default());
         };
-        let Some(ext) = m.specular().filter(|_| !unlit) else {
-            return Ok(none);
-        };
-        let (color, strength) = (ext.specular_color_factor(), ext.specular_factor());
-        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite() && *x >= 0.0);
-        if !finite(&color) || !finite(&[strength]) || strength > 1.0 {
-            return Err(Error::parse(
-                self.path,
-                format!(
-                    "{name:?}: {SPECULAR}'s specularFactor {strength} and specularColorFactor {color:?}; expected a factor in [0, 1] and a colour of finite numbers >= 0"
-                ),
-            ));
-        }
-        let color_map = match ext.specular_color_texture() {
+        let color = match ext.specular_color_texture() {
             Some(info) => Some(self.texture_map(&info, true)?),
             None => None,
         };
-        let strength_map = match ext.specular_texture() {
-            Some(info) => {
-                // Its alpha alone is read; the image must be there all the same.
-                let img = info.texture().source().index();
-                if self.images.get(img).is_none() {
-                    return Err(Error::parse(
-                        self.path,
-                        format!("texture image {img} is missing"),
-                    ));
-                }
-                self.alpha_map(&info)
-            }
-            None => None,
-        };
-        Ok(SpecularInfo {
-            color,
-            strength,
-            maps: Specular {
-                color: color_map,
-                strength: strength_map,
-            },
-        })
+        // The document was validated, so that its textures' images are there to read.
+        let strength = ext
+            .specular_texture()
+            .and_then(|info| self.alpha_map(&info));
+        Ok(Specular { color, strength })
     }
 
     /// How a material's alpha mode cuts or blends ([`Cutout`]); `None` for OPAQUE, and for a
@@ -2625,22 +2625,53 @@ mod tests {
             let got = scene.materials[0].glossy.is_some();
             assert_eq!(got, coat, "metal {metal}, rough {rough}, {ext}");
         }
-        for ext in [
-            serde_json::json!({"specularFactor": 1.5}),
-            serde_json::json!({"specularFactor": -0.5}),
-            serde_json::json!({"specularColorFactor": [-1.0, 0.0, 0.0]}),
+        for (ext, want) in [
+            (
+                serde_json::json!({"specularFactor": 1.5}),
+                "specularFactor 1.5; expected a number in [0, 1]",
+            ),
+            (
+                serde_json::json!({"specularFactor": -0.5}),
+                "specularFactor -0.5; expected a number in [0, 1]",
+            ),
+            (
+                serde_json::json!({"specularColorFactor": [-1.0, 0.0, 0.0]}),
+                "specularColorFactor [-1.0, 0.0, 0.0]; expected finite numbers >= 0",
+            ),
         ] {
             let e = load("spec-bad", paint(0.0, 0.3, ext.clone()))
                 .unwrap_err()
                 .to_string();
-            for want in [
-                "spec-bad.gltf",
-                "\"paint\"",
-                SPECULAR,
-                "expected a factor in [0, 1]",
-            ] {
-                assert!(e.contains(want), "{ext}: {e} (wanted {want})");
-            }
+            let want = format!("spec-bad.gltf: \"paint\": {SPECULAR}'s {want}");
+            assert!(e.contains(&want), "{ext}: {e} (wanted {want})");
+        }
+        // With the ior's help (F0(2) = 1/9), weakened or not.
+        for (strength, coat) in [(1.0, true), (0.05, false)] {
+            let mut m = paint(0.0, 0.9, serde_json::json!({"specularFactor": strength}));
+            m["extensions"][IOR] = serde_json::json!({"ior": 2.0});
+            let scene = load("spec-ior", m).unwrap();
+            assert_eq!(scene.materials[0].glossy.is_some(), coat, "{strength}");
+        }
+        // Unread where no coat reads them: a rough dielectric's textures on another set.
+        let mut m = paint(
+            0.0,
+            0.9,
+            serde_json::json!({"specularTexture": {"index": 0, "texCoord": 1}}),
+        );
+        m["pbrMetallicRoughness"]["baseColorTexture"] = serde_json::json!({"index": 0});
+        let scene = load("spec-unread", m).unwrap();
+        assert!(scene.materials[0].glossy.is_none());
+        // A coat's maps keep their KHR_texture_transform.
+        let t = serde_json::json!({"index": 0, "extensions": {"KHR_texture_transform": {"offset": [0.5, 0.0]}}});
+        let ext = serde_json::json!({"specularTexture": t, "specularColorTexture": t});
+        let scene = load("spec-transform", paint(0.0, 0.3, ext)).unwrap();
+        let maps = scene.materials[0]
+            .glossy
+            .expect("a smooth coat")
+            .specular_maps;
+        for map in [maps.color, maps.strength] {
+            let uv = map.expect("both maps").uv.expect("the transform");
+            assert_eq!(uv.offset, Vec2::new(0.5, 0.0));
         }
     }
 
@@ -4352,7 +4383,33 @@ mod tests {
         let mut scene = load_gltf("grow-light", &buffer, json).unwrap();
         scene.set_time(0.0).unwrap();
         let e = scene.set_time(1.0).unwrap_err().to_string();
-        for want in ["light 0", "at 1.0000 s", "lands at"] {
+        for want in [
+            "grow-light.gltf: glTF light 0 (\"\") of grow-light.gltf: at 1.0000 s",
+            "its motion carries it to",
+            "expected a position within 1e9 m",
+        ] {
+            assert!(e.contains(want), "{e} (wanted {want})");
+        }
+        // A light that a scene file's keyframes carry too far: 100 m beyond the mesh along
+        // glTF z, the world's -z, where the keys go to -1e9 (the mesh, 1 m off, stays within).
+        let (buffer, mut json) = animated_square([[1.0; 3]; 2], serde_json::json!([]));
+        json["nodes"][2]["translation"] = serde_json::json!([0.0, 0.0, 100.0]);
+        let dir = crate::scratch::ScratchDir::new("gltf-keyed-far");
+        load_gltf_in(&dir, "lamp", &buffer, json).unwrap();
+        let toml = dir.join("scene.toml");
+        std::fs::write(
+            &toml,
+            "[[object]]\nname = \"lamp\"\nshape = \"mesh\"\nfile = \"lamp.gltf\"\n\
+             keyframes = [{ time = 0.0 }, { time = 1.0, position = [0.0, 0.0, -1e9] }]\n",
+        )
+        .unwrap();
+        let mut scene = Scene::load(&toml).unwrap();
+        let e = scene.set_time(1.0).unwrap_err().to_string();
+        for want in [
+            "scene.toml: object \"lamp\"'s light loaded at [0, ",
+            "-100]: at 1.0000 s",
+            "its motion carries it to",
+        ] {
             assert!(e.contains(want), "{e} (wanted {want})");
         }
         // glam's max_element passes over a NaN in x.

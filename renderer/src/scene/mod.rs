@@ -617,6 +617,9 @@ pub struct Animated {
 pub struct AnimatedLight {
     /// The light in `Scene::lights`.
     pub index: usize,
+    /// What it is to the user, for errors: `glTF light 0 ("sun") of lamp.gltf` (moved by the
+    /// asset's animation), or `object "lamp"'s light loaded at [0, 1, 0]` (by its keyframes).
+    pub label: String,
     /// The light as loaded.
     pub local: Light,
     /// The motion.
@@ -977,7 +980,13 @@ impl Scene {
             if let Light::Point { position, .. } = self.lights[l.index]
                 && !within_far(position)
             {
-                return Err(at(format!("light {}", l.index), position));
+                return Err(Error::field(
+                    &self.source,
+                    &l.label,
+                    format!(
+                        "at {t:.4} s, its motion carries it to {position}: expected a position within {FAR:e} m of the origin along each axis"
+                    ),
+                ));
             }
         }
         Ok(())
@@ -1053,7 +1062,14 @@ impl Scene {
     /// Moves everything added since triangle `first_triangle` and light `first_light` (one
     /// object of a scene file) along `track`, after any motion of its own (a glTF asset's
     /// animation).
-    pub(crate) fn add_track(&mut self, track: Track, first_triangle: usize, first_light: usize) {
+    /// `name` is the object's, for [`AnimatedLight::label`].
+    pub(crate) fn add_track(
+        &mut self,
+        track: Track,
+        first_triangle: usize,
+        first_light: usize,
+        name: &str,
+    ) {
         let mut gaps = Vec::new();
         let mut covered = first_triangle;
         for a in self
@@ -1096,6 +1112,12 @@ impl Scene {
             if !self.animated_lights.iter().any(|l| l.index == index) {
                 self.animated_lights.push(AnimatedLight {
                     index,
+                    label: match self.lights[index] {
+                        Light::Point { position, .. } => {
+                            format!("object {name:?}'s light loaded at {position}")
+                        }
+                        Light::Directional { .. } => format!("object {name:?}'s directional light"),
+                    },
                     local: self.lights[index],
                     motion: rigid.clone(),
                 });
