@@ -4358,20 +4358,23 @@ mod tests {
     /// taking the square (1 m from it along glTF z) and its point light to 2e9 m.
     #[test]
     fn a_motion_beyond_far_is_refused_where_it_gets_there() {
+        let refused = |scene: &mut Scene, wants: &[&str]| {
+            let e = scene.set_time(1.0).unwrap_err().to_string();
+            for want in wants {
+                assert!(e.contains(want), "{e} (wanted {want})");
+            }
+        };
         let anim = animation("grow", &[(0, "scale", 6, "LINEAR")]);
         let (buffer, json) = animated_square([[1.0; 3], [2e9; 3]], serde_json::json!([anim]));
         let mut scene = load_gltf("grow", &buffer, json.clone()).unwrap();
         scene.set_time(0.0).unwrap();
-        let e = scene.set_time(1.0).unwrap_err().to_string();
-        for want in [
-            "grow.gltf",
-            "object \"",
-            "at 1.0000 s",
-            "a vertex lands at",
-            "within 1e9 m",
-        ] {
-            assert!(e.contains(want), "{e} (wanted {want})");
-        }
+        refused(
+            &mut scene,
+            &[
+                "grow.gltf: object \"grow\": at 1.0000 s, a vertex lands at",
+                "expected every vertex within 1e9 m",
+            ],
+        );
         // With the mesh on a root node of its own, the light is what goes too far.
         let mut json = json;
         json["nodes"][1].as_object_mut().unwrap().remove("mesh");
@@ -4382,14 +4385,14 @@ mod tests {
         json["scenes"][0]["nodes"] = serde_json::json!([0, 4]);
         let mut scene = load_gltf("grow-light", &buffer, json).unwrap();
         scene.set_time(0.0).unwrap();
-        let e = scene.set_time(1.0).unwrap_err().to_string();
-        for want in [
-            "grow-light.gltf: glTF light 0 (\"\") of grow-light.gltf: at 1.0000 s",
-            "its motion carries it to",
-            "expected a position within 1e9 m",
-        ] {
-            assert!(e.contains(want), "{e} (wanted {want})");
-        }
+        refused(
+            &mut scene,
+            &[
+                "grow-light.gltf: glTF light 0 (\"\") of grow-light.gltf: at 1.0000 s",
+                "its motion carries it to",
+                "expected a position within 1e9 m",
+            ],
+        );
         // A light that a scene file's keyframes carry too far: 100 m beyond the mesh along
         // glTF z, the world's -z, where the keys go to -1e9 (the mesh, 1 m off, stays within).
         let (buffer, mut json) = animated_square([[1.0; 3]; 2], serde_json::json!([]));
@@ -4404,14 +4407,14 @@ mod tests {
         )
         .unwrap();
         let mut scene = Scene::load(&toml).unwrap();
-        let e = scene.set_time(1.0).unwrap_err().to_string();
-        for want in [
-            "scene.toml: object \"lamp\"'s light loaded at [0, ",
-            "-100]: at 1.0000 s",
-            "its motion carries it to",
-        ] {
-            assert!(e.contains(want), "{e} (wanted {want})");
-        }
+        refused(
+            &mut scene,
+            &[
+                "scene.toml: object \"lamp\"'s light loaded at [0, ",
+                "-100]: at 1.0000 s",
+                "its motion carries it to",
+            ],
+        );
         // glam's max_element passes over a NaN in x.
         assert!(!super::super::within_far(Vec3::new(f32::NAN, 0.0, 0.0)));
         assert!(super::super::within_far(Vec3::splat(-1e9)));
