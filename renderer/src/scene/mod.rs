@@ -957,13 +957,6 @@ impl Scene {
             pose(a, t, &mut self.triangles, &mut self.vertex_tangents);
         }
         self.pose_lights(t);
-        let at = |what: String, p: Vec3| {
-            Error::field(
-                &self.source,
-                what,
-                format!("at {t:.4} s, {}", far_vertex(p)),
-            )
-        };
         for a in &self.animated {
             let posed = &self.triangles[a.range.clone()];
             if let Some((tri, p)) = posed.iter().find_map(|tri| {
@@ -973,7 +966,11 @@ impl Scene {
                     .map(|p| (tri, p))
             }) {
                 let name = &self.objects[tri.object as usize - 1];
-                return Err(at(format!("object {name:?}"), p));
+                return Err(Error::field(
+                    &self.source,
+                    format!("object {name:?}"),
+                    format!("at {t:.4} s, {}", far_vertex(p)),
+                ));
             }
         }
         for l in &self.animated_lights {
